@@ -1,0 +1,498 @@
+//! `RobotModel`: the immutable whole-body model of a mobile manipulator, built from a robot TOML file and
+//! the URDF it names. State x = (x, y, theta, q_1..n); control u = (wheel_left, wheel_right, qdot_1..n) for
+//! a diff-drive base or (vx, vy, omega, qdot_1..n) (base frame) for an omni base.
+use super::error::ModelError;
+use super::robot_file::RobotFile;
+use super::urdf::{load_urdf, KinematicTree};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use std::path::{Path, PathBuf};
+
+/// Index of a link frame in the model, resolved from its name once.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct FrameId(pub usize);
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum BaseKind {
+    /// v = R/2 (wr + wl), omega = R/L (wr - wl)
+    DiffDrive { wheel_radius: f64, track_width: f64 },
+    /// body-frame velocities (vx, vy, omega)
+    Omni,
+}
+
+impl BaseKind {
+    /// number of base controls: 2 wheel speeds, or 3 body velocities
+    pub fn n_controls(&self) -> usize {
+        match self {
+            BaseKind::DiffDrive { .. } => 2,
+            BaseKind::Omni => 3,
+        }
+    }
+}
+
+/// An arm joint as the engine uses it (URDF limits, SI units).
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointInfo {
+    pub name: String,
+    /// rad (or m for prismatic)
+    pub lower: f64,
+    pub upper: f64,
+    /// rad/s (or m/s)
+    pub velocity: f64,
+    pub effort: f64,
+}
+
+/// A circle (on the floor plane) approximating part of the robot for obstacle avoidance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollisionCircle {
+    pub link: FrameId,
+    pub link_name: String,
+    /// centre in the link frame
+    pub offset: Vector3<f64>,
+    pub radius: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gripper {
+    pub joints: Vec<String>,
+    pub open_m: f64,
+    pub closed_m: f64,
+}
+
+/// The whole-body model. Immutable after loading; per-call buffers live in `KinematicsData`.
+#[derive(Clone, Debug)]
+pub struct RobotModel {
+    pub(crate) name: String,
+    pub(crate) toml_path: PathBuf,
+    pub(crate) urdf_path: PathBuf,
+    pub(crate) tree: KinematicTree,
+    pub(crate) base: BaseKind,
+    pub(crate) base_control_max: Vec<f64>,
+    pub(crate) wheel_joints: Vec<String>,
+    pub(crate) arm: Vec<JointInfo>,
+    /// for each tree joint, its arm index (None: not part of the state)
+    pub(crate) joint_arm_index: Vec<Option<usize>>,
+    /// for each link, the arm joints on its path from the base, as (arm index, tree link index of the joint's child)
+    pub(crate) link_arm_ancestors: Vec<Vec<(usize, usize)>>,
+    pub(crate) ee_link: FrameId,
+    pub(crate) link_from_ee: Isometry3<f64>,
+    pub(crate) position_margin: f64,
+    pub(crate) velocity_scale: f64,
+    pub(crate) ready_pose: Vec<f64>,
+    pub(crate) collision_circles: Vec<CollisionCircle>,
+    pub(crate) gripper: Option<Gripper>,
+}
+
+impl RobotModel {
+    /// Load a robot TOML file (and the URDF it names, relative to the TOML file) and validate both.
+    pub fn load(toml_path: &Path) -> Result<RobotModel, ModelError> {
+        let text = std::fs::read_to_string(toml_path)
+            .map_err(|e| ModelError::new(toml_path, format!("cannot read robot file: {e}")))?;
+        let file: RobotFile = toml::from_str(&text).map_err(|e| {
+            ModelError::new(
+                toml_path,
+                format!("invalid robot file: {}", e.to_string().trim()),
+            )
+        })?;
+        let urdf_path = toml_path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(&file.urdf);
+        let tree = load_urdf(&urdf_path)?;
+        Self::from_parts(file, tree, toml_path, &urdf_path)
+    }
+
+    /// Resolve `--robot NAME|PATH`: a path to a .toml file, or a name looked up as `<robots_dir>/<NAME>.toml`.
+    pub fn resolve(name_or_path: &str, robots_dir: &Path) -> Result<RobotModel, ModelError> {
+        let p = Path::new(name_or_path);
+        if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
+            return Self::load(p);
+        }
+        let candidate = robots_dir.join(format!("{name_or_path}.toml"));
+        if !candidate.exists() {
+            let known: Vec<String> = std::fs::read_dir(robots_dir)
+                .map(|d| {
+                    d.filter_map(|e| e.ok())
+                        .filter_map(|e| {
+                            e.path()
+                                .file_stem()
+                                .filter(|_| e.path().extension().is_some_and(|x| x == "toml"))
+                                .map(|s| s.to_string_lossy().into_owned())
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            return Err(ModelError::new(
+                &candidate,
+                format!(
+                    "no robot named '{name_or_path}' (known robots in {}: {})",
+                    robots_dir.display(),
+                    if known.is_empty() {
+                        "none".into()
+                    } else {
+                        known.join(", ")
+                    }
+                ),
+            ));
+        }
+        Self::load(&candidate)
+    }
+
+    fn from_parts(
+        file: RobotFile,
+        tree: KinematicTree,
+        toml_path: &Path,
+        urdf_path: &Path,
+    ) -> Result<RobotModel, ModelError> {
+        let err = |what: String| ModelError::new(toml_path, what);
+        let link = |name: &str, role: &str| {
+            tree.link_index(name).ok_or_else(|| {
+                err(format!(
+                    "{role} link '{name}' is not in {}",
+                    urdf_path.display()
+                ))
+            })
+        };
+        let base_link = link(&file.base_link, "base")?;
+        if base_link != 0 {
+            return Err(err(format!(
+                "base link '{}' must be the root of the URDF (the root is '{}')",
+                file.base_link, tree.links[0].name
+            )));
+        }
+        let base = match file.base.kind.as_str() {
+            "diff-drive" => {
+                let r = file.base.wheel_radius_m.ok_or_else(|| {
+                    err("[base] kind = \"diff-drive\" needs wheel_radius_m".into())
+                })?;
+                let l = file.base.track_width_m.ok_or_else(|| {
+                    err("[base] kind = \"diff-drive\" needs track_width_m".into())
+                })?;
+                if !(r.is_finite() && r > 0.0) || !(l.is_finite() && l > 0.0) {
+                    return Err(err(format!(
+                        "[base] wheel_radius_m ({r}) and track_width_m ({l}) must be > 0"
+                    )));
+                }
+                BaseKind::DiffDrive {
+                    wheel_radius: r,
+                    track_width: l,
+                }
+            }
+            "omni" => BaseKind::Omni,
+            other => {
+                return Err(err(format!(
+                    "[base] kind = \"{other}\": expected \"diff-drive\" or \"omni\""
+                )))
+            }
+        };
+        let base_control_max = match base {
+            BaseKind::DiffDrive { .. } => vec![file.base.wheel_speed_max_radps.unwrap_or(10.0); 2],
+            BaseKind::Omni => {
+                let v = file.base.speed_max_mps.unwrap_or(1.0);
+                vec![v, v, file.base.turn_rate_max_radps.unwrap_or(1.0)]
+            }
+        };
+        if base_control_max
+            .iter()
+            .any(|v| !(v.is_finite() && *v > 0.0))
+        {
+            return Err(err("[base] speed limits must be finite and > 0".into()));
+        }
+        let wheel_joints = file.base.wheel_joints.clone().unwrap_or_default();
+        for w in &wheel_joints {
+            let j = tree.joint_index(w).ok_or_else(|| {
+                err(format!(
+                    "wheel joint '{w}' is not in {}",
+                    urdf_path.display()
+                ))
+            })?;
+            if !tree.joints[j].kind.is_movable() {
+                return Err(err(format!("wheel joint '{w}' is fixed")));
+            }
+        }
+        if file.arm_joints.is_empty() {
+            return Err(err("arm_joints is empty".into()));
+        }
+        let mut joint_arm_index = vec![None; tree.joints.len()];
+        let mut arm = Vec::new();
+        for (i, name) in file.arm_joints.iter().enumerate() {
+            let j = tree.joint_index(name).ok_or_else(|| {
+                err(format!(
+                    "arm joint '{name}' is not in {}",
+                    urdf_path.display()
+                ))
+            })?;
+            let tj = &tree.joints[j];
+            if !tj.kind.is_movable() {
+                return Err(err(format!("arm joint '{name}' is fixed in the URDF")));
+            }
+            if joint_arm_index[j].is_some() {
+                return Err(err(format!("arm joint '{name}' is listed twice")));
+            }
+            joint_arm_index[j] = Some(i);
+            arm.push(JointInfo {
+                name: name.clone(),
+                lower: tj.lower,
+                upper: tj.upper,
+                velocity: tj.velocity,
+                effort: tj.effort,
+            });
+        }
+        let ee_link = link(&file.end_effector.link, "end-effector")?;
+        // the arm joints, in order, must be exactly the movable joints on the path base -> EE
+        let mut path = Vec::new();
+        let mut l = ee_link;
+        while let Some(j) = tree.links[l].parent_joint {
+            if tree.joints[j].kind.is_movable() {
+                path.push(j);
+            }
+            l = tree.joints[j].parent_link;
+        }
+        path.reverse();
+        let path_names: Vec<&str> = path.iter().map(|&j| tree.joints[j].name.as_str()).collect();
+        if path_names
+            != file
+                .arm_joints
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>()
+        {
+            return Err(err(format!(
+                "arm_joints [{}] are not the movable joints from '{}' to '{}', which are [{}] in that order",
+                file.arm_joints.join(", "),
+                file.base_link,
+                file.end_effector.link,
+                path_names.join(", ")
+            )));
+        }
+        let mut link_arm_ancestors = vec![Vec::new(); tree.links.len()];
+        for li in 1..tree.links.len() {
+            let j = tree.links[li]
+                .parent_joint
+                .expect("non-root link has a parent");
+            let mut chain = link_arm_ancestors[tree.joints[j].parent_link].clone();
+            if let Some(a) = joint_arm_index[j] {
+                chain.push((a, li));
+            }
+            link_arm_ancestors[li] = chain;
+        }
+        let (o, r) = (
+            file.end_effector.offset_xyz_m,
+            file.end_effector.offset_rpy_rad,
+        );
+        if !o.iter().chain(r.iter()).all(|v| v.is_finite()) {
+            return Err(err("[end_effector] offset must be finite".into()));
+        }
+        let link_from_ee = Isometry3::from_parts(
+            Translation3::new(o[0], o[1], o[2]),
+            UnitQuaternion::from_euler_angles(r[0], r[1], r[2]),
+        );
+        let lim = &file.limits;
+        if !(lim.position_margin_rad.is_finite() && lim.position_margin_rad >= 0.0) {
+            return Err(err(format!(
+                "[limits] position_margin_rad = {} must be >= 0",
+                lim.position_margin_rad
+            )));
+        }
+        if !(lim.velocity_scale > 0.0 && lim.velocity_scale <= 1.0) {
+            return Err(err(format!(
+                "[limits] velocity_scale = {} must be in (0, 1]",
+                lim.velocity_scale
+            )));
+        }
+        for a in &arm {
+            if a.lower.is_finite() && a.upper - a.lower <= 2.0 * lim.position_margin_rad {
+                return Err(err(format!(
+                    "[limits] position_margin_rad leaves no range for joint '{}'",
+                    a.name
+                )));
+            }
+        }
+        let ready_pose = match &file.ready_pose {
+            Some(p) => {
+                if p.len() != arm.len() {
+                    return Err(err(format!(
+                        "ready_pose has {} values but there are {} arm joints",
+                        p.len(),
+                        arm.len()
+                    )));
+                }
+                for (v, a) in p.iter().zip(&arm) {
+                    if !v.is_finite() || *v < a.lower || *v > a.upper {
+                        return Err(err(format!(
+                            "ready_pose value {v} for joint '{}' is outside [{}, {}]",
+                            a.name, a.lower, a.upper
+                        )));
+                    }
+                }
+                p.clone()
+            }
+            None => arm
+                .iter()
+                .map(|a| {
+                    if a.lower.is_finite() {
+                        0.5 * (a.lower + a.upper)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect(),
+        };
+        let mut collision_circles = Vec::new();
+        for (i, c) in file.collision_circles.iter().enumerate() {
+            let l = link(&c.link, &format!("collision circle #{}", i + 1))?;
+            if !(c.radius_m.is_finite() && c.radius_m > 0.0)
+                || !c.offset_m.iter().all(|v| v.is_finite())
+            {
+                return Err(err(format!(
+                    "collision circle #{} on '{}' needs a finite offset and radius_m > 0",
+                    i + 1,
+                    c.link
+                )));
+            }
+            collision_circles.push(CollisionCircle {
+                link: FrameId(l),
+                link_name: c.link.clone(),
+                offset: Vector3::from(c.offset_m),
+                radius: c.radius_m,
+            });
+        }
+        let gripper = match file.gripper {
+            Some(g) => {
+                for j in &g.joints {
+                    if tree.joint_index(j).is_none() {
+                        return Err(err(format!(
+                            "gripper joint '{j}' is not in {}",
+                            urdf_path.display()
+                        )));
+                    }
+                }
+                Some(Gripper {
+                    joints: g.joints,
+                    open_m: g.open_m,
+                    closed_m: g.closed_m,
+                })
+            }
+            None => None,
+        };
+        Ok(RobotModel {
+            name: file.name,
+            toml_path: toml_path.to_path_buf(),
+            urdf_path: urdf_path.to_path_buf(),
+            tree,
+            base,
+            base_control_max,
+            wheel_joints,
+            arm,
+            joint_arm_index,
+            link_arm_ancestors,
+            ee_link: FrameId(ee_link),
+            link_from_ee,
+            position_margin: lim.position_margin_rad,
+            velocity_scale: lim.velocity_scale,
+            ready_pose,
+            collision_circles,
+            gripper,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn toml_path(&self) -> &Path {
+        &self.toml_path
+    }
+    pub fn urdf_path(&self) -> &Path {
+        &self.urdf_path
+    }
+    pub fn tree(&self) -> &KinematicTree {
+        &self.tree
+    }
+    pub fn base(&self) -> &BaseKind {
+        &self.base
+    }
+    /// bound on |u_i| for each base control (rad/s wheel speeds, or m/s and rad/s for omni)
+    pub fn base_control_max(&self) -> &[f64] {
+        &self.base_control_max
+    }
+    pub fn wheel_joints(&self) -> &[String] {
+        &self.wheel_joints
+    }
+    pub fn base_link(&self) -> &str {
+        &self.tree.links[0].name
+    }
+    pub fn ee_link(&self) -> &str {
+        &self.tree.links[self.ee_link.0].name
+    }
+    pub fn ee_frame(&self) -> FrameId {
+        self.ee_link
+    }
+    /// the fixed offset of the end effector in its link frame
+    pub fn link_from_ee(&self) -> &Isometry3<f64> {
+        &self.link_from_ee
+    }
+    pub fn arm_joints(&self) -> &[JointInfo] {
+        &self.arm
+    }
+    pub fn n_arm(&self) -> usize {
+        self.arm.len()
+    }
+    /// state dimension: 3 + n
+    pub fn nx(&self) -> usize {
+        3 + self.arm.len()
+    }
+    /// control dimension: base controls + n
+    pub fn nu(&self) -> usize {
+        self.base.n_controls() + self.arm.len()
+    }
+    pub fn position_margin(&self) -> f64 {
+        self.position_margin
+    }
+    pub fn velocity_scale(&self) -> f64 {
+        self.velocity_scale
+    }
+    pub fn ready_pose(&self) -> &[f64] {
+        &self.ready_pose
+    }
+    pub fn collision_circles(&self) -> &[CollisionCircle] {
+        &self.collision_circles
+    }
+    pub fn gripper(&self) -> Option<&Gripper> {
+        self.gripper.as_ref()
+    }
+    /// Look a link frame up by name.
+    pub fn frame_id(&self, name: &str) -> Option<FrameId> {
+        self.tree.link_index(name).map(FrameId)
+    }
+    pub fn frame_name(&self, id: FrameId) -> &str {
+        &self.tree.links[id.0].name
+    }
+    pub fn n_frames(&self) -> usize {
+        self.tree.links.len()
+    }
+    /// Names of the state entries: x, y, theta, then the arm joints.
+    pub fn state_names(&self) -> Vec<String> {
+        ["x", "y", "theta"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain(self.arm.iter().map(|a| a.name.clone()))
+            .collect()
+    }
+    /// Names of the control entries.
+    pub fn control_names(&self) -> Vec<String> {
+        let base: &[&str] = match self.base {
+            BaseKind::DiffDrive { .. } => &["wheel_left", "wheel_right"],
+            BaseKind::Omni => &["vx", "vy", "omega"],
+        };
+        base.iter()
+            .map(|s| s.to_string())
+            .chain(self.arm.iter().map(|a| format!("{}_vel", a.name)))
+            .collect()
+    }
+    /// The default start state: base at the origin, arm in the ready pose.
+    pub fn default_state(&self) -> nalgebra::DVector<f64> {
+        let mut x = nalgebra::DVector::zeros(self.nx());
+        x.rows_mut(3, self.n_arm())
+            .copy_from_slice(&self.ready_pose);
+        x
+    }
+}

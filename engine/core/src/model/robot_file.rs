@@ -1,0 +1,86 @@
+//! The robot TOML file: what the URDF cannot say (base kind, arm joints, end effector, margins,
+//! collision circles). Unknown keys are errors.
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotFile {
+    pub name: String,
+    /// path of the URDF, relative to the TOML file
+    pub urdf: String,
+    pub base_link: String,
+    pub arm_joints: Vec<String>,
+    #[serde(default)]
+    pub ready_pose: Option<Vec<f64>>,
+    pub base: BaseSection,
+    pub end_effector: EndEffectorSection,
+    #[serde(default)]
+    pub gripper: Option<GripperSection>,
+    #[serde(default)]
+    pub limits: LimitsSection,
+    #[serde(default)]
+    pub collision_circles: Vec<CollisionCircleSection>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseSection {
+    /// "diff-drive" or "omni"
+    pub kind: String,
+    pub wheel_radius_m: Option<f64>,
+    pub track_width_m: Option<f64>,
+    pub wheel_joints: Option<Vec<String>>,
+    /// diff-drive: wheel speed bound (rad/s); omni: bound on |vx|, |vy| (m/s) and |omega| (rad/s)
+    pub wheel_speed_max_radps: Option<f64>,
+    pub speed_max_mps: Option<f64>,
+    pub turn_rate_max_radps: Option<f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EndEffectorSection {
+    pub link: String,
+    #[serde(default)]
+    pub offset_xyz_m: [f64; 3],
+    #[serde(default)]
+    pub offset_rpy_rad: [f64; 3],
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GripperSection {
+    pub joints: Vec<String>,
+    pub open_m: f64,
+    pub closed_m: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsSection {
+    #[serde(default)]
+    pub position_margin_rad: f64,
+    #[serde(default = "one")]
+    pub velocity_scale: f64,
+}
+
+impl Default for LimitsSection {
+    fn default() -> Self {
+        LimitsSection {
+            position_margin_rad: 0.0,
+            velocity_scale: 1.0,
+        }
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionCircleSection {
+    pub link: String,
+    #[serde(default)]
+    pub offset_m: [f64; 3],
+    pub radius_m: f64,
+}

@@ -1,0 +1,2 @@
+pub mod ocp_qp;
+pub use ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus};
