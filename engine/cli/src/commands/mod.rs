@@ -1,0 +1,2 @@
+//! One module per `wbmpc` subcommand.
+pub mod model;

@@ -1,0 +1,34 @@
+//! `wbmpc`: whole-body MPC for mobile manipulators, driven by Rhai behaviours.
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+use wbmpc::commands;
+
+#[derive(Parser, Debug)]
+#[command(name = "wbmpc", version, about = "Whole-body MPC for mobile manipulators, driven by Rhai behaviours", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Inspect a robot file: joints, limits, frames, and for a state the EE pose, Jacobian and manipulability
+    Model(commands::model::ModelArgs),
+}
+
+/// Exit codes: 0 success, 1 failure of the job (e.g. a run that did not succeed), 2 bad input or usage.
+const EXIT_BAD_INPUT: u8 = 2;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Model(a) => commands::model::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(EXIT_BAD_INPUT)
+        }
+    }
+}

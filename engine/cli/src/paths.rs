@@ -1,0 +1,42 @@
+//! Where the project's data lives: the folder that holds `sim/` (robots, worlds, the Python server),
+//! `stdlib/` and `behaviours/`. Found from `WBMPC_HOME`, else the current directory and its parents,
+//! else the folders above the executable.
+use anyhow::{bail, Result};
+use std::path::{Path, PathBuf};
+
+pub fn project_root() -> Result<PathBuf> {
+    if let Ok(home) = std::env::var("WBMPC_HOME") {
+        let p = PathBuf::from(home);
+        if is_root(&p) {
+            return Ok(p);
+        }
+        bail!("WBMPC_HOME={} does not contain sim/robots", p.display());
+    }
+    let mut starts = Vec::new();
+    if let Ok(cwd) = std::env::current_dir() {
+        starts.push(cwd);
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        starts.push(exe);
+    }
+    for start in starts {
+        for dir in start.ancestors() {
+            if is_root(dir) {
+                return Ok(dir.to_path_buf());
+            }
+        }
+    }
+    bail!("cannot find the wbmpc project folder (with sim/robots): run from inside it or set WBMPC_HOME")
+}
+
+fn is_root(p: &Path) -> bool {
+    p.join("sim/robots").is_dir()
+}
+
+pub fn robots_dir(root: &Path) -> PathBuf {
+    root.join("sim/robots")
+}
+
+pub fn worlds_dir(root: &Path) -> PathBuf {
+    root.join("sim/worlds")
+}
