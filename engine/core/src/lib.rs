@@ -3,3 +3,4 @@
 pub mod model;
 pub mod ocp;
 pub mod solver;
+pub mod world;
