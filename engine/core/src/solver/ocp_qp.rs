@@ -104,6 +104,14 @@ pub struct OcpQpSolution {
     pub pi: Vec<DVector<f64>>,
     /// QP iterations taken by the solver
     pub iterations: usize,
+    /// Signed multipliers of the state bounds, k = 0..=N: lam = lam_upper - lam_lower (positive when the
+    /// upper bound is active, negative at the lower bound), so stationarity reads
+    /// `Q x + S^T u + q + A^T pi_k - pi_{k-1} + lam_x + C^T lam_g = 0`. Entry k = 0 is always zero.
+    pub lam_x: Vec<DVector<f64>>,
+    /// signed multipliers of the control bounds, k < N (same sign convention)
+    pub lam_u: Vec<DVector<f64>>,
+    /// signed multipliers of the general constraints, k = 0..=N (same sign convention)
+    pub lam_g: Vec<DVector<f64>>,
 }
 
 impl OcpQpSolution {
@@ -113,7 +121,306 @@ impl OcpQpSolution {
             u: vec![DVector::zeros(dims.nu); dims.n],
             pi: vec![DVector::zeros(dims.nx); dims.n],
             iterations: 0,
+            lam_x: vec![DVector::zeros(dims.nx); dims.n + 1],
+            lam_u: vec![DVector::zeros(dims.nu); dims.n],
+            lam_g: dims.ng.iter().map(|&g| DVector::zeros(g)).collect(),
         }
+    }
+
+    /// Whether every vector has the length `dims` asks for.
+    pub fn matches(&self, dims: &OcpDims) -> bool {
+        let (n, nx, nu) = (dims.n, dims.nx, dims.nu);
+        let all = |v: &[DVector<f64>], len: usize, size: usize| {
+            v.len() == len && v.iter().all(|e| e.len() == size)
+        };
+        dims.ng.len() == n + 1
+            && all(&self.x, n + 1, nx)
+            && all(&self.u, n, nu)
+            && all(&self.pi, n, nx)
+            && all(&self.lam_x, n + 1, nx)
+            && all(&self.lam_u, n, nu)
+            && self.lam_g.len() == n + 1
+            && self.lam_g.iter().zip(&dims.ng).all(|(l, &g)| l.len() == g)
+    }
+
+    /// Reallocate for `dims` if the shapes do not match (allocates only on a change of dimensions).
+    pub fn ensure_dims(&mut self, dims: &OcpDims) {
+        if !self.matches(dims) {
+            *self = OcpQpSolution::zeros(dims);
+        }
+    }
+
+    /// Shift every trajectory one knot earlier in time (knot k takes knot k+1's values, the last knot keeps
+    /// its value), as a warm start for the next RTI tick. Allocation free.
+    pub fn shift(&mut self) {
+        fn shift_vecs(v: &mut [DVector<f64>]) {
+            for k in 1..v.len() {
+                let (head, tail) = v.split_at_mut(k);
+                if head[k - 1].len() == tail[0].len() {
+                    head[k - 1].copy_from(&tail[0]);
+                }
+            }
+        }
+        shift_vecs(&mut self.x);
+        shift_vecs(&mut self.u);
+        shift_vecs(&mut self.pi);
+        shift_vecs(&mut self.lam_x);
+        shift_vecs(&mut self.lam_u);
+        shift_vecs(&mut self.lam_g);
+        if let Some(l) = self.lam_x.first_mut() {
+            l.fill(0.0);
+        }
+    }
+}
+
+/// A malformed `OcpQp`: shapes that do not match the dimensions, or non-finite data.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum QpDataError {
+    /// `field` at knot `knot` has shape `found`, `expected` was asked for by the dims.
+    #[error("qp field '{field}' at knot {knot} has shape {found:?}, expected {expected:?}")]
+    Shape {
+        field: &'static str,
+        knot: usize,
+        found: (usize, usize),
+        expected: (usize, usize),
+    },
+    /// `field` has the wrong number of knots.
+    #[error("qp field '{field}' has {found} knots, expected {expected}")]
+    Knots {
+        field: &'static str,
+        found: usize,
+        expected: usize,
+    },
+    /// `field` at knot `knot`, entry (`row`, `col`) (`col` = 0 for vectors), is NaN or infinite (bounds
+    /// may be +-inf, never NaN).
+    #[error("qp field '{field}' at knot {knot} entry ({row}, {col}) is not finite ({value})")]
+    NotFinite {
+        field: &'static str,
+        knot: usize,
+        row: usize,
+        col: usize,
+        value: f64,
+    },
+}
+
+impl QpDataError {
+    /// Whether this is bad numbers (a `NumericalError` status) rather than bad shapes (misuse).
+    pub fn is_non_finite(&self) -> bool {
+        matches!(self, QpDataError::NotFinite { .. })
+    }
+}
+
+impl OcpQp {
+    /// Check every shape against `dims` and that every number is finite (bounds may be +-inf, never NaN;
+    /// a lower bound of +inf or an upper bound of -inf is rejected as well). The first problem found is
+    /// returned; shapes are checked before numbers.
+    pub fn validate(&self) -> Result<(), QpDataError> {
+        let d = &self.dims;
+        let (n, nx, nu) = (d.n, d.nx, d.nu);
+        if d.ng.len() != n + 1 {
+            return Err(QpDataError::Knots {
+                field: "dims.ng",
+                found: d.ng.len(),
+                expected: n + 1,
+            });
+        }
+        fn mats(
+            field: &'static str,
+            v: &[DMatrix<f64>],
+            len: usize,
+            shape: impl Fn(usize) -> (usize, usize),
+        ) -> Result<(), QpDataError> {
+            if v.len() != len {
+                return Err(QpDataError::Knots {
+                    field,
+                    found: v.len(),
+                    expected: len,
+                });
+            }
+            for (k, m) in v.iter().enumerate() {
+                if m.shape() != shape(k) {
+                    return Err(QpDataError::Shape {
+                        field,
+                        knot: k,
+                        found: m.shape(),
+                        expected: shape(k),
+                    });
+                }
+            }
+            Ok(())
+        }
+        fn vecs(
+            field: &'static str,
+            v: &[DVector<f64>],
+            len: usize,
+            size: impl Fn(usize) -> usize,
+        ) -> Result<(), QpDataError> {
+            if v.len() != len {
+                return Err(QpDataError::Knots {
+                    field,
+                    found: v.len(),
+                    expected: len,
+                });
+            }
+            for (k, e) in v.iter().enumerate() {
+                if e.len() != size(k) {
+                    return Err(QpDataError::Shape {
+                        field,
+                        knot: k,
+                        found: (e.len(), 1),
+                        expected: (size(k), 1),
+                    });
+                }
+            }
+            Ok(())
+        }
+        mats("q_mat", &self.q_mat, n + 1, |_| (nx, nx))?;
+        mats("s_mat", &self.s_mat, n, |_| (nu, nx))?;
+        mats("r_mat", &self.r_mat, n, |_| (nu, nu))?;
+        vecs("q_vec", &self.q_vec, n + 1, |_| nx)?;
+        vecs("r_vec", &self.r_vec, n, |_| nu)?;
+        mats("a", &self.a, n, |_| (nx, nx))?;
+        mats("b", &self.b, n, |_| (nx, nu))?;
+        vecs("c", &self.c, n, |_| nx)?;
+        vecs("x0", std::slice::from_ref(&self.x0), 1, |_| nx)?;
+        vecs("x_lb", &self.x_lb, n + 1, |_| nx)?;
+        vecs("x_ub", &self.x_ub, n + 1, |_| nx)?;
+        vecs("u_lb", &self.u_lb, n, |_| nu)?;
+        vecs("u_ub", &self.u_ub, n, |_| nu)?;
+        mats("c_mat", &self.c_mat, n + 1, |k| (d.ng[k], nx))?;
+        mats("d_mat", &self.d_mat, n + 1, |k| (d.ng[k], nu))?;
+        vecs("g_lb", &self.g_lb, n + 1, |k| d.ng[k])?;
+        vecs("g_ub", &self.g_ub, n + 1, |k| d.ng[k])?;
+
+        fn finite<'a>(
+            field: &'static str,
+            v: impl IntoIterator<Item = (&'a [f64], usize)>,
+            ok: impl Fn(f64) -> bool,
+        ) -> Result<(), QpDataError> {
+            for (k, (s, rows)) in v.into_iter().enumerate() {
+                if let Some((index, &value)) = s.iter().enumerate().find(|(_, &x)| !ok(x)) {
+                    let (row, col) = (index % rows.max(1), index / rows.max(1));
+                    return Err(QpDataError::NotFinite {
+                        field,
+                        knot: k,
+                        row,
+                        col,
+                        value,
+                    });
+                }
+            }
+            Ok(())
+        }
+        let fin = |x: f64| x.is_finite();
+        let lower = |x: f64| !x.is_nan() && x != f64::INFINITY;
+        let upper = |x: f64| !x.is_nan() && x != f64::NEG_INFINITY;
+        finite(
+            "q_mat",
+            self.q_mat.iter().map(|v| (v.as_slice(), v.nrows())),
+            fin,
+        )?;
+        finite(
+            "s_mat",
+            self.s_mat.iter().map(|v| (v.as_slice(), v.nrows())),
+            fin,
+        )?;
+        finite(
+            "r_mat",
+            self.r_mat.iter().map(|v| (v.as_slice(), v.nrows())),
+            fin,
+        )?;
+        finite(
+            "q_vec",
+            self.q_vec.iter().map(|v| (v.as_slice(), v.nrows())),
+            fin,
+        )?;
+        finite(
+            "r_vec",
+            self.r_vec.iter().map(|v| (v.as_slice(), v.nrows())),
+            fin,
+        )?;
+        finite("a", self.a.iter().map(|v| (v.as_slice(), v.nrows())), fin)?;
+        finite("b", self.b.iter().map(|v| (v.as_slice(), v.nrows())), fin)?;
+        finite("c", self.c.iter().map(|v| (v.as_slice(), v.nrows())), fin)?;
+        finite("x0", [(self.x0.as_slice(), self.x0.len())], fin)?;
+        // k = 0 state bounds are ignored (x_0 is fixed), so they are not checked either
+        finite(
+            "x_lb",
+            self.x_lb.iter().skip(1).map(|v| (v.as_slice(), v.nrows())),
+            lower,
+        )
+        .map_err(bump_knot)?;
+        finite(
+            "x_ub",
+            self.x_ub.iter().skip(1).map(|v| (v.as_slice(), v.nrows())),
+            upper,
+        )
+        .map_err(bump_knot)?;
+        finite(
+            "u_lb",
+            self.u_lb.iter().map(|v| (v.as_slice(), v.nrows())),
+            lower,
+        )?;
+        finite(
+            "u_ub",
+            self.u_ub.iter().map(|v| (v.as_slice(), v.nrows())),
+            upper,
+        )?;
+        finite(
+            "c_mat",
+            self.c_mat.iter().map(|v| (v.as_slice(), v.nrows())),
+            fin,
+        )?;
+        // D_N multiplies no variable, so it is not checked
+        finite(
+            "d_mat",
+            self.d_mat.iter().take(n).map(|v| (v.as_slice(), v.nrows())),
+            fin,
+        )?;
+        finite(
+            "g_lb",
+            self.g_lb.iter().map(|v| (v.as_slice(), v.nrows())),
+            lower,
+        )?;
+        finite(
+            "g_ub",
+            self.g_ub.iter().map(|v| (v.as_slice(), v.nrows())),
+            upper,
+        )?;
+        Ok(())
+    }
+
+    /// Whether some lower bound exceeds its upper bound (the QP is then trivially infeasible).
+    pub fn has_crossed_bounds(&self) -> bool {
+        let crossed = |lb: &[DVector<f64>], ub: &[DVector<f64>], skip: usize| {
+            lb.iter()
+                .zip(ub)
+                .skip(skip)
+                .any(|(l, u)| l.iter().zip(u.iter()).any(|(a, b)| a > b))
+        };
+        crossed(&self.x_lb, &self.x_ub, 1)
+            || crossed(&self.u_lb, &self.u_ub, 0)
+            || crossed(&self.g_lb, &self.g_ub, 0)
+    }
+}
+
+fn bump_knot(e: QpDataError) -> QpDataError {
+    match e {
+        QpDataError::NotFinite {
+            field,
+            knot,
+            row,
+            col,
+            value,
+        } => QpDataError::NotFinite {
+            field,
+            knot: knot + 1,
+            row,
+            col,
+            value,
+        },
+        other => other,
     }
 }
 
