@@ -1,0 +1,610 @@
+//! `BehaviourEngine`: runs a behaviour script once, under its budget, in a fresh Rhai engine with the
+//! confined resolver and the API, then validates what it declared into a numeric `Plan`.
+use crate::api::{self, type_of};
+use crate::context::ScriptContext;
+use crate::defs::*;
+use crate::error::{Origin, ScriptError, ScriptErrorKind};
+use crate::plan::*;
+use crate::resolver::{ConfinedResolver, API_VERSION};
+use rhai::{Dynamic, Engine, EvalAltResult, ParseError, Position, Scope};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use wbmpc_core::ocp::{TaskId, TaskKind, TaskSpec};
+
+/// What one compile knows and collects: the context, the sources seen (for positions, hashing and
+/// watching), a side channel for import errors (Rhai flattens them) and the wall-clock deadline.
+pub(crate) struct Session {
+    pub(crate) ctx: ScriptContext,
+    pub(crate) main_file: PathBuf,
+    pub(crate) world_joints: Vec<(String, f64)>,
+    texts: Mutex<BTreeMap<String, String>>,
+    files: Mutex<Vec<(PathBuf, String)>>,
+    import_error: Mutex<Option<ScriptError>>,
+    deadline: Arc<Mutex<Instant>>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Session {
+    pub(crate) fn add_source(&self, path: &Path, text: &str) {
+        lock(&self.texts).insert(path.display().to_string(), text.to_string());
+        self.add_file(path, text);
+    }
+    pub(crate) fn add_file(&self, path: &Path, text: &str) {
+        let mut files = lock(&self.files);
+        if !files.iter().any(|(p, _)| p == path) {
+            files.push((path.to_path_buf(), text.to_string()));
+        }
+    }
+    pub(crate) fn set_import_error(&self, err: ScriptError) {
+        let mut slot = lock(&self.import_error);
+        // the innermost failure is the one to report
+        if slot.is_none() {
+            *slot = Some(err);
+        }
+    }
+    pub(crate) fn take_import_error(&self) -> Option<ScriptError> {
+        lock(&self.import_error).take()
+    }
+    fn arm_deadline(&self) {
+        *lock(&self.deadline) = Instant::now() + self.ctx.limits.max_wall_clock;
+    }
+
+    /// Where `key:` is written in the map literal that follows `origin` (the `stage(` call).
+    pub(crate) fn find_key(&self, origin: &Origin, key: &str) -> Option<Origin> {
+        let texts = lock(&self.texts);
+        let text = texts.get(&origin.file.display().to_string())?;
+        let start = offset_of(text, origin.line, origin.col)?;
+        let bytes = text.as_bytes();
+        let mut from = start;
+        while let Some(found) = text[from..].find(key) {
+            let at = from + found;
+            let end = at + key.len();
+            let before_ok = at == 0 || !is_ident(bytes[at - 1]) || (bytes[at - 1] == b'"' && end < bytes.len() && bytes[end] == b'"');
+            let mut after = end;
+            if after < bytes.len() && bytes[after] == b'"' {
+                after += 1;
+            }
+            while after < bytes.len() && (bytes[after] == b' ' || bytes[after] == b'\t') {
+                after += 1;
+            }
+            let after_ok = (end >= bytes.len() || !is_ident(bytes[end])) && after < bytes.len() && bytes[after] == b':' && bytes.get(after + 1) != Some(&b':');
+            if before_ok && after_ok {
+                let (line, col) = line_col(text, at);
+                return Some(Origin::new(origin.file.clone(), line, col));
+            }
+            from = end;
+        }
+        None
+    }
+
+    /// Where `import "name"` is written, in any source loaded so far.
+    pub(crate) fn find_import(&self, name: &str) -> Option<Origin> {
+        let texts = lock(&self.texts);
+        let main = self.main_file.display().to_string();
+        let order = std::iter::once(main.as_str()).chain(texts.keys().map(|k| k.as_str()).filter(|k| *k != main));
+        for file in order {
+            let Some(text) = texts.get(file) else { continue };
+            for quote in ['"', '\''] {
+                let mut from = 0;
+                while let Some(found) = text[from..].find("import") {
+                    let at = from + found;
+                    let rest = text[at + 6..].trim_start();
+                    if rest.starts_with(&format!("{quote}{name}{quote}")) {
+                        let (line, col) = line_col(text, at);
+                        return Some(Origin::new(file, line, col));
+                    }
+                    from = at + 6;
+                }
+            }
+        }
+        None
+    }
+
+    /// A Rhai error as a `ScriptError`, following calls into library functions to the innermost
+    /// position (the outer calls become context).
+    pub(crate) fn convert(&self, err: &EvalAltResult, file: &Path) -> ScriptError {
+        let mut calls = Vec::new();
+        let mut cur = err;
+        let mut src = file.to_path_buf();
+        loop {
+            match cur {
+                EvalAltResult::ErrorInFunctionCall(name, fsrc, inner, pos) => {
+                    calls.push(format!("in '{name}' called at {}", pos_origin(&src, *pos)));
+                    if !fsrc.is_empty() {
+                        src = PathBuf::from(fsrc);
+                    }
+                    cur = inner;
+                }
+                EvalAltResult::ErrorInModule(path, inner, pos) => {
+                    calls.push(format!("in library \"{path}\" imported at {}", pos_origin(&src, *pos)));
+                    cur = inner;
+                }
+                _ => break,
+            }
+        }
+        calls.reverse();
+        let limits = &self.ctx.limits;
+        let pos = cur.position();
+        let (kind, message) = match cur {
+            EvalAltResult::ErrorParsing(t, _) => (ScriptErrorKind::Syntax, t.to_string()),
+            EvalAltResult::ErrorRuntime(v, _) => (ScriptErrorKind::Runtime, v.to_string()),
+            EvalAltResult::ErrorTooManyOperations(_) => (
+                ScriptErrorKind::Budget,
+                format!("script stopped after {} operations (its budget): an endless loop?", limits.max_operations),
+            ),
+            EvalAltResult::ErrorTerminated(..) => (
+                ScriptErrorKind::Budget,
+                format!("script stopped after its wall-clock budget of {} s: an endless loop?", limits.max_wall_clock.as_secs_f64()),
+            ),
+            EvalAltResult::ErrorStackOverflow(_) => {
+                (ScriptErrorKind::Budget, format!("calls nested deeper than {} levels (endless recursion?)", limits.max_call_levels))
+            }
+            EvalAltResult::ErrorDataTooLarge(what, _) => (ScriptErrorKind::Budget, format!("{what} is over its size limit")),
+            EvalAltResult::ErrorTooManyModules(_) => (ScriptErrorKind::Budget, format!("more than {} imports", limits.max_modules)),
+            EvalAltResult::ErrorVariableNotFound(name, _) => {
+                (ScriptErrorKind::Runtime, format!("unknown variable '{name}' (declare it with let or const)"))
+            }
+            EvalAltResult::ErrorFunctionNotFound(sig, _) => {
+                let name = sig.split(|c: char| c == ' ' || c == '(').next().unwrap_or(sig);
+                let names: Vec<&str> = crate::api::API_DOCS.iter().map(|d| d.signature.split(['(', ' ']).next().unwrap_or("")).collect();
+                let hint = if names.contains(&name) { String::new() } else { api::suggest(name, names.iter().copied()) };
+                (ScriptErrorKind::Runtime, format!("no function {sig}{hint}"))
+            }
+            other => {
+                let text = other.to_string();
+                let text = match text.rfind(" (line ") {
+                    Some(i) if text.ends_with(')') => text[..i].to_string(),
+                    _ => text,
+                };
+                (ScriptErrorKind::Runtime, text)
+            }
+        };
+        let mut out = ScriptError::new(kind, pos_origin(&src, pos), message);
+        out.context = calls;
+        out
+    }
+}
+
+fn is_ident(b: u8) -> bool {
+    b.is_ascii_alphanumeric() || b == b'_'
+}
+
+fn offset_of(text: &str, line: usize, col: usize) -> Option<usize> {
+    if line == 0 {
+        return Some(0);
+    }
+    let mut off = 0;
+    for (i, l) in text.split_inclusive('\n').enumerate() {
+        if i + 1 == line {
+            let col_off: usize = l.chars().take(col.saturating_sub(1)).map(|c| c.len_utf8()).sum();
+            return Some(off + col_off);
+        }
+        off += l.len();
+    }
+    None
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
+    (line, col)
+}
+
+fn pos_origin(file: &Path, pos: Position) -> Origin {
+    Origin::new(file, pos.line().unwrap_or(0), pos.position().unwrap_or(0))
+}
+
+pub(crate) fn parse_error(file: &Path, e: &ParseError) -> ScriptError {
+    ScriptError::new(ScriptErrorKind::Syntax, pos_origin(file, e.position()), e.err_type().to_string())
+}
+
+/// FNV-1a, 64 bit: a stable content hash (std's hasher may change between Rust versions).
+pub(crate) fn fnv1a(hash: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(hash, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3))
+}
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// Compiles behaviour scripts into plans. Cheap to clone; each compile builds its own Rhai engine,
+/// so nothing (modules, constants, budgets) leaks from one compile into the next.
+#[derive(Clone, Debug)]
+pub struct BehaviourEngine {
+    ctx: ScriptContext,
+}
+
+impl BehaviourEngine {
+    pub fn new(ctx: ScriptContext) -> Self {
+        BehaviourEngine { ctx }
+    }
+    pub fn context(&self) -> &ScriptContext {
+        &self.ctx
+    }
+
+    /// Read, run and validate a behaviour file.
+    pub fn compile_file(&self, path: &Path) -> Result<Plan, ScriptError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScriptError::io(path, &e))?;
+        self.compile_source(path, &text)
+    }
+
+    /// Compile `text` as if it were the file `path` (imports resolve from `path`'s folder).
+    pub fn compile_source(&self, path: &Path, text: &str) -> Result<Plan, ScriptError> {
+        let session = Arc::new(Session {
+            ctx: self.ctx.clone(),
+            main_file: path.to_path_buf(),
+            world_joints: self.ctx.world.initial_joints(),
+            texts: Mutex::new(BTreeMap::new()),
+            files: Mutex::new(Vec::new()),
+            import_error: Mutex::new(None),
+            deadline: Arc::new(Mutex::new(Instant::now())),
+        });
+        session.add_source(path, text);
+        let engine = self.make_engine(&session, path);
+        session.arm_deadline();
+        let mut ast = match engine.compile_into_self_contained(&Scope::new(), text) {
+            Ok(ast) => ast,
+            Err(e) => return Err(session.take_import_error().unwrap_or_else(|| session.convert(&e, path))),
+        };
+        ast.set_source(path.display().to_string());
+        session.arm_deadline();
+        let value: Dynamic = engine
+            .eval_ast_with_scope(&mut Scope::new(), &ast)
+            .map_err(|e| session.take_import_error().unwrap_or_else(|| session.convert(&e, path)))?;
+        let def = value.clone().try_cast::<BehaviourDef>().ok_or_else(|| {
+            ScriptError::new(
+                ScriptErrorKind::Validation,
+                Origin::new(path, 0, 0),
+                format!("the script must end with its behaviour (e.g. `b` on the last line); it returned {}", type_of(&value)),
+            )
+        })?;
+        let mut plan = build_plan(def, &self.ctx)?;
+        let files = lock(&session.files).clone();
+        let mut sorted: Vec<&(PathBuf, String)> = files.iter().skip(1).collect();
+        sorted.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut h = fnv1a(FNV_OFFSET, format!("wbmpc behaviour api {API_VERSION}\n").as_bytes());
+        for (p, t) in files.iter().take(1).chain(sorted.iter().copied()) {
+            h = fnv1a(h, p.display().to_string().as_bytes());
+            h = fnv1a(h, &[0]);
+            h = fnv1a(h, t.as_bytes());
+            h = fnv1a(h, &[0]);
+        }
+        plan.version = h;
+        plan.files = files.into_iter().map(|(p, _)| p).collect();
+        Ok(plan)
+    }
+
+    fn make_engine(&self, session: &Arc<Session>, path: &Path) -> Engine {
+        let limits = &self.ctx.limits;
+        let mut engine = Engine::new();
+        engine.set_strict_variables(true);
+        engine.disable_symbol("eval");
+        engine
+            .set_max_operations(limits.max_operations)
+            .set_max_call_levels(limits.max_call_levels)
+            .set_max_string_size(limits.max_string_size)
+            .set_max_array_size(limits.max_array_size)
+            .set_max_map_size(limits.max_map_size)
+            .set_max_modules(limits.max_modules);
+        let deadline = session.deadline.clone();
+        engine.on_progress(move |ops| {
+            if ops % 512 == 0 && Instant::now() > *lock(&deadline) {
+                Some(Dynamic::from("wall clock"))
+            } else {
+                None
+            }
+        });
+        let name = path.display().to_string();
+        engine.on_print(move |s| eprintln!("[{name}] {s}"));
+        let mut roots = Vec::new();
+        let own = path.parent().map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p }).unwrap_or(Path::new("."));
+        for root in std::iter::once(own.to_path_buf()).chain(self.ctx.search_path.iter().cloned()) {
+            if let Ok(real) = root.canonicalize() {
+                if !roots.contains(&real) {
+                    roots.push(real);
+                }
+            }
+        }
+        engine.set_module_resolver(ConfinedResolver::new(session.clone(), roots));
+        api::register(&mut engine, session.clone());
+        engine
+    }
+}
+
+fn validation(origin: Origin, msg: impl Into<String>) -> ScriptError {
+    ScriptError::new(ScriptErrorKind::Validation, origin, msg)
+}
+
+fn kind_name(kind: &TaskKind) -> &'static str {
+    match kind {
+        TaskKind::EePose { .. } => "ee_pose",
+        TaskKind::EePosition => "ee_position",
+        TaskKind::BasePosition => "base_position",
+        TaskKind::BaseHeading => "base_heading",
+        TaskKind::WheelVelocity => "wheel_velocity",
+        TaskKind::Posture => "posture",
+    }
+}
+
+fn resolve_condition(c: &CondDef, stage: &StageDef, ids: &[(String, TaskId, TaskKind)], at: &Origin) -> Result<Condition, ScriptError> {
+    let find = |want: fn(&TaskKind) -> bool, what: &str| -> Result<TaskId, ScriptError> {
+        stage
+            .tasks
+            .iter()
+            .find(|t| want(&t.kind))
+            .and_then(|t| ids.iter().find(|(n, _, _)| *n == t.name).map(|(_, id, _)| *id))
+            .ok_or_else(|| validation(at.clone(), format!("{what} needs stage '{}' to have a matching task", stage.name)))
+    };
+    Ok(match c {
+        CondDef::EeError { position_m, rotation_rad } => Condition::EeError {
+            position_m: *position_m,
+            rotation_rad: *rotation_rad,
+            task: find(|k| matches!(k, TaskKind::EePose { .. } | TaskKind::EePosition), "ee_error_below (an ee_pose or ee_position task)")?,
+        },
+        CondDef::BaseError { m } => Condition::BaseError { m: *m, task: find(|k| matches!(k, TaskKind::BasePosition), "base_error_below (a base_position task)")? },
+        CondDef::Plain(c) => c.clone(),
+        CondDef::All(cs) => Condition::All(cs.iter().map(|c| resolve_condition(c, stage, ids, at)).collect::<Result<_, _>>()?),
+        CondDef::Any(cs) => Condition::Any(cs.iter().map(|c| resolve_condition(c, stage, ids, at)).collect::<Result<_, _>>()?),
+        CondDef::Not(c) => Condition::Not(Box::new(resolve_condition(c, stage, ids, at)?)),
+    })
+}
+
+const TIME_EPS: f64 = 1e-9;
+
+/// Validate a behaviour and turn it into a plan (version and files are filled by the caller).
+pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan, ScriptError> {
+    let robot = &ctx.robot;
+    let (n_arm, n_base_u) = (robot.n_arm(), robot.n_base_u);
+    if def.stages.is_empty() {
+        return Err(validation(
+            def.origin.clone(),
+            format!("behaviour '{}' has no stages: add one with b.stage(\"name\", #{{ duration: 5.0, tasks: [...] }})", def.name),
+        ));
+    }
+    // the union of tasks, by name
+    let mut tasks: Vec<TaskSpec> = Vec::new();
+    let mut first_seen: Vec<String> = Vec::new();
+    let mut ids: Vec<(String, TaskId, TaskKind)> = Vec::new();
+    for st in &def.stages {
+        for t in &st.tasks {
+            let dim = t.kind.residual_dim(n_arm, n_base_u);
+            let q = match &t.q {
+                None => vec![DEFAULT_Q; dim],
+                Some(v) if v.len() == 1 => vec![v[0]; dim],
+                Some(v) if v.len() == dim => v.clone(),
+                Some(v) => {
+                    return Err(validation(t.origin.clone(), format!("task '{}' has {} Q entries; it has {dim} components", t.name, v.len())));
+                }
+            };
+            if let Some(i) = tasks.iter().position(|s| s.name == t.name) {
+                if tasks[i].kind != t.kind {
+                    return Err(validation(
+                        t.origin.clone(),
+                        format!(
+                            "task '{}' is a {} task here but a {} task in stage '{}' (name one of them with .named(\"...\"))",
+                            t.name,
+                            kind_name(&t.kind),
+                            kind_name(&tasks[i].kind),
+                            first_seen[i]
+                        ),
+                    ));
+                }
+                if tasks[i].q_diag != q {
+                    return Err(validation(
+                        t.origin.clone(),
+                        format!(
+                            "task '{}' has Q {:?} here but {:?} in stage '{}': Q is fixed for a run (change the weight instead)",
+                            t.name, q, tasks[i].q_diag, first_seen[i]
+                        ),
+                    ));
+                }
+            } else {
+                ids.push((t.name.clone(), TaskId(tasks.len()), t.kind));
+                tasks.push(TaskSpec { name: t.name.clone(), kind: t.kind, q_diag: q });
+                first_seen.push(st.name.clone());
+            }
+        }
+    }
+    let id_of = |name: &str| ids.iter().find(|(n, _, _)| n == name).map(|(_, id, _)| *id).expect("task registered above");
+
+    let n = def.stages.len();
+    let mut stages: Vec<Stage> = Vec::with_capacity(n);
+    let mut start_time: Option<f64> = Some(0.0);
+    for i in 0..n {
+        let st = &def.stages[i];
+        let next = def.stages.get(i + 1);
+        if i == 0 {
+            match &st.start {
+                Some(StartDef::Time(t)) if t.abs() > TIME_EPS => {
+                    return Err(validation(st.key_origin("start"), format!("the first stage '{}' starts with the behaviour: remove start: {t}", st.name)));
+                }
+                Some(StartDef::When(_)) => {
+                    return Err(validation(st.key_origin("start"), format!("the first stage '{}' cannot wait for a condition: nothing runs before it", st.name)));
+                }
+                _ => {}
+            }
+        }
+        if st.duration.is_some() && st.until.is_some() {
+            return Err(validation(st.key_origin("until"), format!("stage '{}' has both duration and until: give one (until with a timeout)", st.name)));
+        }
+        if st.until.is_some() && st.timeout.is_none() {
+            return Err(validation(st.key_origin("until"), format!("stage '{}' ends on a condition: add timeout: <seconds>", st.name)));
+        }
+        let starts_on_condition = matches!(st.start, Some(StartDef::When(_)));
+        if st.timeout.is_some() && st.until.is_none() {
+            return Err(validation(st.key_origin("timeout"), format!("stage '{}' has a timeout but no until condition", st.name)));
+        }
+        let _ = starts_on_condition;
+        let cond = |c: &CondDef, at: Origin| resolve_condition(c, st, &ids, &at);
+        let end = match (st.duration, &st.until, next.map(|n| &n.start)) {
+            (_, Some(_), Some(Some(StartDef::Time(t)))) => {
+                let nx = next.expect("matched Some");
+                return Err(validation(
+                    nx.key_origin("start"),
+                    format!("stage '{}' starts at {t} s, but stage '{}' ends on a condition: remove start or end '{}' with a duration", nx.name, st.name, st.name),
+                ));
+            }
+            (_, Some(_), Some(Some(StartDef::When(_)))) => {
+                let nx = next.expect("matched Some");
+                return Err(validation(
+                    nx.key_origin("start"),
+                    format!("stage '{}' waits for a condition, but stage '{}' already ends on its until: keep one", nx.name, st.name),
+                ));
+            }
+            (d, None, Some(Some(StartDef::Time(t)))) => {
+                let nx = next.expect("matched Some");
+                let Some(s) = start_time else {
+                    return Err(validation(
+                        nx.key_origin("start"),
+                        format!("stage '{}' starts at {t} s, but stage '{}' starts after a condition, so its time is not known: use duration", nx.name, st.name),
+                    ));
+                };
+                if *t <= s + TIME_EPS {
+                    return Err(validation(
+                        nx.key_origin("start"),
+                        format!("stage '{}' starts at {t} s, not after stage '{}' which starts at {s} s: stage times must increase", nx.name, st.name),
+                    ));
+                }
+                if let Some(d) = d {
+                    let e = s + d;
+                    if e > t + TIME_EPS {
+                        return Err(validation(
+                            nx.key_origin("start"),
+                            format!("stage '{}' starts at {t} s, but stage '{}' runs until {e} s (overlap): shorten '{}' or start '{}' later", nx.name, st.name, st.name, nx.name),
+                        ));
+                    }
+                    if e < t - TIME_EPS {
+                        return Err(validation(
+                            nx.key_origin("start"),
+                            format!("stage '{}' starts at {t} s, but stage '{}' ends at {e} s: nothing runs in between; lengthen '{}' or start '{}' at {e}", nx.name, st.name, st.name, nx.name),
+                        ));
+                    }
+                }
+                EndRule::After(t - s)
+            }
+            (d, None, Some(Some(StartDef::When(w)))) => {
+                let nx = next.expect("matched Some");
+                let earliest = d.unwrap_or(0.0);
+                EndRule::When {
+                    condition: cond(&w.condition, nx.key_origin("start"))?,
+                    earliest,
+                    timeout: earliest + w.timeout,
+                    on_timeout: nx.on_timeout,
+                }
+            }
+            (Some(d), None, _) => EndRule::After(d),
+            (_, Some(c), _) => EndRule::When {
+                condition: cond(c, st.key_origin("until"))?,
+                earliest: 0.0,
+                timeout: st.timeout.expect("checked above"),
+                on_timeout: st.on_timeout,
+            },
+            (None, None, Some(None)) => {
+                let nx = next.expect("matched Some");
+                return Err(validation(
+                    st.origin.clone(),
+                    format!("stage '{}' never ends, but stage '{}' follows: give '{}' a duration or an until, or a start time to '{}'", st.name, nx.name, st.name, nx.name),
+                ));
+            }
+            (None, None, None) => EndRule::Never,
+        };
+        start_time = match (&end, start_time) {
+            (EndRule::After(d), Some(s)) => Some(s + d),
+            _ => None,
+        };
+        let mut stage_tasks = Vec::with_capacity(st.tasks.len());
+        let mut slot = vec![None; tasks.len()];
+        for t in &st.tasks {
+            let id = id_of(&t.name);
+            let (reference, anchor) = match &t.reference {
+                RefDef::Ref(r) => (r.clone(), i),
+                RefDef::Previous => {
+                    let prev: Option<&Stage> = if i > 0 { stages.get(i - 1) } else { None };
+                    let Some(prev) = prev else {
+                        return Err(validation(t.origin.clone(), format!("task '{}' uses previous(), but '{}' is the first stage", t.name, st.name)));
+                    };
+                    let Some(pt) = prev.task(id) else {
+                        return Err(validation(
+                            t.origin.clone(),
+                            format!("task '{}' uses previous(), but stage '{}' before it has no task '{}'", t.name, prev.name, t.name),
+                        ));
+                    };
+                    (pt.reference.clone(), pt.anchor)
+                }
+            };
+            slot[id.0] = Some(stage_tasks.len());
+            stage_tasks.push(StageTask { task: id, weight: t.weight, reference, anchor, origin: t.origin.clone() });
+        }
+        check_reach(st, &stage_tasks, ctx)?;
+        stages.push(Stage {
+            name: st.name.clone(),
+            end,
+            tasks: stage_tasks,
+            slot,
+            on_start: st.on_start.clone(),
+            on_end: st.on_end.clone(),
+            manipulability_weight: st.manipulability.unwrap_or(def.manipulability),
+            origin: st.origin.clone(),
+        });
+    }
+    Ok(Plan { name: def.name, tasks, stages, version: 0, files: Vec::new(), n_arm, n_base_u })
+}
+
+/// The reach-sphere check: every fixed EE keypoint must be within the arm's reach of the shoulder,
+/// vertically always, and horizontally when the stage also fixes the base position at that time.
+fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Result<(), ScriptError> {
+    let robot = &ctx.robot;
+    if robot.reach_m <= 0.0 {
+        return Ok(());
+    }
+    let shoulder = robot.base_from_shoulder;
+    let base_track = tasks.iter().find_map(|t| match &t.reference {
+        Reference::Position2(tr) if tr.start.is_some() => Some((t.anchor, tr)),
+        _ => None,
+    });
+    for t in tasks {
+        let Reference::Pose(track) = &t.reference else { continue };
+        let at = t.origin.clone();
+        for (time, pose) in track.keypoints() {
+            let p = pose.translation.vector;
+            let dz = p.z - shoulder.z;
+            if dz.abs() > robot.reach_m {
+                return Err(validation(
+                    at.clone(),
+                    format!(
+                        "keypoint ({:.3}, {:.3}, {:.3}) at {time} s in stage '{}' is out of reach: {:.3} m {} the shoulder (at {:.3} m); the arm reaches {:.3} m",
+                        p.x,
+                        p.y,
+                        p.z,
+                        st.name,
+                        dz.abs(),
+                        if dz > 0.0 { "above" } else { "below" },
+                        shoulder.z,
+                        robot.reach_m
+                    ),
+                ));
+            }
+            if let Some((anchor, base)) = base_track {
+                if anchor == t.anchor {
+                    let b = base.at(time, &nalgebra::Vector2::zeros());
+                    let horizontal = (p.xy() - b).norm() - shoulder.xy().norm();
+                    let allowed = (robot.reach_m * robot.reach_m - dz * dz).max(0.0).sqrt();
+                    if horizontal > allowed + 1e-9 {
+                        return Err(validation(
+                            at,
+                            format!(
+                                "keypoint ({:.3}, {:.3}, {:.3}) at {time} s in stage '{}' is out of reach: {:.3} m from the base reference ({:.3}, {:.3}); the arm reaches {:.3} m there",
+                                p.x, p.y, p.z, st.name, horizontal + shoulder.xy().norm(), b.x, b.y, allowed + shoulder.xy().norm()
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+

@@ -1,0 +1,154 @@
+//! What a behaviour script may know about the outside: the robot (`RobotInfo`), the world's named
+//! frames (`FrameSource`), where imports are searched and the budget a script runs under.
+use nalgebra::{DVector, Isometry3, Vector3};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Named frames of the world (e.g. `door/handle`, `door/hinge`) at given world joint values.
+/// Implemented by the world model; `StaticFrames` is a fixed table for tests and robot-only runs.
+pub trait FrameSource: Send + Sync {
+    /// `world_from_frame` at the given world joint values (missing joints take their initial values).
+    fn frame(&self, name: &str, world_joints: &[(String, f64)]) -> Option<Isometry3<f64>>;
+    /// Every frame name, for "did you mean" messages and `wbmpc doc`.
+    fn frame_names(&self) -> Vec<String>;
+    /// Names of the world's joints (e.g. `door/hinge`), for conditions on them.
+    fn joint_names(&self) -> Vec<String>;
+    /// The world joints at the start of a run (keypoints are computed from frames at these values).
+    fn initial_joints(&self) -> Vec<(String, f64)> {
+        self.joint_names().into_iter().map(|n| (n, 0.0)).collect()
+    }
+}
+
+/// A fixed table of frames and joint names.
+#[derive(Clone, Debug, Default)]
+pub struct StaticFrames {
+    pub frames: BTreeMap<String, Isometry3<f64>>,
+    pub joints: Vec<String>,
+}
+
+impl StaticFrames {
+    pub fn new() -> Self {
+        StaticFrames::default()
+    }
+    pub fn with_frame(mut self, name: &str, world_from_frame: Isometry3<f64>) -> Self {
+        self.frames.insert(name.to_string(), world_from_frame);
+        self
+    }
+    pub fn with_joint(mut self, name: &str) -> Self {
+        self.joints.push(name.to_string());
+        self
+    }
+}
+
+impl FrameSource for StaticFrames {
+    fn frame(&self, name: &str, _world_joints: &[(String, f64)]) -> Option<Isometry3<f64>> {
+        self.frames.get(name).copied()
+    }
+    fn frame_names(&self) -> Vec<String> {
+        self.frames.keys().cloned().collect()
+    }
+    fn joint_names(&self) -> Vec<String> {
+        self.joints.clone()
+    }
+}
+
+/// What scripts and plans need from the robot model, as plain data (built once from the model).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotInfo {
+    pub name: String,
+    pub arm_joints: Vec<String>,
+    /// the named posture "ready", rad
+    pub ready_pose: DVector<f64>,
+    /// arm joint position limits, rad (length = arm_joints)
+    pub joint_lower: Vec<f64>,
+    pub joint_upper: Vec<f64>,
+    /// number of base controls (2 for diff-drive wheel speeds, 3 for omni)
+    pub n_base_u: usize,
+    /// the shoulder (centre of the reach sphere) in the base frame, m
+    pub base_from_shoulder: Vector3<f64>,
+    /// radius of the reach sphere about the shoulder, m
+    pub reach_m: f64,
+    /// robot link frames in the world at the start state (`frame("panda_hand")`), by name
+    pub start_frames: BTreeMap<String, Isometry3<f64>>,
+    /// the whole-body start state (x, y, theta, q...) used by `wbmpc check`'s dry run
+    pub start_x: DVector<f64>,
+    /// the EE pose at `start_x`
+    pub world_from_ee_start: Isometry3<f64>,
+}
+
+impl RobotInfo {
+    pub fn n_arm(&self) -> usize {
+        self.arm_joints.len()
+    }
+}
+
+/// Budgets of one script run (compile-time evaluation of the behaviour and its imports).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScriptLimits {
+    /// Rhai operations per run (an infinite loop stops here)
+    pub max_operations: u64,
+    /// wall clock per run
+    pub max_wall_clock: Duration,
+    /// nesting of function calls
+    pub max_call_levels: usize,
+    /// characters in one string
+    pub max_string_size: usize,
+    /// elements in one array
+    pub max_array_size: usize,
+    /// entries in one object map
+    pub max_map_size: usize,
+    /// modules one script may import
+    pub max_modules: usize,
+}
+
+impl Default for ScriptLimits {
+    fn default() -> Self {
+        ScriptLimits {
+            max_operations: 2_000_000,
+            max_wall_clock: Duration::from_secs(2),
+            max_call_levels: 48,
+            max_string_size: 16 * 1024,
+            max_array_size: 10_000,
+            max_map_size: 1_000,
+            max_modules: 64,
+        }
+    }
+}
+
+/// Everything a compile needs: the robot, the world's frames, the import search path and the budget.
+#[derive(Clone)]
+pub struct ScriptContext {
+    pub robot: Arc<RobotInfo>,
+    pub world: Arc<dyn FrameSource>,
+    /// folders searched by `import "name"`, in order, after the behaviour's own folder
+    pub search_path: Vec<PathBuf>,
+    pub limits: ScriptLimits,
+}
+
+impl ScriptContext {
+    pub fn new(robot: RobotInfo, world: Arc<dyn FrameSource>, search_path: Vec<PathBuf>) -> Self {
+        ScriptContext { robot: Arc::new(robot), world, search_path, limits: ScriptLimits::default() }
+    }
+
+    /// The default search path: `WBMPC_BEHAVIOUR_PATH` (':'-separated), then the project `stdlib/`
+    /// given by the caller (the behaviour's own folder always comes first, added per compile).
+    pub fn default_search_path(stdlib: Option<PathBuf>) -> Vec<PathBuf> {
+        let mut path: Vec<PathBuf> = std::env::var_os("WBMPC_BEHAVIOUR_PATH")
+            .map(|v| std::env::split_paths(&v).filter(|p| !p.as_os_str().is_empty()).collect())
+            .unwrap_or_default();
+        path.extend(stdlib);
+        path
+    }
+}
+
+impl std::fmt::Debug for ScriptContext {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ScriptContext")
+            .field("robot", &self.robot.name)
+            .field("search_path", &self.search_path)
+            .field("limits", &self.limits)
+            .finish()
+    }
+}

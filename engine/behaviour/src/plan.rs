@@ -1,0 +1,423 @@
+//! The compiled, purely numeric plan: tasks, stages with their timing rules, weight schedules and
+//! reference tracks. No Rhai in here; a `Plan` is immutable, `Send + Sync`, and evaluated by the runner.
+use crate::error::Origin;
+use nalgebra::{DVector, Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3};
+use std::path::PathBuf;
+use wbmpc_core::ocp::{TaskId, TaskKind, TaskReference, TaskSpec};
+
+/// A validated plan compiled from a behaviour script.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub(crate) name: String,
+    pub(crate) tasks: Vec<TaskSpec>,
+    pub(crate) stages: Vec<Stage>,
+    pub(crate) version: u64,
+    pub(crate) files: Vec<PathBuf>,
+    pub(crate) n_arm: usize,
+    pub(crate) n_base_u: usize,
+}
+
+impl Plan {
+    /// The behaviour's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The union of tasks over all stages; the controller is built for these.
+    pub fn tasks(&self) -> &[TaskSpec] {
+        &self.tasks
+    }
+    pub fn stages(&self) -> &[Stage] {
+        &self.stages
+    }
+    pub fn stage_index(&self, name: &str) -> Option<usize> {
+        self.stages.iter().position(|s| s.name == name)
+    }
+    /// Content hash over the script, its imports and the API version.
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+    /// `version()` as 16 hex digits, as logged.
+    pub fn version_hex(&self) -> String {
+        format!("{:016x}", self.version)
+    }
+    /// The behaviour file first, then every imported file.
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+    pub fn n_arm(&self) -> usize {
+        self.n_arm
+    }
+    /// A reference of the right variant and size for `task` (to preallocate `HorizonParams`).
+    pub fn placeholder_reference(&self, task: &TaskSpec) -> TaskReference {
+        placeholder(&task.kind, self.n_arm, self.n_base_u)
+    }
+}
+
+pub(crate) fn placeholder(kind: &TaskKind, n_arm: usize, n_base_u: usize) -> TaskReference {
+    match kind {
+        TaskKind::EePose { .. } | TaskKind::EePosition => TaskReference::Pose(Isometry3::identity()),
+        TaskKind::BasePosition => TaskReference::Position2(Vector2::zeros()),
+        TaskKind::BaseHeading => TaskReference::Heading(0.0),
+        TaskKind::WheelVelocity => TaskReference::Velocity(DVector::zeros(n_base_u)),
+        TaskKind::Posture => TaskReference::Posture(DVector::zeros(n_arm)),
+    }
+}
+
+/// One phase of a behaviour.
+#[derive(Clone, Debug)]
+pub struct Stage {
+    pub name: String,
+    pub end: EndRule,
+    pub tasks: Vec<StageTask>,
+    /// per plan task: index into `tasks`, or None when the task is off in this stage
+    pub(crate) slot: Vec<Option<usize>>,
+    pub on_start: Vec<GripperCommand>,
+    pub on_end: Vec<GripperCommand>,
+    /// weight of the manipulability term in this stage (0 = off)
+    pub manipulability_weight: f64,
+    /// where the stage was declared
+    pub origin: Origin,
+}
+
+impl Stage {
+    /// The stage's entry for plan task `task`, if it is active here.
+    pub fn task(&self, task: TaskId) -> Option<&StageTask> {
+        self.slot.get(task.0).copied().flatten().map(|i| &self.tasks[i])
+    }
+    /// The fixed duration, if the stage ends on time.
+    pub fn duration(&self) -> Option<f64> {
+        match self.end {
+            EndRule::After(d) => Some(d),
+            _ => None,
+        }
+    }
+}
+
+/// How a stage ends.
+#[derive(Clone, Debug)]
+pub enum EndRule {
+    /// runs until the behaviour is replaced (only the last stage)
+    Never,
+    /// after this many seconds
+    After(f64),
+    /// when the condition holds, checked from `earliest` s into the stage; gives up after `timeout` s
+    When { condition: Condition, earliest: f64, timeout: f64, on_timeout: OnTimeout },
+}
+
+/// What a stage whose condition never held does at its timeout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnTimeout {
+    /// go on with the next stage
+    Next,
+    /// finish the behaviour as failed (the run loop holds the robot)
+    Abort,
+}
+
+/// Gripper commands fired at stage boundaries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GripperCommand {
+    Open,
+    Close,
+}
+
+/// A task active in a stage: its weight over the stage and its reference.
+#[derive(Clone, Debug)]
+pub struct StageTask {
+    pub task: TaskId,
+    pub weight: WeightSchedule,
+    pub reference: Reference,
+    /// the stage whose start (time and measured snapshot) the reference is relative to; the stage
+    /// itself unless the script said `previous()` to continue an earlier stage's reference
+    pub anchor: usize,
+    /// where the task was made in the script
+    pub origin: Origin,
+}
+
+/// w(s) for s seconds into the stage: `from` ramping linearly to `value` over `ramp_s` (0 = constant).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WeightSchedule {
+    pub value: f64,
+    pub from: f64,
+    pub ramp_s: f64,
+}
+
+impl WeightSchedule {
+    pub fn constant(value: f64) -> Self {
+        WeightSchedule { value, from: value, ramp_s: 0.0 }
+    }
+    pub fn at(&self, s: f64) -> f64 {
+        if self.ramp_s <= 0.0 || s >= self.ramp_s {
+            self.value
+        } else if s <= 0.0 {
+            self.from
+        } else {
+            self.from + (self.value - self.from) * (s / self.ramp_s)
+        }
+    }
+}
+
+/// The reference of one task in one stage.
+#[derive(Clone, Debug)]
+pub enum Reference {
+    /// EE pose (EePose, EePosition)
+    Pose(Track<Isometry3<f64>>),
+    /// base (x, y)
+    Position2(Track<Vector2<f64>>),
+    /// base heading
+    Heading(Track<f64>),
+    /// constant wheel speeds / base velocities
+    Velocity(DVector<f64>),
+    /// arm posture: fixed, or the one measured at stage start
+    Posture(Option<DVector<f64>>),
+}
+
+/// A reference over time: a start value (fixed, or measured at the anchor stage's start) followed by
+/// timed segments; after the last segment it holds its end value.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track<V> {
+    /// None = the value measured at the anchor stage's start
+    pub start: Option<V>,
+    pub segments: Vec<Segment<V>>,
+}
+
+/// One piece of a track, `duration` seconds long.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment<V> {
+    pub duration: f64,
+    pub kind: SegmentKind<V>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum SegmentKind<V> {
+    /// straight line (slerp for rotations) to a value
+    LineTo(V),
+    /// straight line by a world-frame displacement
+    LineBy(Vector3<f64>),
+    /// rotation by `angle` about the axis through `point` along `axis` (a door hinge)
+    Arc { point: Vector3<f64>, axis: Unit<Vector3<f64>>, angle: f64 },
+    /// stay put
+    Wait,
+}
+
+/// Values a track can carry.
+pub trait TrackValue: Copy {
+    fn lerp(&self, other: &Self, s: f64) -> Self;
+    fn displaced(&self, d: &Vector3<f64>) -> Self;
+    fn rotated_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self;
+    fn is_finite(&self) -> bool;
+}
+
+impl TrackValue for Isometry3<f64> {
+    fn lerp(&self, other: &Self, s: f64) -> Self {
+        let p = self.translation.vector.lerp(&other.translation.vector, s);
+        let r = self.rotation.try_slerp(&other.rotation, s, 1e-9).unwrap_or(if s < 0.5 { self.rotation } else { other.rotation });
+        Isometry3::from_parts(Translation3::from(p), r)
+    }
+    fn displaced(&self, d: &Vector3<f64>) -> Self {
+        Isometry3::from_parts(Translation3::from(self.translation.vector + d), self.rotation)
+    }
+    fn rotated_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
+        let r = UnitQuaternion::from_axis_angle(axis, angle);
+        let p = point + r * (self.translation.vector - point);
+        Isometry3::from_parts(Translation3::from(p), r * self.rotation)
+    }
+    fn is_finite(&self) -> bool {
+        self.translation.vector.iter().all(|v| v.is_finite()) && self.rotation.coords.iter().all(|v| v.is_finite())
+    }
+}
+
+impl TrackValue for Vector2<f64> {
+    fn lerp(&self, other: &Self, s: f64) -> Self {
+        Vector2::lerp(self, other, s)
+    }
+    fn displaced(&self, d: &Vector3<f64>) -> Self {
+        self + d.xy()
+    }
+    fn rotated_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
+        let r = UnitQuaternion::from_axis_angle(axis, angle);
+        let p = Point3::new(self.x, self.y, point.z);
+        let q = point + r * (p.coords - point);
+        q.xy()
+    }
+    fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite()
+    }
+}
+
+impl TrackValue for f64 {
+    fn lerp(&self, other: &Self, s: f64) -> Self {
+        self + (other - self) * s
+    }
+    fn displaced(&self, _d: &Vector3<f64>) -> Self {
+        *self
+    }
+    fn rotated_about(&self, _point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
+        self + angle * axis.z
+    }
+    fn is_finite(&self) -> bool {
+        f64::is_finite(*self)
+    }
+}
+
+impl<V: TrackValue> SegmentKind<V> {
+    /// The value `s` in [0, 1] of the way through this segment, starting from `from`.
+    fn at(&self, from: &V, s: f64) -> V {
+        match self {
+            SegmentKind::LineTo(to) => from.lerp(to, s),
+            SegmentKind::LineBy(d) => from.displaced(&(d * s)),
+            SegmentKind::Arc { point, axis, angle } => from.rotated_about(point, axis, angle * s),
+            SegmentKind::Wait => *from,
+        }
+    }
+}
+
+impl<V: TrackValue> Track<V> {
+    /// The value `s` seconds after the anchor's start, with `measured` the value measured then.
+    /// Walks the segments (a handful): no allocation.
+    pub fn at(&self, s: f64, measured: &V) -> V {
+        let mut from = self.start.unwrap_or(*measured);
+        let mut t0 = 0.0;
+        for seg in &self.segments {
+            if s < t0 + seg.duration {
+                let frac = if seg.duration > 0.0 { ((s - t0) / seg.duration).clamp(0.0, 1.0) } else { 1.0 };
+                return seg.kind.at(&from, frac);
+            }
+            from = seg.kind.at(&from, 1.0);
+            t0 += seg.duration;
+        }
+        from
+    }
+    /// Total duration of the segments.
+    pub fn duration(&self) -> f64 {
+        self.segments.iter().map(|s| s.duration).sum()
+    }
+    /// Every fixed keypoint value with the time it is reached (for reach checks), when the track does
+    /// not depend on a measured start.
+    pub fn keypoints(&self) -> Vec<(f64, V)> {
+        let Some(start) = self.start else {
+            return self
+                .segments
+                .iter()
+                .scan(0.0, |t, seg| {
+                    *t += seg.duration;
+                    Some((*t, seg))
+                })
+                .filter_map(|(t, seg)| match &seg.kind {
+                    SegmentKind::LineTo(v) => Some((t, *v)),
+                    _ => None,
+                })
+                .collect();
+        };
+        let mut out = vec![(0.0, start)];
+        let mut t = 0.0;
+        for seg in &self.segments {
+            t += seg.duration;
+            out.push((t, self.at(t, &start)));
+        }
+        out
+    }
+}
+
+/// A predicate on the measured state, evaluated natively (no script) once per tick.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Condition {
+    /// EE within `position_m` (and `rotation_rad`) of the stage's EE reference now
+    EeError { position_m: f64, rotation_rad: f64, task: TaskId },
+    /// base within `m` of the stage's base-position reference now
+    BaseError { m: f64, task: TaskId },
+    /// a world joint (e.g. the door hinge) above / below a value
+    WorldJointAbove { joint: String, value: f64 },
+    WorldJointBelow { joint: String, value: f64 },
+    /// base (x, y) within `tolerance_m` of a point
+    BaseNear { point: Vector2<f64>, tolerance_m: f64 },
+    /// base past the line through `point` with normal `normal`: (base - point) . normal > 0
+    BaseBeyond { point: Vector2<f64>, normal: Vector2<f64> },
+    /// the gripper holds something (true) or nothing (false)
+    Grasped(bool),
+    /// two bodies touch (either order)
+    Contact(String, String),
+    /// at least this many seconds into the stage
+    Elapsed(f64),
+    All(Vec<Condition>),
+    Any(Vec<Condition>),
+    Not(Box<Condition>),
+}
+
+impl Condition {
+    /// A short description for reports: `door/hinge > 1.2`.
+    pub fn describe(&self) -> String {
+        match self {
+            Condition::EeError { position_m, rotation_rad, .. } => {
+                format!("ee error < {position_m} m, {rotation_rad} rad")
+            }
+            Condition::BaseError { m, .. } => format!("base error < {m} m"),
+            Condition::WorldJointAbove { joint, value } => format!("{joint} > {value}"),
+            Condition::WorldJointBelow { joint, value } => format!("{joint} < {value}"),
+            Condition::BaseNear { point, tolerance_m } => {
+                format!("base within {tolerance_m} m of ({}, {})", point.x, point.y)
+            }
+            Condition::BaseBeyond { point, normal } => {
+                format!("base beyond ({}, {}) towards ({}, {})", point.x, point.y, normal.x, normal.y)
+            }
+            Condition::Grasped(true) => "grasped".into(),
+            Condition::Grasped(false) => "not grasped".into(),
+            Condition::Contact(a, b) => format!("contact {a} / {b}"),
+            Condition::Elapsed(s) => format!("{s} s elapsed"),
+            Condition::All(cs) => cs.iter().map(|c| c.describe()).collect::<Vec<_>>().join(" and "),
+            Condition::Any(cs) => cs.iter().map(|c| c.describe()).collect::<Vec<_>>().join(" or "),
+            Condition::Not(c) => format!("not ({})", c.describe()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn track_walks_its_segments_and_holds_the_end() {
+        let track = Track {
+            start: None,
+            segments: vec![
+                Segment { duration: 2.0, kind: SegmentKind::LineTo(Vector2::new(2.0, 0.0)) },
+                Segment { duration: 1.0, kind: SegmentKind::Wait },
+                Segment { duration: 1.0, kind: SegmentKind::LineBy(Vector3::new(0.0, 1.0, 0.0)) },
+            ],
+        };
+        let m = Vector2::new(0.0, 0.0);
+        assert_eq!(track.at(-1.0, &m), m);
+        assert!((track.at(1.0, &m) - Vector2::new(1.0, 0.0)).norm() < 1e-12);
+        assert!((track.at(2.5, &m) - Vector2::new(2.0, 0.0)).norm() < 1e-12);
+        assert!((track.at(3.5, &m) - Vector2::new(2.0, 0.5)).norm() < 1e-12);
+        assert!((track.at(10.0, &m) - Vector2::new(2.0, 1.0)).norm() < 1e-12);
+        assert_eq!(track.duration(), 4.0);
+    }
+
+    #[test]
+    fn arc_rotates_position_and_orientation_about_the_hinge() {
+        let hinge = Vector3::new(1.0, 0.0, 0.0);
+        let start = Isometry3::translation(1.0, 1.0, 0.9);
+        let track = Track {
+            start: Some(start),
+            segments: vec![Segment {
+                duration: 1.0,
+                kind: SegmentKind::Arc { point: hinge, axis: Vector3::z_axis(), angle: std::f64::consts::FRAC_PI_2 },
+            }],
+        };
+        let end = track.at(1.0, &Isometry3::identity());
+        assert!((end.translation.vector - Vector3::new(0.0, 0.0, 0.9)).norm() < 1e-12);
+        assert!((end.rotation.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        let half = track.at(0.5, &Isometry3::identity());
+        // stays on the circle of radius 1 about the hinge
+        assert!(((half.translation.vector - hinge).xy().norm() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn weight_ramp_is_linear_then_constant() {
+        let w = WeightSchedule { value: 100.0, from: 0.0, ramp_s: 2.0 };
+        assert_eq!(w.at(-1.0), 0.0);
+        assert_eq!(w.at(1.0), 50.0);
+        assert_eq!(w.at(5.0), 100.0);
+        assert_eq!(WeightSchedule::constant(3.0).at(0.0), 3.0);
+    }
+}
