@@ -30,8 +30,8 @@ class Client:
             self.close()
             raise SimError(f"no hello from the server: {err}")
 
-    def request(self, msg: dict) -> dict:
-        self.ch.send(msg)
+    def request(self, msg: dict, allow_nan: bool = False) -> dict:
+        self.ch.send(msg, allow_nan=allow_nan)
         reply = self.ch.recv()
         if reply is None:
             raise SimError("server closed the channel")
@@ -66,6 +66,7 @@ class Client:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self.stderr_text = self.proc.stderr.read().decode(errors="replace")
         self.proc.stderr.close()
 
     def __enter__(self):

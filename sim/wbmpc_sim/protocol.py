@@ -51,9 +51,9 @@ class Channel:
             raise ProtocolError("frame is not a JSON object")
         return msg
 
-    def send(self, msg: dict) -> None:
-        # allow_nan=False: a NaN must never reach the host as a number
-        body = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+    def send(self, msg: dict, allow_nan: bool = False) -> None:
+        """Raises ValueError for a NaN/inf unless allow_nan (tests use it to send bad commands)."""
+        body = json.dumps(msg, separators=(",", ":"), allow_nan=allow_nan).encode()
         data = struct.pack("<I", len(body)) + body
         view = memoryview(data)
         while view:

@@ -110,7 +110,11 @@ def main(argv=None) -> int:
                 raise CommandError(f"unknown op {op!r}")
         except CommandError as e:
             reply = {"type": "error", "kind": "command", "message": str(e)}
-        ch.send(reply)
+        try:
+            ch.send(reply)
+        except ValueError:
+            # a NaN in the reply: the physics blew up; say so instead of sending a poisoned state
+            ch.send({"type": "error", "kind": "physics", "message": f"the simulation state is not finite after op {op!r}"})
     sim.close()
     return 0
 
