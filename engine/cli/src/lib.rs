@@ -2,3 +2,5 @@
 //! together, and the run outputs. The only crate that uses anyhow.
 pub mod commands;
 pub mod paths;
+pub mod qp_choice;
+pub mod stats;

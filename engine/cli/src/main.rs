@@ -14,6 +14,8 @@ struct Cli {
 enum Command {
     /// Inspect a robot file: joints, limits, frames, and for a state the EE pose, Jacobian and manipulability
     Model(commands::model::ModelArgs),
+    /// Benchmark the controller on the reference scenario (closed loop, kinematic simulator)
+    Bench(commands::bench::BenchArgs),
 }
 
 /// Exit codes: 0 success, 1 failure of the job (e.g. a run that did not succeed), 2 bad input or usage.
@@ -23,6 +25,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Model(a) => commands::model::run(a),
+        Command::Bench(a) => commands::bench::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

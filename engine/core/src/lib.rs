@@ -2,5 +2,6 @@
 //! (`ocp`) and its RTI-SQP solver (`solver`). Nothing here knows about scripts or Python.
 pub mod model;
 pub mod ocp;
+pub mod reference_scenario;
 pub mod solver;
 pub mod world;

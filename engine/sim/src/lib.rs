@@ -1,5 +1,7 @@
 //! wbmpc-sim: the robots wbmpc commands. `SimBackend` is the one interface; `kinematic` integrates the
 //! engine's own model (no Python), `pybullet` drives the pybullet simulator in a child process.
 pub mod backend;
+pub mod kinematic;
 
 pub use backend::{Command, GripperCommand, MeasuredState, SimBackend, SimError};
+pub use kinematic::KinematicSim;

@@ -1,2 +1,3 @@
 //! One module per `wbmpc` subcommand.
+pub mod bench;
 pub mod model;

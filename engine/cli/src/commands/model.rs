@@ -20,27 +20,49 @@ pub struct ModelArgs {
 
 pub fn load_robot(name_or_path: &str) -> Result<RobotModel> {
     let root = paths::project_root()?;
-    Ok(RobotModel::resolve(name_or_path, &paths::robots_dir(&root))?)
+    Ok(RobotModel::resolve(
+        name_or_path,
+        &paths::robots_dir(&root),
+    )?)
 }
 
 pub fn parse_state(model: &RobotModel, text: &str) -> Result<Vec<f64>> {
     let values: Vec<f64> = text
         .split(',')
         .enumerate()
-        .map(|(i, s)| s.trim().parse::<f64>().with_context(|| format!("--state entry {} ('{}') is not a number", i + 1, s.trim())))
+        .map(|(i, s)| {
+            s.trim().parse::<f64>().with_context(|| {
+                format!("--state entry {} ('{}') is not a number", i + 1, s.trim())
+            })
+        })
         .collect::<Result<_>>()?;
     if values.len() != model.nx() {
-        bail!("--state has {} values but robot '{}' has {} state entries ({})", values.len(), model.name(), model.nx(), model.state_names().join(", "));
+        bail!(
+            "--state has {} values but robot '{}' has {} state entries ({})",
+            values.len(),
+            model.name(),
+            model.nx(),
+            model.state_names().join(", ")
+        );
     }
     for (i, v) in values.iter().enumerate() {
         if !v.is_finite() {
-            bail!("--state entry {} ({}) is not finite", i + 1, model.state_names()[i]);
+            bail!(
+                "--state entry {} ({}) is not finite",
+                i + 1,
+                model.state_names()[i]
+            );
         }
     }
     for (j, joint) in model.arm_joints().iter().enumerate() {
         let q = values[3 + j];
         if q < joint.lower || q > joint.upper {
-            bail!("--state: joint '{}' = {q} rad is outside its limits [{}, {}]", joint.name, joint.lower, joint.upper);
+            bail!(
+                "--state: joint '{}' = {q} rad is outside its limits [{}, {}]",
+                joint.name,
+                joint.lower,
+                joint.upper
+            );
         }
     }
     Ok(values)
@@ -64,7 +86,12 @@ pub fn run(args: &ModelArgs) -> Result<()> {
     let manip = model.manipulability(&x[3..], 0.0, &mut data);
     model.forward_kinematics(&x[3..], &mut data);
     let base = match model.base() {
-        BaseKind::DiffDrive { wheel_radius, track_width } => json!({"kind": "diff-drive", "wheel_radius_m": wheel_radius, "track_width_m": track_width}),
+        BaseKind::DiffDrive {
+            wheel_radius,
+            track_width,
+        } => {
+            json!({"kind": "diff-drive", "wheel_radius_m": wheel_radius, "track_width_m": track_width})
+        }
         BaseKind::Omni => json!({"kind": "omni"}),
     };
     let joints: Vec<Value> = model
@@ -78,7 +105,9 @@ pub fn run(args: &ModelArgs) -> Result<()> {
             json!({"name": model.frame_name(wbmpc_core::model::FrameId(i)), "world_from_frame": pose_json(&t)})
         })
         .collect();
-    let jac_rows: Vec<Vec<f64>> = (0..6).map(|r| (0..model.nx()).map(|c| jac[(r, c)]).collect()).collect();
+    let jac_rows: Vec<Vec<f64>> = (0..6)
+        .map(|r| (0..model.nx()).map(|c| jac[(r, c)]).collect())
+        .collect();
     let out = json!({
         "robot": model.name(),
         "robot_file": model.toml_path().display().to_string(),
@@ -102,27 +131,62 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&out)?);
         return Ok(());
     }
-    println!("robot      {}  ({})", model.name(), model.toml_path().display());
+    println!(
+        "robot      {}  ({})",
+        model.name(),
+        model.toml_path().display()
+    );
     println!("urdf       {}", model.urdf_path().display());
-    println!("base       {}  base link '{}'", out["base"], model.base_link());
+    println!(
+        "base       {}  base link '{}'",
+        out["base"],
+        model.base_link()
+    );
     println!("ee         link '{}'", model.ee_link());
-    println!("state      nx = {} ({}),  nu = {} ({})", model.nx(), model.state_names().join(", "), model.nu(), model.control_names().join(", "));
+    println!(
+        "state      nx = {} ({}),  nu = {} ({})",
+        model.nx(),
+        model.state_names().join(", "),
+        model.nu(),
+        model.control_names().join(", ")
+    );
     println!("\narm joints            lower [rad]  upper [rad]  vmax [rad/s]");
     for j in model.arm_joints() {
-        println!("  {:<20} {:>10.4} {:>12.4} {:>12.4}", j.name, j.lower, j.upper, j.velocity);
+        println!(
+            "  {:<20} {:>10.4} {:>12.4} {:>12.4}",
+            j.name, j.lower, j.upper, j.velocity
+        );
     }
-    println!("\nstate      [{}]", x.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(", "));
+    println!(
+        "\nstate      [{}]",
+        x.iter()
+            .map(|v| format!("{v:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     let p = world_from_ee.translation.vector;
     let q = world_from_ee.rotation.coords;
     println!("EE pose    position [m] ({:.4}, {:.4}, {:.4})  quaternion xyzw ({:.4}, {:.4}, {:.4}, {:.4})", p.x, p.y, p.z, q[0], q[1], q[2], q[3]);
     println!("m(q)       {manip:.5}  (translational manipulability of the arm)");
-    println!("\nEE Jacobian (world frame; rows vx vy vz wx wy wz; columns {})", model.state_names().join(" "));
+    println!(
+        "\nEE Jacobian (world frame; rows vx vy vz wx wy wz; columns {})",
+        model.state_names().join(" ")
+    );
     for r in 0..6 {
-        println!("  {}", (0..model.nx()).map(|c| format!("{:>8.4}", jac[(r, c)])).collect::<Vec<_>>().join(" "));
+        println!(
+            "  {}",
+            (0..model.nx())
+                .map(|c| format!("{:>8.4}", jac[(r, c)]))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
     }
     println!("\ncollision circles: {}", model.collision_circles().len());
     for c in model.collision_circles() {
-        println!("  {:<14} offset ({:.2}, {:.2}, {:.2}) m  radius {:.2} m", c.link_name, c.offset.x, c.offset.y, c.offset.z, c.radius);
+        println!(
+            "  {:<14} offset ({:.2}, {:.2}, {:.2}) m  radius {:.2} m",
+            c.link_name, c.offset.x, c.offset.y, c.offset.z, c.radius
+        );
     }
     Ok(())
 }

@@ -77,3 +77,21 @@ pub enum TaskReference {
     /// arm joint positions
     Posture(DVector<f64>),
 }
+
+/// A finite reference of the right variant for `kind` (used to preallocate parameters).
+pub fn placeholder_reference(
+    kind: &TaskKind,
+    _n_arm: usize,
+    n_base_u: usize,
+    ready_pose: &DVector<f64>,
+) -> TaskReference {
+    match kind {
+        TaskKind::EePose { .. } | TaskKind::EePosition => {
+            TaskReference::Pose(Isometry3::identity())
+        }
+        TaskKind::BasePosition => TaskReference::Position2(Vector2::zeros()),
+        TaskKind::BaseHeading => TaskReference::Heading(0.0),
+        TaskKind::WheelVelocity => TaskReference::Velocity(DVector::zeros(n_base_u)),
+        TaskKind::Posture => TaskReference::Posture(ready_pose.clone()),
+    }
+}

@@ -1,0 +1,194 @@
+//! `wbmpc bench`: the reference scenario of the solver issue, closed loop on the kinematic simulator,
+//! timing every tick and its parts. Compare with `../shared/peers/casadi_rti` (`bash run.sh rti --jit --json`)
+//! in the same session: these machines are shared, so only ratios measured together mean anything.
+use crate::commands::model::load_robot;
+use crate::qp_choice::QpChoice;
+use crate::stats::{summarize, Summary};
+use anyhow::Result;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Instant;
+use wbmpc_core::ocp::{DistanceField, Ocp};
+use wbmpc_core::reference_scenario::{ReferenceScenario, COMBINED_RADIUS_M, OBSTACLES};
+use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
+use wbmpc_sim::{Command, GripperCommand, KinematicSim, SimBackend};
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// closed-loop ticks (even; target A for the first half, B for the second)
+    #[arg(long, default_value_t = 200)]
+    pub ticks: usize,
+    /// horizon length N
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// QP backend
+    #[arg(long, value_enum, default_value_t = QpChoice::Clarabel)]
+    pub qp: QpChoice,
+    /// robot name or file
+    #[arg(long, default_value = "panda-diffdrive")]
+    pub robot: String,
+    /// print one JSON object on the last line
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What one closed-loop benchmark run measured.
+pub struct BenchResult {
+    pub tick_ms: Vec<f64>,
+    pub prepare_ms: Vec<f64>,
+    pub qp_ms: Vec<f64>,
+    pub iterations: Vec<usize>,
+    pub status_counts: BTreeMap<String, usize>,
+    pub final_error_a: f64,
+    pub final_error_b: f64,
+    pub max_collision_violation_m: f64,
+    pub max_joint_limit_violation_rad: f64,
+    pub final_x: Vec<f64>,
+}
+
+/// Run the reference scenario closed loop (tick = dt = 0.1 s, plant = RK4 with 10 substeps).
+pub fn run_reference(
+    robot: &str,
+    horizon: usize,
+    ticks: usize,
+    qp: QpChoice,
+) -> Result<BenchResult> {
+    let model = Arc::new(load_robot(robot)?);
+    let sc = ReferenceScenario::new(model.clone(), horizon);
+    let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone())?;
+    let mut params = ocp.new_params();
+    let rti = RtiSolver::new(ocp, qp.build()?);
+    let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
+    cs.tick_s = sc.tick_s;
+    let mut ctl = MpcController::new(rti, cs);
+    let mut sim = KinematicSim::new(model.clone(), 10);
+    let mut x = sim.reset(&sc.x0)?.x;
+    let mut r = BenchResult {
+        tick_ms: Vec::with_capacity(ticks),
+        prepare_ms: Vec::with_capacity(ticks),
+        qp_ms: Vec::with_capacity(ticks),
+        iterations: Vec::with_capacity(ticks),
+        status_counts: BTreeMap::new(),
+        final_error_a: f64::NAN,
+        final_error_b: f64::NAN,
+        max_collision_violation_m: 0.0,
+        max_joint_limit_violation_rad: 0.0,
+        final_x: Vec::new(),
+    };
+    for tick in 0..ticks {
+        sc.params_at(tick, &mut params);
+        let start = Instant::now();
+        let report = ctl.tick(&x, &params, &sc.field as &dyn DistanceField);
+        r.tick_ms.push(start.elapsed().as_secs_f64() * 1e3);
+        r.prepare_ms.push(report.timings.prepare_s * 1e3);
+        r.qp_ms.push(report.timings.qp_s * 1e3);
+        r.iterations.push(report.timings.qp_iterations);
+        let key = report.qp_status.map_or_else(
+            || format!("{:?}", report.mode).to_lowercase(),
+            |s| {
+                serde_json::to_value(s)
+                    .unwrap()
+                    .as_str()
+                    .unwrap()
+                    .to_string()
+            },
+        );
+        *r.status_counts.entry(key).or_default() += 1;
+        let (u, x_ref) = ctl.command();
+        let cmd = Command {
+            u: u.clone(),
+            x_ref: x_ref.clone(),
+            gripper: GripperCommand::Hold,
+        };
+        x = sim.step(&cmd, sc.tick_s)?.x;
+        let err = (model.world_from_ee(x.as_slice()).translation.vector
+            - sc.target(tick).translation.vector)
+            .norm();
+        if tick + 1 == ticks / 2 {
+            r.final_error_a = err;
+        }
+        if tick + 1 == ticks {
+            r.final_error_b = err;
+        }
+        for c in OBSTACLES {
+            let d = ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2)).sqrt();
+            r.max_collision_violation_m = r.max_collision_violation_m.max(COMBINED_RADIUS_M - d);
+        }
+        for (j, joint) in model.arm_joints().iter().enumerate() {
+            let q = x[3 + j];
+            r.max_joint_limit_violation_rad = r
+                .max_joint_limit_violation_rad
+                .max(joint.lower - q)
+                .max(q - joint.upper);
+        }
+    }
+    r.final_x = x.as_slice().to_vec();
+    Ok(r)
+}
+
+fn ms(s: &Summary) -> serde_json::Value {
+    json!({"median": s.median, "p95": s.p95, "p99": s.p99, "max": s.max, "mean": s.mean})
+}
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    if args.ticks < 2 || args.ticks % 2 != 0 {
+        anyhow::bail!("--ticks must be even and >= 2 (got {})", args.ticks);
+    }
+    let r = run_reference(&args.robot, args.horizon, args.ticks, args.qp)?;
+    let (tick, prep, qp) = (
+        summarize(&r.tick_ms),
+        summarize(&r.prepare_ms),
+        summarize(&r.qp_ms),
+    );
+    let its: Vec<f64> = r.iterations.iter().map(|&i| i as f64).collect();
+    let it = summarize(&its);
+    println!("wbmpc bench: reference scenario (panda-diffdrive, N = {}, dt = 0.1 s, {} ticks, qp = {:?}, kinematic plant)", args.horizon, args.ticks, args.qp);
+    println!("                 median      p95      p99      max   [ms]");
+    for (name, s) in [("tick", &tick), ("prepare", &prep), ("qp", &qp)] {
+        println!(
+            "  {name:<12} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+            s.median, s.p95, s.p99, s.max
+        );
+    }
+    println!(
+        "  qp iterations  median {:.0}, max {:.0}",
+        it.median, it.max
+    );
+    println!(
+        "  status         {}",
+        r.status_counts
+            .iter()
+            .map(|(k, v)| format!("{k}: {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    println!(
+        "  final EE position error  A {:.2e} m, B {:.2e} m",
+        r.final_error_a, r.final_error_b
+    );
+    println!(
+        "  max violation  collision {:.2e} m, joint limits {:.2e} rad",
+        r.max_collision_violation_m.max(0.0),
+        r.max_joint_limit_violation_rad.max(0.0)
+    );
+    if args.json {
+        let out = json!({
+            "scenario": "reference",
+            "robot": args.robot,
+            "qp": args.qp,
+            "horizon": args.horizon,
+            "ticks": args.ticks,
+            "tick_ms": ms(&tick),
+            "prepare_ms": ms(&prep),
+            "qp_ms": ms(&qp),
+            "qp_iterations": {"median": it.median, "max": it.max},
+            "final_position_error_m": {"A": r.final_error_a, "B": r.final_error_b},
+            "max_collision_violation_m": r.max_collision_violation_m.max(0.0),
+            "max_joint_limit_violation_rad": r.max_joint_limit_violation_rad.max(0.0),
+            "status_counts": r.status_counts,
+        });
+        println!("{}", serde_json::to_string(&out)?);
+    }
+    Ok(())
+}

@@ -1,0 +1,526 @@
+//! The whole-body OCP (paper eq. 1, 5-11) and its Gauss-Newton linearisation into an `OcpQp`:
+//! multiple shooting over the RK4 model, x_0 fixed, a weighted sum of task residuals plus the
+//! manipulability term 1/m(q) plus ||u||^2_R at every knot, box bounds on joints and controls, and
+//! collision circles against a distance field. Everything per tick is preallocated here.
+use super::distance_field::DistanceField;
+use super::horizon::HorizonParams;
+use super::residuals::{evaluate, reference_matches, KnotKinematics, ResidualBlock};
+use super::tasks::{TaskId, TaskSpec};
+use crate::model::{CollisionCircle, KinematicsData, Rk4Workspace, RobotModel};
+use crate::solver::ocp_qp::{OcpDims, OcpQp};
+use nalgebra::{DMatrix, DVector, Point2};
+use std::sync::Arc;
+
+/// Settings of the OCP, fixed when the controller is built. Defaults are the paper's / reference scenario's.
+#[derive(Clone, Debug)]
+pub struct OcpSettings {
+    /// horizon length N (knots 0..=N); default 20
+    pub n: usize,
+    /// shooting interval, s; default 0.1
+    pub dt: f64,
+    /// Levenberg-Marquardt term added to the Gauss-Newton Hessian; default 1e-2 (1e-6 limit-cycles on eq. 7)
+    pub lm_damping: f64,
+    /// epsilon inside the root of m(q) = sqrt(det(Jt Jt^T) + eps); default 1e-6
+    pub manipulability_eps: f64,
+    /// diagonal of R (one entry per control); default 1e-3 for base controls, 1e-2 for joints
+    pub control_cost: Vec<f64>,
+    /// circles constrained against the distance field; default: the robot file's
+    pub collision_circles: Vec<CollisionCircle>,
+}
+
+impl OcpSettings {
+    pub fn for_robot(model: &RobotModel) -> Self {
+        let nb = model.base().n_controls();
+        OcpSettings {
+            n: 20,
+            dt: 0.1,
+            lm_damping: 1e-2,
+            manipulability_eps: 1e-6,
+            control_cost: (0..model.nu())
+                .map(|i| if i < nb { 1e-3 } else { 1e-2 })
+                .collect(),
+            collision_circles: model.collision_circles().to_vec(),
+        }
+    }
+}
+
+/// Bad problem data, naming the task, knot or state entry concerned.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum OcpError {
+    #[error(transparent)]
+    Weight(#[from] super::weights::BadWeight),
+    #[error("task '{task}': Q entry {index} is {value}: Q must be finite and >= 0 (positive semi-definite)")]
+    BadQ {
+        task: String,
+        index: usize,
+        value: f64,
+    },
+    #[error("task '{task}': Q has {got} entries but its residual has {want}")]
+    QSize {
+        task: String,
+        got: usize,
+        want: usize,
+    },
+    #[error(
+        "task '{task}' at knot {knot}: the reference is missing, of the wrong kind, or not finite"
+    )]
+    BadReference { task: String, knot: usize },
+    #[error("manipulability weight at knot {knot} is {value}: weights must be finite and >= 0")]
+    BadManipulabilityWeight { knot: usize, value: f64 },
+    #[error("horizon parameters have {got} knots / {tasks} tasks but the OCP has {want} knots / {want_tasks} tasks")]
+    ParamsShape {
+        got: usize,
+        want: usize,
+        tasks: usize,
+        want_tasks: usize,
+    },
+    #[error("measured state entry {index} ({name}) is {value}: {why}")]
+    BadState {
+        index: usize,
+        name: String,
+        value: f64,
+        why: String,
+    },
+    #[error("invalid OCP settings: {0}")]
+    Settings(String),
+}
+
+/// A state/control trajectory over the horizon (the linearisation point, or a solution).
+#[derive(Clone, Debug)]
+pub struct Trajectory {
+    pub x: Vec<DVector<f64>>,
+    pub u: Vec<DVector<f64>>,
+}
+
+impl Trajectory {
+    /// x_k = x0 for all k, u = 0.
+    pub fn constant(x0: &DVector<f64>, n: usize, nu: usize) -> Self {
+        Trajectory {
+            x: vec![x0.clone(); n + 1],
+            u: vec![DVector::zeros(nu); n],
+        }
+    }
+    /// Advance the trajectory by a fraction `a` in (0, 1] of one interval: x_k <- (1-a) x_k + a x_{k+1}
+    /// (a = 1 drops the first interval). The last knot and the last control are kept.
+    pub fn shift_by(&mut self, a: f64) {
+        let a = a.clamp(0.0, 1.0);
+        let n = self.u.len();
+        for k in 0..n {
+            let (head, tail) = self.x.split_at_mut(k + 1);
+            head[k].zip_apply(&tail[0], |xk, xk1| *xk = (1.0 - a) * *xk + a * xk1);
+        }
+        for k in 0..n.saturating_sub(1) {
+            let (head, tail) = self.u.split_at_mut(k + 1);
+            head[k].zip_apply(&tail[0], |uk, uk1| *uk = (1.0 - a) * *uk + a * uk1);
+        }
+    }
+}
+
+/// The OCP for one robot and task set, with every buffer the linearisation needs.
+pub struct Ocp {
+    model: Arc<RobotModel>,
+    tasks: Vec<TaskSpec>,
+    task_names: Vec<String>,
+    settings: OcpSettings,
+    dims: OcpDims,
+    q_lo: Vec<f64>,
+    q_hi: Vec<f64>,
+    u_max: Vec<f64>,
+    // workspace
+    kin: KinematicsData,
+    ee_jac: DMatrix<f64>,
+    point_jac: DMatrix<f64>,
+    rk4: Rk4Workspace,
+    blocks: Vec<ResidualBlock>,
+    manip_grad: DVector<f64>,
+    x_next: DVector<f64>,
+    /// sum over knots of w e^T Q e per task at the last linearisation (for logs)
+    task_costs: Vec<f64>,
+    /// min over knots >= 1 and circles of d - r at the last linearisation, m
+    min_clearance: f64,
+}
+
+impl Ocp {
+    pub fn new(
+        model: Arc<RobotModel>,
+        tasks: Vec<TaskSpec>,
+        settings: OcpSettings,
+    ) -> Result<Ocp, OcpError> {
+        let (nx, nu, na, nb) = (
+            model.nx(),
+            model.nu(),
+            model.n_arm(),
+            model.base().n_controls(),
+        );
+        if settings.n == 0 || !(settings.dt.is_finite() && settings.dt > 0.0) {
+            return Err(OcpError::Settings(format!(
+                "horizon n = {} and dt = {} must be > 0",
+                settings.n, settings.dt
+            )));
+        }
+        if !(settings.lm_damping.is_finite() && settings.lm_damping >= 0.0)
+            || !(settings.manipulability_eps.is_finite() && settings.manipulability_eps >= 0.0)
+        {
+            return Err(OcpError::Settings(
+                "lm_damping and manipulability_eps must be finite and >= 0".into(),
+            ));
+        }
+        if settings.control_cost.len() != nu
+            || settings
+                .control_cost
+                .iter()
+                .any(|r| !(r.is_finite() && *r >= 0.0))
+        {
+            return Err(OcpError::Settings(format!(
+                "control_cost needs {nu} finite entries >= 0"
+            )));
+        }
+        for t in &tasks {
+            let want = t.kind.residual_dim(na, nb);
+            if t.q_diag.len() != want {
+                return Err(OcpError::QSize {
+                    task: t.name.clone(),
+                    got: t.q_diag.len(),
+                    want,
+                });
+            }
+            if let Some((index, &value)) = t
+                .q_diag
+                .iter()
+                .enumerate()
+                .find(|(_, q)| !(q.is_finite() && **q >= 0.0))
+            {
+                return Err(OcpError::BadQ {
+                    task: t.name.clone(),
+                    index,
+                    value,
+                });
+            }
+        }
+        let margin = model.position_margin();
+        let q_lo = model
+            .arm_joints()
+            .iter()
+            .map(|j| j.lower + margin)
+            .collect();
+        let q_hi = model
+            .arm_joints()
+            .iter()
+            .map(|j| j.upper - margin)
+            .collect();
+        let mut u_max: Vec<f64> = model.base_control_max().to_vec();
+        u_max.extend(
+            model
+                .arm_joints()
+                .iter()
+                .map(|j| j.velocity * model.velocity_scale()),
+        );
+        let nc = settings.collision_circles.len();
+        let mut ng = vec![nc; settings.n + 1];
+        ng[0] = 0;
+        let dims = OcpDims {
+            n: settings.n,
+            nx,
+            nu,
+            ng,
+        };
+        let blocks = tasks
+            .iter()
+            .map(|t| ResidualBlock::new(t.kind.residual_dim(na, nb), nx, nu))
+            .collect();
+        Ok(Ocp {
+            kin: KinematicsData::new(&model),
+            ee_jac: DMatrix::zeros(6, nx),
+            point_jac: DMatrix::zeros(6, nx),
+            rk4: Rk4Workspace::new(&model),
+            blocks,
+            manip_grad: DVector::zeros(na),
+            x_next: DVector::zeros(nx),
+            task_costs: vec![0.0; tasks.len()],
+            min_clearance: f64::INFINITY,
+            task_names: tasks.iter().map(|t| t.name.clone()).collect(),
+            model,
+            tasks,
+            settings,
+            dims,
+            q_lo,
+            q_hi,
+            u_max,
+        })
+    }
+
+    pub fn model(&self) -> &Arc<RobotModel> {
+        &self.model
+    }
+    pub fn tasks(&self) -> &[TaskSpec] {
+        &self.tasks
+    }
+    pub fn task_names(&self) -> &[String] {
+        &self.task_names
+    }
+    pub fn task_id(&self, name: &str) -> Option<TaskId> {
+        self.task_names.iter().position(|n| n == name).map(TaskId)
+    }
+    pub fn settings(&self) -> &OcpSettings {
+        &self.settings
+    }
+    pub fn dims(&self) -> &OcpDims {
+        &self.dims
+    }
+    /// per-control bound |u_i| <= u_max[i]
+    pub fn u_max(&self) -> &[f64] {
+        &self.u_max
+    }
+    /// joint position bounds with the robot's margin
+    pub fn q_bounds(&self) -> (&[f64], &[f64]) {
+        (&self.q_lo, &self.q_hi)
+    }
+    pub fn task_costs(&self) -> &[f64] {
+        &self.task_costs
+    }
+    pub fn min_clearance(&self) -> f64 {
+        self.min_clearance
+    }
+    /// Fresh horizon parameters for this OCP (zero weights, placeholder references of the right kinds).
+    pub fn new_params(&self) -> HorizonParams {
+        let (na, nb) = (self.model.n_arm(), self.model.base().n_controls());
+        let ready = DVector::from_column_slice(self.model.ready_pose());
+        HorizonParams::new(&self.tasks, self.dims.n + 1, |t| {
+            super::tasks::placeholder_reference(&t.kind, na, nb, &ready)
+        })
+    }
+
+    /// Check the per-tick parameters: weights finite and >= 0, references of the right kind and finite.
+    pub fn validate_params(&self, params: &HorizonParams) -> Result<(), OcpError> {
+        let n_knots = self.dims.n + 1;
+        if params.n_knots() != n_knots
+            || params.weights.n_tasks() != self.tasks.len()
+            || params.refs.len() != self.tasks.len()
+        {
+            return Err(OcpError::ParamsShape {
+                got: params.n_knots(),
+                want: n_knots,
+                tasks: params.weights.n_tasks(),
+                want_tasks: self.tasks.len(),
+            });
+        }
+        params.weights.validate(&self.task_names)?;
+        if let Some((knot, &value)) = params
+            .manipulability_weight
+            .iter()
+            .enumerate()
+            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+        {
+            return Err(OcpError::BadManipulabilityWeight { knot, value });
+        }
+        let (na, nb) = (self.model.n_arm(), self.model.base().n_controls());
+        for (i, t) in self.tasks.iter().enumerate() {
+            if params.refs[i].len() != n_knots {
+                return Err(OcpError::BadReference {
+                    task: t.name.clone(),
+                    knot: params.refs[i].len(),
+                });
+            }
+            for (k, r) in params.refs[i].iter().enumerate() {
+                if !reference_matches(&t.kind, r, na, nb) {
+                    return Err(OcpError::BadReference {
+                        task: t.name.clone(),
+                        knot: k,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Reject a measured state that is not finite or whose joints are far outside their limits.
+    pub fn validate_state(&self, x: &DVector<f64>) -> Result<(), OcpError> {
+        let names = self.model.state_names();
+        if x.len() != self.dims.nx {
+            return Err(OcpError::BadState {
+                index: x.len(),
+                name: "length".into(),
+                value: x.len() as f64,
+                why: format!("expected {} entries", self.dims.nx),
+            });
+        }
+        for (i, &v) in x.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(OcpError::BadState {
+                    index: i,
+                    name: names[i].clone(),
+                    value: v,
+                    why: "not finite".into(),
+                });
+            }
+        }
+        let tol = 0.05; // rad beyond the URDF limit: sensor noise or physics overshoot, not garbage
+        for (j, joint) in self.model.arm_joints().iter().enumerate() {
+            let q = x[3 + j];
+            if q < joint.lower - tol || q > joint.upper + tol {
+                return Err(OcpError::BadState {
+                    index: 3 + j,
+                    name: names[3 + j].clone(),
+                    value: q,
+                    why: format!(
+                        "outside the joint limits [{}, {}]",
+                        joint.lower, joint.upper
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Linearise around `traj` and write the QP in the step (dx, du) into `qp` (all but qp.x0).
+    /// `params` must have passed `validate_params`.
+    pub fn linearize(
+        &mut self,
+        traj: &Trajectory,
+        params: &HorizonParams,
+        field: &dyn DistanceField,
+        qp: &mut OcpQp,
+    ) {
+        let (n, nx, nu) = (self.dims.n, self.dims.nx, self.dims.nu);
+        let na = self.model.n_arm();
+        let nb = self.model.base().n_controls();
+        let lm2 = 2.0 * self.settings.lm_damping;
+        self.task_costs.fill(0.0);
+        self.min_clearance = f64::INFINITY;
+        for k in 0..=n {
+            let x = traj.x[k].as_slice();
+            let u = if k < n {
+                Some(traj.u[k].as_slice())
+            } else {
+                None
+            };
+            let qk = &mut qp.q_mat[k];
+            qk.fill(0.0);
+            qp.q_vec[k].fill(0.0);
+            for i in 0..nx {
+                qk[(i, i)] = lm2;
+            }
+            if k < n {
+                qp.s_mat[k].fill(0.0);
+                qp.r_mat[k].fill(0.0);
+                qp.r_vec[k].fill(0.0);
+                for i in 0..nu {
+                    let r = self.settings.control_cost[i];
+                    qp.r_mat[k][(i, i)] = lm2 + 2.0 * r;
+                    qp.r_vec[k][i] = 2.0 * r * traj.u[k][i];
+                }
+            }
+            let world_from_ee = self.model.ee_jacobian(x, &mut self.kin, &mut self.ee_jac);
+            // tasks
+            for (i, task) in self.tasks.iter().enumerate() {
+                let w = params.weights.get(TaskId(i), k);
+                if w == 0.0 {
+                    continue;
+                }
+                let kin = KnotKinematics {
+                    x,
+                    u,
+                    world_from_ee: &world_from_ee,
+                    ee_jacobian: &self.ee_jac,
+                    n_base_u: nb,
+                };
+                let block = &mut self.blocks[i];
+                evaluate(&task.kind, &params.refs[i][k], &kin, block);
+                for (c, &qc) in task.q_diag.iter().enumerate() {
+                    let s = w * qc;
+                    if s == 0.0 {
+                        continue;
+                    }
+                    let e = block.e[c];
+                    self.task_costs[i] += s * e * e;
+                    let jx = block.jx.row(c);
+                    qp.q_mat[k].ger(2.0 * s, &jx.transpose(), &jx.transpose(), 1.0);
+                    qp.q_vec[k].axpy(2.0 * s * e, &jx.transpose(), 1.0);
+                    if k < n && matches!(task.kind, super::tasks::TaskKind::WheelVelocity) {
+                        let ju = block.ju.row(c);
+                        qp.r_mat[k].ger(2.0 * s, &ju.transpose(), &ju.transpose(), 1.0);
+                        qp.r_vec[k].axpy(2.0 * s * e, &ju.transpose(), 1.0);
+                    }
+                }
+            }
+            // manipulability: residual rho = sqrt(w / m), cost w / m
+            let wm = params.manipulability_weight[k];
+            if wm > 0.0 {
+                let m = self.model.manipulability_gradient(
+                    &x[3..],
+                    self.settings.manipulability_eps,
+                    &mut self.kin,
+                    &mut self.manip_grad,
+                );
+                if m > 0.0 {
+                    let rho = (wm / m).sqrt();
+                    let scale = -0.5 * rho / m; // d rho / d q = -0.5 sqrt(w) m^-3/2 dm/dq
+                    for a in 0..na {
+                        for b in 0..na {
+                            qp.q_mat[k][(3 + a, 3 + b)] +=
+                                2.0 * scale * scale * self.manip_grad[a] * self.manip_grad[b];
+                        }
+                        qp.q_vec[k][3 + a] += 2.0 * rho * scale * self.manip_grad[a];
+                    }
+                }
+            }
+            // dynamics
+            if k < n {
+                let (a, b) = (&mut qp.a[k], &mut qp.b[k]);
+                self.model.rk4(
+                    x,
+                    traj.u[k].as_slice(),
+                    self.settings.dt,
+                    &mut self.x_next,
+                    Some((a, b)),
+                    &mut self.rk4,
+                );
+                qp.c[k].copy_from(&self.x_next);
+                qp.c[k] -= &traj.x[k + 1];
+                // bounds on u
+                for i in 0..nu {
+                    qp.u_lb[k][i] = -self.u_max[i] - traj.u[k][i];
+                    qp.u_ub[k][i] = self.u_max[i] - traj.u[k][i];
+                }
+            }
+            if k >= 1 {
+                for j in 0..na {
+                    qp.x_lb[k][3 + j] = self.q_lo[j] - x[3 + j];
+                    qp.x_ub[k][3 + j] = self.q_hi[j] - x[3 + j];
+                }
+                // collision circles: d(p) + grad^T Jp dx >= r
+                if !self.settings.collision_circles.is_empty() {
+                    self.model.forward_kinematics(&x[3..], &mut self.kin);
+                    for (ci, circle) in self.settings.collision_circles.iter().enumerate() {
+                        let base_p = self.kin.base_from_link[circle.link.0]
+                            * nalgebra::Point3::from(circle.offset);
+                        let world_p = crate::model::world_from_base(x[0], x[1], x[2]) * base_p;
+                        let (d, g) =
+                            field.distance_and_gradient(&Point2::new(world_p.x, world_p.y));
+                        self.model.point_jacobian_with_fk(
+                            x,
+                            circle.link,
+                            &base_p.coords,
+                            &self.kin,
+                            &mut self.point_jac,
+                        );
+                        let row = &mut qp.c_mat[k];
+                        for c in 0..nx {
+                            row[(ci, c)] =
+                                g.x * self.point_jac[(0, c)] + g.y * self.point_jac[(1, c)];
+                        }
+                        qp.d_mat[k].row_mut(ci).fill(0.0);
+                        qp.g_lb[k][ci] = if d.is_finite() {
+                            circle.radius - d
+                        } else {
+                            f64::NEG_INFINITY
+                        };
+                        qp.g_ub[k][ci] = f64::INFINITY;
+                        self.min_clearance = self.min_clearance.min(d - circle.radius);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,105 @@
+//! The reference scenario of the solver issue, shared with `../shared/peers/casadi_rti` so that wbmpc and
+//! its peers are compared on exactly the same problem: panda-diffdrive, N = 20, dt = 0.1, start at the
+//! origin in the ready pose, EE position target A for ticks 0-99 then B for ticks 100-199 (orientation =
+//! the start orientation), Q = 10 I4, stage weight 1, terminal weight 10, manipulability weight 0.01,
+//! R = diag(1e-3, 1e-3, 1e-2 x 7), two circular obstacles the base must keep 0.55 m from.
+use crate::model::{CollisionCircle, RobotModel};
+use crate::ocp::{
+    HorizonParams, OcpSettings, OrientationError, ShapeField, TaskId, TaskKind, TaskReference,
+    TaskSpec,
+};
+use crate::world::Shape2;
+use nalgebra::{DVector, Isometry3, Point2, Translation3, Vector3};
+use std::sync::Arc;
+
+pub const TARGET_A: [f64; 3] = [1.3, 0.2, 0.7];
+pub const TARGET_B: [f64; 3] = [0.4, 1.3, 0.6];
+/// obstacle centres; robot circle radius + obstacle radius = 0.55 m
+pub const OBSTACLES: [[f64; 2]; 2] = [[0.7, -0.5], [1.0, 0.9]];
+pub const COMBINED_RADIUS_M: f64 = 0.55;
+const BASE_CIRCLE_RADIUS_M: f64 = 0.3;
+
+pub struct ReferenceScenario {
+    pub model: Arc<RobotModel>,
+    pub tasks: Vec<TaskSpec>,
+    pub settings: OcpSettings,
+    pub x0: DVector<f64>,
+    pub world_from_start_ee: Isometry3<f64>,
+    pub field: ShapeField,
+    pub ticks: usize,
+    /// control period = dt (one RTI iteration per shooting interval, as in the peer)
+    pub tick_s: f64,
+    pub stage_weight: f64,
+    pub terminal_weight: f64,
+    pub manipulability_weight: f64,
+}
+
+impl ReferenceScenario {
+    pub fn new(model: Arc<RobotModel>, n: usize) -> Self {
+        let mut settings = OcpSettings::for_robot(&model);
+        settings.n = n;
+        settings.collision_circles = vec![CollisionCircle {
+            link: model.frame_id(model.base_link()).expect("base link"),
+            link_name: model.base_link().to_string(),
+            offset: Vector3::zeros(),
+            radius: BASE_CIRCLE_RADIUS_M,
+        }];
+        let tasks = vec![TaskSpec {
+            name: "ee_pose".into(),
+            kind: TaskKind::EePose {
+                orientation: OrientationError::Trace,
+            },
+            q_diag: vec![10.0; 4],
+        }];
+        let x0 = model.default_state();
+        let world_from_start_ee = model.world_from_ee(x0.as_slice());
+        let field = ShapeField::new(
+            OBSTACLES
+                .iter()
+                .map(|c| Shape2::Circle {
+                    center: Point2::new(c[0], c[1]),
+                    radius: COMBINED_RADIUS_M - BASE_CIRCLE_RADIUS_M,
+                })
+                .collect(),
+        );
+        ReferenceScenario {
+            model,
+            tasks,
+            settings,
+            x0,
+            world_from_start_ee,
+            field,
+            ticks: 200,
+            tick_s: 0.1,
+            stage_weight: 1.0,
+            terminal_weight: 10.0,
+            manipulability_weight: 0.01,
+        }
+    }
+
+    /// The EE target of a tick: A for the first half of the run, B for the second.
+    pub fn target(&self, tick: usize) -> Isometry3<f64> {
+        let p = if tick < self.ticks / 2 {
+            TARGET_A
+        } else {
+            TARGET_B
+        };
+        Isometry3::from_parts(
+            Translation3::new(p[0], p[1], p[2]),
+            self.world_from_start_ee.rotation,
+        )
+    }
+
+    /// Fill this tick's horizon parameters (the same target over the whole horizon, as in the peer).
+    pub fn params_at(&self, tick: usize, params: &mut HorizonParams) {
+        let n = params.n_knots() - 1;
+        let target = self.target(tick);
+        let row = params.weights.row_mut(TaskId(0));
+        row[..n].fill(self.stage_weight);
+        row[n] = self.terminal_weight;
+        params.refs[0].fill(TaskReference::Pose(target));
+        params
+            .manipulability_weight
+            .fill(self.manipulability_weight);
+    }
+}

@@ -1,0 +1,221 @@
+//! `MpcController`: the RTI solver plus fault handling, producing one command per tick.
+//! Order of defence: validate inputs -> solve with limits -> classify the status -> on failure follow the
+//! previous solution shifted in time for at most `max_hold_ticks` -> safe stop (decelerate to zero within
+//! the acceleration limits; latched until `reset`).
+use super::ocp_qp::QpStatus;
+use super::rti::{RtiSolver, RtiTimings};
+use crate::ocp::{DistanceField, HorizonParams, OcpError};
+use nalgebra::DVector;
+
+#[derive(Clone, Debug)]
+pub struct ControllerSettings {
+    /// ticks a failed solve may be bridged by the previous plan before a safe stop; default 10 (0.1 s at 100 Hz)
+    pub max_hold_ticks: usize,
+    /// control period, s; default 0.01
+    pub tick_s: f64,
+    /// deceleration limits during a safe stop, per control (rad/s^2 or m/s^2); default 20 for base controls, 5 for joints
+    pub stop_decel: Vec<f64>,
+    /// SQP iterations at the first tick (a converged start, like the peers' tick-0 NLP solve); default 50
+    pub init_iterations: usize,
+}
+
+impl ControllerSettings {
+    pub fn for_controls(n_base: usize, nu: usize) -> Self {
+        ControllerSettings {
+            max_hold_ticks: 10,
+            tick_s: 0.01,
+            stop_decel: (0..nu)
+                .map(|i| if i < n_base { 20.0 } else { 5.0 })
+                .collect(),
+            init_iterations: 50,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlMode {
+    /// the QP solved; its first control is applied
+    Tracking,
+    /// the QP failed; the previous plan is followed (ticks since the last good solve)
+    Holding,
+    /// the hold budget ran out: decelerating to zero
+    Stopping,
+    /// at rest after a safe stop
+    Stopped,
+}
+
+/// What happened in one tick.
+#[derive(Clone, Debug)]
+pub struct TickReport {
+    pub mode: ControlMode,
+    /// None when the QP was not attempted (bad input or stopping)
+    pub qp_status: Option<QpStatus>,
+    pub timings: RtiTimings,
+    /// why the tick did not track (bad state, bad parameters), one line
+    pub fault: Option<String>,
+    pub failed_ticks: usize,
+}
+
+pub struct MpcController {
+    rti: RtiSolver,
+    settings: ControllerSettings,
+    u: DVector<f64>,
+    x_ref: DVector<f64>,
+    failed_ticks: usize,
+    mode: ControlMode,
+    first: bool,
+}
+
+impl MpcController {
+    pub fn new(rti: RtiSolver, settings: ControllerSettings) -> Self {
+        let d = rti.ocp().dims().clone();
+        MpcController {
+            rti,
+            settings,
+            u: DVector::zeros(d.nu),
+            x_ref: DVector::zeros(d.nx),
+            failed_ticks: 0,
+            mode: ControlMode::Tracking,
+            first: true,
+        }
+    }
+    pub fn rti(&self) -> &RtiSolver {
+        &self.rti
+    }
+    pub fn rti_mut(&mut self) -> &mut RtiSolver {
+        &mut self.rti
+    }
+    pub fn mode(&self) -> ControlMode {
+        self.mode
+    }
+    /// The command of the last tick: control u_0 and the state predicted one tick ahead.
+    pub fn command(&self) -> (&DVector<f64>, &DVector<f64>) {
+        (&self.u, &self.x_ref)
+    }
+
+    /// Start over from `x0` (clears a latched stop).
+    pub fn reset(&mut self, x0: &DVector<f64>) {
+        self.rti.reset(x0);
+        self.u.fill(0.0);
+        self.x_ref.copy_from(x0);
+        self.failed_ticks = 0;
+        self.mode = ControlMode::Tracking;
+        self.first = true;
+    }
+
+    /// One control tick at measured state `x_meas` with this tick's parameters.
+    pub fn tick(
+        &mut self,
+        x_meas: &DVector<f64>,
+        params: &HorizonParams,
+        field: &dyn DistanceField,
+    ) -> TickReport {
+        if matches!(self.mode, ControlMode::Stopping | ControlMode::Stopped) {
+            self.decelerate(x_meas);
+            return TickReport {
+                mode: self.mode,
+                qp_status: None,
+                timings: RtiTimings::default(),
+                fault: None,
+                failed_ticks: self.failed_ticks,
+            };
+        }
+        if !self.first {
+            let fraction = self.settings.tick_s / self.rti.ocp().settings().dt;
+            self.rti.shift(fraction);
+        }
+        if !self.rti.is_initialized() {
+            if let Err(e) = self.rti.ocp().validate_state(x_meas) {
+                return self.fail(x_meas, None, Some(e));
+            }
+            self.rti.reset(x_meas);
+        }
+        let result = if self.first && self.settings.init_iterations > 1 {
+            self.rti
+                .converge(x_meas, params, field, self.settings.init_iterations, 1e-4)
+                .map(|(_, s)| s)
+        } else {
+            self.rti
+                .prepare(params, field)
+                .and_then(|()| self.rti.feedback(x_meas))
+        };
+        self.first = false;
+        match result {
+            Err(e) => self.fail(x_meas, None, Some(e)),
+            Ok(status) if status.is_usable() => {
+                self.failed_ticks = 0;
+                self.mode = ControlMode::Tracking;
+                self.take_command_from_plan();
+                TickReport {
+                    mode: self.mode,
+                    qp_status: Some(status),
+                    timings: self.rti.timings(),
+                    fault: None,
+                    failed_ticks: 0,
+                }
+            }
+            Ok(status) => self.fail(x_meas, Some(status), None),
+        }
+    }
+
+    fn take_command_from_plan(&mut self) {
+        let traj = self.rti.trajectory();
+        let u_max = self.rti.ocp().u_max();
+        for i in 0..self.u.len() {
+            self.u[i] = traj.u[0][i].clamp(-u_max[i], u_max[i]);
+        }
+        // the state predicted at the end of this tick: linear between x_0 and x_1
+        let a = (self.settings.tick_s / self.rti.ocp().settings().dt).min(1.0);
+        self.x_ref.copy_from(&traj.x[0]);
+        self.x_ref *= 1.0 - a;
+        self.x_ref.axpy(a, &traj.x[1], 1.0);
+    }
+
+    fn fail(
+        &mut self,
+        x_meas: &DVector<f64>,
+        status: Option<QpStatus>,
+        fault: Option<OcpError>,
+    ) -> TickReport {
+        self.failed_ticks += 1;
+        if self.failed_ticks <= self.settings.max_hold_ticks && self.rti.is_initialized() {
+            // follow the previous solution, already shifted to this tick
+            self.mode = ControlMode::Holding;
+            self.take_command_from_plan();
+        } else {
+            self.mode = ControlMode::Stopping;
+            self.decelerate(x_meas);
+        }
+        TickReport {
+            mode: self.mode,
+            qp_status: status,
+            timings: self.rti.timings(),
+            fault: fault.map(|e| e.to_string()),
+            failed_ticks: self.failed_ticks,
+        }
+    }
+
+    /// Bring every control toward zero within the deceleration limits; hold the arm where it is.
+    fn decelerate(&mut self, x_meas: &DVector<f64>) {
+        let mut moving = false;
+        for i in 0..self.u.len() {
+            let dv = self.settings.stop_decel[i] * self.settings.tick_s;
+            let v = self.u[i];
+            self.u[i] = if v.abs() <= dv {
+                0.0
+            } else {
+                v - dv * v.signum()
+            };
+            moving |= self.u[i] != 0.0;
+        }
+        if x_meas.iter().all(|v| v.is_finite()) {
+            self.x_ref.copy_from(x_meas);
+        }
+        self.mode = if moving {
+            ControlMode::Stopping
+        } else {
+            ControlMode::Stopped
+        };
+    }
+}

@@ -1,0 +1,179 @@
+//! Real-time iteration SQP (paper III.F): one Gauss-Newton QP per control tick, split into `prepare`
+//! (linearise around the shifted previous solution, before the new state arrives) and `feedback`
+//! (insert the measured x0, solve the QP, take the full step).
+use super::ocp_qp::{OcpQp, OcpQpSolution, QpBackend, QpStatus};
+use crate::ocp::{DistanceField, HorizonParams, Ocp, OcpError, Trajectory};
+use nalgebra::DVector;
+use std::time::Instant;
+
+/// Timings and counters of the last RTI iteration.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RtiTimings {
+    pub prepare_s: f64,
+    pub qp_s: f64,
+    pub qp_iterations: usize,
+}
+
+pub struct RtiSolver {
+    ocp: Ocp,
+    qp: OcpQp,
+    step: OcpQpSolution,
+    backend: Box<dyn QpBackend>,
+    traj: Trajectory,
+    initialized: bool,
+    prepared: bool,
+    timings: RtiTimings,
+}
+
+impl RtiSolver {
+    pub fn new(ocp: Ocp, backend: Box<dyn QpBackend>) -> Self {
+        let dims = ocp.dims().clone();
+        let x0 = DVector::zeros(dims.nx);
+        RtiSolver {
+            qp: OcpQp::zeros(dims.clone()),
+            step: OcpQpSolution::zeros(&dims),
+            traj: Trajectory::constant(&x0, dims.n, dims.nu),
+            ocp,
+            backend,
+            initialized: false,
+            prepared: false,
+            timings: RtiTimings::default(),
+        }
+    }
+
+    pub fn ocp(&self) -> &Ocp {
+        &self.ocp
+    }
+    pub fn backend_name(&self) -> &'static str {
+        self.backend.name()
+    }
+    /// The current solution (after `feedback`) or linearisation point (after `prepare`).
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.traj
+    }
+    /// The QP of the last `prepare`/`feedback` (for dumps).
+    pub fn qp(&self) -> &OcpQp {
+        &self.qp
+    }
+    pub fn timings(&self) -> RtiTimings {
+        self.timings
+    }
+    pub fn is_initialized(&self) -> bool {
+        self.initialized
+    }
+
+    /// Start from x_k = x0, u = 0.
+    pub fn reset(&mut self, x0: &DVector<f64>) {
+        let d = self.ocp.dims();
+        self.traj = Trajectory::constant(x0, d.n, d.nu);
+        self.initialized = true;
+        self.prepared = false;
+    }
+
+    /// Replace the trajectory (e.g. a held plan) used as the next linearisation point.
+    pub fn set_trajectory(&mut self, traj: &Trajectory) {
+        self.traj
+            .x
+            .iter_mut()
+            .zip(&traj.x)
+            .for_each(|(a, b)| a.copy_from(b));
+        self.traj
+            .u
+            .iter_mut()
+            .zip(&traj.u)
+            .for_each(|(a, b)| a.copy_from(b));
+        self.initialized = true;
+    }
+
+    /// Advance the solution by `fraction` of one shooting interval (tick / dt; 1 in the reference scenario,
+    /// 0.1 at 100 Hz with dt = 0.1 s). Call once per tick, before `prepare`.
+    pub fn shift(&mut self, fraction: f64) {
+        self.traj.shift_by(fraction);
+    }
+
+    /// Linearise around the current trajectory with this tick's parameters.
+    pub fn prepare(
+        &mut self,
+        params: &HorizonParams,
+        field: &dyn DistanceField,
+    ) -> Result<(), OcpError> {
+        let start = Instant::now();
+        self.ocp.validate_params(params)?;
+        self.ocp.linearize(&self.traj, params, field, &mut self.qp);
+        self.prepared = true;
+        self.timings.prepare_s = start.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Insert the measured state, solve the QP, and on success take the full step. Returns the QP status;
+    /// on a status that is not usable the trajectory is left as it was.
+    pub fn feedback(&mut self, x_meas: &DVector<f64>) -> Result<QpStatus, OcpError> {
+        self.ocp.validate_state(x_meas)?;
+        if !self.initialized {
+            self.reset(x_meas);
+        }
+        assert!(self.prepared, "RtiSolver::feedback called without prepare");
+        self.prepared = false;
+        self.qp.x0.copy_from(x_meas);
+        self.qp.x0 -= &self.traj.x[0];
+        // theta is unbounded: keep the step small when the measured heading wrapped around
+        self.qp.x0[2] = crate::ocp::residuals::wrap_angle(self.qp.x0[2]);
+        let start = Instant::now();
+        let status = self.backend.solve(&self.qp, &mut self.step);
+        self.timings.qp_s = start.elapsed().as_secs_f64();
+        self.timings.qp_iterations = self.step.iterations;
+        if status.is_usable() && self.step_is_finite() {
+            for (x, dx) in self.traj.x.iter_mut().zip(&self.step.x) {
+                *x += dx;
+            }
+            for (u, du) in self.traj.u.iter_mut().zip(&self.step.u) {
+                *u += du;
+            }
+            Ok(status)
+        } else if status.is_usable() {
+            Ok(QpStatus::NumericalError)
+        } else {
+            Ok(status)
+        }
+    }
+
+    /// Full SQP at a fixed measured state: repeat prepare + feedback until the step is below `tol`
+    /// (max-norm) or `max_iter` iterations. Used to initialise the first tick (the peers start from a
+    /// converged NLP solution too); returns the iterations taken and the last status.
+    pub fn converge(
+        &mut self,
+        x_meas: &DVector<f64>,
+        params: &HorizonParams,
+        field: &dyn DistanceField,
+        max_iter: usize,
+        tol: f64,
+    ) -> Result<(usize, QpStatus), OcpError> {
+        let mut status = QpStatus::Solved;
+        for it in 1..=max_iter {
+            self.prepare(params, field)?;
+            status = self.feedback(x_meas)?;
+            if !status.is_usable() {
+                return Ok((it, status));
+            }
+            let step = self
+                .step
+                .x
+                .iter()
+                .chain(self.step.u.iter())
+                .map(|v| v.amax())
+                .fold(0.0, f64::max);
+            if step < tol {
+                return Ok((it, status));
+            }
+        }
+        Ok((max_iter, status))
+    }
+
+    fn step_is_finite(&self) -> bool {
+        self.step
+            .x
+            .iter()
+            .chain(self.step.u.iter())
+            .all(|v| v.iter().all(|e| e.is_finite()))
+    }
+}
