@@ -152,3 +152,58 @@ impl std::fmt::Debug for ScriptContext {
             .finish()
     }
 }
+
+impl RobotInfo {
+    /// The facts scripts need, from the robot model: names, limits, the ready pose, link frames at
+    /// the default start state, and the reach sphere (centred on the second arm joint, radius the
+    /// summed link offsets from there to the EE: an upper bound, so no reachable target is refused).
+    pub fn from_model(model: &wbmpc_core::model::RobotModel) -> RobotInfo {
+        use wbmpc_core::model::FrameId;
+        let x0 = model.default_state();
+        let xs = x0.as_slice();
+        let tree = model.tree();
+        let arm = model.arm_joints();
+        let start_frames: BTreeMap<String, Isometry3<f64>> =
+            (0..model.n_frames()).map(|i| (model.frame_name(FrameId(i)).to_string(), model.world_from_frame(xs, FrameId(i)))).collect();
+        let shoulder_link = arm
+            .get(1)
+            .or(arm.first())
+            .and_then(|j| tree.joint_index(&j.name))
+            .map(|ji| tree.joints[ji].child_link);
+        let (base_from_shoulder, reach_m) = match shoulder_link {
+            Some(sl) => {
+                let shoulder = model.world_from_frame(xs, FrameId(sl)).translation.vector;
+                // walk up from the EE link to the shoulder link, summing joint offsets
+                let ee = model.ee_frame().0;
+                let mut reach = model.link_from_ee().translation.vector.norm();
+                let mut link = ee;
+                let mut guard = 0;
+                while link != sl && guard < tree.links.len() {
+                    let Some(j) = tree.links[link].parent_joint else { break };
+                    reach += tree.joints[j].origin.translation.vector.norm();
+                    link = tree.joints[j].parent_link;
+                    guard += 1;
+                }
+                if link == sl {
+                    (shoulder, reach)
+                } else {
+                    (shoulder, 0.0)
+                }
+            }
+            None => (Vector3::zeros(), 0.0),
+        };
+        RobotInfo {
+            name: model.name().to_string(),
+            arm_joints: arm.iter().map(|j| j.name.clone()).collect(),
+            ready_pose: DVector::from_column_slice(model.ready_pose()),
+            joint_lower: arm.iter().map(|j| j.lower).collect(),
+            joint_upper: arm.iter().map(|j| j.upper).collect(),
+            n_base_u: model.base().n_controls(),
+            base_from_shoulder,
+            reach_m,
+            start_frames,
+            world_from_ee_start: model.world_from_ee(xs),
+            start_x: x0,
+        }
+    }
+}
