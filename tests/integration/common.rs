@@ -1,0 +1,35 @@
+//! Shared helpers: the project root, the robot, the Python venv.
+#![allow(dead_code)]
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{Arc, OnceLock};
+use wbmpc_core::model::RobotModel;
+
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+}
+
+pub fn panda() -> Arc<RobotModel> {
+    Arc::new(RobotModel::resolve("panda-diffdrive", &root().join("sim/robots")).unwrap())
+}
+
+/// The venv python with pybullet (created by sim/setup_venv.sh on first use).
+pub fn venv_python() -> PathBuf {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        if let Ok(p) = std::env::var("WBMPC_VENV_PYTHON") {
+            return PathBuf::from(p);
+        }
+        let out = Command::new("bash").arg(root().join("sim/setup_venv.sh")).output().expect("run sim/setup_venv.sh");
+        assert!(out.status.success(), "sim/setup_venv.sh failed: {}", String::from_utf8_lossy(&out.stderr));
+        PathBuf::from(String::from_utf8(out.stdout).unwrap().trim())
+    })
+    .clone()
+}
+
+/// The wbmpc binary built for these tests.
+pub fn wbmpc() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_wbmpc"));
+    c.current_dir(root());
+    c
+}

@@ -1,0 +1,4 @@
+//! Integration tests of wbmpc: one binary, one module per concern.
+mod common;
+mod fk_pybullet;
+mod model_cli;
