@@ -1000,10 +1000,7 @@ mod tests {
             * nalgebra::Point3::new(d.doorway_width_m(), 0.0, 0.0);
         let free = shapes[2].signed_distance(&Point2::new(latch_corner.x, latch_corner.y));
         assert!(free > 0.6 + 0.2 && free < 1.0, "free width {free} m");
-        assert!(
-            (free - (0.98 - 0.04)).abs() < 1e-4,
-            "free width {free} m"
-        );
+        assert!((free - (0.98 - 0.04)).abs() < 1e-4, "free width {free} m");
         assert!(
             (d.damping_ratio() - 1.0).abs() < 0.15,
             "near-critical closer: zeta = {}",

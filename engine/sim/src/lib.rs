@@ -2,6 +2,8 @@
 //! engine's own model (no Python), `pybullet` drives the pybullet simulator in a child process.
 pub mod backend;
 pub mod kinematic;
+pub mod pybullet;
 
 pub use backend::{Command, GripperCommand, MeasuredState, SimBackend, SimError};
 pub use kinematic::KinematicSim;
+pub use pybullet::{PybulletConfig, PybulletSim};
