@@ -10,7 +10,7 @@ fn swing(hinge_frame, angle, seconds, weight) {
 }
 
 /// A condition: the hinge (a world joint) is open past `angle` rad.
-/// e.g. `until: hinge::opened("door/hinge", deg(50))`
+/// e.g. `end_when: hinge::opened("door/hinge", deg(50))`
 fn opened(joint, angle) {
     joint_above(joint, angle)
 }

@@ -301,7 +301,7 @@ fn events_of(d: &Dynamic, key: &str) -> Res<Vec<GripperCommand>> {
 
 /// The keys a stage map may have.
 pub(crate) const STAGE_KEYS: &[&str] =
-    &["start", "duration", "until", "timeout", "on_timeout", "tasks", "on_start", "on_end", "manipulability"];
+    &["start", "duration", "end_when", "timeout", "on_timeout", "tasks", "on_start", "on_end", "manipulability"];
 
 fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map) -> Res<StageDef> {
     let origin = origin(session, ctx);
@@ -330,7 +330,7 @@ fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map
     let timeout = get("timeout").map(|d| positive(d, "timeout").map_err(|e| key_err("timeout", e))).transpose()?;
     let manipulability =
         get("manipulability").map(|d| non_negative(d, "manipulability").map_err(|e| key_err("manipulability", e))).transpose()?;
-    let until = get("until").map(|d| cond_of(d, "until").map_err(|e| key_err("until", e))).transpose()?;
+    let until = get("end_when").map(|d| cond_of(d, "end_when").map_err(|e| key_err("end_when", e))).transpose()?;
     let start = match get("start") {
         None => None,
         Some(d) if d.is::<StartWhen>() => Some(StartDef::When(d.clone().cast::<StartWhen>())),
@@ -782,22 +782,22 @@ pub const API_DOCS: &[ApiDoc] = api! {
     "named(task, name) -> Task" => "give the task its own name (two tasks of one kind)", "ee_position(target).named(\"ee_coarse\")";
     "orientation(task, \"trace\" | \"rotation_vector\") -> Task" => "the EE orientation error: the paper's trace error (1 component) or the rotation vector (3)", "ee_pose(hold()).orientation(\"trace\")";
     "name(task) -> string" => "the task's name (property)", "let n = t.name;";
-    "ee_error_below(m [, rad]) -> Condition" => "the EE is within m (and rad) of the stage's EE reference", "until: ee_error_below(0.01)";
-    "base_error_below(m) -> Condition" => "the base is within m of the stage's base reference", "until: base_error_below(0.05)";
-    "base_near(point, m) -> Condition" => "the base is within m of a point", "until: base_near(vec2(2, 0), 0.1)";
-    "base_beyond(point, direction) -> Condition" => "the base has crossed the line through point, going along direction", "until: base_beyond(vec2(1, 0), vec2(1, 0))";
-    "joint_above(world_joint, value) -> Condition" => "a world joint (door hinge angle) is above a value", "until: joint_above(\"door/hinge\", deg(60))";
-    "joint_below(world_joint, value) -> Condition" => "a world joint is below a value", "until: joint_below(\"door/hinge\", deg(5))";
-    "grasped() -> Condition" => "the gripper holds an object", "until: grasped()";
-    "released() -> Condition" => "the gripper holds nothing", "until: released()";
-    "contact(body_a, body_b) -> Condition" => "two bodies touch", "until: contact(\"base_link\", \"door/leaf\")";
-    "elapsed(seconds) -> Condition" => "at least this long into the stage", "until: all([elapsed(1), ee_error_below(0.01)])";
-    "all([conditions]) / any([conditions]) -> Condition" => "every / at least one condition holds", "until: any([grasped(), elapsed(5)])";
-    "negate(condition) / !condition -> Condition" => "the condition does not hold", "until: !grasped()";
+    "ee_error_below(m [, rad]) -> Condition" => "the EE is within m (and rad) of the stage's EE reference", "end_when: ee_error_below(0.01)";
+    "base_error_below(m) -> Condition" => "the base is within m of the stage's base reference", "end_when: base_error_below(0.05)";
+    "base_near(point, m) -> Condition" => "the base is within m of a point", "end_when: base_near(vec2(2, 0), 0.1)";
+    "base_beyond(point, direction) -> Condition" => "the base has crossed the line through point, going along direction", "end_when: base_beyond(vec2(1, 0), vec2(1, 0))";
+    "joint_above(world_joint, value) -> Condition" => "a world joint (door hinge angle) is above a value", "end_when: joint_above(\"door/hinge\", deg(60))";
+    "joint_below(world_joint, value) -> Condition" => "a world joint is below a value", "end_when: joint_below(\"door/hinge\", deg(5))";
+    "grasped() -> Condition" => "the gripper holds an object", "end_when: grasped()";
+    "released() -> Condition" => "the gripper holds nothing", "end_when: released()";
+    "contact(body_a, body_b) -> Condition" => "two bodies touch", "end_when: contact(\"base_link\", \"door/leaf\")";
+    "elapsed(seconds) -> Condition" => "at least this long into the stage", "end_when: all([elapsed(1), ee_error_below(0.01)])";
+    "all([conditions]) / any([conditions]) -> Condition" => "every / at least one condition holds", "end_when: any([grasped(), elapsed(5)])";
+    "negate(condition) / !condition -> Condition" => "the condition does not hold", "end_when: !grasped()";
     "when(condition, timeout) -> StartWhen" => "for `start:`: the previous stage goes on until the condition holds (at most timeout s)", "start: when(joint_above(\"door/hinge\", 1.0), 10.0)";
     "open_gripper() / close_gripper() -> Event" => "gripper events for on_start / on_end", "on_end: close_gripper()";
     "behaviour(name) -> Behaviour" => "a new behaviour; the script must end with it", "let b = behaviour(\"reach\"); b.stage(\"go\", #{ duration: 5, tasks: [ee_pose(target)] }); b";
-    "stage(behaviour, name, #{...})" => "append a stage; keys: start (s or when(...)), duration, until + timeout, on_timeout (\"next\"|\"abort\"), tasks, on_start, on_end, manipulability", "b.stage(\"hold\", #{ duration: 7.0, tasks: [ee_pose(hold()).weight(100)] });";
+    "stage(behaviour, name, #{...})" => "append a stage; keys: start (s or when(...)), duration, end_when + timeout, on_timeout (\"next\"|\"abort\"), tasks, on_start, on_end, manipulability", "b.stage(\"hold\", #{ duration: 7.0, tasks: [ee_pose(hold()).weight(100)] });";
     "manipulability(behaviour, w)" => "default weight of the manipulability term in every stage (default 0.01; 0 = off)", "b.manipulability(0.0);";
     "name(behaviour) -> string / stage_count(behaviour) -> int" => "the behaviour's name and number of stages", "print(b.stage_count());";
 };

@@ -428,14 +428,14 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
             }
         }
         if st.duration.is_some() && st.until.is_some() {
-            return Err(validation(st.key_origin("until"), format!("stage '{}' has both duration and until: give one (until with a timeout)", st.name)));
+            return Err(validation(st.key_origin("end_when"), format!("stage '{}' has both duration and end_when: give one (end_when with a timeout)", st.name)));
         }
         if st.until.is_some() && st.timeout.is_none() {
-            return Err(validation(st.key_origin("until"), format!("stage '{}' ends on a condition: add timeout: <seconds>", st.name)));
+            return Err(validation(st.key_origin("end_when"), format!("stage '{}' ends on a condition: add timeout: <seconds>", st.name)));
         }
         let starts_on_condition = matches!(st.start, Some(StartDef::When(_)));
         if st.timeout.is_some() && st.until.is_none() {
-            return Err(validation(st.key_origin("timeout"), format!("stage '{}' has a timeout but no until condition", st.name)));
+            return Err(validation(st.key_origin("timeout"), format!("stage '{}' has a timeout but no end_when condition", st.name)));
         }
         let _ = starts_on_condition;
         let cond = |c: &CondDef, at: Origin| resolve_condition(c, st, &ids, &at);
@@ -451,7 +451,7 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
                 let nx = next.expect("matched Some");
                 return Err(validation(
                     nx.key_origin("start"),
-                    format!("stage '{}' waits for a condition, but stage '{}' already ends on its until: keep one", nx.name, st.name),
+                    format!("stage '{}' waits for a condition, but stage '{}' already ends on its end_when: keep one", nx.name, st.name),
                 ));
             }
             (d, None, Some(Some(StartDef::Time(t)))) => {
@@ -497,7 +497,7 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
             }
             (Some(d), None, _) => EndRule::After(d),
             (_, Some(c), _) => EndRule::When {
-                condition: cond(c, st.key_origin("until"))?,
+                condition: cond(c, st.key_origin("end_when"))?,
                 earliest: 0.0,
                 timeout: st.timeout.expect("checked above"),
                 on_timeout: st.on_timeout,
@@ -506,7 +506,7 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
                 let nx = next.expect("matched Some");
                 return Err(validation(
                     st.origin.clone(),
-                    format!("stage '{}' never ends, but stage '{}' follows: give '{}' a duration or an until, or a start time to '{}'", st.name, nx.name, st.name, nx.name),
+                    format!("stage '{}' never ends, but stage '{}' follows: give '{}' a duration or an end_when, or a start time to '{}'", st.name, nx.name, st.name, nx.name),
                 ));
             }
             (None, None, None) => EndRule::Never,

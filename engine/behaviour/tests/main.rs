@@ -1,4 +1,4 @@
 //! Integration tests of wbmpc-behaviour (one binary): error snapshots, sampling around stage
 //! switches, the stdlib, the shipped behaviours, imports and hot reload.
 mod common;
-mod smoke;
+mod errors;
