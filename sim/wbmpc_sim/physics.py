@@ -653,6 +653,18 @@ class Sim:
                 out[name] = {"position": list(p), "quaternion_xyzw": list(q)}
         return out
 
+    def aabbs(self) -> list[dict]:
+        """Axis-aligned boxes of every obstacle as pybullet sees them (Bullet pads them by its collision margin)."""
+        out = []
+        for body, name in sorted(self.names.items()):
+            if name in ("floor", "robot"):
+                continue
+            links = [-1] if body != self.door else [0, 1]
+            for link in links:
+                lo, hi = self.c.getAABB(body, link)
+                out.append({"name": self.link_names.get((body, link), name), "lo": list(lo), "hi": list(hi)})
+        return out
+
     def camera(self, width=320, height=240, eye=None, target=None, fov_deg=60.0) -> dict:
         if not (isinstance(width, int) and isinstance(height, int) and 16 <= width <= 1920 and 16 <= height <= 1080):
             raise CommandError(f"camera size {width}x{height} must be integers within 16x16..1920x1080")

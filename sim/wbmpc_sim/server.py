@@ -6,7 +6,7 @@ hello (or an error with a reason), then one reply per request:
   {"op": "reset", "x": [...], "world_joints": {"door/hinge": 0.0}}          -> state
   {"op": "step", "u": [...], "x_ref": [...], "gripper": "hold", "dt": 0.01}  -> state
   {"op": "force", "link": "panda_hand", "force_n": [fx, fy, fz], "duration_s": 0.5} -> ok
-  {"op": "frames"} -> frames ; {"op": "camera", "width": 320, "height": 240} -> camera ; {"op": "close"} -> bye
+  {"op": "frames"} -> frames ; {"op": "aabbs"} -> obstacle bounding boxes ; {"op": "camera", "width": 320, "height": 240} -> camera ; {"op": "close"} -> bye
 A refused request gets {"type": "error", "message": ...} and leaves the simulation untouched.
 WBMPC_SIM_FAULT=hang-on-start|die-on-start|hang-on-step|die-on-step injects faults (for the host's watchdog tests).
 """
@@ -101,6 +101,8 @@ def main(argv=None) -> int:
             elif op == "camera":
                 reply = sim.camera(msg.get("width", 320), msg.get("height", 240), msg.get("eye"), msg.get("target"),
                                    msg.get("fov_deg", 60.0))
+            elif op == "aabbs":
+                reply = {"type": "aabbs", "aabbs": sim.aabbs()}
             elif op == "ping":
                 reply = {"type": "pong"}
             elif op == "close":

@@ -240,6 +240,9 @@ enum Reply {
     Frames {
         frames: BTreeMap<String, PoseMsg>,
     },
+    Aabbs {
+        aabbs: Vec<Aabb>,
+    },
     Camera {
         width: u32,
         height: u32,
@@ -282,6 +285,15 @@ struct CameraReq {
 #[derive(Serialize)]
 struct OpReq {
     op: &'static str,
+}
+
+/// An obstacle's axis-aligned bounding box in pybullet (padded by Bullet's collision margin, a few cm).
+#[derive(Deserialize, Debug, Clone)]
+pub struct Aabb {
+    /// object name, or "door/wall", "door/leaf", "door/handle"
+    pub name: String,
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
 }
 
 /// One RGB frame from the TinyRenderer.
@@ -506,6 +518,17 @@ impl PybulletSim {
                 .collect()),
             Reply::Error { message, .. } => Err(SimError::Protocol(message)),
             other => Err(self.unexpected("frames", other)),
+        }
+    }
+
+    /// Bounding boxes of every obstacle as the physics has them, in a fixed order (bodies as built: boxes,
+    /// cylinders, the two wall pieces, then the door leaf and handle).
+    pub fn aabbs(&mut self) -> Result<Vec<Aabb>, SimError> {
+        self.send(&OpReq { op: "aabbs" })?;
+        match self.receive(self.reply_timeout)? {
+            Reply::Aabbs { aabbs } => Ok(aabbs),
+            Reply::Error { message, .. } => Err(SimError::Protocol(message)),
+            other => Err(self.unexpected("aabbs", other)),
         }
     }
 

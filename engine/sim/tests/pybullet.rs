@@ -369,3 +369,77 @@ fn door_frames_from_physics_match_the_engine_world() {
     let frame = sim.camera(64, 48).unwrap();
     assert_eq!(frame.rgb.len(), 64 * 48 * 3);
 }
+
+/// 2D bounding box of a footprint shape.
+fn shape_aabb(s: &wbmpc_core::world::Shape2) -> ([f64; 2], [f64; 2]) {
+    use wbmpc_core::world::Shape2;
+    match s {
+        Shape2::Circle { center, radius } => (
+            [center.x - radius, center.y - radius],
+            [center.x + radius, center.y + radius],
+        ),
+        Shape2::Box {
+            center,
+            half_extents,
+            yaw,
+        } => {
+            let (sn, cs) = yaw.sin_cos();
+            let hx = half_extents.x * cs.abs() + half_extents.y * sn.abs();
+            let hy = half_extents.x * sn.abs() + half_extents.y * cs.abs();
+            (
+                [center.x - hx, center.y - hy],
+                [center.x + hx, center.y + hy],
+            )
+        }
+        Shape2::Segment { a, b, radius } => (
+            [a.x.min(b.x) - radius, a.y.min(b.y) - radius],
+            [a.x.max(b.x) + radius, a.y.max(b.y) + radius],
+        ),
+    }
+}
+
+#[test]
+fn footprints_match_the_physics_bodies() {
+    // Bullet pads AABBs by its collision margin (~4 mm for boxes, more for cylinders): allow 3 cm outside, none in
+    const PAD: f64 = 0.03;
+    let m = model();
+    for (name, angles) in [("obstacles", vec![0.0]), ("door", vec![0.0, 0.6, 1.5])] {
+        let mut sim =
+            PybulletSim::start(m.clone(), &PybulletConfig::new(sim_dir(), world(name))).unwrap();
+        let w = World::load(world(name)).unwrap();
+        let mut x0 = m.default_state();
+        x0[0] = -2.0;
+        for angle in angles {
+            let joints: Vec<(&str, f64)> = if w.door.is_some() {
+                vec![(DOOR_HINGE, angle)]
+            } else {
+                vec![]
+            };
+            let s = sim.reset_with(&x0, &joints).unwrap();
+            let shapes = w.shapes_2d(&WorldJoints::from_pairs(&s.world_joints));
+            let mut boxes: Vec<([f64; 2], [f64; 2])> = shapes.iter().map(shape_aabb).collect();
+            if w.door.is_some() {
+                // the handle link is the bar and its standoffs: one body in physics, two footprints here
+                let standoff = boxes.pop().unwrap();
+                let bar = boxes.pop().unwrap();
+                boxes.push((
+                    [bar.0[0].min(standoff.0[0]), bar.0[1].min(standoff.0[1])],
+                    [bar.1[0].max(standoff.1[0]), bar.1[1].max(standoff.1[1])],
+                ));
+            }
+            let physics = sim.aabbs().unwrap();
+            assert_eq!(physics.len(), boxes.len(), "{name}: {physics:?}");
+            for (p, (lo, hi)) in physics.iter().zip(&boxes) {
+                for i in 0..2 {
+                    assert!(
+                        p.lo[i] <= lo[i] + 1e-6 && p.lo[i] >= lo[i] - PAD && p.hi[i] >= hi[i] - 1e-6 && p.hi[i] <= hi[i] + PAD,
+                        "{name} at {angle} rad: '{}' is {:?}..{:?} in physics but {lo:?}..{hi:?} here",
+                        p.name,
+                        p.lo,
+                        p.hi
+                    );
+                }
+            }
+        }
+    }
+}
