@@ -1,4 +1,6 @@
 //! Integration tests of wbmpc-behaviour (one binary): error snapshots, sampling around stage
 //! switches, the stdlib, the shipped behaviours, imports and hot reload.
+mod alloc;
 mod common;
 mod errors;
+mod sampling;
