@@ -1,0 +1,326 @@
+//! RiccatiBackend against ClarabelBackend on seeded random OCP QPs, plus infeasibility, NaN and
+//! warm-start behaviour. Both solvers run at tight tolerances here, so that "the same solution to
+//! 1e-6" measures agreement and not the stopping rule (at the default tolerances Clarabel itself moves
+//! by up to 4e-6 on these QPs).
+use wbmpc_core::solver::qp_dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
+use wbmpc_core::solver::{
+    ClarabelBackend, ClarabelSettings, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus,
+    RiccatiBackend, RiccatiSettings,
+};
+
+fn clarabel() -> ClarabelBackend {
+    ClarabelBackend::new(ClarabelSettings {
+        tol_gap: 1e-11,
+        tol_feas: 1e-11,
+        ..Default::default()
+    })
+    .unwrap()
+}
+fn tight() -> RiccatiSettings {
+    RiccatiSettings {
+        tol: 1e-10,
+        tol_comp: 1e-13,
+        warm_start: false,
+        ..Default::default()
+    }
+}
+fn riccati() -> RiccatiBackend {
+    RiccatiBackend::new(tight()).unwrap()
+}
+
+fn cold(qp: &OcpQp, b: &mut dyn QpBackend) -> (QpStatus, OcpQpSolution) {
+    let mut sol = OcpQpSolution::zeros(&qp.dims);
+    let st = b.solve(qp, &mut sol);
+    (st, sol)
+}
+
+/// Solve with both; same status class, and the same primal solution to 1e-6 when solved.
+fn compare(qp: &OcpQp, what: &str) -> (QpStatus, usize) {
+    let (sc, sol_c) = cold(qp, &mut clarabel());
+    let mut r = riccati();
+    let (sr, sol_r) = cold(qp, &mut r);
+    assert_eq!(
+        sc.class(),
+        sr.class(),
+        "{what}: clarabel {sc:?}, riccati {sr:?} ({:?})",
+        r.info()
+    );
+    if sc.is_usable() {
+        let d = max_primal_diff(&sol_c, &sol_r);
+        assert!(
+            d < 1e-6,
+            "{what}: primal solutions differ by {d:e} ({:?})",
+            r.info()
+        );
+    }
+    (sr, r.info().iterations)
+}
+
+#[test]
+fn random_reference_size_qps_match_clarabel() {
+    let spec = SyntheticSpec::reference(20);
+    let mut its = Vec::new();
+    for seed in 0..20 {
+        let (st, it) = compare(&synthetic_qp(&spec, seed), &format!("seed {seed}"));
+        assert_eq!(st, QpStatus::Solved);
+        its.push(it);
+    }
+    eprintln!("riccati iterations: {its:?}");
+}
+
+#[test]
+fn random_small_qps_of_varied_shapes_match_clarabel() {
+    for seed in 0..60u64 {
+        let s = seed as usize;
+        let nx = 1 + s % 4;
+        let spec = SyntheticSpec {
+            n: 1 + s % 7,
+            nx,
+            nu: 1 + s % 3,
+            x_bounded: 0..(s % 3).min(nx),
+            ng: s % 3,
+            gradient_scale: 0.5 + (seed % 5) as f64,
+        };
+        let _ = compare(
+            &synthetic_qp(&spec, 100 + seed),
+            &format!("small seed {seed} {spec:?}"),
+        );
+    }
+}
+
+#[test]
+fn qps_without_any_bound_match_clarabel() {
+    for seed in 0..5 {
+        let mut spec = SyntheticSpec::reference(10);
+        spec.x_bounded = 0..0;
+        spec.ng = 0;
+        let mut qp = synthetic_qp(&spec, 200 + seed);
+        for k in 0..qp.dims.n {
+            qp.u_lb[k].fill(f64::NEG_INFINITY);
+            qp.u_ub[k].fill(f64::INFINITY);
+        }
+        let (st, it) = compare(&qp, &format!("unbounded seed {seed}"));
+        assert_eq!(st, QpStatus::Solved);
+        assert!(
+            it <= 2,
+            "an equality-constrained QP is one Newton step, took {it}"
+        );
+    }
+}
+
+/// x_2[3] >= x0[3] + 100 cannot be reached with the bounded controls.
+fn unreachable_bound_qp(seed: u64) -> OcpQp {
+    let mut qp = synthetic_qp(&SyntheticSpec::reference(10), seed);
+    qp.x_lb[2][3] = qp.x0[3] + 100.0;
+    qp.x_ub[2][3] = qp.x0[3] + 101.0;
+    qp
+}
+
+#[test]
+fn infeasible_qps_are_reported_primal_infeasible() {
+    for seed in 0..5 {
+        let qp = unreachable_bound_qp(seed);
+        let (st, _) = compare(&qp, &format!("infeasible seed {seed}"));
+        assert_eq!(st, QpStatus::PrimalInfeasible);
+    }
+    // a general row that contradicts a state bound at the same knot
+    let mut qp = synthetic_qp(&SyntheticSpec::reference(6), 9);
+    qp.c_mat[3].fill(0.0);
+    qp.c_mat[3][(0, 3)] = 1.0;
+    qp.g_ub[3][0] = qp.x_lb[3][3] - 0.5;
+    let (st, _) = compare(&qp, "row against bound");
+    assert_eq!(st, QpStatus::PrimalInfeasible);
+}
+
+#[test]
+fn nan_gives_numerical_error_and_the_backend_recovers() {
+    let mut qp = synthetic_qp(&SyntheticSpec::reference(8), 21);
+    let mut r = RiccatiBackend::new(RiccatiSettings::default()).unwrap();
+    let mut sol = OcpQpSolution::zeros(&qp.dims);
+    assert_eq!(r.solve(&qp, &mut sol), QpStatus::Solved);
+    let good = sol.clone();
+    for field in 0..4 {
+        let mut bad = qp.clone();
+        match field {
+            0 => bad.a[2][(1, 1)] = f64::NAN,
+            1 => bad.q_vec[5][0] = f64::NAN,
+            2 => bad.u_lb[0][3] = f64::NAN,
+            _ => bad.x0[0] = f64::INFINITY,
+        }
+        assert_eq!(
+            r.solve(&bad, &mut sol),
+            QpStatus::NumericalError,
+            "field {field}"
+        );
+        assert!(r.last_data_error().is_some());
+    }
+    // a NaN warm start is ignored (cold start), and the answer is the same as before
+    sol.x[3][2] = f64::NAN;
+    assert_eq!(r.solve(&qp, &mut sol), QpStatus::Solved);
+    assert!(!r.info().warm_started);
+    assert!(max_primal_diff(&sol, &good) < 1e-6);
+    // huge but finite numbers do not panic either
+    qp.q_mat[4][(0, 0)] = 1e300;
+    let st = r.solve(&qp, &mut sol);
+    assert!(
+        matches!(
+            st,
+            QpStatus::Solved | QpStatus::ReducedAccuracy | QpStatus::NumericalError
+        ),
+        "{st:?}"
+    );
+}
+
+/// Perturb gradients and x0 like the next RTI tick would.
+fn next_tick(qp: &OcpQp, seed: u64, eps: f64) -> OcpQp {
+    let mut q = qp.clone();
+    let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut r = || {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        (st >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    for v in q.q_vec.iter_mut().chain(q.r_vec.iter_mut()) {
+        for x in v.iter_mut() {
+            *x += eps * 3.0 * r();
+        }
+    }
+    for x in q.x0.iter_mut() {
+        *x += eps * 0.2 * r();
+    }
+    q
+}
+
+#[test]
+fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
+    let spec = SyntheticSpec::reference(20);
+    let (mut its_cold, mut its_warm) = (0, 0);
+    for seed in 0..8 {
+        let qp = synthetic_qp(&spec, 300 + seed);
+        let mut r = riccati();
+        let (st, prev) = cold(&qp, &mut r);
+        assert_eq!(st, QpStatus::Solved);
+        let qp2 = next_tick(&qp, seed, 0.02);
+        let (st_c, sol_c) = cold(&qp2, &mut r);
+        its_cold += r.info().iterations;
+        let mut w = RiccatiBackend::new(RiccatiSettings {
+            warm_start: true,
+            ..tight()
+        })
+        .unwrap();
+        let mut sol_w = prev.clone();
+        let st_w = w.solve(&qp2, &mut sol_w);
+        assert!(w.info().warm_started, "seed {seed}: {:?}", w.info());
+        its_warm += w.info().iterations;
+        assert_eq!(st_c, st_w);
+        let d = max_primal_diff(&sol_c, &sol_w);
+        assert!(d < 1e-6, "seed {seed}: warm and cold differ by {d:e}");
+    }
+    eprintln!("iterations cold {its_cold}, warm {its_warm}");
+    assert!(its_warm < its_cold, "warm {its_warm} vs cold {its_cold}");
+}
+
+#[test]
+fn a_warm_start_from_a_different_problem_falls_back_safely() {
+    let spec = SyntheticSpec::reference(12);
+    let qp = synthetic_qp(&spec, 400);
+    let other = synthetic_qp(&spec, 401);
+    let (_, sol_other) = cold(&other, &mut riccati());
+    let (_, sol_ref) = cold(&qp, &mut riccati());
+    let mut w = RiccatiBackend::new(RiccatiSettings {
+        warm_start: true,
+        ..tight()
+    })
+    .unwrap();
+    let mut sol = sol_other;
+    // a wildly wrong warm start: far outside the bounds, huge multipliers
+    for x in sol.x.iter_mut().skip(1) {
+        x.fill(50.0);
+    }
+    for l in sol.lam_u.iter_mut() {
+        l.fill(1e6);
+    }
+    assert_eq!(w.solve(&qp, &mut sol), QpStatus::Solved);
+    assert!(max_primal_diff(&sol, &sol_ref) < 1e-6);
+}
+
+#[test]
+fn iteration_limit_and_early_exit() {
+    let qp = synthetic_qp(&SyntheticSpec::reference(20), 500);
+    let mut r = RiccatiBackend::new(RiccatiSettings {
+        max_iter: 2,
+        warm_start: false,
+        ..Default::default()
+    })
+    .unwrap();
+    let mut sol = OcpQpSolution::zeros(&qp.dims);
+    assert_eq!(r.solve(&qp, &mut sol), QpStatus::MaxIterations);
+    // a loose tolerance stops earlier than the default one
+    let mut loose = RiccatiBackend::new(RiccatiSettings {
+        tol: 1e-5,
+        tol_comp: 1e-6,
+        warm_start: false,
+        ..Default::default()
+    })
+    .unwrap();
+    assert_eq!(loose.solve(&qp, &mut sol), QpStatus::Solved);
+    let mut strict = riccati();
+    let mut sol2 = OcpQpSolution::zeros(&qp.dims);
+    assert_eq!(strict.solve(&qp, &mut sol2), QpStatus::Solved);
+    assert!(loose.info().iterations < strict.info().iterations);
+    assert!(max_primal_diff(&sol, &sol2) < 1e-2);
+}
+
+#[test]
+fn settings_and_shapes_are_validated() {
+    assert!(RiccatiBackend::new(RiccatiSettings {
+        max_iter: 0,
+        ..Default::default()
+    })
+    .is_err());
+    assert!(RiccatiBackend::new(RiccatiSettings {
+        tol: -1.0,
+        ..Default::default()
+    })
+    .is_err());
+    assert!(RiccatiBackend::new(RiccatiSettings {
+        fraction_to_boundary: 1.0,
+        ..Default::default()
+    })
+    .is_err());
+    let e = RiccatiBackend::new(RiccatiSettings {
+        reduced_tol: 1e-12,
+        ..Default::default()
+    })
+    .err()
+    .unwrap();
+    assert_eq!(
+        e.to_string(),
+        "invalid qp solver setting 'reduced_tol' = 0.000000000001: must not be smaller than tol"
+    );
+    let mut qp = OcpQp::zeros(OcpDims {
+        n: 2,
+        nx: 2,
+        nu: 1,
+        ng: vec![0, 0, 0],
+    });
+    qp.b.pop();
+    let mut sol = OcpQpSolution::zeros(&qp.dims);
+    let err = riccati().try_solve(&qp, &mut sol).unwrap_err();
+    assert_eq!(err.to_string(), "qp field 'b' has 1 knots, expected 2");
+}
+
+#[test]
+fn solution_buffers_of_other_dims_are_resized() {
+    let qp = synthetic_qp(&SyntheticSpec::reference(5), 600);
+    let mut sol = OcpQpSolution::zeros(&OcpDims {
+        n: 3,
+        nx: 2,
+        nu: 1,
+        ng: vec![0; 4],
+    });
+    let mut r = RiccatiBackend::new(RiccatiSettings::default()).unwrap();
+    assert_eq!(r.solve(&qp, &mut sol), QpStatus::Solved);
+    assert!(sol.matches(&qp.dims));
+}
