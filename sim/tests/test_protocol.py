@@ -138,3 +138,13 @@ def test_fault_injection_hooks(robot_path, world_path, fault):
         p.wait()
     for f in (p.stdin, p.stdout, p.stderr):
         f.close()
+
+
+def test_realtime_pacing(robot_path, world_path):
+    with Client(robot_path, world_path("empty"), extra_args=["--realtime"]) as c:
+        c.reset(X0)
+        t0 = time.perf_counter()
+        for _ in range(50):
+            c.step([0.0] * 9, X0)
+        wall = time.perf_counter() - t0
+    assert 0.45 < wall < 1.0, wall  # 0.5 s of simulated time
