@@ -6,7 +6,10 @@ use std::sync::{Arc, OnceLock};
 use wbmpc_core::model::RobotModel;
 
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 pub fn panda() -> Arc<RobotModel> {
@@ -20,8 +23,15 @@ pub fn venv_python() -> PathBuf {
         if let Ok(p) = std::env::var("WBMPC_VENV_PYTHON") {
             return PathBuf::from(p);
         }
-        let out = Command::new("bash").arg(root().join("sim/setup_venv.sh")).output().expect("run sim/setup_venv.sh");
-        assert!(out.status.success(), "sim/setup_venv.sh failed: {}", String::from_utf8_lossy(&out.stderr));
+        let out = Command::new("bash")
+            .arg(root().join("sim/setup_venv.sh"))
+            .output()
+            .expect("run sim/setup_venv.sh");
+        assert!(
+            out.status.success(),
+            "sim/setup_venv.sh failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         PathBuf::from(String::from_utf8(out.stdout).unwrap().trim())
     })
     .clone()

@@ -16,8 +16,17 @@ fn forward_kinematics_matches_pybullet() {
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     let states: Vec<Vec<f64>> = (0..100)
         .map(|_| {
-            let mut x = vec![rng.gen_range(-3.0..3.0), rng.gen_range(-3.0..3.0), rng.gen_range(-3.1..3.1)];
-            x.extend(model.arm_joints().iter().map(|j| rng.gen_range(j.lower..j.upper)));
+            let mut x = vec![
+                rng.gen_range(-3.0..3.0),
+                rng.gen_range(-3.0..3.0),
+                rng.gen_range(-3.1..3.1),
+            ];
+            x.extend(
+                model
+                    .arm_joints()
+                    .iter()
+                    .map(|j| rng.gen_range(j.lower..j.upper)),
+            );
             x
         })
         .collect();
@@ -30,9 +39,18 @@ fn forward_kinematics_matches_pybullet() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("start python");
-    child.stdin.take().unwrap().write_all(req.to_string().as_bytes()).unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(req.to_string().as_bytes())
+        .unwrap();
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "fk_reference failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "fk_reference failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["pybullet_version"], "3.2.7");
     let mut data = KinematicsData::new(&model);
@@ -41,17 +59,37 @@ fn forward_kinematics_matches_pybullet() {
         model.forward_kinematics(&x[3..], &mut data);
         let wb = world_from_base(x[0], x[1], x[2]);
         for (name, pose) in poses.as_object().unwrap() {
-            let id = model.frame_id(name).unwrap_or_else(|| panic!("pybullet link {name} not in the model"));
+            let id = model
+                .frame_id(name)
+                .unwrap_or_else(|| panic!("pybullet link {name} not in the model"));
             let ours = wb * data.base_from_link[id.0];
-            let p: Vec<f64> = pose["position"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap()).collect();
-            let q: Vec<f64> = pose["quaternion_xyzw"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap()).collect();
+            let p: Vec<f64> = pose["position"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|a| a.as_f64().unwrap())
+                .collect();
+            let q: Vec<f64> = pose["quaternion_xyzw"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|a| a.as_f64().unwrap())
+                .collect();
             let theirs_r = UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]));
-            worst_p = worst_p.max((ours.translation.vector - Vector3::new(p[0], p[1], p[2])).norm());
+            worst_p =
+                worst_p.max((ours.translation.vector - Vector3::new(p[0], p[1], p[2])).norm());
             worst_r = worst_r.max(ours.rotation.angle_to(&theirs_r));
             compared += 1;
         }
     }
-    assert_eq!(compared, 100 * model.n_frames(), "every link of every state compared");
-    assert!(worst_p < 1e-6 && worst_r < 1e-6, "worst position error {worst_p:.3e} m, rotation {worst_r:.3e} rad");
+    assert_eq!(
+        compared,
+        100 * model.n_frames(),
+        "every link of every state compared"
+    );
+    assert!(
+        worst_p < 1e-6 && worst_r < 1e-6,
+        "worst position error {worst_p:.3e} m, rotation {worst_r:.3e} rad"
+    );
     eprintln!("fk vs pybullet: {compared} frames, worst {worst_p:.2e} m / {worst_r:.2e} rad");
 }

@@ -3,4 +3,5 @@
 pub mod commands;
 pub mod paths;
 pub mod qp_choice;
+pub mod run;
 pub mod stats;

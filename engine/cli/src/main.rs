@@ -16,19 +16,24 @@ enum Command {
     Model(commands::model::ModelArgs),
     /// Benchmark the controller on the reference scenario (closed loop, kinematic simulator)
     Bench(commands::bench::BenchArgs),
+    /// Run a behaviour closed loop on a simulator; writes metrics.json into the run folder
+    Run(commands::run::RunArgs),
 }
 
 /// Exit codes: 0 success, 1 failure of the job (e.g. a run that did not succeed), 2 bad input or usage.
 const EXIT_BAD_INPUT: u8 = 2;
+const EXIT_JOB_FAILED: u8 = 1;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Model(a) => commands::model::run(a),
-        Command::Bench(a) => commands::bench::run(a),
+        Command::Model(a) => commands::model::run(a).map(|()| true),
+        Command::Bench(a) => commands::bench::run(a).map(|()| true),
+        Command::Run(a) => commands::run::run(a),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(EXIT_JOB_FAILED),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(EXIT_BAD_INPUT)

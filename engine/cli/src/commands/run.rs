@@ -1,0 +1,243 @@
+//! `wbmpc run`: run a behaviour closed loop on a simulator and write `metrics.json` into the run folder.
+use crate::commands::model::load_robot;
+use crate::paths;
+use crate::qp_choice::QpChoice;
+use crate::run::source::{ParamSource, ReachTarget};
+use crate::run::{execute, RunOutcome, RunSetup};
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use wbmpc_core::model::RobotModel;
+use wbmpc_core::ocp::{Ocp, OcpSettings};
+use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
+use wbmpc_core::world::World;
+use wbmpc_sim::{KinematicSim, SimBackend};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimChoice {
+    /// the engine's own kinematic model, integrated exactly (no physics, no Python)
+    Kinematic,
+    /// pybullet in a child process (1 kHz physics, joint controllers inside the sim)
+    Pybullet,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerChoice {
+    /// the whole-body MPC (RTI-SQP)
+    Wbmpc,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunArgs {
+    /// behaviour: `reach` (built in: EE to --target) or a .rhai file
+    #[arg(default_value = "reach")]
+    pub behaviour: String,
+    /// simulator backend
+    #[arg(long, value_enum, default_value_t = SimChoice::Kinematic)]
+    pub sim: SimChoice,
+    /// world name (sim/worlds/NAME.toml) or path to a world .toml
+    #[arg(long, default_value = "empty")]
+    pub world: String,
+    /// robot name or file
+    #[arg(long, default_value = "panda-diffdrive")]
+    pub robot: String,
+    /// controller
+    #[arg(long, value_enum, default_value_t = ControllerChoice::Wbmpc)]
+    pub controller: ControllerChoice,
+    /// QP backend of the MPC
+    #[arg(long, value_enum, default_value_t = QpChoice::Clarabel)]
+    pub qp: QpChoice,
+    /// run folder (default runs/<behaviour>-<unix time>)
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// built-in reach: EE position target x,y,z in m (world frame)
+    #[arg(long, default_value = "1.0,0.4,0.8", allow_hyphen_values = true)]
+    pub target: String,
+    /// base start pose x,y,theta (m, m, rad); default: the world's robot_start
+    #[arg(long, allow_hyphen_values = true)]
+    pub start: Option<String>,
+    /// built-in reach: come back to the start EE pose afterwards
+    #[arg(long)]
+    pub and_back: bool,
+    /// built-in reach: seconds per leg
+    #[arg(long, default_value_t = 8.0)]
+    pub reach_s: f64,
+    /// stop after this much simulated time, s
+    #[arg(long, default_value_t = 60.0)]
+    pub max_duration_s: f64,
+    /// MPC horizon N (knots, dt = 0.1 s)
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// pace the run to wall-clock time
+    #[arg(long)]
+    pub realtime: bool,
+    /// open the pybullet GUI (needs a display)
+    #[arg(long)]
+    pub gui: bool,
+}
+
+pub fn resolve_world(name_or_path: &str) -> Result<World> {
+    let root = paths::project_root()?;
+    let p = Path::new(name_or_path);
+    let path = if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
+        p.to_path_buf()
+    } else {
+        paths::worlds_dir(&root).join(format!("{name_or_path}.toml"))
+    };
+    if !path.exists() {
+        bail!(
+            "no world '{}' ({} does not exist; worlds are in {})",
+            name_or_path,
+            path.display(),
+            paths::worlds_dir(&root).display()
+        );
+    }
+    Ok(World::load(&path)?)
+}
+
+fn parse_xyz(s: &str) -> Result<[f64; 3]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("'{s}' is not three comma-separated numbers"))?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        bail!("'{s}' must be three finite comma-separated numbers");
+    }
+    Ok([v[0], v[1], v[2]])
+}
+
+pub fn make_sim(
+    args: &RunArgs,
+    model: &Arc<RobotModel>,
+    world: &World,
+) -> Result<Box<dyn SimBackend>> {
+    Ok(match args.sim {
+        SimChoice::Kinematic => {
+            let mut s = KinematicSim::new(model.clone(), 10);
+            if let Some(d) = &world.door {
+                let _ = d;
+                s.set_world_joints(
+                    world
+                        .joint_names()
+                        .iter()
+                        .map(|n| (n.to_string(), 0.0))
+                        .collect(),
+                );
+            }
+            Box::new(s)
+        }
+        SimChoice::Pybullet => bail!("the pybullet backend is not wired into `wbmpc run` yet"),
+    })
+}
+
+pub fn make_source(args: &RunArgs) -> Result<Box<dyn ParamSource>> {
+    if args.behaviour == "reach" {
+        return Ok(Box::new(ReachTarget::new(
+            parse_xyz(&args.target)?,
+            args.and_back,
+            args.reach_s,
+        )));
+    }
+    bail!(
+        "behaviour '{}': only the built-in `reach` is available in this build",
+        args.behaviour
+    )
+}
+
+/// Build everything from the arguments and run; returns the outcome and the run folder.
+pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
+    let model = Arc::new(load_robot(&args.robot)?);
+    let world = resolve_world(&args.world)?;
+    let mut source = make_source(args)?;
+    let mut sim = make_sim(args, &model, &world)?;
+    let mut settings = OcpSettings::for_robot(&model);
+    settings.n = args.horizon;
+    let tasks = source.tasks();
+    let task_names = tasks.iter().map(|t| t.name.clone()).collect();
+    let ocp = Ocp::new(model.clone(), tasks, settings)?;
+    let mut params = ocp.new_params();
+    let tick_s = 0.01;
+    let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
+    cs.tick_s = tick_s;
+    let mut ctl = MpcController::new(RtiSolver::new(ocp, args.qp.build()?), cs);
+    let mut x0 = model.default_state();
+    x0[0] = world.robot_start.xy_m.x;
+    x0[1] = world.robot_start.xy_m.y;
+    x0[2] = world.robot_start.yaw_rad;
+    if let Some(s) = &args.start {
+        let v = parse_xyz(s).with_context(|| "--start must be x,y,theta".to_string())?;
+        x0[0] = v[0];
+        x0[1] = v[1];
+        x0[2] = v[2];
+    }
+    let out_dir = match &args.out {
+        Some(d) => d.clone(),
+        None => {
+            let stamp = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0);
+            let name = Path::new(&args.behaviour)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "run".into());
+            paths::project_root()?
+                .join("runs")
+                .join(format!("{name}-{stamp}"))
+        }
+    };
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create run folder {}", out_dir.display()))?;
+    let setup = RunSetup {
+        model: &model,
+        world: Some(&world),
+        world_name: world.name.clone(),
+        tick_s,
+        max_duration_s: args.max_duration_s,
+        realtime: args.realtime,
+        on_tick: None,
+    };
+    let outcome = execute(
+        setup,
+        source.as_mut(),
+        sim.as_mut(),
+        &mut ctl,
+        &mut params,
+        &x0,
+        task_names,
+    )?;
+    let metrics_path = out_dir.join("metrics.json");
+    std::fs::write(
+        &metrics_path,
+        serde_json::to_string_pretty(&outcome.metrics)?,
+    )
+    .with_context(|| format!("cannot write {}", metrics_path.display()))?;
+    Ok((outcome, out_dir))
+}
+
+pub fn run(args: &RunArgs) -> Result<bool> {
+    let (outcome, out_dir) = run_with(args)?;
+    let m = &outcome.metrics;
+    println!(
+        "{} on {} ({} sim, world '{}'): {} after {:.2} s sim time ({} ticks, {:.1}x real time, end: {})",
+        m.behaviour,
+        m.controller,
+        m.sim,
+        m.world,
+        if m.success { "success" } else { "FAILED" },
+        m.duration_s,
+        m.ticks,
+        m.realtime_factor,
+        m.end_reason
+    );
+    println!(
+        "  EE error final {:.4} m (max {:.3} m), manipulability min/mean/final {:.4}/{:.4}/{:.4}, solve median {:.2} ms p95 {:.2} ms, solver failures {}",
+        m.ee_position_error_m.r#final, m.ee_position_error_m.max, m.manipulability.min, m.manipulability.mean, m.manipulability.r#final, m.solve_ms.median, m.solve_ms.p95, m.solver_failures
+    );
+    for d in m.diagnostics.iter().take(5) {
+        println!("  note: {d}");
+    }
+    println!("run folder: {}", out_dir.display());
+    Ok(m.success)
+}

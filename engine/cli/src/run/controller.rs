@@ -1,0 +1,44 @@
+//! The controllers a run can use, behind one trait: the whole-body MPC (`wbmpc`) and, later, the
+//! IK-based WBC baseline (`ik-wbc`).
+use nalgebra::DVector;
+use wbmpc_core::ocp::{DistanceField, HorizonParams, Trajectory};
+use wbmpc_core::solver::{MpcController, TickReport};
+
+pub trait WholeBodyController {
+    /// "wbmpc" or "ik-wbc"
+    fn name(&self) -> &'static str;
+    fn tick(
+        &mut self,
+        x: &DVector<f64>,
+        params: &HorizonParams,
+        field: &dyn DistanceField,
+    ) -> TickReport;
+    /// control u and the state predicted one tick ahead (joint position references for the sim)
+    fn command(&self) -> (&DVector<f64>, &DVector<f64>);
+    /// the predicted horizon, for controllers that have one
+    fn predicted(&self) -> Option<&Trajectory>;
+    fn task_costs(&self) -> &[f64];
+}
+
+impl WholeBodyController for MpcController {
+    fn name(&self) -> &'static str {
+        "wbmpc"
+    }
+    fn tick(
+        &mut self,
+        x: &DVector<f64>,
+        params: &HorizonParams,
+        field: &dyn DistanceField,
+    ) -> TickReport {
+        MpcController::tick(self, x, params, field)
+    }
+    fn command(&self) -> (&DVector<f64>, &DVector<f64>) {
+        MpcController::command(self)
+    }
+    fn predicted(&self) -> Option<&Trajectory> {
+        Some(self.rti().trajectory())
+    }
+    fn task_costs(&self) -> &[f64] {
+        self.rti().ocp().task_costs()
+    }
+}

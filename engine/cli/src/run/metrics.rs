@@ -1,0 +1,64 @@
+//! `metrics.json` of a run. Scripts and CI read these keys: keep them stable.
+use crate::stats::Summary;
+use serde::Serialize;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct StageSpan {
+    pub name: String,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct MaxFinal {
+    pub max: f64,
+    pub r#final: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct MinMeanFinal {
+    pub min: f64,
+    pub mean: f64,
+    pub r#final: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SolveMs {
+    pub median: f64,
+    pub p95: f64,
+    pub max: f64,
+}
+
+impl From<Summary> for SolveMs {
+    fn from(s: Summary) -> Self {
+        SolveMs {
+            median: s.median,
+            p95: s.p95,
+            max: s.max,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RunMetrics {
+    pub behaviour: String,
+    pub controller: String,
+    pub sim: String,
+    pub world: String,
+    pub success: bool,
+    /// why the run ended: "finished", "time_limit", "safe_stop", "sim_error: ..."
+    pub end_reason: String,
+    pub duration_s: f64,
+    pub ticks: usize,
+    pub stages: Vec<StageSpan>,
+    pub solve_ms: SolveMs,
+    pub solver_failures: usize,
+    pub ee_position_error_m: MaxFinal,
+    pub manipulability: MinMeanFinal,
+    pub base_speed_max_mps: f64,
+    pub collision_clearance_min_m: f64,
+    pub joint_limit_violation_max: f64,
+    pub realtime_factor: f64,
+    pub plan_versions: Vec<String>,
+    pub diagnostics: Vec<String>,
+}

@@ -1,0 +1,333 @@
+//! The control loop of `wbmpc run`: at every tick (10 ms) measure, let the parameter source update its
+//! stages and sample the horizon, run one controller tick, command the simulator. One direction, no back
+//! and forth; Rhai never runs inside the controller's tick.
+pub mod controller;
+pub mod metrics;
+pub mod source;
+
+use crate::stats::summarize;
+use anyhow::Result;
+use controller::WholeBodyController;
+use metrics::{MaxFinal, MinMeanFinal, RunMetrics, StageSpan};
+use nalgebra::DVector;
+use source::{ParamSource, RunObservation, SourceEvent};
+use std::time::Instant;
+use wbmpc_core::model::{KinematicsData, RobotModel};
+use wbmpc_core::ocp::{HorizonParams, ShapeField};
+use wbmpc_core::solver::ControlMode;
+use wbmpc_core::world::{World, WorldJoints};
+use wbmpc_sim::{Command, GripperCommand, SimBackend};
+
+/// One tick as the run saw it (kept in memory for metrics, plots and the recorder).
+#[derive(Clone, Debug)]
+pub struct TickSample {
+    pub t: f64,
+    pub x: Vec<f64>,
+    pub u: Vec<f64>,
+    pub ee_position: [f64; 3],
+    pub ee_reference: Option<[f64; 3]>,
+    pub manipulability: f64,
+    pub base_speed_mps: f64,
+    pub clearance_m: f64,
+    pub solve_ms: f64,
+    pub qp_iterations: usize,
+    pub status: String,
+    pub mode: ControlMode,
+    pub stage: String,
+    pub world_joints: Vec<(String, f64)>,
+    /// W[i, k] of this tick, row-major by task
+    pub weights: Vec<f64>,
+    pub task_costs: Vec<f64>,
+}
+
+pub struct RunSetup<'a> {
+    pub model: &'a RobotModel,
+    pub world: Option<&'a World>,
+    pub world_name: String,
+    pub tick_s: f64,
+    pub max_duration_s: f64,
+    /// pace the loop to wall-clock time
+    pub realtime: bool,
+    /// called after every tick (progress bars, recorders); must not block
+    pub on_tick: Option<&'a mut dyn FnMut(&TickSample)>,
+}
+
+pub struct RunOutcome {
+    pub metrics: RunMetrics,
+    pub samples: Vec<TickSample>,
+    pub task_names: Vec<String>,
+}
+
+/// Run a behaviour to its end (or the time limit, a safe stop, or a simulator error).
+pub fn execute(
+    setup: RunSetup,
+    source: &mut dyn ParamSource,
+    sim: &mut dyn SimBackend,
+    ctl: &mut dyn WholeBodyController,
+    params: &mut HorizonParams,
+    x0: &DVector<f64>,
+    task_names: Vec<String>,
+) -> Result<RunOutcome> {
+    let RunSetup {
+        model,
+        world,
+        world_name,
+        tick_s,
+        max_duration_s,
+        realtime,
+        mut on_tick,
+    } = setup;
+    let dt = 0.1; // knot spacing of the OCP (OcpSettings::dt); references are sampled at t + k dt
+    let mut meas = sim.reset(x0)?;
+    let mut field = ShapeField::default();
+    let mut wj = WorldJoints::new();
+    let mut kin = KinematicsData::new(model);
+    let mut samples: Vec<TickSample> = Vec::with_capacity((max_duration_s / tick_s) as usize + 1);
+    let mut stages: Vec<StageSpan> = Vec::new();
+    let mut diagnostics = Vec::new();
+    let mut gripper = GripperCommand::Hold;
+    let mut success = false;
+    let mut end_reason = "time_limit".to_string();
+    let mut solver_failures = 0;
+    let wall = Instant::now();
+    let max_ticks = (max_duration_s / tick_s).round() as usize;
+    let mut prev_x = meas.x.clone();
+    for tick in 0..max_ticks {
+        let t = meas.t;
+        let world_from_ee = model.world_from_ee(meas.x.as_slice());
+        let obs = RunObservation {
+            t,
+            x: meas.x.clone(),
+            world_from_ee,
+            world_joints: meas.world_joints.clone(),
+            grasped: meas.grasped,
+            contacts: meas
+                .contacts
+                .iter()
+                .map(|c| (c.robot_link.clone(), c.other.clone()))
+                .collect(),
+        };
+        if let Some(w) = world {
+            wj.update_from(&meas.world_joints);
+            w.shapes_2d_into(&wj, &mut field.shapes);
+        }
+        let mut finished = None;
+        for ev in source.update(&obs) {
+            match ev {
+                SourceEvent::StageStarted { name, t } => {
+                    if let Some(last) = stages.last_mut() {
+                        last.end_s = t;
+                    }
+                    stages.push(StageSpan {
+                        name,
+                        start_s: t,
+                        end_s: t,
+                    });
+                }
+                SourceEvent::Gripper(g) => gripper = g,
+                SourceEvent::Finished { success: s } => finished = Some(s),
+                SourceEvent::Diagnostic(d) => {
+                    tracing::warn!("{d}");
+                    diagnostics.push(d);
+                }
+            }
+        }
+        if let Some(s) = finished {
+            success = s;
+            end_reason = "finished".into();
+            break;
+        }
+        if let Err(e) = source.sample(&obs, dt, params) {
+            diagnostics.push(format!("t = {t:.2} s: {e}"));
+        }
+        let report = ctl.tick(&meas.x, params, &field);
+        if report.mode != ControlMode::Tracking {
+            solver_failures += 1;
+        }
+        if let Some(f) = &report.fault {
+            if diagnostics.len() < 100 {
+                diagnostics.push(format!("t = {t:.2} s: {f}"));
+            }
+        }
+        let (u, x_ref) = ctl.command();
+        let cmd = Command {
+            u: u.clone(),
+            x_ref: x_ref.clone(),
+            gripper,
+        };
+        gripper = GripperCommand::Hold;
+        // metrics of the state this tick acted on
+        let m = model.manipulability(&meas.x.as_slice()[3..], 0.0, &mut kin);
+        let base_speed = if tick == 0 {
+            0.0
+        } else {
+            ((meas.x[0] - prev_x[0]).powi(2) + (meas.x[1] - prev_x[1]).powi(2)).sqrt() / tick_s
+        };
+        prev_x.copy_from(&meas.x);
+        let clearance = clearance(model, &meas.x, &field, &mut kin);
+        let sample = TickSample {
+            t,
+            x: meas.x.as_slice().to_vec(),
+            u: u.as_slice().to_vec(),
+            ee_position: world_from_ee.translation.vector.into(),
+            ee_reference: source.ee_reference().map(|p| p.translation.vector.into()),
+            manipulability: m,
+            base_speed_mps: base_speed,
+            clearance_m: clearance,
+            solve_ms: (report.timings.prepare_s + report.timings.qp_s) * 1e3,
+            qp_iterations: report.timings.qp_iterations,
+            status: report.qp_status.map_or_else(
+                || format!("{:?}", report.mode).to_lowercase(),
+                |s| format!("{s:?}").to_lowercase(),
+            ),
+            mode: report.mode,
+            stage: source.stage(),
+            world_joints: meas.world_joints.clone(),
+            weights: (0..params.weights.n_tasks())
+                .flat_map(|i| params.weights.row(wbmpc_core::ocp::TaskId(i)).to_vec())
+                .collect(),
+            task_costs: ctl.task_costs().to_vec(),
+        };
+        if let Some(cb) = on_tick.as_mut() {
+            cb(&sample);
+        }
+        samples.push(sample);
+        if report.mode == ControlMode::Stopped {
+            end_reason = "safe_stop".into();
+            break;
+        }
+        meas = match sim.step(&cmd, tick_s) {
+            Ok(m) => m,
+            Err(e) => {
+                end_reason = format!("sim_error: {e}");
+                diagnostics.push(e.to_string());
+                break;
+            }
+        };
+        if realtime {
+            let ahead = meas.t - wall.elapsed().as_secs_f64();
+            if ahead > 0.0 {
+                std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
+            }
+        }
+    }
+    if let Some(last) = stages.last_mut() {
+        last.end_s = meas.t;
+    }
+    let wall_s = wall.elapsed().as_secs_f64();
+    let metrics = summarize_run(
+        source.name(),
+        ctl.name(),
+        sim.name(),
+        world_name,
+        success,
+        end_reason,
+        meas.t,
+        wall_s,
+        stages,
+        solver_failures,
+        diagnostics,
+        model,
+        &samples,
+    );
+    Ok(RunOutcome {
+        metrics,
+        samples,
+        task_names,
+    })
+}
+
+/// Smallest distance between a collision circle and the world's obstacles (m; +inf without obstacles).
+fn clearance(
+    model: &RobotModel,
+    x: &DVector<f64>,
+    field: &ShapeField,
+    kin: &mut KinematicsData,
+) -> f64 {
+    use wbmpc_core::ocp::DistanceField;
+    if field.shapes.is_empty() {
+        return f64::INFINITY;
+    }
+    model.forward_kinematics(&x.as_slice()[3..], kin);
+    let mut best = f64::INFINITY;
+    for i in 0..model.collision_circles().len() {
+        let p = model.collision_circle_center(x.as_slice(), i, kin);
+        let (d, _) = field.distance_and_gradient(&nalgebra::Point2::new(p.x, p.y));
+        best = best.min(d - model.collision_circles()[i].radius);
+    }
+    best
+}
+
+#[allow(clippy::too_many_arguments)]
+fn summarize_run(
+    behaviour: String,
+    controller: &str,
+    sim: &str,
+    world: String,
+    success: bool,
+    end_reason: String,
+    duration_s: f64,
+    wall_s: f64,
+    stages: Vec<StageSpan>,
+    solver_failures: usize,
+    diagnostics: Vec<String>,
+    model: &RobotModel,
+    s: &[TickSample],
+) -> RunMetrics {
+    let solve: Vec<f64> = s.iter().map(|t| t.solve_ms).collect();
+    let errs: Vec<f64> = s
+        .iter()
+        .filter_map(|t| {
+            t.ee_reference.map(|r| {
+                ((t.ee_position[0] - r[0]).powi(2)
+                    + (t.ee_position[1] - r[1]).powi(2)
+                    + (t.ee_position[2] - r[2]).powi(2))
+                .sqrt()
+            })
+        })
+        .collect();
+    let manip: Vec<f64> = s.iter().map(|t| t.manipulability).collect();
+    let mut jl: f64 = 0.0;
+    for t in s {
+        for (j, joint) in model.arm_joints().iter().enumerate() {
+            jl = jl
+                .max(joint.lower - t.x[3 + j])
+                .max(t.x[3 + j] - joint.upper);
+        }
+    }
+    RunMetrics {
+        behaviour,
+        controller: controller.into(),
+        sim: sim.into(),
+        world,
+        success,
+        end_reason,
+        duration_s,
+        ticks: s.len(),
+        stages,
+        solve_ms: summarize(&solve).into(),
+        solver_failures,
+        ee_position_error_m: MaxFinal {
+            max: errs.iter().cloned().fold(0.0, f64::max),
+            r#final: errs.last().copied().unwrap_or(f64::NAN),
+        },
+        manipulability: MinMeanFinal {
+            min: manip.iter().cloned().fold(f64::INFINITY, f64::min),
+            mean: manip.iter().sum::<f64>() / manip.len().max(1) as f64,
+            r#final: manip.last().copied().unwrap_or(f64::NAN),
+        },
+        base_speed_max_mps: s.iter().map(|t| t.base_speed_mps).fold(0.0, f64::max),
+        collision_clearance_min_m: s
+            .iter()
+            .map(|t| t.clearance_m)
+            .fold(f64::INFINITY, f64::min),
+        joint_limit_violation_max: jl.max(0.0),
+        realtime_factor: if wall_s > 0.0 {
+            duration_s / wall_s
+        } else {
+            f64::NAN
+        },
+        plan_versions: Vec::new(),
+        diagnostics,
+    }
+}
