@@ -127,7 +127,11 @@ pub fn make_sim(
             }
             Box::new(s)
         }
-        SimChoice::Pybullet => bail!("the pybullet backend is not wired into `wbmpc run` yet"),
+        SimChoice::Pybullet => {
+            let root = paths::project_root()?;
+            let config = wbmpc_sim::pybullet::PybulletConfig::new(root.join("sim"), &world.path).gui(args.gui).realtime(args.realtime);
+            Box::new(wbmpc_sim::pybullet::PybulletSim::start(model.clone(), &config)?)
+        }
     })
 }
 
