@@ -3,4 +3,5 @@
 mod alloc;
 mod common;
 mod errors;
+mod runner;
 mod sampling;

@@ -1,0 +1,188 @@
+//! The runner's stage bookkeeping: conditions, timeouts, gripper events, plan swaps.
+use crate::common::*;
+use std::sync::Arc;
+use wbmpc_behaviour::*;
+use wbmpc_core::ocp::TaskId;
+
+const DOOR: &str = r#"
+const HANDLE = frame("door/handle");
+let b = behaviour("door_like");
+b.stage("grasp", #{ tasks: [ee_pose(hold(HANDLE)).weight(100)], end_when: ee_error_below(0.02), timeout: 10, on_end: close_gripper() });
+b.stage("open", #{ tasks: [ee_pose(hold()).weight(100)], end_when: joint_above("door/hinge", 0.5), timeout: 5, on_timeout: "next" });
+b.stage("release", #{ duration: 1, tasks: [ee_pose(hold()).weight(10), wheel_velocity(0).weight(100)], on_start: open_gripper() });
+b
+"#;
+
+#[test]
+fn conditions_timeouts_and_gripper_events() {
+    let plan = Arc::new(compile_ok("door.rhai", DOOR));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut obs = observation(0.0, &robot);
+    assert_eq!(runner.update(&obs), vec![StageEvent::StageStarted { stage: "grasp".into(), index: 0, t: 0.0 }]);
+    // far from the handle: nothing happens
+    obs.t = 1.0;
+    assert!(runner.update(&obs).is_empty());
+    // the EE reaches the handle: grasp ends, the gripper closes, open starts
+    obs.t = 2.0;
+    obs.world_from_ee = door_world().frames["door/handle"];
+    obs.world_from_ee.translation.vector.x += 0.01;
+    assert_eq!(
+        runner.update(&obs),
+        vec![
+            StageEvent::StageEnded { stage: "grasp".into(), t: 2.0 },
+            StageEvent::Gripper { command: GripperCommand::Close, t: 2.0 },
+            StageEvent::StageStarted { stage: "open".into(), index: 1, t: 2.0 },
+        ]
+    );
+    // the door never opens: after 5 s the stage times out and (on_timeout: "next") release starts
+    obs.t = 6.9;
+    obs.world_joints = vec![("door/hinge".into(), 0.4)];
+    assert!(runner.update(&obs).is_empty());
+    obs.t = 7.05;
+    assert_eq!(
+        runner.update(&obs),
+        vec![
+            StageEvent::TimedOut { stage: "open".into(), t: 7.05 },
+            StageEvent::StageEnded { stage: "open".into(), t: 7.05 },
+            StageEvent::StageStarted { stage: "release".into(), index: 2, t: 7.05 },
+            StageEvent::Gripper { command: GripperCommand::Open, t: 7.05 },
+        ]
+    );
+    obs.t = 8.1;
+    assert_eq!(
+        runner.update(&obs),
+        vec![StageEvent::StageEnded { stage: "release".into(), t: 8.05 }, StageEvent::BehaviourFinished { t: 8.05, ok: true }]
+    );
+    assert_eq!(runner.finished(), Some(true));
+    assert_eq!(runner.current_stage(), (2, "release"));
+}
+
+#[test]
+fn a_timeout_aborts_by_default_and_a_missing_world_joint_is_reported_once() {
+    let plan = Arc::new(compile_ok(
+        "abort.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"open\", #{ tasks: [ee_pose(hold())], end_when: joint_above(\"door/hinge\", 1), timeout: 2 });\nb.stage(\"next\", #{ tasks: [ee_pose(hold())] });\nb\n",
+    ));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut obs = observation(0.0, &robot);
+    obs.world_joints.clear();
+    assert_eq!(
+        runner.update(&obs),
+        vec![
+            StageEvent::StageStarted { stage: "open".into(), index: 0, t: 0.0 },
+            StageEvent::ConditionError { stage: "open".into(), message: "world joint 'door/hinge' is not in the measured state".into() }
+        ]
+    );
+    obs.t = 0.5;
+    assert!(runner.update(&obs).is_empty(), "reported once");
+    obs.t = 1.0;
+    assert!(runner.update(&obs).is_empty());
+    obs.t = 2.5;
+    assert_eq!(
+        runner.update(&obs),
+        vec![
+            StageEvent::TimedOut { stage: "open".into(), t: 2.5 },
+            StageEvent::StageEnded { stage: "open".into(), t: 2.5 },
+            StageEvent::BehaviourFinished { t: 2.5, ok: false }
+        ]
+    );
+    assert_eq!(runner.finished(), Some(false));
+}
+
+#[test]
+fn start_when_keeps_the_previous_stage_running_until_the_condition() {
+    let plan = Arc::new(compile_ok(
+        "startwhen.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [ee_pose(hold())] });\nb.stage(\"b\", #{ start: when(all([grasped(), elapsed(0.5)]), 4), tasks: [base_position(hold())] });\nb\n",
+    ));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut obs = observation(0.0, &robot);
+    runner.update(&obs);
+    obs.grasped = true;
+    obs.t = 0.9;
+    assert!(runner.update(&obs).is_empty(), "not before a's duration");
+    obs.t = 1.2;
+    let ev = runner.update(&obs);
+    assert_eq!(ev[1], StageEvent::StageStarted { stage: "b".into(), index: 1, t: 1.2 });
+}
+
+fn swap_plans() -> (Arc<Plan>, Arc<Plan>) {
+    let a = compile_ok(
+        "v1.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"one\", #{ duration: 2, tasks: [ee_pose(hold()).weight(100)] });\nb.stage(\"two\", #{ duration: 2, tasks: [ee_pose(hold()).weight(5), base_position(hold()).weight(1)] });\nb\n",
+    );
+    let b = compile_ok(
+        "v2.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"one\", #{ duration: 2, tasks: [ee_pose(hold()).weight(70)] });\nb.stage(\"two\", #{ duration: 2, tasks: [ee_pose(hold()).weight(50)] });\nb\n",
+    );
+    assert_ne!(a.version(), b.version());
+    (Arc::new(a), Arc::new(b))
+}
+
+#[test]
+fn swap_at_the_stage_boundary_previews_and_then_runs_the_new_plan() {
+    let (v1, v2) = swap_plans();
+    let robot = robot();
+    let mut runner = PlanRunner::new(v1);
+    let mut params = runner.new_params(21);
+    let mut obs = observation(0.0, &robot);
+    runner.update(&obs);
+    obs.t = 0.5;
+    runner.swap(v2.clone(), SwapMode::AtStageBoundary).unwrap();
+    assert!(runner.has_pending_swap());
+    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    // the current stage keeps the old weights; after its end the horizon previews v2's "two"
+    let ee = params.weights.row(TaskId(0));
+    assert!(ee[..=15].iter().all(|&w| w == 100.0), "{ee:?}");
+    assert!(ee[16..].iter().all(|&w| w == 50.0), "{ee:?}");
+    assert!(params.weights.row(TaskId(1)).iter().all(|&w| w == 0.0), "v2 has no base task");
+    obs.t = 2.01;
+    let ev = runner.update(&obs);
+    assert_eq!(
+        ev,
+        vec![
+            StageEvent::StageEnded { stage: "one".into(), t: 2.0 },
+            StageEvent::PlanSwapped { version: v2.version(), t: 2.0 },
+            StageEvent::StageStarted { stage: "two".into(), index: 1, t: 2.0 },
+        ]
+    );
+    assert_eq!(runner.plan().version(), v2.version());
+    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    assert!(params.weights.row(TaskId(0)).iter().take(19).all(|&w| w == 50.0));
+}
+
+#[test]
+fn swap_immediately_continues_the_stage_of_the_same_name() {
+    let (v1, v2) = swap_plans();
+    let robot = robot();
+    let mut runner = PlanRunner::new(v1);
+    let mut params = runner.new_params(5);
+    let mut obs = observation(0.0, &robot);
+    runner.update(&obs);
+    obs.t = 0.5;
+    runner.update(&obs);
+    runner.swap(v2.clone(), SwapMode::Immediately).unwrap();
+    assert!(!runner.has_pending_swap());
+    assert_eq!(runner.stage_start(), Some(0.0), "the stage keeps its start time");
+    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    assert!(params.weights.row(TaskId(0)).iter().all(|&w| w == 70.0));
+    obs.t = 0.51;
+    assert_eq!(runner.update(&obs), vec![StageEvent::PlanSwapped { version: v2.version(), t: 0.5 }]);
+}
+
+#[test]
+fn a_plan_with_new_tasks_cannot_be_swapped_in() {
+    let (v1, _) = swap_plans();
+    let v3 = Arc::new(compile_ok("v3.rhai", "let b = behaviour(\"x\");\nb.stage(\"one\", #{ duration: 2, tasks: [posture(\"ready\")] });\nb\n"));
+    let mut runner = PlanRunner::new(v1.clone());
+    let e = runner.swap(v3, SwapMode::AtStageBoundary).unwrap_err();
+    assert_eq!(e.kind, ScriptErrorKind::Swap);
+    assert!(
+        e.to_string().ends_with("v3.rhai: the edited behaviour adds task 'posture'; the running controller has ee_pose, base_position: restart the run to add tasks"),
+        "{e}"
+    );
+    assert_eq!(runner.plan().version(), v1.version(), "the running plan stays");
+}
