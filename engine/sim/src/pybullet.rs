@@ -99,7 +99,10 @@ impl PybulletConfig {
 }
 
 /// Run `sim/setup_venv.sh` (creates the venv on first use, ~100 MB download) and return the Python it prints.
+/// Concurrent calls (parallel tests) are serialised: two setup_venv.sh runs must not build the same venv at once.
 pub fn venv_python(sim_dir: &Path) -> Result<PathBuf, SimError> {
+    static SETUP: Mutex<()> = Mutex::new(());
+    let _guard = SETUP.lock().unwrap_or_else(|e| e.into_inner());
     let script = sim_dir.join("setup_venv.sh");
     if !script.is_file() {
         return Err(SimError::Start(format!(
@@ -596,57 +599,7 @@ impl PybulletSim {
     }
 
     fn measured(&self, s: StateMsg) -> Result<MeasuredState, SimError> {
-        let nx = self.model.nx();
-        if s.x.len() != nx {
-            return Err(SimError::InvalidState(format!(
-                "state has {} entries, the robot has {nx}",
-                s.x.len()
-            )));
-        }
-        if !s.t.is_finite() {
-            return Err(SimError::InvalidState(format!("time is {}", s.t)));
-        }
-        if let Some(i) = s.x.iter().position(|v| !v.is_finite()) {
-            return Err(SimError::InvalidState(format!(
-                "state entry {i} is {}",
-                s.x[i]
-            )));
-        }
-        if s.x[0].abs() > MEASURED_POSITION_MAX || s.x[1].abs() > MEASURED_POSITION_MAX {
-            return Err(SimError::InvalidState(format!(
-                "base position ({}, {}) m is out of range",
-                s.x[0], s.x[1]
-            )));
-        }
-        for (j, joint) in self.model.arm_joints().iter().enumerate() {
-            let q = s.x[3 + j];
-            if q < joint.lower - MEASURED_LIMIT_SLACK || q > joint.upper + MEASURED_LIMIT_SLACK {
-                return Err(SimError::InvalidState(format!(
-                    "joint '{}' at {q} rad is outside its limits [{}, {}]",
-                    joint.name, joint.lower, joint.upper
-                )));
-            }
-        }
-        for (name, angle) in &s.world_joints {
-            if !angle.is_finite() {
-                return Err(SimError::InvalidState(format!(
-                    "world joint '{name}' is {angle}"
-                )));
-            }
-        }
-        if let Some(c) = s.contacts.iter().find(|c| !c.normal_force_n.is_finite()) {
-            return Err(SimError::InvalidState(format!(
-                "contact force on '{}' is {}",
-                c.robot_link, c.normal_force_n
-            )));
-        }
-        Ok(MeasuredState {
-            t: s.t,
-            x: DVector::from_vec(s.x),
-            world_joints: s.world_joints.into_iter().collect(),
-            grasped: s.grasped,
-            contacts: s.contacts,
-        })
+        validate_state(&self.model, s)
     }
 
     fn unexpected(&self, what: &str, reply: Reply) -> SimError {
@@ -942,6 +895,61 @@ fn check_hello(model: &RobotModel, world: &World, hello: &Hello) -> Result<(), S
     Ok(())
 }
 
+/// Refuse a measured state that is not a robot on a floor: wrong size, NaN/inf, joints far outside their limits.
+fn validate_state(model: &RobotModel, s: StateMsg) -> Result<MeasuredState, SimError> {
+    let nx = model.nx();
+    if s.x.len() != nx {
+        return Err(SimError::InvalidState(format!(
+            "state has {} entries, the robot has {nx}",
+            s.x.len()
+        )));
+    }
+    if !s.t.is_finite() {
+        return Err(SimError::InvalidState(format!("time is {}", s.t)));
+    }
+    if let Some(i) = s.x.iter().position(|v| !v.is_finite()) {
+        return Err(SimError::InvalidState(format!(
+            "state entry {i} is {}",
+            s.x[i]
+        )));
+    }
+    if s.x[0].abs() > MEASURED_POSITION_MAX || s.x[1].abs() > MEASURED_POSITION_MAX {
+        return Err(SimError::InvalidState(format!(
+            "base position ({}, {}) m is out of range",
+            s.x[0], s.x[1]
+        )));
+    }
+    for (j, joint) in model.arm_joints().iter().enumerate() {
+        let q = s.x[3 + j];
+        if q < joint.lower - MEASURED_LIMIT_SLACK || q > joint.upper + MEASURED_LIMIT_SLACK {
+            return Err(SimError::InvalidState(format!(
+                "joint '{}' at {q} rad is outside its limits [{}, {}]",
+                joint.name, joint.lower, joint.upper
+            )));
+        }
+    }
+    for (name, angle) in &s.world_joints {
+        if !angle.is_finite() {
+            return Err(SimError::InvalidState(format!(
+                "world joint '{name}' is {angle}"
+            )));
+        }
+    }
+    if let Some(c) = s.contacts.iter().find(|c| !c.normal_force_n.is_finite()) {
+        return Err(SimError::InvalidState(format!(
+            "contact force on '{}' is {}",
+            c.robot_link, c.normal_force_n
+        )));
+    }
+    Ok(MeasuredState {
+        t: s.t,
+        x: DVector::from_vec(s.x),
+        world_joints: s.world_joints.into_iter().collect(),
+        grasped: s.grasped,
+        contacts: s.contacts,
+    })
+}
+
 fn read_frames(mut stdout: impl Read, tx: mpsc::Sender<Result<Vec<u8>, String>>) {
     loop {
         let mut head = [0u8; 4];
@@ -1019,6 +1027,91 @@ fn decode_base64(s: &str) -> Option<Vec<u8>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn model() -> RobotModel {
+        let toml =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots/panda-diffdrive.toml");
+        RobotModel::load(&toml).unwrap()
+    }
+
+    fn state(x: Vec<f64>) -> StateMsg {
+        StateMsg {
+            t: 0.5,
+            x,
+            world_joints: BTreeMap::new(),
+            grasped: false,
+            contacts: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn measured_states_are_validated() {
+        let m = model();
+        let good: Vec<f64> = m.default_state().iter().copied().collect();
+        let ok = validate_state(&m, state(good.clone())).unwrap();
+        assert_eq!(ok.x.as_slice(), good.as_slice());
+        let cases: Vec<(Vec<f64>, &str)> = vec![
+            (good[..9].to_vec(), "9 entries"),
+            (
+                {
+                    let mut x = good.clone();
+                    x[2] = f64::NAN;
+                    x
+                },
+                "entry 2",
+            ),
+            (
+                {
+                    let mut x = good.clone();
+                    x[0] = 1e9;
+                    x
+                },
+                "out of range",
+            ),
+            (
+                {
+                    let mut x = good.clone();
+                    x[3 + 3] = 0.3;
+                    x
+                },
+                "panda_joint4",
+            ),
+        ];
+        for (x, needle) in cases {
+            let err = validate_state(&m, state(x)).unwrap_err();
+            assert!(
+                matches!(err, SimError::InvalidState(_)) && err.to_string().contains(needle),
+                "{err}"
+            );
+        }
+        let mut s = state(good.clone());
+        s.world_joints.insert("door/hinge".into(), f64::INFINITY);
+        assert!(validate_state(&m, s)
+            .unwrap_err()
+            .to_string()
+            .contains("door/hinge"));
+        let mut s = state(good);
+        s.t = f64::NAN;
+        assert!(matches!(
+            validate_state(&m, s),
+            Err(SimError::InvalidState(_))
+        ));
+    }
+
+    #[test]
+    fn replies_parse() {
+        let r: Reply =
+            serde_json::from_str(r#"{"type":"error","kind":"command","message":"no"}"#).unwrap();
+        assert!(matches!(r, Reply::Error { .. }));
+        let r: Reply = serde_json::from_str(
+            r#"{"type":"state","t":0.01,"x":[0,0,0],"world_joints":{"door/hinge":0.1},"grasped":true,
+               "contacts":[{"robot_link":"panda_hand","other":"door/leaf","normal_force_n":3.0}],"qd":[]}"#,
+        )
+        .unwrap();
+        let Reply::State(s) = r else { panic!() };
+        assert!(s.grasped && s.contacts[0].other == "door/leaf");
+        assert!(serde_json::from_str::<Reply>(r#"{"type":"surprise"}"#).is_err());
+    }
 
     #[test]
     fn base64_round_trips() {
