@@ -68,6 +68,10 @@ impl ConfinedResolver {
                     continue;
                 }
                 let real = candidate.canonicalize().map_err(|e| err(format!("cannot resolve {}: {e}", candidate.display())))?;
+                // a behaviour never imports itself: `arm.rhai` importing "arm" means the library
+                if self.session.main_file.canonicalize().is_ok_and(|m| m == real) {
+                    continue;
+                }
                 if !real.starts_with(root) {
                     return Err(err(format!(
                         "import \"{name}\" escapes the search path: {} leads to {} outside {}",

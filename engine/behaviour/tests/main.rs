@@ -5,3 +5,4 @@ mod common;
 mod errors;
 mod runner;
 mod sampling;
+mod stdlib;
