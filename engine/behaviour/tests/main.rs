@@ -1,8 +1,10 @@
 //! Integration tests of wbmpc-behaviour (one binary): error snapshots, sampling around stage
 //! switches, the stdlib, the shipped behaviours, imports and hot reload.
 mod alloc;
+mod behaviours;
 mod common;
 mod errors;
+mod imports;
 mod runner;
 mod sampling;
 mod stdlib;
