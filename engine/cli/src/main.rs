@@ -18,6 +18,10 @@ enum Command {
     Bench(commands::bench::BenchArgs),
     /// Run a behaviour closed loop on a simulator; writes metrics.json into the run folder
     Run(commands::run::RunArgs),
+    /// Compile, validate and dry-run behaviour scripts (exit 0, or 2 with file:line:col)
+    Check(commands::check::CheckArgs),
+    /// Print the behaviour script API (every function, with an example)
+    Doc,
 }
 
 /// Exit codes: 0 success, 1 failure of the job (e.g. a run that did not succeed), 2 bad input or usage.
@@ -30,6 +34,8 @@ fn main() -> ExitCode {
         Command::Model(a) => commands::model::run(a).map(|()| true),
         Command::Bench(a) => commands::bench::run(a).map(|()| true),
         Command::Run(a) => commands::run::run(a),
+        Command::Check(a) => commands::check::run(a).map(|()| true),
+        Command::Doc => commands::check::doc().map(|()| true),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,

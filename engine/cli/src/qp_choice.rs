@@ -1,6 +1,8 @@
 //! `--qp clarabel|riccati`: which QP backend the RTI solver uses.
 use anyhow::Result;
-use wbmpc_core::solver::{ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings};
+use wbmpc_core::solver::{
+    ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings,
+};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

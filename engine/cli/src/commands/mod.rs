@@ -1,4 +1,5 @@
 //! One module per `wbmpc` subcommand.
 pub mod bench;
+pub mod check;
 pub mod model;
 pub mod run;

@@ -2,11 +2,13 @@
 use crate::commands::model::load_robot;
 use crate::paths;
 use crate::qp_choice::QpChoice;
+use crate::run::behaviour_source::{script_context, BehaviourSource};
 use crate::run::source::{ParamSource, ReachTarget};
 use crate::run::{execute, RunOutcome, RunSetup};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use wbmpc_behaviour::{BehaviourEngine, PlanWatcher, SwapMode};
 use wbmpc_core::model::RobotModel;
 use wbmpc_core::ocp::{Ocp, OcpSettings};
 use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
@@ -71,6 +73,15 @@ pub struct RunArgs {
     /// pace the run to wall-clock time
     #[arg(long)]
     pub realtime: bool,
+    /// watch the behaviour file and its imports; recompile and swap in the new plan on every save
+    #[arg(long)]
+    pub watch: bool,
+    /// with --watch: swap an edited plan in immediately instead of at the next stage boundary
+    #[arg(long)]
+    pub swap_now: bool,
+    /// extra folder of behaviour libraries (repeatable; searched before WBMPC_BEHAVIOUR_PATH and stdlib/)
+    #[arg(long = "lib-path")]
+    pub lib_path: Vec<PathBuf>,
     /// open the pybullet GUI (needs a display)
     #[arg(long)]
     pub gui: bool,
@@ -129,13 +140,22 @@ pub fn make_sim(
         }
         SimChoice::Pybullet => {
             let root = paths::project_root()?;
-            let config = wbmpc_sim::pybullet::PybulletConfig::new(root.join("sim"), &world.path).gui(args.gui).realtime(args.realtime);
-            Box::new(wbmpc_sim::pybullet::PybulletSim::start(model.clone(), &config)?)
+            let config = wbmpc_sim::pybullet::PybulletConfig::new(root.join("sim"), &world.path)
+                .gui(args.gui)
+                .realtime(args.realtime);
+            Box::new(wbmpc_sim::pybullet::PybulletSim::start(
+                model.clone(),
+                &config,
+            )?)
         }
     })
 }
 
-pub fn make_source(args: &RunArgs) -> Result<Box<dyn ParamSource>> {
+pub fn make_source(
+    args: &RunArgs,
+    model: &RobotModel,
+    world: &World,
+) -> Result<Box<dyn ParamSource>> {
     if args.behaviour == "reach" {
         return Ok(Box::new(ReachTarget::new(
             parse_xyz(&args.target)?,
@@ -143,17 +163,39 @@ pub fn make_source(args: &RunArgs) -> Result<Box<dyn ParamSource>> {
             args.reach_s,
         )));
     }
-    bail!(
-        "behaviour '{}': only the built-in `reach` is available in this build",
-        args.behaviour
-    )
+    let path = Path::new(&args.behaviour);
+    if path.extension().is_none_or(|e| e != "rhai") {
+        bail!(
+            "behaviour '{}' is neither the built-in `reach` nor a .rhai file",
+            args.behaviour
+        );
+    }
+    if !path.exists() {
+        bail!("behaviour file {} does not exist", path.display());
+    }
+    let ctx = script_context(model, world, &args.lib_path, &paths::project_root()?);
+    let engine = BehaviourEngine::new(ctx);
+    let plan = engine
+        .compile_file(path)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let watcher = if args.watch {
+        Some(PlanWatcher::start(engine, &plan).map_err(|e| anyhow::anyhow!("{e}"))?)
+    } else {
+        None
+    };
+    let mode = if args.swap_now {
+        SwapMode::Immediately
+    } else {
+        SwapMode::AtStageBoundary
+    };
+    Ok(Box::new(BehaviourSource::new(plan, watcher, mode)))
 }
 
 /// Build everything from the arguments and run; returns the outcome and the run folder.
 pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     let model = Arc::new(load_robot(&args.robot)?);
     let world = resolve_world(&args.world)?;
-    let mut source = make_source(args)?;
+    let mut source = make_source(args, &model, &world)?;
     let mut sim = make_sim(args, &model, &world)?;
     let mut settings = OcpSettings::for_robot(&model);
     settings.n = args.horizon;

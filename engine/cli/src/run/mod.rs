@@ -1,6 +1,7 @@
 //! The control loop of `wbmpc run`: at every tick (10 ms) measure, let the parameter source update its
 //! stages and sample the horizon, run one controller tick, command the simulator. One direction, no back
 //! and forth; Rhai never runs inside the controller's tick.
+pub mod behaviour_source;
 pub mod controller;
 pub mod metrics;
 pub mod source;
@@ -85,6 +86,7 @@ pub fn execute(
     let mut samples: Vec<TickSample> = Vec::with_capacity((max_duration_s / tick_s) as usize + 1);
     let mut stages: Vec<StageSpan> = Vec::new();
     let mut diagnostics = Vec::new();
+    let mut plan_versions = Vec::new();
     let mut gripper = GripperCommand::Hold;
     let mut success = false;
     let mut end_reason = "time_limit".to_string();
@@ -126,6 +128,9 @@ pub fn execute(
                 }
                 SourceEvent::Gripper(g) => gripper = g,
                 SourceEvent::Finished { success: s } => finished = Some(s),
+                SourceEvent::PlanVersion { version, t } => {
+                    plan_versions.push(format!("{version}@{t:.2}s"))
+                }
                 SourceEvent::Diagnostic(d) => {
                     tracing::warn!("{d}");
                     diagnostics.push(d);
@@ -215,7 +220,7 @@ pub fn execute(
         last.end_s = meas.t;
     }
     let wall_s = wall.elapsed().as_secs_f64();
-    let metrics = summarize_run(
+    let mut metrics = summarize_run(
         source.name(),
         ctl.name(),
         sim.name(),
@@ -230,6 +235,7 @@ pub fn execute(
         model,
         &samples,
     );
+    metrics.plan_versions = plan_versions;
     Ok(RunOutcome {
         metrics,
         samples,

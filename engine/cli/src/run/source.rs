@@ -29,6 +29,11 @@ pub enum SourceEvent {
     },
     /// a one-line diagnostic (script error, rejected reload, ...)
     Diagnostic(String),
+    /// this plan version (content hash) is active from `t`
+    PlanVersion {
+        version: String,
+        t: f64,
+    },
 }
 
 pub trait ParamSource {
