@@ -3,3 +3,4 @@ mod common;
 mod controller;
 mod fk_pybullet;
 mod model_cli;
+mod pybullet_run;

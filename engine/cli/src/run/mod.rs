@@ -148,6 +148,9 @@ pub fn execute(
         let report = ctl.tick(&meas.x, params, &field);
         if report.mode != ControlMode::Tracking {
             solver_failures += 1;
+            if let (Some(st), true) = (report.qp_status, diagnostics.len() < 100) {
+                diagnostics.push(format!("t = {t:.2} s: QP {st:?}, controller {:?}", report.mode).to_lowercase());
+            }
         }
         if let Some(f) = &report.fault {
             if diagnostics.len() < 100 {
