@@ -26,6 +26,13 @@ SUBSTEPS_PER_COMMAND = 10
 # constraints that push with full effort against any reference the grasp constraint does not allow.
 ARM_KP = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)  # N m / rad (Panda-like; more joints use the last)
 ARM_KD = (50.0, 50.0, 50.0, 50.0, 15.0, 10.0, 4.0)  # N m s / rad
+# Wheels: a servo on the integrated commanded wheel angle with the commanded speed as feedforward, like a real wheel
+# drive's position loop. A pure velocity motor lets the base creep under the arm's reaction torques (measured 1.6 cm
+# and 2 degrees during a 4 s reach). The reference stays within WHEEL_WINDUP_RAD of the wheel (anti-windup when
+# blocked or slipping).
+WHEEL_POSITION_GAIN = 0.1
+WHEEL_VELOCITY_GAIN = 1.0
+WHEEL_WINDUP_RAD = 0.3
 FINGER_FORCE_N = 40.0
 GRASP_WINDOW_S = 0.6  # after a close command, grasp as soon as the EE is within tolerance for this long
 GRASP_MAX_FORCE_N = 2000.0
@@ -273,7 +280,7 @@ class Sim:
 
     def _build_robot(self):
         c, r = self.c, self.robot_file
-        self.robot = c.loadURDF(str(r.urdf), flags=pb.URDF_USE_INERTIA_FROM_FILE)
+        self.robot = c.loadURDF(str(r.urdf), flags=pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER)
         self.names[self.robot] = "robot"
         by_name = {}
         self.robot_links = {-1: r.base_link}
@@ -313,6 +320,9 @@ class Sim:
         self._finger_idx = [j.index for j in self.fingers]
         self._wheel_idx = [j.index for j in self.wheels]
         self._arm_forces = [j.effort for j in self.arm]
+        self._wheel_forces = [j.effort for j in self.wheels]
+        self._wheel_ref = [0.0] * len(self.wheels)
+        self._wheel_speed = [0.0] * len(self.wheels)
         self._kp = [ARM_KP[min(i, len(ARM_KP) - 1)] for i in range(self.nq)]
         self._kd = [ARM_KD[min(i, len(ARM_KD) - 1)] for i in range(self.nq)]
         # the default velocity motors would fight the torques: switch them off
@@ -401,16 +411,10 @@ class Sim:
         self._wall_clock = None
         # hold the arm where it is until the first command (motors engaged, zero velocity)
         self._apply_arm(self._hold_refs, [0.0] * self.nq)
-        for w in self._wheel_idx:
-            c.setJointMotorControl2(self.robot, w, pb.VELOCITY_CONTROL, targetVelocity=0.0, force=self._wheel_force(w))
+        self._wheel_ref = [0.0] * len(self._wheel_idx)
+        self._wheel_speed = [0.0] * len(self._wheel_idx)
         self._apply_fingers()
         return self.state()
-
-    def _wheel_force(self, index):
-        for w in self.wheels:
-            if w.index == index:
-                return w.effort
-        raise AssertionError(index)
 
     def state(self) -> dict:
         c = self.c
@@ -502,8 +506,7 @@ class Sim:
         self._apply_fingers()
         nb = self.nu - self.nq
         if self.wheels:
-            for w, v in zip(self._wheel_idx, u[:nb]):
-                c.setJointMotorControl2(self.robot, w, pb.VELOCITY_CONTROL, targetVelocity=v, force=self._wheel_force(w))
+            self._wheel_speed = [float(v) for v in u[:nb]]
         qd_ref = u[nb:]
         q_end = x_ref[3:]
         for k in range(n):
@@ -543,6 +546,17 @@ class Sim:
                                              targetPositions=[self._gripper_target] * n, forces=[FINGER_FORCE_N] * n,
                                              positionGains=[0.05] * n)
 
+    def _wheel_servo(self):
+        c = self.c
+        angles = [st[0] for st in c.getJointStates(self.robot, self._wheel_idx)]
+        for i, (a, v) in enumerate(zip(angles, self._wheel_speed)):
+            ref = self._wheel_ref[i] + v * DT_PHYSICS
+            self._wheel_ref[i] = min(max(ref, a - WHEEL_WINDUP_RAD), a + WHEEL_WINDUP_RAD)
+        n = len(self._wheel_idx)
+        c.setJointMotorControlArray(self.robot, self._wheel_idx, pb.POSITION_CONTROL, targetPositions=self._wheel_ref,
+                                    targetVelocities=self._wheel_speed, positionGains=[WHEEL_POSITION_GAIN] * n,
+                                    velocityGains=[WHEEL_VELOCITY_GAIN] * n, forces=self._wheel_forces)
+
     def _apply_omni(self, v):
         # no omni wheels in pybullet: the base follows the commanded planar twist (base frame) directly
         (_, _, _), q = self.base_link_pose()
@@ -554,6 +568,8 @@ class Sim:
     def _substep(self):
         c = self.c
         self._arm_torques()
+        if self._wheel_idx:
+            self._wheel_servo()
         if self.door is not None:
             d = self.world.door
             angle, rate = c.getJointState(self.door, self.door_hinge)[:2]

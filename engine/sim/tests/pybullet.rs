@@ -443,3 +443,99 @@ fn footprints_match_the_physics_bodies() {
         }
     }
 }
+
+/// Resolved-rate control of the EE position with the engine's kinematics, closing the loop on pybullet's measured
+/// state: the engine's model and the physics agree, and the arm's joint controller tracks the commands.
+#[test]
+fn reach_a_target_and_back_with_the_engine_kinematics() {
+    use nalgebra::{DMatrix, Matrix3, Vector3 as V3};
+    use wbmpc_core::model::KinematicsData;
+    let m = model();
+    let mut sim = start("empty");
+    // drive somewhere first so base pose conversions matter: forward and turning
+    let mut s = sim.reset(&m.default_state()).unwrap();
+    for _ in 0..150 {
+        let x = s.x.clone();
+        s = sim.step(&hold(&m, &x, [2.0, 3.0]), 0.01).unwrap();
+    }
+    let braking = s.x.clone();
+    for _ in 0..50 {
+        s = sim.step(&hold(&m, &braking, [0.0, 0.0]), 0.01).unwrap();
+    }
+    let settle = s.x.clone();
+    // the physics' EE frame equals the engine's FK of the measured state
+    let physics_ee = |sim: &mut PybulletSim| {
+        sim.frames()
+            .unwrap()
+            .into_iter()
+            .find(|(n, _)| n == m.ee_link())
+            .unwrap()
+            .1
+    };
+    let ee = physics_ee(&mut sim);
+    let engine_ee = m.world_from_ee(s.x.as_slice());
+    let d = (ee.translation.vector - engine_ee.translation.vector).norm();
+    eprintln!(
+        "engine FK vs physics EE: {d:.2e} m, {:.2e} rad",
+        ee.rotation.angle_to(&engine_ee.rotation)
+    );
+    // what remains is the floor contact's penetration (~10 um)
+    assert!(
+        d < 1e-4,
+        "engine FK and physics disagree by {d} m at {:?}",
+        s.x.as_slice()
+    );
+    assert!(ee.rotation.angle_to(&engine_ee.rotation) < 1e-4);
+
+    let base = world_from_base_of(&s.x);
+    let start_p = engine_ee.translation.vector;
+    let target = base * nalgebra::Point3::new(0.55, -0.25, 1.05);
+    let mut data = KinematicsData::new(&m);
+    let mut jac = DMatrix::zeros(6, m.nx());
+    let n = m.n_arm();
+    for (goal, label) in [(target.coords, "target"), (start_p, "back")] {
+        for _ in 0..400 {
+            let x = s.x.clone();
+            let ee = m.ee_jacobian(x.as_slice(), &mut data, &mut jac);
+            let err: V3<f64> = goal - ee.translation.vector;
+            let jp = jac.view((0, 3), (3, n)).into_owned();
+            let jjt: Matrix3<f64> = &jp * jp.transpose() + Matrix3::identity() * 1e-4;
+            let v = err * 2.0;
+            let v = if v.norm() > 0.3 {
+                v * (0.3 / v.norm())
+            } else {
+                v
+            };
+            let qd = jp.transpose() * jjt.try_inverse().unwrap() * v;
+            let mut u = DVector::zeros(m.nu());
+            let mut x_ref = x.clone();
+            for j in 0..n {
+                let lim = 0.5 * m.arm_joints()[j].velocity;
+                let w = qd[j].clamp(-lim, lim);
+                u[2 + j] = w;
+                x_ref[3 + j] = x[3 + j] + w * 0.01;
+            }
+            s = sim
+                .step(
+                    &Command {
+                        u,
+                        x_ref,
+                        gripper: GripperCommand::Hold,
+                    },
+                    0.01,
+                )
+                .unwrap();
+        }
+        let reached = physics_ee(&mut sim).translation.vector;
+        let e = (reached - goal).norm();
+        eprintln!("reach {label}: EE error {e:.4} m (physics)");
+        assert!(e < 0.02, "{label}: EE error {e} m");
+        // the base held still while the arm moved
+        eprintln!("base moved by {:?}", (&s.x - &settle).rows(0, 3).as_slice());
+        assert!((s.x[0] - settle[0]).abs() < 0.01 && (s.x[2] - settle[2]).abs() < 0.01);
+    }
+}
+
+fn world_from_base_of(x: &DVector<f64>) -> nalgebra::Isometry3<f64> {
+    wbmpc_core::model::world_from_base(x[0], x[1], x[2])
+}
