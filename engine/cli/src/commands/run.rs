@@ -27,6 +27,8 @@ pub enum SimChoice {
 pub enum ControllerChoice {
     /// the whole-body MPC (RTI-SQP)
     Wbmpc,
+    /// the IK-based WBC baseline (one QP per tick, no horizon; paper IV.B after Haviland et al. 2022)
+    IkWbc,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -73,6 +75,9 @@ pub struct RunArgs {
     /// pace the run to wall-clock time
     #[arg(long)]
     pub realtime: bool,
+    /// external push t_s,link,fx_n,fy_n,fz_n,duration_s (pybullet; repeatable), e.g. 5,base_link,0,60,0,0.5
+    #[arg(long, allow_hyphen_values = true)]
+    pub push: Vec<crate::run::Push>,
     /// watch the behaviour file and its imports; recompile and swap in the new plan on every save
     #[arg(long)]
     pub watch: bool,
@@ -206,7 +211,21 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     let tick_s = 0.01;
     let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
     cs.tick_s = tick_s;
-    let mut ctl = MpcController::new(RtiSolver::new(ocp, args.qp.build()?), cs);
+    let mut ctl: Box<dyn crate::run::controller::WholeBodyController> = match args.controller {
+        ControllerChoice::Wbmpc => Box::new(MpcController::new(
+            RtiSolver::new(ocp, args.qp.build()?),
+            cs,
+        )),
+        ControllerChoice::IkWbc => {
+            let mut ik = wbmpc_core::ik_wbc::IkWbcSettings::for_robot(&model);
+            ik.tick_s = tick_s;
+            Box::new(wbmpc_core::ik_wbc::IkWbcController::new(
+                model.clone(),
+                ocp.tasks().to_vec(),
+                ik,
+            )?)
+        }
+    };
     let mut x0 = model.default_state();
     x0[0] = world.robot_start.xy_m.x;
     x0[1] = world.robot_start.xy_m.y;
@@ -243,12 +262,17 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         max_duration_s: args.max_duration_s,
         realtime: args.realtime,
         on_tick: None,
+        pushes: {
+            let mut p = args.push.clone();
+            p.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+            p
+        },
     };
     let outcome = execute(
         setup,
         source.as_mut(),
         sim.as_mut(),
-        &mut ctl,
+        ctl.as_mut(),
         &mut params,
         &x0,
         task_names,

@@ -39,6 +39,12 @@ pub struct TickSample {
     /// W[i, k] of this tick, row-major by task
     pub weights: Vec<f64>,
     pub task_costs: Vec<f64>,
+    /// the active plan version (content hash; empty for sources without plans)
+    pub plan_version: String,
+    /// predicted states x_0..x_N of the horizon, flattened (empty if the controller has none)
+    pub predicted_x: Vec<f64>,
+    /// diagnostics raised during this tick (script errors, solver faults, reloads)
+    pub diagnostics: Vec<String>,
 }
 
 pub struct RunSetup<'a> {
@@ -51,6 +57,35 @@ pub struct RunSetup<'a> {
     pub realtime: bool,
     /// called after every tick (progress bars, recorders); must not block
     pub on_tick: Option<&'a mut dyn FnMut(&TickSample)>,
+    /// external pushes applied by the simulator (physics backends only)
+    pub pushes: Vec<Push>,
+}
+
+/// An external force on a robot link: `force_n` (world frame) from `t_s` for `duration_s`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Push {
+    pub t_s: f64,
+    pub link: String,
+    pub force_n: [f64; 3],
+    pub duration_s: f64,
+}
+
+impl std::str::FromStr for Push {
+    type Err = String;
+    /// `t,link,fx,fy,fz,duration` e.g. `5,base_link,0,60,0,0.5`
+    fn from_str(s: &str) -> Result<Self, String> {
+        let p: Vec<&str> = s.split(',').map(str::trim).collect();
+        let bad = || format!("push '{s}' must be t_s,link,fx_n,fy_n,fz_n,duration_s (e.g. 5,base_link,0,60,0,0.5)");
+        if p.len() != 6 {
+            return Err(bad());
+        }
+        let num = |i: usize| p[i].parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(bad);
+        let push = Push { t_s: num(0)?, link: p[1].to_string(), force_n: [num(2)?, num(3)?, num(4)?], duration_s: num(5)? };
+        if push.t_s < 0.0 || push.duration_s <= 0.0 {
+            return Err(bad());
+        }
+        Ok(push)
+    }
 }
 
 pub struct RunOutcome {
@@ -77,7 +112,9 @@ pub fn execute(
         max_duration_s,
         realtime,
         mut on_tick,
+        pushes,
     } = setup;
+    let mut next_push = 0;
     let dt = 0.1; // knot spacing of the OCP (OcpSettings::dt); references are sampled at t + k dt
     let mut meas = sim.reset(x0)?;
     let mut field = ShapeField::default();
@@ -87,6 +124,7 @@ pub fn execute(
     let mut stages: Vec<StageSpan> = Vec::new();
     let mut diagnostics = Vec::new();
     let mut plan_versions = Vec::new();
+    let mut plan_version = String::new();
     let mut gripper = GripperCommand::Hold;
     let mut success = false;
     let mut end_reason = "time_limit".to_string();
@@ -95,6 +133,7 @@ pub fn execute(
     let max_ticks = (max_duration_s / tick_s).round() as usize;
     let mut prev_x = meas.x.clone();
     for tick in 0..max_ticks {
+        let diagnostics_before = diagnostics.len();
         let t = meas.t;
         let world_from_ee = model.world_from_ee(meas.x.as_slice());
         let obs = RunObservation {
@@ -129,6 +168,7 @@ pub fn execute(
                 SourceEvent::Gripper(g) => gripper = g,
                 SourceEvent::Finished { success: s } => finished = Some(s),
                 SourceEvent::PlanVersion { version, t } => {
+                    plan_version.clone_from(&version);
                     plan_versions.push(format!("{version}@{t:.2}s"))
                 }
                 SourceEvent::Diagnostic(d) => {
@@ -195,6 +235,12 @@ pub fn execute(
                 .flat_map(|i| params.weights.row(wbmpc_core::ocp::TaskId(i)).to_vec())
                 .collect(),
             task_costs: ctl.task_costs().to_vec(),
+            plan_version: plan_version.clone(),
+            predicted_x: ctl
+                .predicted()
+                .map(|tr| tr.x.iter().flat_map(|x| x.iter().copied()).collect())
+                .unwrap_or_default(),
+            diagnostics: diagnostics[diagnostics_before..].to_vec(),
         };
         if let Some(cb) = on_tick.as_mut() {
             cb(&sample);
@@ -203,6 +249,15 @@ pub fn execute(
         if report.mode == ControlMode::Stopped {
             end_reason = "safe_stop".into();
             break;
+        }
+        while next_push < pushes.len() && pushes[next_push].t_s <= t + 1e-9 {
+            let p = &pushes[next_push];
+            next_push += 1;
+            match sim.apply_force(&p.link, p.force_n, p.duration_s) {
+                Ok(true) => diagnostics.push(format!("t = {t:.2} s: push {:?} N on {} for {} s", p.force_n, p.link, p.duration_s)),
+                Ok(false) => diagnostics.push(format!("t = {t:.2} s: the {} simulator has no physics: push ignored", sim.name())),
+                Err(e) => diagnostics.push(format!("t = {t:.2} s: push failed: {e}")),
+            }
         }
         meas = match sim.step(&cmd, tick_s) {
             Ok(m) => m,
