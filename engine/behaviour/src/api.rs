@@ -750,9 +750,11 @@ pub const API_DOCS: &[ApiDoc] = api! {
     "deg(x) -> float" => "degrees to radians", "let a = deg(90);";
     "vec3(x, y, z) -> Vec3" => "a 3-D vector in metres (ints are fine); .x .y .z, + - * norm() dot() cross() normalized()", "let p = vec3(1.3, 0.2, 0.7);";
     "vec2(x, y) -> Vec2" => "a 2-D vector (base positions on the floor); .x .y, + - * norm()", "let b = vec2(-0.5, 0);";
+    "norm(v) / dot(a, b) / cross(a, b) / normalized(v)" => "vector length, dot and cross products, unit vector (Vec3; norm also for Vec2)", "let d = (vec3(1, 2, 2) - vec3(0, 0, 0)).norm();";
     "rot_rpy(roll, pitch, yaw) -> Rot" => "a rotation from roll-pitch-yaw (rad, XYZ fixed axes); .yaw, angle(), inverse(), Rot * Rot, Rot * Vec3", "let r = rot_rpy(deg(180), 0, 0);";
     "rot_axis_angle(axis: Vec3, angle) -> Rot" => "a rotation of `angle` rad about `axis`", "let r = rot_axis_angle(vec3(0, 0, 1), deg(30));";
     "rot_identity() -> Rot" => "no rotation", "let r = rot_identity();";
+    "inverse(rot | pose) / angle(rot)" => "the inverse rotation or pose; the rotation angle in rad", "let a = (rot_rpy(0, 0, 0.3).inverse() * rot_rpy(0, 0, 0.5)).angle();";
     "pose(position: Vec3 [, rotation: Rot]) -> Pose" => "a pose in the world; .position .rotation .x_axis .y_axis .z_axis, Pose * Pose, Pose * Vec3, inverse()", "let p = pose(vec3(1, 0, 0.8), rot_rpy(deg(180), 0, 0));";
     "moved(pose, displacement: Vec3) -> Pose" => "the pose shifted by a world-frame displacement", "let up = target.moved(vec3(0, 0, 0.1));";
     "offset(pose, x, y, z) -> Pose" => "the pose shifted along its own axes", "let pre = handle.offset(0, 0, -0.1);";
@@ -813,4 +815,43 @@ pub fn api_reference() -> String {
         out.push_str(&format!("- `{}`: {}\n  e.g. `{}`\n", d.signature, d.doc, d.example));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every function registered in this file has an entry in API_DOCS (operators, printing and
+    /// property getters are documented with their types).
+    #[test]
+    fn every_registered_function_is_documented() {
+        let source = include_str!("api.rs");
+        let documented: Vec<&str> = API_DOCS
+            .iter()
+            .flat_map(|d| d.signature.split(" / "))
+            .map(|s| s.split(['(', ' ']).next().unwrap_or(""))
+            .collect();
+        let mut missing = Vec::new();
+        for chunk in source.split("register_fn(\"").skip(1) {
+            let name = chunk.split('"').next().unwrap_or("");
+            if ["+", "-", "*", "!", "to_string", "to_debug"].contains(&name) {
+                continue;
+            }
+            if !documented.contains(&name) && !missing.contains(&name) {
+                missing.push(name);
+            }
+        }
+        assert!(missing.is_empty(), "undocumented script functions: {missing:?}");
+        let reference = api_reference();
+        for d in API_DOCS {
+            assert!(reference.contains(d.signature) && reference.contains(d.example));
+        }
+    }
+
+    #[test]
+    fn suggestions_find_near_misses_only() {
+        assert_eq!(suggest("duraton", STAGE_KEYS.iter().copied()), " (did you mean 'duration'?)");
+        assert_eq!(suggest("xyzzy", STAGE_KEYS.iter().copied()), "");
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+    }
 }

@@ -1,6 +1,7 @@
 //! Integration tests of wbmpc-behaviour (one binary): error snapshots, sampling around stage
 //! switches, the stdlib, the shipped behaviours, imports and hot reload.
 mod alloc;
+mod api_docs;
 mod behaviours;
 mod common;
 mod errors;
@@ -8,3 +9,4 @@ mod imports;
 mod runner;
 mod sampling;
 mod stdlib;
+mod watch;

@@ -1,0 +1,31 @@
+//! Every example in the API reference (`wbmpc doc`) runs.
+use crate::common::*;
+use wbmpc_behaviour::*;
+
+const PRELUDE: &str = r#"
+let target = pose(vec3(1.0, 0.0, 0.8), rot_rpy(deg(180), 0, 0));
+let pre = approach(target, 0.1);
+let handle = frame("door/handle");
+const HINGE = frame("door/hinge");
+let t = ee_pose(hold());
+let b = behaviour("doc");
+"#;
+
+#[test]
+fn every_api_example_runs() {
+    let dir = temp_dir("doc");
+    for d in API_DOCS {
+        // `key: value` examples are stage-map fragments: run the value
+        let code = match d.example.split_once(": ") {
+            Some((key, value)) if key.chars().all(|c| c.is_ascii_lowercase() || c == '_') => value.to_string(),
+            _ => d.example.to_string(),
+        };
+        let code = code.trim_end_matches(';');
+        let text = format!("{PRELUDE}\n{code};\nlet b = behaviour(\"doc\");\nb.stage(\"s\", #{{ duration: 1, tasks: [ee_pose(hold())] }});\nb\n");
+        let p = write(&dir, "example.rhai", &text);
+        if let Err(e) = engine().compile_file(&p) {
+            panic!("example of `{}` fails: {e}\n{text}", d.signature);
+        }
+    }
+    assert!(api_reference().contains("`frame(name) -> Pose`"));
+}
