@@ -359,6 +359,41 @@ impl World {
         Self::from_toml_str(&text, path)
     }
 
+    /// Resolve `--world NAME|PATH`: a path to a .toml file, or a name looked up as `<worlds_dir>/<NAME>.toml`.
+    pub fn resolve(name_or_path: &str, worlds_dir: &Path) -> Result<World, WorldError> {
+        let p = Path::new(name_or_path);
+        if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
+            return Self::load(p);
+        }
+        let candidate = worlds_dir.join(format!("{name_or_path}.toml"));
+        if !candidate.is_file() {
+            let mut known: Vec<String> = std::fs::read_dir(worlds_dir)
+                .map(|rd| {
+                    rd.filter_map(|e| e.ok())
+                        .filter_map(|e| {
+                            e.file_name()
+                                .to_str()
+                                .and_then(|n| n.strip_suffix(".toml"))
+                                .map(String::from)
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            known.sort();
+            return Err(WorldError::Io {
+                path: candidate,
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!(
+                        "no world named '{name_or_path}' (known: {})",
+                        known.join(", ")
+                    ),
+                ),
+            });
+        }
+        Self::load(candidate)
+    }
+
     /// Parse and validate world TOML; `path` is used in messages and as `World::path`.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<World, WorldError> {
         let raw: RawWorld = toml::from_str(text).map_err(|e| WorldError::Parse {
@@ -438,6 +473,21 @@ impl World {
         let mut out = Vec::new();
         self.shapes_2d_into(joints, &mut out);
         out
+    }
+
+    /// The object each shape of `shapes_2d_into` belongs to, index by index (the count does not depend on the
+    /// joints): a box's or cylinder's name, `door/wall` (both wall pieces), `door/leaf`, `door/handle` (bar and
+    /// standoff). Behaviours name these to switch obstacles off in a stage.
+    pub fn shape_names(&self) -> Vec<String> {
+        let mut names: Vec<String> = self.boxes.iter().map(|b| b.name.clone()).collect();
+        names.extend(self.cylinders.iter().map(|c| c.name.clone()));
+        if self.door.is_some() {
+            // the order of Door::push_shapes
+            for n in ["door/wall", "door/wall", "door/leaf", "door/handle", "door/handle"] {
+                names.push(n.to_string());
+            }
+        }
+        names
     }
 
     /// `shapes_2d` into a reused buffer (cleared first).
@@ -862,6 +912,25 @@ mod tests {
     }
 
     #[test]
+    fn worlds_resolve_by_name_or_path() {
+        assert_eq!(World::resolve("door", &worlds_dir()).unwrap().name, "door");
+        let by_path = worlds_dir().join("obstacles.toml");
+        assert_eq!(
+            World::resolve(by_path.to_str().unwrap(), Path::new("/nowhere"))
+                .unwrap()
+                .name,
+            "obstacles"
+        );
+        let e = World::resolve("kitchen", &worlds_dir())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("kitchen") && e.contains("door") && e.contains("empty"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn missing_file_names_the_file() {
         let e = World::load("/nonexistent/w.toml").unwrap_err().to_string();
         assert!(e.contains("/nonexistent/w.toml"), "{e}");
@@ -1056,6 +1125,25 @@ mod tests {
         let leaf = &w.shapes_2d(&at(0.0))[2];
         let p = handle.translation.vector;
         assert!((leaf.signed_distance(&Point2::new(p.x, p.y)) - 0.065).abs() < 1e-9);
+    }
+
+    #[test]
+    fn shape_names_match_the_shapes_index_by_index() {
+        for name in ["door", "obstacles", "empty"] {
+            let w = World::load(worlds_dir().join(format!("{name}.toml"))).unwrap();
+            let names = w.shape_names();
+            for angle in [0.0, 1.0] {
+                assert_eq!(names.len(), w.shapes_2d(&at(angle)).len(), "{name}");
+            }
+        }
+        let w = World::load(worlds_dir().join("door.toml")).unwrap();
+        let names = w.shape_names();
+        // the leaf is the shape that turns with the hinge
+        let (closed, open) = (w.shapes_2d(&at(0.0)), w.shapes_2d(&at(1.0)));
+        for (i, n) in names.iter().enumerate() {
+            let moved = closed[i] != open[i];
+            assert_eq!(moved, n == "door/leaf" || n == "door/handle", "shape {i} ({n})");
+        }
     }
 
     #[test]
