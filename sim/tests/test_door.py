@@ -177,3 +177,20 @@ def test_obstacles_are_solid(make_sim):
         hit = hit or any(c["other"] == "pillar" for c in st["contacts"])
     assert hit
     assert st["x"][0] < 2.6 - 0.15 - 0.29 + 0.02  # stopped at the pillar (radius 0.15, chassis front 0.3)
+
+
+def test_the_base_fits_through_the_open_doorway(make_sim, tmp_path, world_path):
+    """Door held wide open (no closer): drive straight through the doorway centre without touching anything."""
+    f = tmp_path / "open.toml"
+    f.write_text(world_path("door").read_text().replace("closer_stiffness_nm_per_rad = 8.0",
+                                                        "closer_stiffness_nm_per_rad = 0.0"))
+    sim = make_sim(world_file=f)
+    doorway_y = -0.49 + 0.98 / 2
+    x = [0.2, doorway_y, 0.0, 0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+    st = sim.reset(x, {"door/hinge": math.pi / 2})
+    for k in range(500):
+        v = 5.0 * min(1.0, k / 50)  # ramp up (a 0 -> 5 rad/s step makes the unevenly loaded wheels slip)
+        st = sim.step([v, v] + [0.0] * 7, st["x"][:3] + x[3:])
+        assert not st["contacts"], st["contacts"]
+    assert st["x"][0] > 1.5 + 0.12 + 0.4, st["x"]  # the whole chassis is past the wall
+    assert abs(st["x"][1] - doorway_y) < 0.01
