@@ -34,6 +34,7 @@ WHEEL_POSITION_GAIN = 0.1
 WHEEL_VELOCITY_GAIN = 1.0
 WHEEL_WINDUP_RAD = 0.3
 FINGER_FORCE_N = 40.0
+CONTACT_DISTANCE_M = 5e-4  # contact points farther apart than this (and carrying no force) are not reported
 GRASP_WINDOW_S = 0.6  # after a close command, grasp as soon as the EE is within tolerance for this long
 GRASP_MAX_FORCE_N = 2000.0
 # slack on command validation: references may sit this far outside a limit (numerical noise of the predictor)
@@ -442,7 +443,9 @@ class Sim:
         c = self.c
         sums: dict[tuple[str, str], float] = {}
         for cp in c.getContactPoints(bodyA=self.robot):
-            body_b, link_a, link_b, force = cp[2], cp[3], cp[4], cp[9]
+            body_b, link_a, link_b, distance, force = cp[2], cp[3], cp[4], cp[8], cp[9]
+            if distance > CONTACT_DISTANCE_M and force <= 0.0:
+                continue  # a speculative point inside Bullet's contact margin: not touching
             robot_link = self.robot_links.get(link_a, str(link_a))
             if body_b == self.robot:
                 other = "robot/" + self.robot_links.get(link_b, str(link_b))
