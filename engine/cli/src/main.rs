@@ -22,6 +22,12 @@ enum Command {
     Check(commands::check::CheckArgs),
     /// Print the behaviour script API (every function, with an example)
     Doc,
+    /// Reproduce the paper's experiments (manipulability, transition, disturbance, door, all)
+    Experiment(wbmpc::experiments::ExperimentArgs),
+    /// Render a run's figures (EE/base tracking, W with stages, base speed, manipulability, solve times)
+    Plot(commands::plot::PlotArgs),
+    /// Print a recording's stage timeline, statuses and summary metrics (and re-render its figures)
+    Replay(commands::replay::ReplayArgs),
 }
 
 /// Exit codes: 0 success, 1 failure of the job (e.g. a run that did not succeed), 2 bad input or usage.
@@ -30,12 +36,24 @@ const EXIT_JOB_FAILED: u8 = 1;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // logs on stderr, level from RUST_LOG (default: warnings and errors)
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
     let result = match &cli.command {
         Command::Model(a) => commands::model::run(a).map(|()| true),
         Command::Bench(a) => commands::bench::run(a).map(|()| true),
         Command::Run(a) => commands::run::run(a),
         Command::Check(a) => commands::check::run(a).map(|()| true),
         Command::Doc => commands::check::doc().map(|()| true),
+        Command::Experiment(a) => wbmpc::experiments::run(a),
+        Command::Plot(a) => commands::plot::run(a).map(|()| true),
+        Command::Replay(a) => commands::replay::run(a).map(|()| true),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,

@@ -1,0 +1,127 @@
+//! `wbmpc experiment <name>`: the paper's results (section IV), each reproduced by one command, against
+//! the IK-WBC baseline, in pybullet by default. Every experiment run is a normal `wbmpc run` with its own
+//! run folder and metrics.json under `DIR/<name>/runs/`; the experiment writes `DIR/<name>/metrics.json`
+//! and `DIR/<name>/report.md`.
+pub mod disturbance;
+pub mod door;
+pub mod manipulability;
+pub mod transition;
+
+use crate::commands::run::{run_with, RunArgs};
+use crate::run::RunOutcome;
+use anyhow::{Context, Result};
+use clap::Parser;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExperimentName {
+    /// Table I / Fig. 4: EE target at the origin from three base starts, min/mean/final manipulability
+    Manipulability,
+    /// Fig. 6: EE fixed, base commanded backward, priority switch to the base at 7 s: max base speed
+    Transition,
+    /// Fig. 5: EE holds a pose with no base reference while external pushes hit the robot
+    Disturbance,
+    /// Fig. 7-8 / Table II: open and traverse the self-closing door, 5 perturbed runs
+    Door,
+    /// all of the above
+    All,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct ExperimentArgs {
+    #[arg(value_enum)]
+    pub name: ExperimentName,
+    /// output folder (one subfolder per experiment)
+    #[arg(long, default_value = "runs/experiments")]
+    pub out: PathBuf,
+    /// simulator (pybullet by default; kinematic where physics is not the point)
+    #[arg(long, value_enum, default_value_t = crate::commands::run::SimChoice::Pybullet)]
+    pub sim: crate::commands::run::SimChoice,
+    /// shortened form for CI: one start point, fewer runs, shorter durations
+    #[arg(long)]
+    pub quick: bool,
+}
+
+#[derive(Parser)]
+struct RunArgsParser {
+    #[command(flatten)]
+    args: RunArgs,
+}
+
+/// `RunArgs` from command-line words (so every default is the CLI's own).
+pub fn run_args(words: &[String]) -> Result<RunArgs> {
+    let mut all = vec!["run".to_string()];
+    all.extend(words.iter().cloned());
+    Ok(RunArgsParser::try_parse_from(all)
+        .context("internal experiment arguments")?
+        .args)
+}
+
+/// Run one experiment run into `dir/runs/<label>`; prints one progress line.
+pub fn run_one(dir: &Path, label: &str, mut words: Vec<String>) -> Result<RunOutcome> {
+    let out = dir.join("runs").join(label);
+    words.push("--out".into());
+    words.push(out.display().to_string());
+    let args = run_args(&words)?;
+    eprintln!("[experiment] {label}: wbmpc run {}", words.join(" "));
+    let (outcome, _) = run_with(&args).with_context(|| format!("experiment run '{label}'"))?;
+    let m = &outcome.metrics;
+    eprintln!(
+        "[experiment] {label}: {} in {:.1} s sim time ({:.1}x real time)",
+        if m.success { "success" } else { "FAILED" },
+        m.duration_s,
+        m.realtime_factor
+    );
+    Ok(outcome)
+}
+
+pub fn sim_word(sim: crate::commands::run::SimChoice) -> String {
+    match sim {
+        crate::commands::run::SimChoice::Kinematic => "kinematic".into(),
+        crate::commands::run::SimChoice::Pybullet => "pybullet".into(),
+    }
+}
+
+pub fn write_outputs(dir: &Path, metrics: &serde_json::Value, report: &str) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(
+        dir.join("metrics.json"),
+        serde_json::to_string_pretty(metrics)?,
+    )?;
+    std::fs::write(dir.join("report.md"), report)?;
+    eprintln!(
+        "[experiment] wrote {}/metrics.json and report.md",
+        dir.display()
+    );
+    Ok(())
+}
+
+pub fn run(args: &ExperimentArgs) -> Result<bool> {
+    let names = match args.name {
+        ExperimentName::All => vec![
+            ExperimentName::Manipulability,
+            ExperimentName::Transition,
+            ExperimentName::Disturbance,
+            ExperimentName::Door,
+        ],
+        n => vec![n],
+    };
+    let mut ok = true;
+    for n in names {
+        let r = match n {
+            ExperimentName::Manipulability => {
+                manipulability::run(&args.out.join("manipulability"), args.sim, args.quick)?
+            }
+            ExperimentName::Transition => {
+                transition::run(&args.out.join("transition"), args.sim, args.quick)?
+            }
+            ExperimentName::Disturbance => {
+                disturbance::run(&args.out.join("disturbance"), args.sim, args.quick)?
+            }
+            ExperimentName::Door => door::run(&args.out.join("door"), args.sim, args.quick)?,
+            ExperimentName::All => unreachable!(),
+        };
+        ok &= r;
+    }
+    Ok(ok)
+}
