@@ -1,5 +1,6 @@
 //! wbmpc-core: the numerics of wbmpc. Robot model and kinematics (`model`), the optimal control problem
 //! (`ocp`) and its RTI-SQP solver (`solver`). Nothing here knows about scripts or Python.
+pub mod ik_wbc;
 pub mod model;
 pub mod ocp;
 pub mod reference_scenario;
