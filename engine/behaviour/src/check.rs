@@ -9,7 +9,7 @@ use crate::runner::{Observation, PlanRunner, StageEvent};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use wbmpc_core::ocp::{TaskId, TaskReference, TaskSpec};
+use wbmpc_core::ocp::{TaskReference, TaskSpec};
 
 /// One stage as the dry run saw it.
 #[derive(Clone, Debug, PartialEq)]
@@ -41,19 +41,40 @@ pub struct CheckReport {
 
 impl fmt::Display for CheckReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "behaviour '{}' (plan {}): {} stages, {} tasks", self.behaviour, self.version, self.stages.len(), self.tasks.len())?;
+        writeln!(
+            f,
+            "behaviour '{}' (plan {}): {} stages, {} tasks",
+            self.behaviour,
+            self.version,
+            self.stages.len(),
+            self.tasks.len()
+        )?;
         for t in &self.tasks {
             writeln!(f, "  task {:<16} Q = {:?}", t.name, t.q_diag)?;
         }
         for s in &self.stages {
             let tasks: Vec<String> = s.tasks.iter().map(|(n, w)| format!("{n} x{w}")).collect();
-            writeln!(f, "  {:>7.2} s  {:<14} {}; {}", s.start_s, s.name, s.ends, tasks.join(", "))?;
+            writeln!(
+                f,
+                "  {:>7.2} s  {:<14} {}; {}",
+                s.start_s,
+                s.name,
+                s.ends,
+                tasks.join(", ")
+            )?;
         }
         match self.duration_s {
-            Some(d) => writeln!(f, "  ends at {d:.2} s (dry run: conditions assumed to hold as early as allowed)")?,
+            Some(d) => writeln!(
+                f,
+                "  ends at {d:.2} s (dry run: conditions assumed to hold as early as allowed)"
+            )?,
             None => writeln!(f, "  the last stage runs until stopped")?,
         }
-        write!(f, "  {} horizons sampled, all weights and references finite", self.horizons_checked)
+        write!(
+            f,
+            "  {} horizons sampled, all weights and references finite",
+            self.horizons_checked
+        )
     }
 }
 
@@ -103,14 +124,23 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
         }
         let (idx, _) = runner.current_stage();
         let stage_origin = plan.stages()[idx].origin.clone();
-        let fail = |msg: String| ScriptError::new(ScriptErrorKind::Validation, stage_origin.clone(), msg);
-        runner.sample(obs.t, DT, &obs, &mut params).map_err(|e| fail(e.to_string()))?;
+        let fail =
+            |msg: String| ScriptError::new(ScriptErrorKind::Validation, stage_origin.clone(), msg);
+        runner
+            .sample(obs.t, DT, &obs, &mut params)
+            .map_err(|e| fail(e.to_string()))?;
         horizons += 1;
-        params.weights.validate(&names).map_err(|e| fail(format!("dry run at {:.2} s: {e}", obs.t)))?;
+        params
+            .weights
+            .validate(&names)
+            .map_err(|e| fail(format!("dry run at {:.2} s: {e}", obs.t)))?;
         for (i, refs) in params.refs.iter().enumerate() {
             for (k, r) in refs.iter().enumerate() {
                 if !reference_is_finite(r) {
-                    return Err(fail(format!("dry run at {:.2} s: reference of task '{}' at knot {k} is not finite", obs.t, names[i])));
+                    return Err(fail(format!(
+                        "dry run at {:.2} s: reference of task '{}' at knot {k} is not finite",
+                        obs.t, names[i]
+                    )));
                 }
             }
         }
@@ -128,21 +158,43 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
             ends: match &s.end {
                 EndRule::Never => "runs until stopped".into(),
                 EndRule::After(d) => format!("after {d} s"),
-                EndRule::When { condition, earliest, timeout, .. } if *earliest > 0.0 => {
-                    format!("from {earliest} s when {} (timeout {timeout} s)", condition.describe())
+                EndRule::When {
+                    condition,
+                    earliest,
+                    timeout,
+                    ..
+                } if *earliest > 0.0 => {
+                    format!(
+                        "from {earliest} s when {} (timeout {timeout} s)",
+                        condition.describe()
+                    )
                 }
-                EndRule::When { condition, timeout, .. } => format!("when {} (timeout {timeout} s)", condition.describe()),
+                EndRule::When {
+                    condition, timeout, ..
+                } => format!("when {} (timeout {timeout} s)", condition.describe()),
             },
-            tasks: s.tasks.iter().map(|t| (plan.tasks()[t.task.0].name.clone(), t.weight.at(0.0))).collect(),
+            tasks: s
+                .tasks
+                .iter()
+                .map(|t| (plan.tasks()[t.task.0].name.clone(), t.weight.at(0.0)))
+                .collect(),
             on_start: s.on_start.clone(),
             on_end: s.on_end.clone(),
         })
         .collect::<Vec<_>>();
     if let Some(s) = stages.iter().find(|s| s.start_s.is_nan()) {
-        let origin = plan.stages().iter().find(|p| p.name == s.name).map(|p| p.origin.clone()).unwrap_or_else(|| Origin::new("<plan>", 0, 0));
-        return Err(ScriptError::new(ScriptErrorKind::Validation, origin, format!("stage '{}' is never reached in the dry run", s.name)));
+        let origin = plan
+            .stages()
+            .iter()
+            .find(|p| p.name == s.name)
+            .map(|p| p.origin.clone())
+            .unwrap_or_else(|| Origin::new("<plan>", 0, 0));
+        return Err(ScriptError::new(
+            ScriptErrorKind::Validation,
+            origin,
+            format!("stage '{}' is never reached in the dry run", s.name),
+        ));
     }
-    let _ = TaskId(0);
     Ok(CheckReport {
         behaviour: plan.name().to_string(),
         version: plan.version_hex(),
@@ -156,7 +208,12 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
 
 fn reference_is_finite(r: &TaskReference) -> bool {
     match r {
-        TaskReference::Pose(p) => p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|v| v.is_finite()),
+        TaskReference::Pose(p) => p
+            .translation
+            .vector
+            .iter()
+            .chain(p.rotation.coords.iter())
+            .all(|v| v.is_finite()),
         TaskReference::Position2(p) => p.iter().all(|v| v.is_finite()),
         TaskReference::Heading(h) => h.is_finite(),
         TaskReference::Velocity(v) | TaskReference::Posture(v) => v.iter().all(|x| x.is_finite()),

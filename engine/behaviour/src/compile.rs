@@ -64,7 +64,9 @@ impl Session {
         while let Some(found) = text[from..].find(key) {
             let at = from + found;
             let end = at + key.len();
-            let before_ok = at == 0 || !is_ident(bytes[at - 1]) || (bytes[at - 1] == b'"' && end < bytes.len() && bytes[end] == b'"');
+            let before_ok = at == 0
+                || !is_ident(bytes[at - 1])
+                || (bytes[at - 1] == b'"' && end < bytes.len() && bytes[end] == b'"');
             let mut after = end;
             if after < bytes.len() && bytes[after] == b'"' {
                 after += 1;
@@ -72,7 +74,10 @@ impl Session {
             while after < bytes.len() && (bytes[after] == b' ' || bytes[after] == b'\t') {
                 after += 1;
             }
-            let after_ok = (end >= bytes.len() || !is_ident(bytes[end])) && after < bytes.len() && bytes[after] == b':' && bytes.get(after + 1) != Some(&b':');
+            let after_ok = (end >= bytes.len() || !is_ident(bytes[end]))
+                && after < bytes.len()
+                && bytes[after] == b':'
+                && bytes.get(after + 1) != Some(&b':');
             if before_ok && after_ok {
                 let (line, col) = line_col(text, at);
                 return Some(Origin::new(origin.file.clone(), line, col));
@@ -86,9 +91,12 @@ impl Session {
     pub(crate) fn find_import(&self, name: &str) -> Option<Origin> {
         let texts = lock(&self.texts);
         let main = self.main_file.display().to_string();
-        let order = std::iter::once(main.as_str()).chain(texts.keys().map(|k| k.as_str()).filter(|k| *k != main));
+        let order = std::iter::once(main.as_str())
+            .chain(texts.keys().map(|k| k.as_str()).filter(|k| *k != main));
         for file in order {
-            let Some(text) = texts.get(file) else { continue };
+            let Some(text) = texts.get(file) else {
+                continue;
+            };
             for quote in ['"', '\''] {
                 let mut from = 0;
                 while let Some(found) = text[from..].find("import") {
@@ -121,7 +129,10 @@ impl Session {
                     cur = inner;
                 }
                 EvalAltResult::ErrorInModule(path, inner, pos) => {
-                    calls.push(format!("in library \"{path}\" imported at {}", pos_origin(&src, *pos)));
+                    calls.push(format!(
+                        "in library \"{path}\" imported at {}",
+                        pos_origin(&src, *pos)
+                    ));
                     cur = inner;
                 }
                 _ => break,
@@ -135,24 +146,48 @@ impl Session {
             EvalAltResult::ErrorRuntime(v, _) => (ScriptErrorKind::Runtime, v.to_string()),
             EvalAltResult::ErrorTooManyOperations(_) => (
                 ScriptErrorKind::Budget,
-                format!("script stopped after {} operations (its budget): an endless loop?", limits.max_operations),
+                format!(
+                    "script stopped after {} operations (its budget): an endless loop?",
+                    limits.max_operations
+                ),
             ),
             EvalAltResult::ErrorTerminated(..) => (
                 ScriptErrorKind::Budget,
-                format!("script stopped after its wall-clock budget of {} s: an endless loop?", limits.max_wall_clock.as_secs_f64()),
+                format!(
+                    "script stopped after its wall-clock budget of {} s: an endless loop?",
+                    limits.max_wall_clock.as_secs_f64()
+                ),
             ),
-            EvalAltResult::ErrorStackOverflow(_) => {
-                (ScriptErrorKind::Budget, format!("calls nested deeper than {} levels (endless recursion?)", limits.max_call_levels))
-            }
-            EvalAltResult::ErrorDataTooLarge(what, _) => (ScriptErrorKind::Budget, format!("{what} is over its size limit")),
-            EvalAltResult::ErrorTooManyModules(_) => (ScriptErrorKind::Budget, format!("more than {} imports", limits.max_modules)),
-            EvalAltResult::ErrorVariableNotFound(name, _) => {
-                (ScriptErrorKind::Runtime, format!("unknown variable '{name}' (declare it with let or const)"))
-            }
+            EvalAltResult::ErrorStackOverflow(_) => (
+                ScriptErrorKind::Budget,
+                format!(
+                    "calls nested deeper than {} levels (endless recursion?)",
+                    limits.max_call_levels
+                ),
+            ),
+            EvalAltResult::ErrorDataTooLarge(what, _) => (
+                ScriptErrorKind::Budget,
+                format!("{what} is over its size limit"),
+            ),
+            EvalAltResult::ErrorTooManyModules(_) => (
+                ScriptErrorKind::Budget,
+                format!("more than {} imports", limits.max_modules),
+            ),
+            EvalAltResult::ErrorVariableNotFound(name, _) => (
+                ScriptErrorKind::Runtime,
+                format!("unknown variable '{name}' (declare it with let or const)"),
+            ),
             EvalAltResult::ErrorFunctionNotFound(sig, _) => {
-                let name = sig.split(|c: char| c == ' ' || c == '(').next().unwrap_or(sig);
-                let names: Vec<&str> = crate::api::API_DOCS.iter().map(|d| d.signature.split(['(', ' ']).next().unwrap_or("")).collect();
-                let hint = if names.contains(&name) { String::new() } else { api::suggest(name, names.iter().copied()) };
+                let name = sig.split([' ', '(']).next().unwrap_or(sig);
+                let names: Vec<&str> = crate::api::API_DOCS
+                    .iter()
+                    .map(|d| d.signature.split(['(', ' ']).next().unwrap_or(""))
+                    .collect();
+                let hint = if names.contains(&name) {
+                    String::new()
+                } else {
+                    api::suggest(name, names.iter().copied())
+                };
                 (ScriptErrorKind::Runtime, format!("no function {sig}{hint}"))
             }
             other => {
@@ -181,7 +216,11 @@ fn offset_of(text: &str, line: usize, col: usize) -> Option<usize> {
     let mut off = 0;
     for (i, l) in text.split_inclusive('\n').enumerate() {
         if i + 1 == line {
-            let col_off: usize = l.chars().take(col.saturating_sub(1)).map(|c| c.len_utf8()).sum();
+            let col_off: usize = l
+                .chars()
+                .take(col.saturating_sub(1))
+                .map(|c| c.len_utf8())
+                .sum();
             return Some(off + col_off);
         }
         off += l.len();
@@ -192,7 +231,12 @@ fn offset_of(text: &str, line: usize, col: usize) -> Option<usize> {
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset];
     let line = before.matches('\n').count() + 1;
-    let col = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
+    let col = before
+        .rsplit('\n')
+        .next()
+        .map(|l| l.chars().count())
+        .unwrap_or(0)
+        + 1;
     (line, col)
 }
 
@@ -201,12 +245,18 @@ fn pos_origin(file: &Path, pos: Position) -> Origin {
 }
 
 pub(crate) fn parse_error(file: &Path, e: &ParseError) -> ScriptError {
-    ScriptError::new(ScriptErrorKind::Syntax, pos_origin(file, e.position()), e.err_type().to_string())
+    ScriptError::new(
+        ScriptErrorKind::Syntax,
+        pos_origin(file, e.position()),
+        e.err_type().to_string(),
+    )
 }
 
 /// FNV-1a, 64 bit: a stable content hash (std's hasher may change between Rust versions).
 pub(crate) fn fnv1a(hash: u64, bytes: &[u8]) -> u64 {
-    bytes.iter().fold(hash, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3))
+    bytes.iter().fold(hash, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 
@@ -247,13 +297,21 @@ impl BehaviourEngine {
         session.arm_deadline();
         let mut ast = match engine.compile_into_self_contained(&Scope::new(), text) {
             Ok(ast) => ast,
-            Err(e) => return Err(session.take_import_error().unwrap_or_else(|| session.convert(&e, path))),
+            Err(e) => {
+                return Err(session
+                    .take_import_error()
+                    .unwrap_or_else(|| session.convert(&e, path)))
+            }
         };
         ast.set_source(path.display().to_string());
         session.arm_deadline();
         let value: Dynamic = engine
             .eval_ast_with_scope(&mut Scope::new(), &ast)
-            .map_err(|e| session.take_import_error().unwrap_or_else(|| session.convert(&e, path)))?;
+            .map_err(|e| {
+                session
+                    .take_import_error()
+                    .unwrap_or_else(|| session.convert(&e, path))
+            })?;
         let def = value.clone().try_cast::<BehaviourDef>().ok_or_else(|| {
             ScriptError::new(
                 ScriptErrorKind::Validation,
@@ -265,7 +323,10 @@ impl BehaviourEngine {
         let files = lock(&session.files).clone();
         let mut sorted: Vec<&(PathBuf, String)> = files.iter().skip(1).collect();
         sorted.sort_by(|a, b| a.0.cmp(&b.0));
-        let mut h = fnv1a(FNV_OFFSET, format!("wbmpc behaviour api {API_VERSION}\n").as_bytes());
+        let mut h = fnv1a(
+            FNV_OFFSET,
+            format!("wbmpc behaviour api {API_VERSION}\n").as_bytes(),
+        );
         for (p, t) in files.iter().take(1).chain(sorted.iter().copied()) {
             h = fnv1a(h, p.display().to_string().as_bytes());
             h = fnv1a(h, &[0]);
@@ -300,7 +361,16 @@ impl BehaviourEngine {
         let name = path.display().to_string();
         engine.on_print(move |s| eprintln!("[{name}] {s}"));
         let mut roots = Vec::new();
-        let own = path.parent().map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p }).unwrap_or(Path::new("."));
+        let own = path
+            .parent()
+            .map(|p| {
+                if p.as_os_str().is_empty() {
+                    Path::new(".")
+                } else {
+                    p
+                }
+            })
+            .unwrap_or(Path::new("."));
         for root in std::iter::once(own.to_path_buf()).chain(self.ctx.search_path.iter().cloned()) {
             if let Ok(real) = root.canonicalize() {
                 if !roots.contains(&real) {
@@ -329,25 +399,62 @@ fn kind_name(kind: &TaskKind) -> &'static str {
     }
 }
 
-fn resolve_condition(c: &CondDef, stage: &StageDef, ids: &[(String, TaskId, TaskKind)], at: &Origin) -> Result<Condition, ScriptError> {
+fn resolve_condition(
+    c: &CondDef,
+    stage: &StageDef,
+    ids: &[(String, TaskId, TaskKind)],
+    at: &Origin,
+) -> Result<Condition, ScriptError> {
     let find = |want: fn(&TaskKind) -> bool, what: &str| -> Result<TaskId, ScriptError> {
         stage
             .tasks
             .iter()
             .find(|t| want(&t.kind))
-            .and_then(|t| ids.iter().find(|(n, _, _)| *n == t.name).map(|(_, id, _)| *id))
-            .ok_or_else(|| validation(at.clone(), format!("{what} needs stage '{}' to have a matching task", stage.name)))
+            .and_then(|t| {
+                ids.iter()
+                    .find(|(n, _, _)| *n == t.name)
+                    .map(|(_, id, _)| *id)
+            })
+            .ok_or_else(|| {
+                validation(
+                    at.clone(),
+                    format!(
+                        "{what} needs stage '{}' to have a matching task",
+                        stage.name
+                    ),
+                )
+            })
     };
     Ok(match c {
-        CondDef::EeError { position_m, rotation_rad } => Condition::EeError {
+        CondDef::EeError {
+            position_m,
+            rotation_rad,
+        } => Condition::EeError {
             position_m: *position_m,
             rotation_rad: *rotation_rad,
-            task: find(|k| matches!(k, TaskKind::EePose { .. } | TaskKind::EePosition), "ee_error_below (an ee_pose or ee_position task)")?,
+            task: find(
+                |k| matches!(k, TaskKind::EePose { .. } | TaskKind::EePosition),
+                "ee_error_below (an ee_pose or ee_position task)",
+            )?,
         },
-        CondDef::BaseError { m } => Condition::BaseError { m: *m, task: find(|k| matches!(k, TaskKind::BasePosition), "base_error_below (a base_position task)")? },
+        CondDef::BaseError { m } => Condition::BaseError {
+            m: *m,
+            task: find(
+                |k| matches!(k, TaskKind::BasePosition),
+                "base_error_below (a base_position task)",
+            )?,
+        },
         CondDef::Plain(c) => c.clone(),
-        CondDef::All(cs) => Condition::All(cs.iter().map(|c| resolve_condition(c, stage, ids, at)).collect::<Result<_, _>>()?),
-        CondDef::Any(cs) => Condition::Any(cs.iter().map(|c| resolve_condition(c, stage, ids, at)).collect::<Result<_, _>>()?),
+        CondDef::All(cs) => Condition::All(
+            cs.iter()
+                .map(|c| resolve_condition(c, stage, ids, at))
+                .collect::<Result<_, _>>()?,
+        ),
+        CondDef::Any(cs) => Condition::Any(
+            cs.iter()
+                .map(|c| resolve_condition(c, stage, ids, at))
+                .collect::<Result<_, _>>()?,
+        ),
         CondDef::Not(c) => Condition::Not(Box::new(resolve_condition(c, stage, ids, at)?)),
     })
 }
@@ -376,7 +483,14 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
                 Some(v) if v.len() == 1 => vec![v[0]; dim],
                 Some(v) if v.len() == dim => v.clone(),
                 Some(v) => {
-                    return Err(validation(t.origin.clone(), format!("task '{}' has {} Q entries; it has {dim} components", t.name, v.len())));
+                    return Err(validation(
+                        t.origin.clone(),
+                        format!(
+                            "task '{}' has {} Q entries; it has {dim} components",
+                            t.name,
+                            v.len()
+                        ),
+                    ));
                 }
             };
             if let Some(i) = tasks.iter().position(|s| s.name == t.name) {
@@ -403,12 +517,21 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
                 }
             } else {
                 ids.push((t.name.clone(), TaskId(tasks.len()), t.kind));
-                tasks.push(TaskSpec { name: t.name.clone(), kind: t.kind, q_diag: q });
+                tasks.push(TaskSpec {
+                    name: t.name.clone(),
+                    kind: t.kind,
+                    q_diag: q,
+                });
                 first_seen.push(st.name.clone());
             }
         }
     }
-    let id_of = |name: &str| ids.iter().find(|(n, _, _)| n == name).map(|(_, id, _)| *id).expect("task registered above");
+    let id_of = |name: &str| {
+        ids.iter()
+            .find(|(n, _, _)| n == name)
+            .map(|(_, id, _)| *id)
+            .expect("task registered above")
+    };
 
     let n = def.stages.len();
     let mut stages: Vec<Stage> = Vec::with_capacity(n);
@@ -419,7 +542,13 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
         if i == 0 {
             match &st.start {
                 Some(StartDef::Time(t)) if t.abs() > TIME_EPS => {
-                    return Err(validation(st.key_origin("start"), format!("the first stage '{}' starts with the behaviour: remove start: {t}", st.name)));
+                    return Err(validation(
+                        st.key_origin("start"),
+                        format!(
+                            "the first stage '{}' starts with the behaviour: remove start: {t}",
+                            st.name
+                        ),
+                    ));
                 }
                 Some(StartDef::When(_)) => {
                     return Err(validation(st.key_origin("start"), format!("the first stage '{}' cannot wait for a condition: nothing runs before it", st.name)));
@@ -428,16 +557,32 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
             }
         }
         if st.duration.is_some() && st.until.is_some() {
-            return Err(validation(st.key_origin("end_when"), format!("stage '{}' has both duration and end_when: give one (end_when with a timeout)", st.name)));
+            return Err(validation(
+                st.key_origin("end_when"),
+                format!(
+                    "stage '{}' has both duration and end_when: give one (end_when with a timeout)",
+                    st.name
+                ),
+            ));
         }
         if st.until.is_some() && st.timeout.is_none() {
-            return Err(validation(st.key_origin("end_when"), format!("stage '{}' ends on a condition: add timeout: <seconds>", st.name)));
+            return Err(validation(
+                st.key_origin("end_when"),
+                format!(
+                    "stage '{}' ends on a condition: add timeout: <seconds>",
+                    st.name
+                ),
+            ));
         }
-        let starts_on_condition = matches!(st.start, Some(StartDef::When(_)));
         if st.timeout.is_some() && st.until.is_none() {
-            return Err(validation(st.key_origin("timeout"), format!("stage '{}' has a timeout but no end_when condition", st.name)));
+            return Err(validation(
+                st.key_origin("timeout"),
+                format!(
+                    "stage '{}' has a timeout but no end_when condition",
+                    st.name
+                ),
+            ));
         }
-        let _ = starts_on_condition;
         let cond = |c: &CondDef, at: Origin| resolve_condition(c, st, &ids, &at);
         let end = match (st.duration, &st.until, next.map(|n| &n.start)) {
             (_, Some(_), Some(Some(StartDef::Time(t)))) => {
@@ -524,7 +669,13 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
                 RefDef::Previous => {
                     let prev: Option<&Stage> = if i > 0 { stages.get(i - 1) } else { None };
                     let Some(prev) = prev else {
-                        return Err(validation(t.origin.clone(), format!("task '{}' uses previous(), but '{}' is the first stage", t.name, st.name)));
+                        return Err(validation(
+                            t.origin.clone(),
+                            format!(
+                                "task '{}' uses previous(), but '{}' is the first stage",
+                                t.name, st.name
+                            ),
+                        ));
                     };
                     let Some(pt) = prev.task(id) else {
                         return Err(validation(
@@ -536,7 +687,13 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
                 }
             };
             slot[id.0] = Some(stage_tasks.len());
-            stage_tasks.push(StageTask { task: id, weight: t.weight, reference, anchor, origin: t.origin.clone() });
+            stage_tasks.push(StageTask {
+                task: id,
+                weight: t.weight,
+                reference,
+                anchor,
+                origin: t.origin.clone(),
+            });
         }
         check_reach(st, &stage_tasks, ctx)?;
         stages.push(Stage {
@@ -547,10 +704,19 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
             on_start: st.on_start.clone(),
             on_end: st.on_end.clone(),
             manipulability_weight: st.manipulability.unwrap_or(def.manipulability),
+            allow_contact: st.allow_contact.clone(),
             origin: st.origin.clone(),
         });
     }
-    Ok(Plan { name: def.name, tasks, stages, version: 0, files: Vec::new(), n_arm, n_base_u })
+    Ok(Plan {
+        name: def.name,
+        tasks,
+        stages,
+        version: 0,
+        files: Vec::new(),
+        n_arm,
+        n_base_u,
+    })
 }
 
 /// The reach-sphere check: every fixed EE keypoint must be within the arm's reach of the shoulder,
@@ -566,7 +732,9 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
         _ => None,
     });
     for t in tasks {
-        let Reference::Pose(track) = &t.reference else { continue };
+        let Reference::Pose(track) = &t.reference else {
+            continue;
+        };
         let at = t.origin.clone();
         for (time, pose) in track.keypoints() {
             let p = pose.translation.vector;
@@ -607,4 +775,3 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
     }
     Ok(())
 }
-

@@ -15,6 +15,10 @@ pub trait FrameSource: Send + Sync {
     fn frame_names(&self) -> Vec<String>;
     /// Names of the world's joints (e.g. `door/hinge`), for conditions on them.
     fn joint_names(&self) -> Vec<String>;
+    /// Names of the world's obstacles (for `allow_contact`); empty = not checked.
+    fn obstacle_names(&self) -> Vec<String> {
+        Vec::new()
+    }
     /// The world joints at the start of a run (keypoints are computed from frames at these values).
     fn initial_joints(&self) -> Vec<(String, f64)> {
         self.joint_names().into_iter().map(|n| (n, 0.0)).collect()
@@ -26,6 +30,7 @@ pub trait FrameSource: Send + Sync {
 pub struct StaticFrames {
     pub frames: BTreeMap<String, Isometry3<f64>>,
     pub joints: Vec<String>,
+    pub obstacles: Vec<String>,
 }
 
 impl StaticFrames {
@@ -40,6 +45,10 @@ impl StaticFrames {
         self.joints.push(name.to_string());
         self
     }
+    pub fn with_obstacle(mut self, name: &str) -> Self {
+        self.obstacles.push(name.to_string());
+        self
+    }
 }
 
 impl FrameSource for StaticFrames {
@@ -51,6 +60,9 @@ impl FrameSource for StaticFrames {
     }
     fn joint_names(&self) -> Vec<String> {
         self.joints.clone()
+    }
+    fn obstacle_names(&self) -> Vec<String> {
+        self.obstacles.clone()
     }
 }
 
@@ -129,14 +141,23 @@ pub struct ScriptContext {
 
 impl ScriptContext {
     pub fn new(robot: RobotInfo, world: Arc<dyn FrameSource>, search_path: Vec<PathBuf>) -> Self {
-        ScriptContext { robot: Arc::new(robot), world, search_path, limits: ScriptLimits::default() }
+        ScriptContext {
+            robot: Arc::new(robot),
+            world,
+            search_path,
+            limits: ScriptLimits::default(),
+        }
     }
 
     /// The default search path: `WBMPC_BEHAVIOUR_PATH` (':'-separated), then the project `stdlib/`
     /// given by the caller (the behaviour's own folder always comes first, added per compile).
     pub fn default_search_path(stdlib: Option<PathBuf>) -> Vec<PathBuf> {
         let mut path: Vec<PathBuf> = std::env::var_os("WBMPC_BEHAVIOUR_PATH")
-            .map(|v| std::env::split_paths(&v).filter(|p| !p.as_os_str().is_empty()).collect())
+            .map(|v| {
+                std::env::split_paths(&v)
+                    .filter(|p| !p.as_os_str().is_empty())
+                    .collect()
+            })
             .unwrap_or_default();
         path.extend(stdlib);
         path
@@ -163,8 +184,14 @@ impl RobotInfo {
         let xs = x0.as_slice();
         let tree = model.tree();
         let arm = model.arm_joints();
-        let start_frames: BTreeMap<String, Isometry3<f64>> =
-            (0..model.n_frames()).map(|i| (model.frame_name(FrameId(i)).to_string(), model.world_from_frame(xs, FrameId(i)))).collect();
+        let start_frames: BTreeMap<String, Isometry3<f64>> = (0..model.n_frames())
+            .map(|i| {
+                (
+                    model.frame_name(FrameId(i)).to_string(),
+                    model.world_from_frame(xs, FrameId(i)),
+                )
+            })
+            .collect();
         let shoulder_link = arm
             .get(1)
             .or(arm.first())
@@ -179,7 +206,9 @@ impl RobotInfo {
                 let mut link = ee;
                 let mut guard = 0;
                 while link != sl && guard < tree.links.len() {
-                    let Some(j) = tree.links[link].parent_joint else { break };
+                    let Some(j) = tree.links[link].parent_joint else {
+                        break;
+                    };
                     reach += tree.joints[j].origin.translation.vector.norm();
                     link = tree.joints[j].parent_link;
                     guard += 1;

@@ -31,7 +31,11 @@ impl KeyValue {
 pub enum SegDef {
     LineTo(KeyValue),
     LineBy(Vector3<f64>),
-    Arc { point: Vector3<f64>, axis: Unit<Vector3<f64>>, angle: f64 },
+    Arc {
+        point: Vector3<f64>,
+        axis: Unit<Vector3<f64>>,
+        angle: f64,
+    },
     Wait,
 }
 
@@ -113,6 +117,8 @@ pub struct StageDef {
     pub on_start: Vec<GripperCommand>,
     pub on_end: Vec<GripperCommand>,
     pub manipulability: Option<f64>,
+    /// world obstacles the collision constraints leave out in this stage
+    pub allow_contact: Vec<String>,
     pub origin: Origin,
     /// where each key of the stage map was written, for messages about that key
     pub key_origins: Vec<(String, Origin)>,
@@ -120,7 +126,11 @@ pub struct StageDef {
 
 impl StageDef {
     pub fn key_origin(&self, key: &str) -> Origin {
-        self.key_origins.iter().find(|(k, _)| k == key).map(|(_, o)| o.clone()).unwrap_or_else(|| self.origin.clone())
+        self.key_origins
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, o)| o.clone())
+            .unwrap_or_else(|| self.origin.clone())
     }
 }
 

@@ -33,7 +33,11 @@ pub struct Origin {
 
 impl Origin {
     pub fn new(file: impl Into<PathBuf>, line: usize, col: usize) -> Self {
-        Origin { file: file.into(), line, col }
+        Origin {
+            file: file.into(),
+            line,
+            col,
+        }
     }
 }
 
@@ -60,10 +64,19 @@ pub struct ScriptError {
 
 impl ScriptError {
     pub fn new(kind: ScriptErrorKind, origin: Origin, message: impl Into<String>) -> Self {
-        ScriptError { kind, origin, message: message.into(), context: Vec::new() }
+        ScriptError {
+            kind,
+            origin,
+            message: message.into(),
+            context: Vec::new(),
+        }
     }
     pub fn io(file: &Path, err: &std::io::Error) -> Self {
-        ScriptError::new(ScriptErrorKind::Io, Origin::new(file, 0, 0), format!("cannot read: {err}"))
+        ScriptError::new(
+            ScriptErrorKind::Io,
+            Origin::new(file, 0, 0),
+            format!("cannot read: {err}"),
+        )
     }
     pub fn with_context(mut self, context: impl Into<String>) -> Self {
         self.context.push(context.into());

@@ -18,8 +18,11 @@ pub use check::{check_file, CheckReport, StageSummary};
 pub use compile::BehaviourEngine;
 pub use context::{FrameSource, RobotInfo, ScriptContext, ScriptLimits, StaticFrames};
 pub use error::{Origin, ScriptError, ScriptErrorKind};
-pub use plan::{Condition, EndRule, GripperCommand, OnTimeout, Plan, Reference, Segment, SegmentKind, Stage, StageTask, Track, WeightSchedule};
+pub use plan::{
+    Condition, EndRule, GripperCommand, OnTimeout, Plan, Reference, Segment, SegmentKind, Stage,
+    StageTask, Track, WeightSchedule,
+};
 pub use resolver::{Manifest, API_VERSION};
+pub use runner::ShapeMismatch;
 pub use runner::{Observation, PlanRunner, StageEvent, SwapMode};
 pub use watch::{PlanWatcher, WatchEvent};
-pub use runner::ShapeMismatch;

@@ -55,7 +55,9 @@ impl Plan {
 
 pub(crate) fn placeholder(kind: &TaskKind, n_arm: usize, n_base_u: usize) -> TaskReference {
     match kind {
-        TaskKind::EePose { .. } | TaskKind::EePosition => TaskReference::Pose(Isometry3::identity()),
+        TaskKind::EePose { .. } | TaskKind::EePosition => {
+            TaskReference::Pose(Isometry3::identity())
+        }
         TaskKind::BasePosition => TaskReference::Position2(Vector2::zeros()),
         TaskKind::BaseHeading => TaskReference::Heading(0.0),
         TaskKind::WheelVelocity => TaskReference::Velocity(DVector::zeros(n_base_u)),
@@ -75,6 +77,8 @@ pub struct Stage {
     pub on_end: Vec<GripperCommand>,
     /// weight of the manipulability term in this stage (0 = off)
     pub manipulability_weight: f64,
+    /// world obstacles the collision constraints leave out here (contact is the point)
+    pub allow_contact: Vec<String>,
     /// where the stage was declared
     pub origin: Origin,
 }
@@ -82,7 +86,11 @@ pub struct Stage {
 impl Stage {
     /// The stage's entry for plan task `task`, if it is active here.
     pub fn task(&self, task: TaskId) -> Option<&StageTask> {
-        self.slot.get(task.0).copied().flatten().map(|i| &self.tasks[i])
+        self.slot
+            .get(task.0)
+            .copied()
+            .flatten()
+            .map(|i| &self.tasks[i])
     }
     /// The fixed duration, if the stage ends on time.
     pub fn duration(&self) -> Option<f64> {
@@ -101,7 +109,12 @@ pub enum EndRule {
     /// after this many seconds
     After(f64),
     /// when the condition holds, checked from `earliest` s into the stage; gives up after `timeout` s
-    When { condition: Condition, earliest: f64, timeout: f64, on_timeout: OnTimeout },
+    When {
+        condition: Condition,
+        earliest: f64,
+        timeout: f64,
+        on_timeout: OnTimeout,
+    },
 }
 
 /// What a stage whose condition never held does at its timeout.
@@ -143,7 +156,11 @@ pub struct WeightSchedule {
 
 impl WeightSchedule {
     pub fn constant(value: f64) -> Self {
-        WeightSchedule { value, from: value, ramp_s: 0.0 }
+        WeightSchedule {
+            value,
+            from: value,
+            ramp_s: 0.0,
+        }
     }
     pub fn at(&self, s: f64) -> f64 {
         if self.ramp_s <= 0.0 || s >= self.ramp_s {
@@ -194,7 +211,11 @@ pub enum SegmentKind<V> {
     /// straight line by a world-frame displacement
     LineBy(Vector3<f64>),
     /// rotation by `angle` about the axis through `point` along `axis` (a door hinge)
-    Arc { point: Vector3<f64>, axis: Unit<Vector3<f64>>, angle: f64 },
+    Arc {
+        point: Vector3<f64>,
+        axis: Unit<Vector3<f64>>,
+        angle: f64,
+    },
     /// stay put
     Wait,
 }
@@ -210,11 +231,21 @@ pub trait TrackValue: Copy {
 impl TrackValue for Isometry3<f64> {
     fn lerp(&self, other: &Self, s: f64) -> Self {
         let p = self.translation.vector.lerp(&other.translation.vector, s);
-        let r = self.rotation.try_slerp(&other.rotation, s, 1e-9).unwrap_or(if s < 0.5 { self.rotation } else { other.rotation });
+        let r = self
+            .rotation
+            .try_slerp(&other.rotation, s, 1e-9)
+            .unwrap_or(if s < 0.5 {
+                self.rotation
+            } else {
+                other.rotation
+            });
         Isometry3::from_parts(Translation3::from(p), r)
     }
     fn displaced(&self, d: &Vector3<f64>) -> Self {
-        Isometry3::from_parts(Translation3::from(self.translation.vector + d), self.rotation)
+        Isometry3::from_parts(
+            Translation3::from(self.translation.vector + d),
+            self.rotation,
+        )
     }
     fn rotated_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
         let r = UnitQuaternion::from_axis_angle(axis, angle);
@@ -222,7 +253,8 @@ impl TrackValue for Isometry3<f64> {
         Isometry3::from_parts(Translation3::from(p), r * self.rotation)
     }
     fn is_finite(&self) -> bool {
-        self.translation.vector.iter().all(|v| v.is_finite()) && self.rotation.coords.iter().all(|v| v.is_finite())
+        self.translation.vector.iter().all(|v| v.is_finite())
+            && self.rotation.coords.iter().all(|v| v.is_finite())
     }
 }
 
@@ -279,7 +311,11 @@ impl<V: TrackValue> Track<V> {
         let mut t0 = 0.0;
         for seg in &self.segments {
             if s < t0 + seg.duration {
-                let frac = if seg.duration > 0.0 { ((s - t0) / seg.duration).clamp(0.0, 1.0) } else { 1.0 };
+                let frac = if seg.duration > 0.0 {
+                    ((s - t0) / seg.duration).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
                 return seg.kind.at(&from, frac);
             }
             from = seg.kind.at(&from, 1.0);
@@ -322,16 +358,35 @@ impl<V: TrackValue> Track<V> {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Condition {
     /// EE within `position_m` (and `rotation_rad`) of the stage's EE reference now
-    EeError { position_m: f64, rotation_rad: f64, task: TaskId },
+    EeError {
+        position_m: f64,
+        rotation_rad: f64,
+        task: TaskId,
+    },
     /// base within `m` of the stage's base-position reference now
-    BaseError { m: f64, task: TaskId },
+    BaseError {
+        m: f64,
+        task: TaskId,
+    },
     /// a world joint (e.g. the door hinge) above / below a value
-    WorldJointAbove { joint: String, value: f64 },
-    WorldJointBelow { joint: String, value: f64 },
+    WorldJointAbove {
+        joint: String,
+        value: f64,
+    },
+    WorldJointBelow {
+        joint: String,
+        value: f64,
+    },
     /// base (x, y) within `tolerance_m` of a point
-    BaseNear { point: Vector2<f64>, tolerance_m: f64 },
+    BaseNear {
+        point: Vector2<f64>,
+        tolerance_m: f64,
+    },
     /// base past the line through `point` with normal `normal`: (base - point) . normal > 0
-    BaseBeyond { point: Vector2<f64>, normal: Vector2<f64> },
+    BaseBeyond {
+        point: Vector2<f64>,
+        normal: Vector2<f64>,
+    },
     /// the gripper holds something (true) or nothing (false)
     Grasped(bool),
     /// two bodies touch (either order)
@@ -347,7 +402,11 @@ impl Condition {
     /// A short description for reports: `door/hinge > 1.2`.
     pub fn describe(&self) -> String {
         match self {
-            Condition::EeError { position_m, rotation_rad, .. } => {
+            Condition::EeError {
+                position_m,
+                rotation_rad,
+                ..
+            } => {
                 format!("ee error < {position_m} m, {rotation_rad} rad")
             }
             Condition::BaseError { m, .. } => format!("base error < {m} m"),
@@ -357,14 +416,25 @@ impl Condition {
                 format!("base within {tolerance_m} m of ({}, {})", point.x, point.y)
             }
             Condition::BaseBeyond { point, normal } => {
-                format!("base beyond ({}, {}) towards ({}, {})", point.x, point.y, normal.x, normal.y)
+                format!(
+                    "base beyond ({}, {}) towards ({}, {})",
+                    point.x, point.y, normal.x, normal.y
+                )
             }
             Condition::Grasped(true) => "grasped".into(),
             Condition::Grasped(false) => "not grasped".into(),
             Condition::Contact(a, b) => format!("contact {a} / {b}"),
             Condition::Elapsed(s) => format!("{s} s elapsed"),
-            Condition::All(cs) => cs.iter().map(|c| c.describe()).collect::<Vec<_>>().join(" and "),
-            Condition::Any(cs) => cs.iter().map(|c| c.describe()).collect::<Vec<_>>().join(" or "),
+            Condition::All(cs) => cs
+                .iter()
+                .map(|c| c.describe())
+                .collect::<Vec<_>>()
+                .join(" and "),
+            Condition::Any(cs) => cs
+                .iter()
+                .map(|c| c.describe())
+                .collect::<Vec<_>>()
+                .join(" or "),
             Condition::Not(c) => format!("not ({})", c.describe()),
         }
     }
@@ -379,9 +449,18 @@ mod tests {
         let track = Track {
             start: None,
             segments: vec![
-                Segment { duration: 2.0, kind: SegmentKind::LineTo(Vector2::new(2.0, 0.0)) },
-                Segment { duration: 1.0, kind: SegmentKind::Wait },
-                Segment { duration: 1.0, kind: SegmentKind::LineBy(Vector3::new(0.0, 1.0, 0.0)) },
+                Segment {
+                    duration: 2.0,
+                    kind: SegmentKind::LineTo(Vector2::new(2.0, 0.0)),
+                },
+                Segment {
+                    duration: 1.0,
+                    kind: SegmentKind::Wait,
+                },
+                Segment {
+                    duration: 1.0,
+                    kind: SegmentKind::LineBy(Vector3::new(0.0, 1.0, 0.0)),
+                },
             ],
         };
         let m = Vector2::new(0.0, 0.0);
@@ -401,7 +480,11 @@ mod tests {
             start: Some(start),
             segments: vec![Segment {
                 duration: 1.0,
-                kind: SegmentKind::Arc { point: hinge, axis: Vector3::z_axis(), angle: std::f64::consts::FRAC_PI_2 },
+                kind: SegmentKind::Arc {
+                    point: hinge,
+                    axis: Vector3::z_axis(),
+                    angle: std::f64::consts::FRAC_PI_2,
+                },
             }],
         };
         let end = track.at(1.0, &Isometry3::identity());
@@ -414,7 +497,11 @@ mod tests {
 
     #[test]
     fn weight_ramp_is_linear_then_constant() {
-        let w = WeightSchedule { value: 100.0, from: 0.0, ramp_s: 2.0 };
+        let w = WeightSchedule {
+            value: 100.0,
+            from: 0.0,
+            ramp_s: 2.0,
+        };
         assert_eq!(w.at(-1.0), 0.0);
         assert_eq!(w.at(1.0), 50.0);
         assert_eq!(w.at(5.0), 100.0);

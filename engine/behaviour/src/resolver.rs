@@ -35,7 +35,12 @@ pub(crate) struct ConfinedResolver {
 
 impl ConfinedResolver {
     pub(crate) fn new(session: Arc<Session>, roots: Vec<PathBuf>) -> Self {
-        ConfinedResolver { session, roots, cache: Mutex::new(BTreeMap::new()), stack: Mutex::new(Vec::new()) }
+        ConfinedResolver {
+            session,
+            roots,
+            cache: Mutex::new(BTreeMap::new()),
+            stack: Mutex::new(Vec::new()),
+        }
     }
 
     fn fail(&self, err: ScriptError) -> Box<EvalAltResult> {
@@ -46,7 +51,9 @@ impl ConfinedResolver {
 
     /// Where `import "<name>"` is written (the first such statement in any loaded source).
     fn import_origin(&self, name: &str) -> Origin {
-        self.session.find_import(name).unwrap_or_else(|| Origin::new(self.session.main_file.clone(), 0, 0))
+        self.session
+            .find_import(name)
+            .unwrap_or_else(|| Origin::new(self.session.main_file.clone(), 0, 0))
     }
 
     fn locate(&self, name: &str) -> Result<(PathBuf, Option<(PathBuf, Manifest)>), ScriptError> {
@@ -56,20 +63,32 @@ impl ConfinedResolver {
         let plain = !name.is_empty()
             && !name.contains('\\')
             && rel.components().all(|c| matches!(c, Component::Normal(_)))
-            && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-/.".contains(c));
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "_-/.".contains(c));
         if !plain {
             return Err(err(format!(
                 "import \"{name}\" escapes the search path: use a plain library name such as \"door_tools\" (no '..', no absolute path)"
             )));
         }
         for root in &self.roots {
-            for candidate in [root.join(rel).with_extension("rhai"), root.join(rel).join("lib.rhai")] {
+            for candidate in [
+                root.join(rel).with_extension("rhai"),
+                root.join(rel).join("lib.rhai"),
+            ] {
                 if !candidate.is_file() {
                     continue;
                 }
-                let real = candidate.canonicalize().map_err(|e| err(format!("cannot resolve {}: {e}", candidate.display())))?;
+                let real = candidate
+                    .canonicalize()
+                    .map_err(|e| err(format!("cannot resolve {}: {e}", candidate.display())))?;
                 // a behaviour never imports itself: `arm.rhai` importing "arm" means the library
-                if self.session.main_file.canonicalize().is_ok_and(|m| m == real) {
+                if self
+                    .session
+                    .main_file
+                    .canonicalize()
+                    .is_ok_and(|m| m == real)
+                {
                     continue;
                 }
                 if !real.starts_with(root) {
@@ -80,13 +99,22 @@ impl ConfinedResolver {
                         root.display()
                     )));
                 }
-                let manifest_path = real.parent().map(|d| d.join("library.toml")).filter(|m| m.starts_with(root) && m.is_file());
+                let manifest_path = real
+                    .parent()
+                    .map(|d| d.join("library.toml"))
+                    .filter(|m| m.starts_with(root) && m.is_file());
                 let manifest = match manifest_path {
                     None => None,
                     Some(mp) => {
-                        let text = std::fs::read_to_string(&mp).map_err(|e| err(format!("cannot read {}: {e}", mp.display())))?;
-                        let m: Manifest =
-                            toml::from_str(&text).map_err(|e| err(format!("bad library manifest {}: {}", mp.display(), e.message())))?;
+                        let text = std::fs::read_to_string(&mp)
+                            .map_err(|e| err(format!("cannot read {}: {e}", mp.display())))?;
+                        let m: Manifest = toml::from_str(&text).map_err(|e| {
+                            err(format!(
+                                "bad library manifest {}: {}",
+                                mp.display(),
+                                e.message()
+                            ))
+                        })?;
                         if m.api != API_VERSION {
                             return Err(err(format!(
                                 "library '{}' {} ({}) needs behaviour API {}; this wbmpc provides API {API_VERSION}",
@@ -103,11 +131,19 @@ impl ConfinedResolver {
             }
         }
         let searched: Vec<String> = self.roots.iter().map(|r| r.display().to_string()).collect();
-        Err(err(format!("cannot find library \"{name}\" (searched {})", searched.join(", "))))
+        Err(err(format!(
+            "cannot find library \"{name}\" (searched {})",
+            searched.join(", ")
+        )))
     }
 
     fn load(&self, engine: &Engine, name: &str) -> Result<(AST, SharedModule), Box<EvalAltResult>> {
-        if let Some(hit) = self.cache.lock().unwrap_or_else(|e| e.into_inner()).get(name) {
+        if let Some(hit) = self
+            .cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(name)
+        {
             return Ok(hit.clone());
         }
         {
@@ -116,20 +152,35 @@ impl ConfinedResolver {
                 let cycle = format!("{} -> {name}", stack.join(" -> "));
                 drop(stack);
                 let at = self.import_origin(name);
-                return Err(self.fail(ScriptError::new(ScriptErrorKind::Import, at, format!("import cycle: {cycle}"))));
+                return Err(self.fail(ScriptError::new(
+                    ScriptErrorKind::Import,
+                    at,
+                    format!("import cycle: {cycle}"),
+                )));
             }
             stack.push(name.to_string());
         }
         let result = self.load_uncached(engine, name);
-        self.stack.lock().unwrap_or_else(|e| e.into_inner()).retain(|s| s != name);
+        self.stack
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .retain(|s| s != name);
         let (ast, module) = result?;
-        self.cache.lock().unwrap_or_else(|e| e.into_inner()).insert(name.to_string(), (ast.clone(), module.clone()));
+        self.cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(name.to_string(), (ast.clone(), module.clone()));
         Ok((ast, module))
     }
 
-    fn load_uncached(&self, engine: &Engine, name: &str) -> Result<(AST, SharedModule), Box<EvalAltResult>> {
+    fn load_uncached(
+        &self,
+        engine: &Engine,
+        name: &str,
+    ) -> Result<(AST, SharedModule), Box<EvalAltResult>> {
         let (path, manifest) = self.locate(name).map_err(|e| self.fail(e))?;
-        let text = std::fs::read_to_string(&path).map_err(|e| self.fail(ScriptError::io(&path, &e)))?;
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| self.fail(ScriptError::io(&path, &e)))?;
         let id = path.display().to_string();
         self.session.add_source(&path, &text);
         if let Some((mp, _)) = &manifest {
@@ -137,10 +188,15 @@ impl ConfinedResolver {
                 self.session.add_file(mp, &t);
             }
         }
-        let mut ast = engine.compile(&text).map_err(|e| self.fail(crate::compile::parse_error(&path, &e)))?;
+        let mut ast = engine
+            .compile(&text)
+            .map_err(|e| self.fail(crate::compile::parse_error(&path, &e)))?;
         ast.set_source(id.as_str());
         let mut module = Module::eval_ast_as_new(Scope::new(), &ast, engine).map_err(|e| {
-            let err = self.session.take_import_error().unwrap_or_else(|| self.session.convert(&e, &path));
+            let err = self
+                .session
+                .take_import_error()
+                .unwrap_or_else(|| self.session.convert(&e, &path));
             self.fail(err.with_context(format!("while loading library \"{name}\"")))
         })?;
         module.set_id(id.as_str());
@@ -149,10 +205,22 @@ impl ConfinedResolver {
 }
 
 impl ModuleResolver for ConfinedResolver {
-    fn resolve(&self, engine: &Engine, _source: Option<&str>, path: &str, _pos: Position) -> Result<SharedModule, Box<EvalAltResult>> {
+    fn resolve(
+        &self,
+        engine: &Engine,
+        _source: Option<&str>,
+        path: &str,
+        _pos: Position,
+    ) -> Result<SharedModule, Box<EvalAltResult>> {
         self.load(engine, path).map(|(_, m)| m)
     }
-    fn resolve_ast(&self, engine: &Engine, _source: Option<&str>, path: &str, _pos: Position) -> Option<Result<AST, Box<EvalAltResult>>> {
+    fn resolve_ast(
+        &self,
+        engine: &Engine,
+        _source: Option<&str>,
+        path: &str,
+        _pos: Position,
+    ) -> Option<Result<AST, Box<EvalAltResult>>> {
         Some(self.load(engine, path).map(|(a, _)| a))
     }
 }

@@ -27,19 +27,41 @@ pub struct Observation {
 #[derive(Clone, Debug, PartialEq)]
 #[non_exhaustive]
 pub enum StageEvent {
-    StageStarted { stage: String, index: usize, t: f64 },
-    StageEnded { stage: String, t: f64 },
-    Gripper { command: GripperCommand, t: f64 },
+    StageStarted {
+        stage: String,
+        index: usize,
+        t: f64,
+    },
+    StageEnded {
+        stage: String,
+        t: f64,
+    },
+    Gripper {
+        command: GripperCommand,
+        t: f64,
+    },
     /// a stage's condition did not hold within its timeout
-    TimedOut { stage: String, t: f64 },
+    TimedOut {
+        stage: String,
+        t: f64,
+    },
     /// the last stage ended (`ok`) or a timeout aborted the behaviour (`!ok`); the runner keeps
     /// sampling the last stage so the robot holds
-    BehaviourFinished { t: f64, ok: bool },
+    BehaviourFinished {
+        t: f64,
+        ok: bool,
+    },
     /// a condition could not be evaluated (e.g. a world joint missing from the measured state);
     /// reported once per stage, the condition then counts as false
-    ConditionError { stage: String, message: String },
+    ConditionError {
+        stage: String,
+        message: String,
+    },
     /// a new plan took over (its content hash)
-    PlanSwapped { version: u64, t: f64 },
+    PlanSwapped {
+        version: u64,
+        t: f64,
+    },
 }
 
 /// When a new plan replaces the running one.
@@ -64,7 +86,13 @@ struct Snapshot {
 
 impl Snapshot {
     fn new(n_arm: usize) -> Self {
-        Snapshot { t_start: 0.0, ee: Isometry3::identity(), base: Vector2::zeros(), heading: 0.0, posture: DVector::zeros(n_arm) }
+        Snapshot {
+            t_start: 0.0,
+            ee: Isometry3::identity(),
+            base: Vector2::zeros(),
+            heading: 0.0,
+            posture: DVector::zeros(n_arm),
+        }
     }
     fn measure(&mut self, t_start: f64, obs: &Observation) {
         self.t_start = t_start;
@@ -104,7 +132,9 @@ struct Upcoming {
 
 /// The task layout or horizon size does not match what the runner was built for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("horizon parameters hold {got_tasks} tasks, the plan's controller layout has {expected_tasks}")]
+#[error(
+    "horizon parameters hold {got_tasks} tasks, the plan's controller layout has {expected_tasks}"
+)]
 pub struct ShapeMismatch {
     pub expected_tasks: usize,
     pub got_tasks: usize,
@@ -183,6 +213,10 @@ impl PlanRunner {
     pub fn current_stage(&self) -> (usize, &str) {
         (self.stage, &self.active.plan.stages()[self.stage].name)
     }
+    /// World obstacles the current stage lets the robot touch (collision constraints leave them out).
+    pub fn allowed_contacts(&self) -> &[String] {
+        &self.active.plan.stages()[self.stage].allow_contact
+    }
     /// When the current stage started (run time, s), once started.
     pub fn stage_start(&self) -> Option<f64> {
         (self.phase != Phase::NotStarted).then(|| self.snaps[self.stage].t_start)
@@ -206,7 +240,11 @@ impl PlanRunner {
     pub fn swap(&mut self, new_plan: Arc<Plan>, mode: SwapMode) -> Result<(), ScriptError> {
         let mut from_layout = vec![None; self.layout.len()];
         for (i, t) in new_plan.tasks().iter().enumerate() {
-            let origin = new_plan.files().first().map(|f| Origin::new(f, 0, 0)).unwrap_or_else(|| Origin::new("<plan>", 0, 0));
+            let origin = new_plan
+                .files()
+                .first()
+                .map(|f| Origin::new(f, 0, 0))
+                .unwrap_or_else(|| Origin::new("<plan>", 0, 0));
             let Some(j) = self.layout.iter().position(|l| l.name == t.name) else {
                 let names: Vec<&str> = self.layout.iter().map(|l| l.name.as_str()).collect();
                 return Err(ScriptError::new(
@@ -224,7 +262,10 @@ impl PlanRunner {
             }
             from_layout[j] = Some(i);
         }
-        let next = Active { plan: new_plan, from_layout };
+        let next = Active {
+            plan: new_plan,
+            from_layout,
+        };
         match (mode, self.phase) {
             (SwapMode::AtStageBoundary, Phase::Running) => self.pending = Some(next),
             (SwapMode::Immediately, Phase::Running) | (_, Phase::Finished { .. }) => {
@@ -239,7 +280,11 @@ impl PlanRunner {
                     None => {
                         let snap = self.last_obs.clone();
                         self.install(next, 0, &snap);
-                        self.queued.push(StageEvent::StageStarted { stage: self.active.plan.stages()[0].name.clone(), index: 0, t });
+                        self.queued.push(StageEvent::StageStarted {
+                            stage: self.active.plan.stages()[0].name.clone(),
+                            index: 0,
+                            t,
+                        });
                     }
                 }
                 self.phase = Phase::Running;
@@ -300,7 +345,12 @@ impl PlanRunner {
             let next_start = match &stage.end {
                 EndRule::Never => None,
                 EndRule::After(d) => (obs.t > start + d).then_some(start + d),
-                EndRule::When { condition, earliest, timeout, on_timeout } => {
+                EndRule::When {
+                    condition,
+                    earliest,
+                    timeout,
+                    on_timeout,
+                } => {
                     let holds = if elapsed >= *earliest && self.assume_conditions {
                         true
                     } else if elapsed >= *earliest {
@@ -309,7 +359,10 @@ impl PlanRunner {
                             Err(message) => {
                                 if !self.cond_error_reported {
                                     self.cond_error_reported = true;
-                                    events.push(StageEvent::ConditionError { stage: stage.name.clone(), message });
+                                    events.push(StageEvent::ConditionError {
+                                        stage: stage.name.clone(),
+                                        message,
+                                    });
                                 }
                                 false
                             }
@@ -320,10 +373,19 @@ impl PlanRunner {
                     if holds {
                         Some(obs.t)
                     } else if elapsed > *timeout {
-                        events.push(StageEvent::TimedOut { stage: stage.name.clone(), t: obs.t });
+                        events.push(StageEvent::TimedOut {
+                            stage: stage.name.clone(),
+                            t: obs.t,
+                        });
                         if *on_timeout == OnTimeout::Abort {
-                            events.push(StageEvent::StageEnded { stage: stage.name.clone(), t: obs.t });
-                            events.push(StageEvent::BehaviourFinished { t: obs.t, ok: false });
+                            events.push(StageEvent::StageEnded {
+                                stage: stage.name.clone(),
+                                t: obs.t,
+                            });
+                            events.push(StageEvent::BehaviourFinished {
+                                t: obs.t,
+                                ok: false,
+                            });
                             self.phase = Phase::Finished { ok: false };
                             break;
                         }
@@ -334,27 +396,46 @@ impl PlanRunner {
                 }
             };
             let Some(t_switch) = next_start else { break };
-            events.push(StageEvent::StageEnded { stage: stage.name.clone(), t: t_switch });
+            events.push(StageEvent::StageEnded {
+                stage: stage.name.clone(),
+                t: t_switch,
+            });
             for c in &stage.on_end {
-                events.push(StageEvent::Gripper { command: *c, t: t_switch });
+                events.push(StageEvent::Gripper {
+                    command: *c,
+                    t: t_switch,
+                });
             }
             let name = stage.name.clone();
             let cur = self.stage;
             if let Some(next) = self.pending.take() {
                 let version = next.plan.version();
-                let idx = next.plan.stage_index(&name).map(|i| i + 1).unwrap_or(cur + 1);
+                let idx = next
+                    .plan
+                    .stage_index(&name)
+                    .map(|i| i + 1)
+                    .unwrap_or(cur + 1);
                 let mut snap = Snapshot::new(self.n_arm);
                 snap.measure(t_switch, obs);
                 if idx >= next.plan.stages().len() {
                     let last = next.plan.stages().len() - 1;
                     self.install(next, last, &snap);
-                    events.push(StageEvent::PlanSwapped { version, t: t_switch });
-                    events.push(StageEvent::BehaviourFinished { t: t_switch, ok: true });
+                    events.push(StageEvent::PlanSwapped {
+                        version,
+                        t: t_switch,
+                    });
+                    events.push(StageEvent::BehaviourFinished {
+                        t: t_switch,
+                        ok: true,
+                    });
                     self.phase = Phase::Finished { ok: true };
                     break;
                 }
                 self.install(next, idx, &snap);
-                events.push(StageEvent::PlanSwapped { version, t: t_switch });
+                events.push(StageEvent::PlanSwapped {
+                    version,
+                    t: t_switch,
+                });
                 self.start_events(idx, t_switch, &mut events);
             } else if cur + 1 < self.active.plan.stages().len() {
                 self.stage = cur + 1;
@@ -362,7 +443,10 @@ impl PlanRunner {
                 self.cond_error_reported = false;
                 self.start_events(cur + 1, t_switch, &mut events);
             } else {
-                events.push(StageEvent::BehaviourFinished { t: t_switch, ok: true });
+                events.push(StageEvent::BehaviourFinished {
+                    t: t_switch,
+                    ok: true,
+                });
                 self.phase = Phase::Finished { ok: true };
             }
         }
@@ -371,7 +455,11 @@ impl PlanRunner {
 
     fn start_events(&self, idx: usize, t: f64, events: &mut Vec<StageEvent>) {
         let stage = &self.active.plan.stages()[idx];
-        events.push(StageEvent::StageStarted { stage: stage.name.clone(), index: idx, t });
+        events.push(StageEvent::StageStarted {
+            stage: stage.name.clone(),
+            index: idx,
+            t,
+        });
         for c in &stage.on_start {
             events.push(StageEvent::Gripper { command: *c, t });
         }
@@ -379,9 +467,18 @@ impl PlanRunner {
 
     /// Fill W[i, k] and refs[i][k] for knots k = 0..N at times t + k dt. A stage switch predicted at
     /// t_s gives the next stage to knots k > (t_s - t) / dt. No allocation, no script.
-    pub fn sample(&mut self, t: f64, dt: f64, obs: &Observation, params: &mut HorizonParams) -> Result<(), ShapeMismatch> {
+    pub fn sample(
+        &mut self,
+        t: f64,
+        dt: f64,
+        obs: &Observation,
+        params: &mut HorizonParams,
+    ) -> Result<(), ShapeMismatch> {
         if params.weights.n_tasks() != self.layout.len() || params.refs.len() != self.layout.len() {
-            return Err(ShapeMismatch { expected_tasks: self.layout.len(), got_tasks: params.weights.n_tasks() });
+            return Err(ShapeMismatch {
+                expected_tasks: self.layout.len(),
+                got_tasks: params.weights.n_tasks(),
+            });
         }
         let n_knots = params.n_knots();
         let horizon_end = t + dt * (n_knots.saturating_sub(1)) as f64;
@@ -395,12 +492,18 @@ impl PlanRunner {
             self.snaps[0].copy_from(&self.pred[0]);
         }
         self.timeline.clear();
-        self.timeline.push(Upcoming { pending: false, stage: cur_stage, start: cur_start });
+        self.timeline.push(Upcoming {
+            pending: false,
+            stage: cur_stage,
+            start: cur_start,
+        });
         if !matches!(self.phase, Phase::Finished { .. }) {
             while self.timeline.len() < MAX_PREVIEW {
                 let last = *self.timeline.last().expect("non-empty");
                 let plan = self.plan_of(last.pending);
-                let EndRule::After(d) = plan.stages()[last.stage].end else { break };
+                let EndRule::After(d) = plan.stages()[last.stage].end else {
+                    break;
+                };
                 let end = last.start + d;
                 if end >= horizon_end {
                     break;
@@ -408,13 +511,29 @@ impl PlanRunner {
                 let next = if !last.pending {
                     if let Some(p) = &self.pending {
                         let name = &plan.stages()[last.stage].name;
-                        let idx = p.plan.stage_index(name).map(|i| i + 1).unwrap_or(last.stage + 1);
-                        (idx < p.plan.stages().len()).then_some(Upcoming { pending: true, stage: idx, start: end })
+                        let idx = p
+                            .plan
+                            .stage_index(name)
+                            .map(|i| i + 1)
+                            .unwrap_or(last.stage + 1);
+                        (idx < p.plan.stages().len()).then_some(Upcoming {
+                            pending: true,
+                            stage: idx,
+                            start: end,
+                        })
                     } else {
-                        (last.stage + 1 < plan.stages().len()).then_some(Upcoming { pending: false, stage: last.stage + 1, start: end })
+                        (last.stage + 1 < plan.stages().len()).then_some(Upcoming {
+                            pending: false,
+                            stage: last.stage + 1,
+                            start: end,
+                        })
                     }
                 } else {
-                    (last.stage + 1 < plan.stages().len()).then_some(Upcoming { pending: true, stage: last.stage + 1, start: end })
+                    (last.stage + 1 < plan.stages().len()).then_some(Upcoming {
+                        pending: true,
+                        stage: last.stage + 1,
+                        start: end,
+                    })
                 };
                 let Some(next) = next else { break };
                 self.timeline.push(next);
@@ -432,20 +551,36 @@ impl PlanRunner {
                 target.copy_from(&head[0]);
             }
             target.t_start = at;
-            let plan = if prev.pending { &self.pending.as_ref().expect("pending in timeline").plan } else { &self.active.plan };
+            let plan = if prev.pending {
+                &self.pending.as_ref().expect("pending in timeline").plan
+            } else {
+                &self.active.plan
+            };
             let stage = &plan.stages()[prev.stage];
             for st in &stage.tasks {
                 if st.weight.at(at - self.timeline[j - 1].start) <= 0.0 {
                     continue;
                 }
-                let anchor = anchor_snapshot(&self.timeline[..j], head, &self.snaps, prev.pending, st.anchor);
+                let anchor = anchor_snapshot(
+                    &self.timeline[..j],
+                    head,
+                    &self.snaps,
+                    prev.pending,
+                    st.anchor,
+                );
                 match (&st.reference, plan.tasks()[st.task.0].kind) {
-                    (Reference::Pose(tr), TaskKind::EePose { .. }) => target.ee = tr.at(at - anchor.t_start, &anchor.ee),
+                    (Reference::Pose(tr), TaskKind::EePose { .. }) => {
+                        target.ee = tr.at(at - anchor.t_start, &anchor.ee)
+                    }
                     (Reference::Pose(tr), TaskKind::EePosition) => {
                         target.ee.translation = tr.at(at - anchor.t_start, &anchor.ee).translation;
                     }
-                    (Reference::Position2(tr), _) => target.base = tr.at(at - anchor.t_start, &anchor.base),
-                    (Reference::Heading(tr), _) => target.heading = tr.at(at - anchor.t_start, &anchor.heading),
+                    (Reference::Position2(tr), _) => {
+                        target.base = tr.at(at - anchor.t_start, &anchor.base)
+                    }
+                    (Reference::Heading(tr), _) => {
+                        target.heading = tr.at(at - anchor.t_start, &anchor.heading)
+                    }
                     (Reference::Posture(Some(q)), _) => target.posture.copy_from(q),
                     (Reference::Posture(None), _) => target.posture.copy_from(&anchor.posture),
                     _ => {}
@@ -456,11 +591,17 @@ impl PlanRunner {
         let mut seg = 0;
         for k in 0..n_knots {
             let tau = t + dt * k as f64;
-            while seg + 1 < self.timeline.len() && (k as f64) > (self.timeline[seg + 1].start - t) / dt {
+            while seg + 1 < self.timeline.len()
+                && (k as f64) > (self.timeline[seg + 1].start - t) / dt
+            {
                 seg += 1;
             }
             let up = self.timeline[seg];
-            let active = if up.pending { self.pending.as_ref().expect("pending in timeline") } else { &self.active };
+            let active = if up.pending {
+                self.pending.as_ref().expect("pending in timeline")
+            } else {
+                &self.active
+            };
             let plan = &active.plan;
             let stage = &plan.stages()[up.stage];
             params.manipulability_weight[k] = stage.manipulability_weight;
@@ -469,11 +610,25 @@ impl PlanRunner {
                 let slot = &mut params.refs[li][k];
                 match entry {
                     Some(st) => {
-                        params.weights.set(TaskId(li), k, st.weight.at(tau - up.start));
+                        params
+                            .weights
+                            .set(TaskId(li), k, st.weight.at(tau - up.start));
                         let anchor = if seg == 0 {
-                            anchor_snapshot(&self.timeline[..1], &self.pred[..1], &self.snaps, up.pending, st.anchor)
+                            anchor_snapshot(
+                                &self.timeline[..1],
+                                &self.pred[..1],
+                                &self.snaps,
+                                up.pending,
+                                st.anchor,
+                            )
                         } else {
-                            anchor_snapshot(&self.timeline[..=seg], &self.pred[..=seg], &self.snaps, up.pending, st.anchor)
+                            anchor_snapshot(
+                                &self.timeline[..=seg],
+                                &self.pred[..=seg],
+                                &self.snaps,
+                                up.pending,
+                                st.anchor,
+                            )
                         };
                         write_reference(slot, &st.reference, tau - anchor.t_start, anchor);
                     }
@@ -496,10 +651,15 @@ impl PlanRunner {
     }
 }
 
-
 /// The snapshot a reference anchored at `anchor` (a stage index in the plan of the entry) uses:
 /// the latest matching upcoming entry's prediction, else the actual snapshot of the running plan.
-fn anchor_snapshot<'a>(timeline: &[Upcoming], pred: &'a [Snapshot], snaps: &'a [Snapshot], pending: bool, anchor: usize) -> &'a Snapshot {
+fn anchor_snapshot<'a>(
+    timeline: &[Upcoming],
+    pred: &'a [Snapshot],
+    snaps: &'a [Snapshot],
+    pending: bool,
+    anchor: usize,
+) -> &'a Snapshot {
     for j in (1..timeline.len()).rev() {
         if timeline[j].pending == pending && timeline[j].stage == anchor {
             return &pred[j];
@@ -530,7 +690,13 @@ fn write_vector(slot: &mut TaskReference, v: &DVector<f64>, velocity: bool) {
         TaskReference::Velocity(d) if velocity && d.len() == v.len() => d.copy_from(v),
         TaskReference::Posture(d) if !velocity && d.len() == v.len() => d.copy_from(v),
         // only when the params were not made by `new_params` (allocates once, then reuses)
-        _ => *slot = if velocity { TaskReference::Velocity(v.clone()) } else { TaskReference::Posture(v.clone()) },
+        _ => {
+            *slot = if velocity {
+                TaskReference::Velocity(v.clone())
+            } else {
+                TaskReference::Posture(v.clone())
+            }
+        }
     }
 }
 
@@ -555,11 +721,25 @@ fn write_measured(slot: &mut TaskReference, kind: &TaskKind, now: &Snapshot) {
     }
 }
 
-fn eval(c: &Condition, obs: &Observation, stage: &Stage, snaps: &[Snapshot], elapsed: f64) -> Result<bool, String> {
+fn eval(
+    c: &Condition,
+    obs: &Observation,
+    stage: &Stage,
+    snaps: &[Snapshot],
+    elapsed: f64,
+) -> Result<bool, String> {
     Ok(match c {
-        Condition::EeError { position_m, rotation_rad, task } => {
-            let Some(st) = stage.task(*task) else { return Err("the stage has no EE task".into()) };
-            let Reference::Pose(tr) = &st.reference else { return Err("the EE task has no pose reference".into()) };
+        Condition::EeError {
+            position_m,
+            rotation_rad,
+            task,
+        } => {
+            let Some(st) = stage.task(*task) else {
+                return Err("the stage has no EE task".into());
+            };
+            let Reference::Pose(tr) = &st.reference else {
+                return Err("the EE task has no pose reference".into());
+            };
             let anchor = &snaps[st.anchor];
             let reference = tr.at(obs.t - anchor.t_start, &anchor.ee);
             let dp = (obs.world_from_ee.translation.vector - reference.translation.vector).norm();
@@ -567,8 +747,12 @@ fn eval(c: &Condition, obs: &Observation, stage: &Stage, snaps: &[Snapshot], ela
             dp < *position_m && (rotation_rad.is_infinite() || dr < *rotation_rad)
         }
         Condition::BaseError { m, task } => {
-            let Some(st) = stage.task(*task) else { return Err("the stage has no base task".into()) };
-            let Reference::Position2(tr) = &st.reference else { return Err("the base task has no position reference".into()) };
+            let Some(st) = stage.task(*task) else {
+                return Err("the stage has no base task".into());
+            };
+            let Reference::Position2(tr) = &st.reference else {
+                return Err("the base task has no position reference".into());
+            };
             let anchor = &snaps[st.anchor];
             let reference = tr.at(obs.t - anchor.t_start, &anchor.base);
             (base_of(obs) - reference).norm() < *m
@@ -578,7 +762,10 @@ fn eval(c: &Condition, obs: &Observation, stage: &Stage, snaps: &[Snapshot], ela
         Condition::BaseNear { point, tolerance_m } => (base_of(obs) - point).norm() < *tolerance_m,
         Condition::BaseBeyond { point, normal } => (base_of(obs) - point).dot(normal) > 0.0,
         Condition::Grasped(want) => obs.grasped == *want,
-        Condition::Contact(a, b) => obs.contacts.iter().any(|(x, y)| (x == a && y == b) || (x == b && y == a)),
+        Condition::Contact(a, b) => obs
+            .contacts
+            .iter()
+            .any(|(x, y)| (x == a && y == b) || (x == b && y == a)),
         Condition::Elapsed(s) => elapsed >= *s,
         Condition::All(cs) => {
             for c in cs {
@@ -601,7 +788,10 @@ fn eval(c: &Condition, obs: &Observation, stage: &Stage, snaps: &[Snapshot], ela
 }
 
 fn base_of(obs: &Observation) -> Vector2<f64> {
-    Vector2::new(obs.x.get(0).copied().unwrap_or(0.0), obs.x.get(1).copied().unwrap_or(0.0))
+    Vector2::new(
+        obs.x.get(0).copied().unwrap_or(0.0),
+        obs.x.get(1).copied().unwrap_or(0.0),
+    )
 }
 
 fn world_joint(obs: &Observation, name: &str) -> Result<f64, String> {

@@ -36,9 +36,16 @@ fn canonical(p: &Path) -> PathBuf {
 impl PlanWatcher {
     /// Watch the files of `plan` (compiled from `plan.files()[0]`). Plans identical to the last one
     /// delivered (same content hash) are not sent again.
-    pub fn start(engine: BehaviourEngine, plan: &Plan) -> Result<(PlanWatcher, Receiver<WatchEvent>), ScriptError> {
+    pub fn start(
+        engine: BehaviourEngine,
+        plan: &Plan,
+    ) -> Result<(PlanWatcher, Receiver<WatchEvent>), ScriptError> {
         let main = plan.files().first().cloned().ok_or_else(|| {
-            ScriptError::new(ScriptErrorKind::Io, Origin::new("<plan>", 0, 0), "the plan has no source file to watch")
+            ScriptError::new(
+                ScriptErrorKind::Io,
+                Origin::new("<plan>", 0, 0),
+                "the plan has no source file to watch",
+            )
         })?;
         let (tx, rx) = mpsc::channel::<Msg>();
         let (out_tx, out_rx) = mpsc::channel::<WatchEvent>();
@@ -46,15 +53,25 @@ impl PlanWatcher {
         let mut watcher = notify::recommended_watcher(move |ev| {
             let _ = fs_tx.send(Msg::Fs(ev));
         })
-        .map_err(|e| ScriptError::new(ScriptErrorKind::Io, Origin::new(&main, 0, 0), format!("cannot watch for edits: {e}")))?;
+        .map_err(|e| {
+            ScriptError::new(
+                ScriptErrorKind::Io,
+                Origin::new(&main, 0, 0),
+                format!("cannot watch for edits: {e}"),
+            )
+        })?;
         let mut files: BTreeSet<PathBuf> = plan.files().iter().map(|f| canonical(f)).collect();
         let mut dirs: BTreeSet<PathBuf> = BTreeSet::new();
         for f in &files {
             if let Some(d) = f.parent() {
                 if dirs.insert(d.to_path_buf()) {
-                    watcher
-                        .watch(d, RecursiveMode::NonRecursive)
-                        .map_err(|e| ScriptError::new(ScriptErrorKind::Io, Origin::new(d, 0, 0), format!("cannot watch folder: {e}")))?;
+                    watcher.watch(d, RecursiveMode::NonRecursive).map_err(|e| {
+                        ScriptError::new(
+                            ScriptErrorKind::Io,
+                            Origin::new(d, 0, 0),
+                            format!("cannot watch folder: {e}"),
+                        )
+                    })?;
                 }
             }
         }
@@ -64,8 +81,16 @@ impl PlanWatcher {
             .name("behaviour-watch".into())
             .spawn(move || {
                 let relevant = |ev: &notify::Event, files: &BTreeSet<PathBuf>| {
-                    matches!(ev.kind, EventKind::Create(_) | EventKind::Modify(_) | EventKind::Remove(_) | EventKind::Any)
-                        && ev.paths.iter().any(|p| files.contains(p) || files.contains(&canonical(p)))
+                    matches!(
+                        ev.kind,
+                        EventKind::Create(_)
+                            | EventKind::Modify(_)
+                            | EventKind::Remove(_)
+                            | EventKind::Any
+                    ) && ev
+                        .paths
+                        .iter()
+                        .any(|p| files.contains(p) || files.contains(&canonical(p)))
                 };
                 loop {
                     let msg = match rx.recv() {
@@ -109,8 +134,20 @@ impl PlanWatcher {
                     }
                 }
             })
-            .map_err(|e| ScriptError::new(ScriptErrorKind::Io, Origin::new(&main, 0, 0), format!("cannot start the watcher thread: {e}")))?;
-        Ok((PlanWatcher { tx, thread: Some(thread) }, out_rx))
+            .map_err(|e| {
+                ScriptError::new(
+                    ScriptErrorKind::Io,
+                    Origin::new(&main, 0, 0),
+                    format!("cannot start the watcher thread: {e}"),
+                )
+            })?;
+        Ok((
+            PlanWatcher {
+                tx,
+                thread: Some(thread),
+            },
+            out_rx,
+        ))
     }
 }
 

@@ -17,7 +17,9 @@ fn every_api_example_runs() {
     for d in API_DOCS {
         // `key: value` examples are stage-map fragments: run the value
         let code = match d.example.split_once(": ") {
-            Some((key, value)) if key.chars().all(|c| c.is_ascii_lowercase() || c == '_') => value.to_string(),
+            Some((key, value)) if key.chars().all(|c| c.is_ascii_lowercase() || c == '_') => {
+                value.to_string()
+            }
             _ => d.example.to_string(),
         };
         let code = code.trim_end_matches(';');

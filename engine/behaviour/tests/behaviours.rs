@@ -26,7 +26,10 @@ fn every_behaviour_compiles_and_checks() {
         assert!(!report.stages.is_empty());
         assert_eq!(report.files[0], f);
         let text = report.to_string();
-        assert!(text.starts_with(&format!("behaviour '{}'", report.behaviour)), "{text}");
+        assert!(
+            text.starts_with(&format!("behaviour '{}'", report.behaviour)),
+            "{text}"
+        );
     }
 }
 
@@ -34,14 +37,34 @@ fn every_behaviour_compiles_and_checks() {
 fn check_reports_the_dry_run_timeline() {
     let report = check_file(&root().join("behaviours/transition.rhai"), &ctx()).unwrap();
     assert_eq!(report.behaviour, "transition");
-    let starts: Vec<(String, f64)> = report.stages.iter().map(|s| (s.name.clone(), s.start_s)).collect();
-    assert_eq!(starts, vec![("ee_priority".into(), 0.0), ("base_priority".into(), 7.0)]);
+    let starts: Vec<(String, f64)> = report
+        .stages
+        .iter()
+        .map(|s| (s.name.clone(), s.start_s))
+        .collect();
+    assert_eq!(
+        starts,
+        vec![("ee_priority".into(), 0.0), ("base_priority".into(), 7.0)]
+    );
     assert_eq!(report.duration_s, Some(15.0));
-    assert_eq!(report.stages[0].tasks, vec![("ee_pose".to_string(), 100.0), ("base_position".to_string(), 1.0)]);
+    assert_eq!(
+        report.stages[0].tasks,
+        vec![
+            ("ee_pose".to_string(), 100.0),
+            ("base_position".to_string(), 1.0)
+        ]
+    );
     assert_eq!(report.stages[1].ends, "after 8 s");
     // the files are the behaviour, the stdlib modules it imports and the stdlib manifest
-    let names: Vec<String> = report.files.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect();
-    assert_eq!(names, ["transition.rhai", "arm.rhai", "library.toml", "base.rhai"]);
+    let names: Vec<String> = report
+        .files
+        .iter()
+        .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        names,
+        ["transition.rhai", "arm.rhai", "library.toml", "base.rhai"]
+    );
     // a condition-ended stage in the dry run: assumed to hold as soon as it may
     let dir = temp_dir("check");
     let p = write(&dir, "c.rhai", "let b = behaviour(\"c\");\nb.stage(\"grasp\", #{ tasks: [ee_pose(hold())], end_when: grasped(), timeout: 9, on_end: close_gripper() });\nb.stage(\"go\", #{ duration: 2, tasks: [ee_pose(hold())] });\nb\n");
@@ -54,7 +77,11 @@ fn check_reports_the_dry_run_timeline() {
 
 #[test]
 fn transition_switches_priority_from_the_ee_to_the_base_at_7_s_with_no_manipulability() {
-    let plan = Arc::new(engine().compile_file(&root().join("behaviours/transition.rhai")).unwrap());
+    let plan = Arc::new(
+        engine()
+            .compile_file(&root().join("behaviours/transition.rhai"))
+            .unwrap(),
+    );
     let names: Vec<&str> = plan.tasks().iter().map(|t| t.name.as_str()).collect();
     assert_eq!(names, ["ee_pose", "base_position"]);
     assert_eq!(plan.tasks()[0].q_diag, vec![10.0; 6]);
@@ -68,14 +95,22 @@ fn transition_switches_priority_from_the_ee_to_the_base_at_7_s_with_no_manipulab
     let ee = params.weights.row(TaskId(0));
     let base = params.weights.row(TaskId(1));
     // knots up to 7.0 s (k <= 10): EE 100, base 1; after: EE 1, base 100
-    assert!(ee[..=10].iter().all(|&w| w == 100.0) && ee[11..].iter().all(|&w| w == 1.0), "{ee:?}");
-    assert!(base[..=10].iter().all(|&w| w == 1.0) && base[11..].iter().all(|&w| w == 100.0), "{base:?}");
+    assert!(
+        ee[..=10].iter().all(|&w| w == 100.0) && ee[11..].iter().all(|&w| w == 1.0),
+        "{ee:?}"
+    );
+    assert!(
+        base[..=10].iter().all(|&w| w == 1.0) && base[11..].iter().all(|&w| w == 100.0),
+        "{base:?}"
+    );
     assert!(params.manipulability_weight.iter().all(|&w| w == 0.0));
     // the base is commanded backward at 0.1 m/s throughout (one line over both stages)
     for k in [0usize, 10, 20] {
         let tau = 6.0 + 0.1 * k as f64;
         match &params.refs[1][k] {
-            TaskReference::Position2(p) => assert!((p - Vector2::new(-0.1 * tau, 0.0)).norm() < 1e-12),
+            TaskReference::Position2(p) => {
+                assert!((p - Vector2::new(-0.1 * tau, 0.0)).norm() < 1e-12)
+            }
             other => panic!("{other:?}"),
         }
     }
@@ -83,7 +118,11 @@ fn transition_switches_priority_from_the_ee_to_the_base_at_7_s_with_no_manipulab
 
 #[test]
 fn hold_under_push_holds_the_start_pose_with_no_base_reference() {
-    let plan = Arc::new(engine().compile_file(&root().join("behaviours/hold_under_push.rhai")).unwrap());
+    let plan = Arc::new(
+        engine()
+            .compile_file(&root().join("behaviours/hold_under_push.rhai"))
+            .unwrap(),
+    );
     assert_eq!(plan.tasks().len(), 1, "only the EE task: no base reference");
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
@@ -106,7 +145,11 @@ fn hold_under_push_holds_the_start_pose_with_no_base_reference() {
 
 #[test]
 fn reach_goes_to_target_a_with_the_start_orientation() {
-    let plan = Arc::new(engine().compile_file(&root().join("behaviours/reach.rhai")).unwrap());
+    let plan = Arc::new(
+        engine()
+            .compile_file(&root().join("behaviours/reach.rhai"))
+            .unwrap(),
+    );
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(21);

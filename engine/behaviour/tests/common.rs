@@ -8,23 +8,37 @@ use wbmpc_behaviour::*;
 use wbmpc_core::model::RobotModel;
 
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 pub fn robot() -> RobotInfo {
-    let model = RobotModel::load(&root().join("sim/robots/panda-diffdrive.toml")).expect("robot loads");
+    let model =
+        RobotModel::load(&root().join("sim/robots/panda-diffdrive.toml")).expect("robot loads");
     RobotInfo::from_model(&model)
 }
 
 /// A door 2 m ahead: hinge at (2, -0.45, 0) (z up), handle at (2, 0.35, 0.95), facing the robot.
 pub fn door_world() -> Arc<StaticFrames> {
-    let hinge = Isometry3::from_parts(Translation3::new(2.0, -0.45, 0.0), UnitQuaternion::identity());
+    let hinge = Isometry3::from_parts(
+        Translation3::new(2.0, -0.45, 0.0),
+        UnitQuaternion::identity(),
+    );
     // gripper z axis points into the door (+x), as a grasp approach
     let handle = Isometry3::from_parts(
         Translation3::new(2.0, 0.35, 0.95),
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2),
     );
-    Arc::new(StaticFrames::new().with_frame("door/hinge", hinge).with_frame("door/handle", handle).with_joint("door/hinge"))
+    Arc::new(
+        StaticFrames::new()
+            .with_frame("door/hinge", hinge)
+            .with_frame("door/handle", handle)
+            .with_joint("door/hinge")
+            .with_obstacle("door/leaf")
+            .with_obstacle("wall_left"),
+    )
 }
 
 pub fn ctx_with(search: Vec<PathBuf>) -> ScriptContext {
@@ -44,7 +58,8 @@ static COUNTER: AtomicUsize = AtomicUsize::new(0);
 /// A fresh, canonical temp folder.
 pub fn temp_dir(tag: &str) -> PathBuf {
     let n = COUNTER.fetch_add(1, Ordering::SeqCst);
-    let dir = std::env::temp_dir().join(format!("wbmpc-behaviour-{}-{tag}-{n}", std::process::id()));
+    let dir =
+        std::env::temp_dir().join(format!("wbmpc-behaviour-{}-{tag}-{n}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir.canonicalize().unwrap()

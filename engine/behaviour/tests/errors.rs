@@ -27,7 +27,11 @@ fn typo_in_a_stage_key_points_at_the_key() {
 
 #[test]
 fn unknown_frame() {
-    check("frame.rhai", "const H = frame(\"door/handel\");\nlet b = behaviour(\"x\");\nb\n", ":1:11: unknown frame 'door/handel' (did you mean 'door/handle'?)");
+    check(
+        "frame.rhai",
+        "const H = frame(\"door/handel\");\nlet b = behaviour(\"x\");\nb\n",
+        ":1:11: unknown frame 'door/handel' (did you mean 'door/handle'?)",
+    );
 }
 
 #[test]
@@ -46,7 +50,11 @@ fn nan_and_negative_weights() {
 
 #[test]
 fn endless_loop_is_stopped_by_the_operation_budget() {
-    check("loop.rhai", "let x = 0;\nloop { x += 1; }\n", ":2:8: script stopped after 2000000 operations (its budget): an endless loop?");
+    check(
+        "loop.rhai",
+        "let x = 0;\nloop { x += 1; }\n",
+        ":2:8: script stopped after 2000000 operations (its budget): an endless loop?",
+    );
 }
 
 #[test]
@@ -58,35 +66,57 @@ fn endless_loop_is_stopped_by_the_wall_clock_budget() {
     c.limits.max_wall_clock = std::time::Duration::from_millis(200);
     let t0 = std::time::Instant::now();
     let e = BehaviourEngine::new(c).compile_file(&p).unwrap_err();
-    assert!(t0.elapsed().as_secs_f64() < 2.0, "stopped after {:?}", t0.elapsed());
+    assert!(
+        t0.elapsed().as_secs_f64() < 2.0,
+        "stopped after {:?}",
+        t0.elapsed()
+    );
     assert_eq!(e.kind, ScriptErrorKind::Budget);
     // where the clock catches the loop varies: the line is fixed, the column is somewhere in it
     let msg = e.to_string();
     let prefix = format!("{}:2:", p.display());
     assert!(msg.starts_with(&prefix), "{msg}");
-    assert!(msg.ends_with(": script stopped after its wall-clock budget of 0.2 s: an endless loop?"), "{msg}");
+    assert!(
+        msg.ends_with(": script stopped after its wall-clock budget of 0.2 s: an endless loop?"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn endless_loop_inside_a_library_names_the_library_and_the_call() {
     let dir = temp_dir("liblo");
     write(&dir, "spin.rhai", "fn forever() {\n    loop { }\n}\n");
-    let p = write(&dir, "main.rhai", "import \"spin\" as spin;\nspin::forever();\n");
+    let p = write(
+        &dir,
+        "main.rhai",
+        "import \"spin\" as spin;\nspin::forever();\n",
+    );
     let e = engine().compile_file(&p).unwrap_err();
     assert_eq!(e.kind, ScriptErrorKind::Budget);
     assert_eq!(
         e.to_string(),
-        format!("{}:2:7: script stopped after 2000000 operations (its budget): an endless loop?", p.display())
+        format!(
+            "{}:2:7: script stopped after 2000000 operations (its budget): an endless loop?",
+            p.display()
+        )
     );
 }
 
 #[test]
 fn missing_import() {
-    let (path, msg) = compile_err("missing.rhai", "let b = behaviour(\"x\");\nimport \"door_tool\" as door;\nb\n");
+    let (path, msg) = compile_err(
+        "missing.rhai",
+        "let b = behaviour(\"x\");\nimport \"door_tool\" as door;\nb\n",
+    );
     let dir = path.parent().unwrap();
     assert_eq!(
         msg,
-        format!("{}:2:1: cannot find library \"door_tool\" (searched {}, {})", path.display(), dir.display(), root().join("stdlib").display())
+        format!(
+            "{}:2:1: cannot find library \"door_tool\" (searched {}, {})",
+            path.display(),
+            dir.display(),
+            root().join("stdlib").display()
+        )
     );
 }
 
@@ -111,7 +141,11 @@ fn a_symlink_out_of_the_search_path_is_refused() {
     let secret = write(&outside, "secret.rhai", "fn f() { 1 }\n");
     let dir = temp_dir("symlink");
     std::os::unix::fs::symlink(&secret, dir.join("lib.rhai")).unwrap();
-    let p = write(&dir, "main.rhai", "import \"lib\" as l;\nlet b = behaviour(\"x\");\nb\n");
+    let p = write(
+        &dir,
+        "main.rhai",
+        "import \"lib\" as l;\nlet b = behaviour(\"x\");\nb\n",
+    );
     let e = engine().compile_file(&p).unwrap_err();
     assert_eq!(
         e.to_string(),
@@ -132,7 +166,8 @@ fn empty_stage_list() {
 
 #[test]
 fn overlapping_gapped_and_non_monotonic_stage_times() {
-    let head = "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 5, tasks: [ee_pose(hold())] });\n";
+    let head =
+        "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 5, tasks: [ee_pose(hold())] });\n";
     check(
         "overlap.rhai",
         &format!("{head}b.stage(\"b\", #{{\n    start: 4.0, duration: 1, tasks: [ee_pose(hold())] }});\nb\n"),
@@ -186,7 +221,11 @@ fn end_when_needs_a_timeout_and_conditions_need_their_task() {
 
 #[test]
 fn eval_is_disabled_and_variables_are_strict() {
-    check("eval.rhai", "eval(\"1 + 1\");\n", ":1:1: reserved keyword 'eval' is disabled");
+    check(
+        "eval.rhai",
+        "eval(\"1 + 1\");\n",
+        ":1:1: reserved keyword 'eval' is disabled",
+    );
     check("strict.rhai", "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [ee_pose(hld())] });\nb\n", ":2:46: no function hld () (did you mean 'hold'?)");
     check("undeclared.rhai", "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: dur, tasks: [ee_pose(hold())] });\nb\n", ":2:27: Undefined variable: dur");
 }
@@ -205,6 +244,15 @@ fn wrong_types_and_values_name_the_key() {
     );
     check("pose.rhai", "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [ee_pose(vec3(1, 0, 1))] });\nb\n", ":2:38: ee_pose: start value must be a Pose (use pose(position, rotation)), got a Vec3");
     check("posture.rhai", "let t = posture([0, 0, 0]);\n", ":1:9: posture has 3 joint angles; the arm has 7 (panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7)");
+}
+
+#[test]
+fn unknown_obstacle_in_allow_contact() {
+    check(
+        "contact.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [ee_pose(hold())],\n    allow_contact: [\"door/lead\"] });\nb\n",
+        ":3:5: stage 'a': unknown obstacle 'door/lead' (did you mean 'door/leaf'?)",
+    );
 }
 
 #[test]

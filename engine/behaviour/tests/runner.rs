@@ -19,7 +19,14 @@ fn conditions_timeouts_and_gripper_events() {
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut obs = observation(0.0, &robot);
-    assert_eq!(runner.update(&obs), vec![StageEvent::StageStarted { stage: "grasp".into(), index: 0, t: 0.0 }]);
+    assert_eq!(
+        runner.update(&obs),
+        vec![StageEvent::StageStarted {
+            stage: "grasp".into(),
+            index: 0,
+            t: 0.0
+        }]
+    );
     // far from the handle: nothing happens
     obs.t = 1.0;
     assert!(runner.update(&obs).is_empty());
@@ -30,9 +37,19 @@ fn conditions_timeouts_and_gripper_events() {
     assert_eq!(
         runner.update(&obs),
         vec![
-            StageEvent::StageEnded { stage: "grasp".into(), t: 2.0 },
-            StageEvent::Gripper { command: GripperCommand::Close, t: 2.0 },
-            StageEvent::StageStarted { stage: "open".into(), index: 1, t: 2.0 },
+            StageEvent::StageEnded {
+                stage: "grasp".into(),
+                t: 2.0
+            },
+            StageEvent::Gripper {
+                command: GripperCommand::Close,
+                t: 2.0
+            },
+            StageEvent::StageStarted {
+                stage: "open".into(),
+                index: 1,
+                t: 2.0
+            },
         ]
     );
     // the door never opens: after 5 s the stage times out and (on_timeout: "next") release starts
@@ -43,16 +60,35 @@ fn conditions_timeouts_and_gripper_events() {
     assert_eq!(
         runner.update(&obs),
         vec![
-            StageEvent::TimedOut { stage: "open".into(), t: 7.05 },
-            StageEvent::StageEnded { stage: "open".into(), t: 7.05 },
-            StageEvent::StageStarted { stage: "release".into(), index: 2, t: 7.05 },
-            StageEvent::Gripper { command: GripperCommand::Open, t: 7.05 },
+            StageEvent::TimedOut {
+                stage: "open".into(),
+                t: 7.05
+            },
+            StageEvent::StageEnded {
+                stage: "open".into(),
+                t: 7.05
+            },
+            StageEvent::StageStarted {
+                stage: "release".into(),
+                index: 2,
+                t: 7.05
+            },
+            StageEvent::Gripper {
+                command: GripperCommand::Open,
+                t: 7.05
+            },
         ]
     );
     obs.t = 8.1;
     assert_eq!(
         runner.update(&obs),
-        vec![StageEvent::StageEnded { stage: "release".into(), t: 8.05 }, StageEvent::BehaviourFinished { t: 8.05, ok: true }]
+        vec![
+            StageEvent::StageEnded {
+                stage: "release".into(),
+                t: 8.05
+            },
+            StageEvent::BehaviourFinished { t: 8.05, ok: true }
+        ]
     );
     assert_eq!(runner.finished(), Some(true));
     assert_eq!(runner.current_stage(), (2, "release"));
@@ -71,8 +107,15 @@ fn a_timeout_aborts_by_default_and_a_missing_world_joint_is_reported_once() {
     assert_eq!(
         runner.update(&obs),
         vec![
-            StageEvent::StageStarted { stage: "open".into(), index: 0, t: 0.0 },
-            StageEvent::ConditionError { stage: "open".into(), message: "world joint 'door/hinge' is not in the measured state".into() }
+            StageEvent::StageStarted {
+                stage: "open".into(),
+                index: 0,
+                t: 0.0
+            },
+            StageEvent::ConditionError {
+                stage: "open".into(),
+                message: "world joint 'door/hinge' is not in the measured state".into()
+            }
         ]
     );
     obs.t = 0.5;
@@ -83,8 +126,14 @@ fn a_timeout_aborts_by_default_and_a_missing_world_joint_is_reported_once() {
     assert_eq!(
         runner.update(&obs),
         vec![
-            StageEvent::TimedOut { stage: "open".into(), t: 2.5 },
-            StageEvent::StageEnded { stage: "open".into(), t: 2.5 },
+            StageEvent::TimedOut {
+                stage: "open".into(),
+                t: 2.5
+            },
+            StageEvent::StageEnded {
+                stage: "open".into(),
+                t: 2.5
+            },
             StageEvent::BehaviourFinished { t: 2.5, ok: false }
         ]
     );
@@ -106,7 +155,14 @@ fn start_when_keeps_the_previous_stage_running_until_the_condition() {
     assert!(runner.update(&obs).is_empty(), "not before a's duration");
     obs.t = 1.2;
     let ev = runner.update(&obs);
-    assert_eq!(ev[1], StageEvent::StageStarted { stage: "b".into(), index: 1, t: 1.2 });
+    assert_eq!(
+        ev[1],
+        StageEvent::StageStarted {
+            stage: "b".into(),
+            index: 1,
+            t: 1.2
+        }
+    );
 }
 
 fn swap_plans() -> (Arc<Plan>, Arc<Plan>) {
@@ -138,20 +194,38 @@ fn swap_at_the_stage_boundary_previews_and_then_runs_the_new_plan() {
     let ee = params.weights.row(TaskId(0));
     assert!(ee[..=15].iter().all(|&w| w == 100.0), "{ee:?}");
     assert!(ee[16..].iter().all(|&w| w == 50.0), "{ee:?}");
-    assert!(params.weights.row(TaskId(1)).iter().all(|&w| w == 0.0), "v2 has no base task");
+    assert!(
+        params.weights.row(TaskId(1)).iter().all(|&w| w == 0.0),
+        "v2 has no base task"
+    );
     obs.t = 2.01;
     let ev = runner.update(&obs);
     assert_eq!(
         ev,
         vec![
-            StageEvent::StageEnded { stage: "one".into(), t: 2.0 },
-            StageEvent::PlanSwapped { version: v2.version(), t: 2.0 },
-            StageEvent::StageStarted { stage: "two".into(), index: 1, t: 2.0 },
+            StageEvent::StageEnded {
+                stage: "one".into(),
+                t: 2.0
+            },
+            StageEvent::PlanSwapped {
+                version: v2.version(),
+                t: 2.0
+            },
+            StageEvent::StageStarted {
+                stage: "two".into(),
+                index: 1,
+                t: 2.0
+            },
         ]
     );
     assert_eq!(runner.plan().version(), v2.version());
     runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
-    assert!(params.weights.row(TaskId(0)).iter().take(19).all(|&w| w == 50.0));
+    assert!(params
+        .weights
+        .row(TaskId(0))
+        .iter()
+        .take(19)
+        .all(|&w| w == 50.0));
 }
 
 #[test]
@@ -166,11 +240,21 @@ fn swap_immediately_continues_the_stage_of_the_same_name() {
     runner.update(&obs);
     runner.swap(v2.clone(), SwapMode::Immediately).unwrap();
     assert!(!runner.has_pending_swap());
-    assert_eq!(runner.stage_start(), Some(0.0), "the stage keeps its start time");
+    assert_eq!(
+        runner.stage_start(),
+        Some(0.0),
+        "the stage keeps its start time"
+    );
     runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
     assert!(params.weights.row(TaskId(0)).iter().all(|&w| w == 70.0));
     obs.t = 0.51;
-    assert_eq!(runner.update(&obs), vec![StageEvent::PlanSwapped { version: v2.version(), t: 0.5 }]);
+    assert_eq!(
+        runner.update(&obs),
+        vec![StageEvent::PlanSwapped {
+            version: v2.version(),
+            t: 0.5
+        }]
+    );
 }
 
 #[test]
@@ -184,5 +268,25 @@ fn a_plan_with_new_tasks_cannot_be_swapped_in() {
         e.to_string().ends_with("v3.rhai: the edited behaviour adds task 'posture'; the running controller has ee_pose, base_position: restart the run to add tasks"),
         "{e}"
     );
-    assert_eq!(runner.plan().version(), v1.version(), "the running plan stays");
+    assert_eq!(
+        runner.plan().version(),
+        v1.version(),
+        "the running plan stays"
+    );
+}
+
+#[test]
+fn allowed_contacts_follow_the_current_stage() {
+    let plan = Arc::new(compile_ok(
+        "contact.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"open\", #{ duration: 1, tasks: [ee_pose(hold())] });\nb.stage(\"block\", #{ duration: 1, tasks: [base_position(hold())], allow_contact: [\"door/leaf\"] });\nb\n",
+    ));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut obs = observation(0.0, &robot);
+    runner.update(&obs);
+    assert!(runner.allowed_contacts().is_empty());
+    obs.t = 1.05;
+    runner.update(&obs);
+    assert_eq!(runner.allowed_contacts(), ["door/leaf".to_string()]);
 }

@@ -46,13 +46,24 @@ fn weights_switch_at_knots_after_t_s_exactly_like_the_weight_matrix_helper() {
     assert_eq!(plan.tasks()[1].name, "base_position");
     for &t in &[5.0, 6.0, 6.55, 6.9, 6.95, 7.0] {
         let obs = observation(t, &robot);
-        assert!(runner.update(&obs).is_empty(), "no event before 7 s (t = {t})");
+        assert!(
+            runner.update(&obs).is_empty(),
+            "no event before 7 s (t = {t})"
+        );
         runner.sample(t, DT, &obs, &mut params).unwrap();
         let mut expected = WeightMatrix::zeros(2, KNOTS);
         expected.set_switch(ee, t, DT, 7.0, 100.0, 1.0);
         expected.set_switch(base, t, DT, 7.0, 1.0, 100.0);
-        assert_eq!(params.weights.row(ee), expected.row(ee), "ee weights at t = {t}");
-        assert_eq!(params.weights.row(base), expected.row(base), "base weights at t = {t}");
+        assert_eq!(
+            params.weights.row(ee),
+            expected.row(ee),
+            "ee weights at t = {t}"
+        );
+        assert_eq!(
+            params.weights.row(base),
+            expected.row(base),
+            "base weights at t = {t}"
+        );
         assert!(params.manipulability_weight.iter().all(|&w| w == 0.0));
     }
     // at 6.55 s: knots 0..=4 (up to 6.95 s) are stage a, knots 5.. (from 7.05 s) stage b
@@ -69,14 +80,26 @@ fn weights_switch_at_knots_after_t_s_exactly_like_the_weight_matrix_helper() {
         assert!((got - want).norm() < 1e-12, "knot {k}: {got} vs {want}");
         // and the EE holds the pose measured at the start throughout
         let p = pose_ref(&params.refs[0][k]);
-        assert!((p.translation.vector - robot.world_from_ee_start.translation.vector).norm() < 1e-12);
+        assert!(
+            (p.translation.vector - robot.world_from_ee_start.translation.vector).norm() < 1e-12
+        );
     }
     // the switch itself: after 7 s the runner is in stage b and all knots have its weights
     let obs = observation(7.01, &robot);
     let events = runner.update(&obs);
     assert_eq!(
         events,
-        vec![StageEvent::StageEnded { stage: "a".into(), t: 7.0 }, StageEvent::StageStarted { stage: "b".into(), index: 1, t: 7.0 }]
+        vec![
+            StageEvent::StageEnded {
+                stage: "a".into(),
+                t: 7.0
+            },
+            StageEvent::StageStarted {
+                stage: "b".into(),
+                index: 1,
+                t: 7.0
+            }
+        ]
     );
     runner.sample(7.01, DT, &obs, &mut params).unwrap();
     assert!(params.weights.row(ee).iter().all(|&w| w == 1.0));
@@ -110,10 +133,16 @@ b
         let tau = 6.5 + DT * k as f64;
         let got = base_ref(&params.refs[0][k]);
         if k <= 5 {
-            assert!((got - Vector2::new(-tau / 10.0, 0.0)).norm() < 1e-12, "knot {k}: {got}");
+            assert!(
+                (got - Vector2::new(-tau / 10.0, 0.0)).norm() < 1e-12,
+                "knot {k}: {got}"
+            );
             assert_eq!(params.weights.get(TaskId(0), k), 1.0);
         } else {
-            assert!((got - Vector2::new(-0.7, 0.0)).norm() < 1e-12, "knot {k}: {got}");
+            assert!(
+                (got - Vector2::new(-0.7, 0.0)).norm() < 1e-12,
+                "knot {k}: {got}"
+            );
             assert_eq!(params.weights.get(TaskId(0), k), 100.0);
         }
     }
@@ -150,11 +179,26 @@ b
     for k in 0..KNOTS {
         let tau = t + DT * k as f64;
         let in_b = (k as f64) > (2.0 - t) / DT;
-        assert_eq!(params.weights.get(ee, k), if in_b { 0.0 } else { 10.0 }, "ee at knot {k}");
-        let want_base = if in_b { (100.0 * (tau - 2.0)).clamp(0.0, 100.0) } else { 0.0 };
-        assert!((params.weights.get(base, k) - want_base).abs() < 1e-9, "base at knot {k}: {}", params.weights.get(base, k));
+        assert_eq!(
+            params.weights.get(ee, k),
+            if in_b { 0.0 } else { 10.0 },
+            "ee at knot {k}"
+        );
+        let want_base = if in_b {
+            (100.0 * (tau - 2.0)).clamp(0.0, 100.0)
+        } else {
+            0.0
+        };
+        assert!(
+            (params.weights.get(base, k) - want_base).abs() < 1e-9,
+            "base at knot {k}: {}",
+            params.weights.get(base, k)
+        );
         assert_eq!(params.weights.get(wheels, k), if in_b { 3.0 } else { 0.0 });
-        assert_eq!(params.manipulability_weight[k], if in_b { 0.5 } else { 0.01 });
+        assert_eq!(
+            params.manipulability_weight[k],
+            if in_b { 0.5 } else { 0.01 }
+        );
         match &params.refs[2][k] {
             TaskReference::Velocity(v) => assert!(v.iter().all(|&x| x == 0.0) && v.len() == 2),
             other => panic!("{other:?}"),
@@ -185,7 +229,14 @@ b
     let mut held = observation(2.6, &robot);
     held.grasped = true;
     let events = runner.update(&held);
-    assert_eq!(events[1], StageEvent::StageStarted { stage: "carry".into(), index: 1, t: 2.6 });
+    assert_eq!(
+        events[1],
+        StageEvent::StageStarted {
+            stage: "carry".into(),
+            index: 1,
+            t: 2.6
+        }
+    );
     runner.sample(2.6, DT, &held, &mut params).unwrap();
     assert!(params.weights.row(TaskId(1)).iter().all(|&w| w == 100.0));
 }
@@ -212,7 +263,13 @@ fn wrong_shaped_params_are_an_error_not_a_panic() {
     let plan = Arc::new(compile_ok("switch.rhai", TRANSITION));
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
-    let mut params = wbmpc_core::ocp::HorizonParams::new(&[], KNOTS, |_| TaskReference::Heading(0.0));
-    let e = runner.sample(0.0, DT, &observation(0.0, &robot), &mut params).unwrap_err();
-    assert_eq!(e.to_string(), "horizon parameters hold 0 tasks, the plan's controller layout has 2");
+    let mut params =
+        wbmpc_core::ocp::HorizonParams::new(&[], KNOTS, |_| TaskReference::Heading(0.0));
+    let e = runner
+        .sample(0.0, DT, &observation(0.0, &robot), &mut params)
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "horizon parameters hold 0 tasks, the plan's controller layout has 2"
+    );
 }

@@ -45,18 +45,30 @@ fn arm_reach_hold_and_hold_at() {
     let start = robot.world_from_ee_start;
     let target = Vector3::new(1.0, 0.2, 0.8);
     let (plan, params) = sample_at(plan, 0.0, 31);
-    assert_eq!(plan.tasks().iter().map(|t| t.name.as_str()).collect::<Vec<_>>(), ["ee_pose", "posture"]);
+    assert_eq!(
+        plan.tasks()
+            .iter()
+            .map(|t| t.name.as_str())
+            .collect::<Vec<_>>(),
+        ["ee_pose", "posture"]
+    );
     // reach: a straight line from the start to the target in 2 s, then held; weight 3
     for k in [0usize, 5, 10, 20, 30] {
         let s = (0.1 * k as f64 / 2.0).min(1.0);
         let want = start.translation.vector.lerp(&target, s);
-        assert!((pose(&params.refs[0][k]).translation.vector - want).norm() < 1e-12, "knot {k}");
+        assert!(
+            (pose(&params.refs[0][k]).translation.vector - want).norm() < 1e-12,
+            "knot {k}"
+        );
         assert_eq!(params.weights.get(TaskId(0), k), 3.0);
     }
     // hold (4..5 s) and hold_at (5..6 s): the target, weights 100 then 50
     let (_, params) = sample_at(compile_ok("arm.rhai", ARM), 3.95, 21);
     for k in [2usize, 10, 19] {
-        assert!((pose(&params.refs[0][k]).translation.vector - target).norm() < 1e-12, "knot {k}");
+        assert!(
+            (pose(&params.refs[0][k]).translation.vector - target).norm() < 1e-12,
+            "knot {k}"
+        );
     }
     assert_eq!(params.weights.get(TaskId(0), 0), 3.0);
     assert_eq!(params.weights.get(TaskId(0), 2), 100.0);
@@ -113,7 +125,11 @@ b
     let handle = door_world().frames["door/handle"];
     // the handle's z axis points along +x, so the pre-grasp pose is 0.1 m before it in x
     let pre = pose(&params.refs[0][30]); // 3 s = 60 % of 5 s
-    assert!((pre.translation.vector - (handle.translation.vector - Vector3::new(0.1, 0.0, 0.0))).norm() < 1e-9, "{pre}");
+    assert!(
+        (pre.translation.vector - (handle.translation.vector - Vector3::new(0.1, 0.0, 0.0))).norm()
+            < 1e-9,
+        "{pre}"
+    );
     assert!(pre.rotation.angle_to(&handle.rotation) < 1e-9);
     let end = pose(&params.refs[0][50]);
     assert!((end.translation.vector - handle.translation.vector).norm() < 1e-9);
@@ -137,7 +153,10 @@ b
 "#,
     );
     let names: Vec<String> = plan.tasks().iter().map(|t| t.name.clone()).collect();
-    assert_eq!(names, ["ee_pose", "wheel_velocity", "base_position", "base_heading"]);
+    assert_eq!(
+        names,
+        ["ee_pose", "wheel_velocity", "base_position", "base_heading"]
+    );
     let (_, params) = sample_at(plan.clone(), 0.0, 31);
     // lock: zero wheel speeds, weight 100, for knots in [0, 1 s]
     match &params.refs[1][0] {
@@ -151,7 +170,11 @@ b
         TaskReference::Position2(p) => *p,
         other => panic!("{other:?}"),
     };
-    assert!((base_at(20) - Vector2::new(0.5, 0.0)).norm() < 1e-12, "{}", base_at(20));
+    assert!(
+        (base_at(20) - Vector2::new(0.5, 0.0)).norm() < 1e-12,
+        "{}",
+        base_at(20)
+    );
     assert_eq!(params.weights.get(TaskId(2), 20), 50.0);
     // pose (3..7 s): heading turns from 0 to 90 degrees over 4 s, position from (1, 0) to (2, 1)
     let (_, params) = sample_at(plan.clone(), 3.0, 41);
@@ -159,7 +182,11 @@ b
         TaskReference::Heading(h) => *h,
         other => panic!("{other:?}"),
     };
-    assert!((heading(20) - std::f64::consts::FRAC_PI_4).abs() < 1e-9, "{}", heading(20));
+    assert!(
+        (heading(20) - std::f64::consts::FRAC_PI_4).abs() < 1e-9,
+        "{}",
+        heading(20)
+    );
     assert!((heading(40) - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
     match &params.refs[2][20] {
         // at 3.0 s "pose" has not started: its start is predicted from "drive"'s line end (1, 0)
@@ -191,16 +218,25 @@ b
 "#,
     );
     match &plan.stages()[1].end {
-        EndRule::When { condition: Condition::WorldJointAbove { joint, value }, timeout, .. } => {
+        EndRule::When {
+            condition: Condition::WorldJointAbove { joint, value },
+            timeout,
+            ..
+        } => {
             assert_eq!(joint, "door/hinge");
             assert!((value - 50f64.to_radians()).abs() < 1e-12);
             assert_eq!(*timeout, 10.0);
         }
         other => panic!("{other:?}"),
     }
-    let Reference::Position2(track) = &plan.stages()[2].tasks[1].reference else { panic!() };
+    let Reference::Position2(track) = &plan.stages()[2].tasks[1].reference else {
+        panic!()
+    };
     // beside: 0.8 m along the hinge's x axis from (2, -0.45)
-    assert_eq!(track.segments[0].kind, SegmentKind::LineTo(Vector2::new(2.8, -0.45)));
+    assert_eq!(
+        track.segments[0].kind,
+        SegmentKind::LineTo(Vector2::new(2.8, -0.45))
+    );
     // the swing: predicted from the handle (stage 1 starts at 2 s), after 6 s turned by -60 degrees
     let (_, params) = sample_at(plan, 1.9, 81);
     let handle = door_world().frames["door/handle"];
@@ -208,7 +244,11 @@ b
     let end = pose(&params.refs[0][80]); // 9.9 s: the arc's end (2 + 6 s) is held
     let r = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -60f64.to_radians());
     let want = hinge_p + r * (handle.translation.vector - hinge_p);
-    assert!((end.translation.vector - want).norm() < 1e-9, "{} vs {want}", end.translation.vector);
+    assert!(
+        (end.translation.vector - want).norm() < 1e-9,
+        "{} vs {want}",
+        end.translation.vector
+    );
     assert!((end.rotation.angle_to(&(r * handle.rotation))) < 1e-9);
     // half way, still on the circle about the hinge
     let mid = pose(&params.refs[0][51]);

@@ -20,14 +20,19 @@ fn save_by_rename(path: &Path, text: &str) {
 }
 
 fn next(rx: &Receiver<WatchEvent>) -> WatchEvent {
-    rx.recv_timeout(WAIT).expect("the watcher delivered nothing")
+    rx.recv_timeout(WAIT)
+        .expect("the watcher delivered nothing")
 }
 
 #[test]
 fn the_watcher_picks_up_edits_and_rejects_broken_ones() {
     let dir = temp_dir("watch");
     let libs = temp_dir("watchlib");
-    let lib = write(&libs, "tools.rhai", "fn grip(w) { ee_pose(hold()).weight(w) }\n");
+    let lib = write(
+        &libs,
+        "tools.rhai",
+        "fn grip(w) { ee_pose(hold()).weight(w) }\n",
+    );
     let main = write(&dir, "main.rhai", &script(1.0));
     let engine = BehaviourEngine::new(ctx_with(vec![libs.clone(), root().join("stdlib")]));
     let plan = engine.compile_file(&main).unwrap();
@@ -42,7 +47,13 @@ fn the_watcher_picks_up_edits_and_rejects_broken_ones() {
     // a broken edit, saved in place: an error with its position, nothing else
     std::fs::write(&main, "let b = behaviour(\"w\");\nb.stage(\"a\", #{ duraton: 1, tasks: [ee_pose(hold())] });\nb\n").unwrap();
     let e = next(&rx).unwrap_err();
-    assert_eq!(e.to_string(), format!("{}:2:17: unknown key 'duraton' in stage 'a' (did you mean 'duration'?)", main.display()));
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "{}:2:17: unknown key 'duraton' in stage 'a' (did you mean 'duration'?)",
+            main.display()
+        )
+    );
 
     // fixed again
     save_by_rename(&main, &script(7.0));
@@ -58,7 +69,10 @@ fn the_watcher_picks_up_edits_and_rejects_broken_ones() {
     // a save that changes nothing is not delivered; other files in the folder are ignored
     std::fs::write(&main, script(7.0)).unwrap();
     std::fs::write(dir.join("notes.txt"), "unrelated").unwrap();
-    assert!(rx.recv_timeout(Duration::from_millis(700)).is_err(), "nothing new to deliver");
+    assert!(
+        rx.recv_timeout(Duration::from_millis(700)).is_err(),
+        "nothing new to deliver"
+    );
     drop(watcher);
     // the watcher thread ended with the watcher: the channel is closed
     assert!(rx.recv_timeout(Duration::from_secs(2)).is_err());
