@@ -68,3 +68,33 @@ def test_fk_reference_tool(robot_path):
     bad = subprocess.run([sys.executable, "-m", "wbmpc_sim.fk_reference"], input=b'{"robot": "/nope.toml", "states": []}',
                          capture_output=True, cwd=SIM_DIR)
     assert bad.returncode == 2 and b"/nope.toml" in bad.stderr
+
+
+def test_omni_base_follows_its_body_twist(tmp_path, robot_path):
+    from wbmpc_sim.config import load_robot, load_world
+    from wbmpc_sim.physics import Sim
+
+    text = robot_path.read_text()
+    start = text.index("[base]")
+    end = text.index("[end_effector]")
+    omni = text[:start] + '[base]\nkind = "omni"\n\n' + text[end:]
+    omni = omni.replace('urdf = "panda_diffdrive.urdf"', f'urdf = "{robot_path.parent / "panda_diffdrive.urdf"}"')
+    f = tmp_path / "omni.toml"
+    f.write_text(omni)
+    sim = Sim(load_robot(f), load_world(SIM_DIR / "worlds" / "empty.toml"))
+    assert sim.nu == 10
+    x = [0.0, 0.0, 0.0] + SEED
+    sim.reset(x)
+    # body twist (vx, vy, omega) = (0.3, 0.2, 0.25) for 2 s: an arc; integrate the same twist exactly
+    st = None
+    for _ in range(200):
+        st = sim.step([0.3, 0.2, 0.25] + [0.0] * 7, x)
+    th = 0.25 * 2.0
+    # closed form of a constant body twist
+    vx, vy, w = 0.3, 0.2, 0.25
+    ex = (vx * math.sin(th) + vy * (math.cos(th) - 1)) / w
+    ey = (vx * (1 - math.cos(th)) + vy * math.sin(th)) / w
+    assert abs(st["x"][2] - th) < 0.01, st["x"][:3]
+    assert abs(st["x"][0] - ex) < 0.01 and abs(st["x"][1] - ey) < 0.01, (st["x"][:3], ex, ey)
+    assert np.max(np.abs(np.array(st["x"][3:]) - SEED)) < 0.01
+    sim.close()

@@ -34,6 +34,7 @@ WHEEL_POSITION_GAIN = 0.1
 WHEEL_VELOCITY_GAIN = 1.0
 WHEEL_WINDUP_RAD = 0.3
 FINGER_FORCE_N = 40.0
+OMNI_TWIST_MAX = 5.0  # m/s and rad/s: far beyond any mobile base; refuses garbage
 CONTACT_DISTANCE_M = 5e-4  # contact points farther apart than this (and carrying no force) are not reported
 GRASP_WINDOW_S = 0.6  # after a close command, grasp as soon as the EE is within tolerance for this long
 GRASP_MAX_FORCE_N = 2000.0
@@ -315,6 +316,13 @@ class Sim:
                 c.changeDynamics(self.robot, link, lateralFriction=0.0, rollingFriction=0.0, spinningFriction=0.0)
         for w in self.wheels:
             c.changeDynamics(self.robot, w.index, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0)
+        if r.base_kind == "omni":
+            # pybullet has no omni wheels: every wheel-like joint rolls freely and touches the floor without friction;
+            # the base follows the commanded body twist (set each substep), gravity and contacts still act
+            for j in range(c.getNumJoints(self.robot)):
+                if c.getJointInfo(self.robot, j)[2] == pb.JOINT_REVOLUTE and j not in [a.index for a in self.arm]:
+                    c.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0.0)
+                    c.changeDynamics(self.robot, j, lateralFriction=0.0, rollingFriction=0.0, spinningFriction=0.0)
         self.nq = len(self.arm)
         self.nu = (2 if r.base_kind == "diff-drive" else 3) + self.nq
         self._arm_idx = [j.index for j in self.arm]
@@ -482,6 +490,10 @@ class Sim:
             for i in range(nb):
                 if abs(u[i]) > limit:
                     raise CommandError(f"wheel speed u[{i}] = {u[i]} rad/s exceeds {self.robot_file.wheel_speed_max} rad/s")
+        else:
+            for i, v in enumerate(u[:nb]):
+                if abs(v) > OMNI_TWIST_MAX:
+                    raise CommandError(f"base velocity u[{i}] = {v} exceeds {OMNI_TWIST_MAX} (m/s or rad/s)")
         for j, v in zip(self.arm, u[nb:]):
             if abs(v) > j.velocity * (1 + VELOCITY_SLACK):
                 raise CommandError(f"joint '{j.name}' velocity {v} rad/s exceeds its limit {j.velocity} rad/s")
