@@ -483,7 +483,13 @@ impl World {
         names.extend(self.cylinders.iter().map(|c| c.name.clone()));
         if self.door.is_some() {
             // the order of Door::push_shapes
-            for n in ["door/wall", "door/wall", "door/leaf", "door/handle", "door/handle"] {
+            for n in [
+                "door/wall",
+                "door/wall",
+                "door/leaf",
+                "door/handle",
+                "door/handle",
+            ] {
                 names.push(n.to_string());
             }
         }
@@ -1142,7 +1148,11 @@ mod tests {
         let (closed, open) = (w.shapes_2d(&at(0.0)), w.shapes_2d(&at(1.0)));
         for (i, n) in names.iter().enumerate() {
             let moved = closed[i] != open[i];
-            assert_eq!(moved, n == "door/leaf" || n == "door/handle", "shape {i} ({n})");
+            assert_eq!(
+                moved,
+                n == "door/leaf" || n == "door/handle",
+                "shape {i} ({n})"
+            );
         }
     }
 
