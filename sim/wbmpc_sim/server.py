@@ -62,6 +62,9 @@ def main(argv=None) -> int:
         world = load_world(args.world)
     except ConfigError as e:
         return fail("config", str(e))
+    if args.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        # Bullet's GUI exits the process from C++ when there is no X server: say why first
+        return fail("config", "--gui needs a display but DISPLAY is not set; fix: run without --gui or under xvfb-run")
     try:
         import pybullet  # noqa: F401
     except ImportError as e:

@@ -539,3 +539,15 @@ fn reach_a_target_and_back_with_the_engine_kinematics() {
 fn world_from_base_of(x: &DVector<f64>) -> nalgebra::Isometry3<f64> {
     wbmpc_core::model::world_from_base(x[0], x[1], x[2])
 }
+
+#[test]
+fn gui_without_a_display_gives_reason_and_fix() {
+    let config = PybulletConfig::new(sim_dir(), world("empty"))
+        .gui(true)
+        .env("DISPLAY", "");
+    let text = PybulletSim::start(model(), &config)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(text.contains("DISPLAY") && text.contains("fix:"), "{text}");
+}
