@@ -2,4 +2,6 @@
 pub mod bench;
 pub mod check;
 pub mod model;
+pub mod plot;
+pub mod replay;
 pub mod run;

@@ -90,6 +90,18 @@ pub struct RunArgs {
     /// open the pybullet GUI (needs a display)
     #[arg(long)]
     pub gui: bool,
+    /// record the run into this MCAP file (default: run.mcap in the run folder; open it in Foxglove)
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// do not record the run
+    #[arg(long, conflicts_with = "record")]
+    pub no_record: bool,
+    /// save a chase-camera GIF of the run as run.gif in the run folder (needs --sim pybullet)
+    #[arg(long)]
+    pub video: bool,
+    /// --video frames per second of simulated time
+    #[arg(long, default_value_t = 10.0)]
+    pub video_fps: f64,
 }
 
 pub fn resolve_world(name_or_path: &str) -> Result<World> {
@@ -201,7 +213,13 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     let model = Arc::new(load_robot(&args.robot)?);
     let world = resolve_world(&args.world)?;
     let mut source = make_source(args, &model, &world)?;
-    let mut sim = make_sim(args, &model, &world)?;
+    let video = args
+        .video
+        .then(|| wbmpc_record::video::VideoSink::new(args.video_fps));
+    let mut sim = match &video {
+        Some(sink) => crate::commands::replay::video_sim(args, &model, &world, sink)?,
+        None => make_sim(args, &model, &world)?,
+    };
     let mut settings = OcpSettings::for_robot(&model);
     settings.n = args.horizon;
     let tasks = source.tasks();
@@ -254,6 +272,29 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     };
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create run folder {}", out_dir.display()))?;
+    if let Some(sink) = &video {
+        sink.start(&out_dir.join("run.gif"))?;
+    }
+    let record_info = wbmpc_record::RunInfo {
+        robot: model.name().to_string(),
+        behaviour: source.name(),
+        sim: sim.name().to_string(),
+        world: world.name.clone(),
+        tick_s,
+        knot_dt_s: 0.1,
+        n_knots: args.horizon + 1,
+        state_names: model.state_names(),
+        control_names: model.control_names(),
+        task_names: Vec::clone(&task_names),
+    };
+    let mut recording = crate::commands::replay::RunRecording::start(
+        crate::commands::replay::record_path(args, &out_dir).as_deref(),
+        model.clone(),
+        record_info,
+        args.max_duration_s,
+        wbmpc_record::RecorderOptions::default(),
+    )?;
+    let mut on_tick = |s: &crate::run::TickSample| recording.on_tick(s);
     let setup = RunSetup {
         model: &model,
         world: Some(&world),
@@ -261,14 +302,14 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         tick_s,
         max_duration_s: args.max_duration_s,
         realtime: args.realtime,
-        on_tick: None,
+        on_tick: Some(&mut on_tick),
         pushes: {
             let mut p = args.push.clone();
             p.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
             p
         },
     };
-    let outcome = execute(
+    let mut outcome = execute(
         setup,
         source.as_mut(),
         sim.as_mut(),
@@ -277,6 +318,21 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         &x0,
         task_names,
     )?;
+    drop(sim); // the camera wrapper holds the video's last frames
+    let mut record = serde_json::Map::new();
+    if let Some(stats) = recording.finish(&outcome.metrics)? {
+        if stats.ticks_dropped > 0 {
+            outcome.metrics.diagnostics.push(format!(
+                "recorder dropped {} of {} ticks (logging thread too slow)",
+                stats.ticks_dropped, stats.ticks_offered
+            ));
+        }
+        record.insert("mcap".into(), serde_json::to_value(&stats)?);
+    }
+    if let Some(sink) = &video {
+        record.insert("video".into(), serde_json::to_value(sink.finish()?)?);
+    }
+    outcome.metrics.recording = (!record.is_empty()).then_some(serde_json::Value::Object(record));
     let metrics_path = out_dir.join("metrics.json");
     std::fs::write(
         &metrics_path,
@@ -307,6 +363,22 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     );
     for d in m.diagnostics.iter().take(5) {
         println!("  note: {d}");
+    }
+    if let Some(r) = &m.recording {
+        for (what, s) in r.as_object().into_iter().flatten() {
+            println!(
+                "  {what}: {} ({} bytes{})",
+                s["path"].as_str().unwrap_or("?"),
+                s["bytes"],
+                match what.as_str() {
+                    "mcap" => format!(
+                        ", {} ticks, {} dropped",
+                        s["ticks_recorded"], s["ticks_dropped"]
+                    ),
+                    _ => format!(", {} frames", s["frames"]),
+                }
+            );
+        }
     }
     println!("run folder: {}", out_dir.display());
     Ok(m.success)

@@ -61,4 +61,7 @@ pub struct RunMetrics {
     pub realtime_factor: f64,
     pub plan_versions: Vec<String>,
     pub diagnostics: Vec<String>,
+    /// what the run recorded: {"mcap": counts and path, "video": frames and path}
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<serde_json::Value>,
 }

@@ -393,5 +393,6 @@ fn summarize_run(
         },
         plan_versions: Vec::new(),
         diagnostics,
+        recording: None,
     }
 }

@@ -1,0 +1,124 @@
+//! `wbmpc plot <run dir | file.mcap>`: render a run's standard figures (the figure code is in
+//! wbmpc-record). Also the bridge from the run loop's `TickSample`s to wbmpc-record's `RunData`, so the
+//! experiment reports can draw the same figures from runs held in memory.
+use crate::run::{RunOutcome, TickSample};
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+use wbmpc_record::{PlotFormat, RunData, RunInfo, Tick};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum FormatChoice {
+    #[default]
+    Png,
+    Svg,
+}
+
+impl From<FormatChoice> for PlotFormat {
+    fn from(f: FormatChoice) -> Self {
+        match f {
+            FormatChoice::Png => PlotFormat::Png,
+            FormatChoice::Svg => PlotFormat::Svg,
+        }
+    }
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct PlotArgs {
+    /// a run folder (with run.mcap) or an .mcap recording
+    pub input: PathBuf,
+    /// folder for the figures (default: <run folder>/plots)
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// image format
+    #[arg(long, value_enum, default_value_t = FormatChoice::Png)]
+    pub format: FormatChoice,
+}
+
+/// The recording a `plot`/`replay` argument names: the file itself, or run.mcap inside a run folder.
+pub fn resolve_recording(input: &Path) -> Result<PathBuf> {
+    if input.is_dir() {
+        let p = input.join("run.mcap");
+        if !p.exists() {
+            bail!(
+                "no recording in run folder {} (run.mcap is missing; was the run made with --no-record?)",
+                input.display()
+            );
+        }
+        return Ok(p);
+    }
+    if !input.exists() {
+        bail!(
+            "{} does not exist (expected a run folder or an .mcap file)",
+            input.display()
+        );
+    }
+    if input.extension().is_none_or(|e| e != "mcap") {
+        bail!("{} is not an .mcap recording", input.display());
+    }
+    Ok(input.to_path_buf())
+}
+
+pub fn run(args: &PlotArgs) -> Result<()> {
+    let file = resolve_recording(&args.input)?;
+    let rec = wbmpc_record::read_mcap(&file)?;
+    let dir = match &args.out {
+        Some(d) => d.clone(),
+        None => file
+            .parent()
+            .map_or_else(|| PathBuf::from("plots"), |p| p.join("plots")),
+    };
+    let files = wbmpc_record::plot_run(&rec.data, &dir, args.format.into())
+        .with_context(|| format!("plotting {}", file.display()))?;
+    for f in files {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
+
+/// One tick of the run loop as wbmpc-record holds it.
+pub fn tick_from_sample(s: &TickSample) -> Tick {
+    Tick {
+        t: s.t,
+        x: s.x.clone(),
+        u: s.u.clone(),
+        ee_position: s.ee_position,
+        ee_reference: s.ee_reference,
+        manipulability: s.manipulability,
+        base_speed_mps: s.base_speed_mps,
+        clearance_m: s.clearance_m,
+        solve_ms: s.solve_ms,
+        qp_iterations: s.qp_iterations,
+        status: s.status.clone(),
+        mode: format!("{:?}", s.mode).to_lowercase(),
+        stage: s.stage.clone(),
+        plan_version: s.plan_version.clone(),
+        world_joints: s.world_joints.clone(),
+        weights: s.weights.clone(),
+        task_costs: s.task_costs.clone(),
+        predicted_x: s.predicted_x.clone(),
+        diagnostics: s.diagnostics.clone(),
+    }
+}
+
+/// A finished run as wbmpc-record's `RunData` (for `plot_outcome` and the reports).
+pub fn run_data(outcome: &RunOutcome, info: RunInfo) -> RunData {
+    RunData {
+        info,
+        ticks: outcome.samples.iter().map(tick_from_sample).collect(),
+        metrics: serde_json::to_value(&outcome.metrics).ok(),
+    }
+}
+
+/// Draw the standard figures of an in-memory run into `dir`.
+pub fn plot_outcome(
+    outcome: &RunOutcome,
+    info: RunInfo,
+    dir: &Path,
+    format: PlotFormat,
+) -> Result<Vec<PathBuf>> {
+    Ok(wbmpc_record::plot_run(
+        &run_data(outcome, info),
+        dir,
+        format,
+    )?)
+}

@@ -1,0 +1,33 @@
+//! wbmpc-record: what a run leaves behind for people to look at. `recorder` writes an MCAP file (JSON
+//! channels, Foxglove schemas where one exists) from a logging thread that the control loop feeds through a
+//! bounded channel without ever blocking; `reader` reads a recording back into `RunData`; `plot` renders the
+//! standard figures from `RunData` (in memory or read back); `video` turns camera frames into a GIF.
+pub mod data;
+pub mod plot;
+pub mod reader;
+pub mod recorder;
+pub mod schema;
+pub mod video;
+
+pub use data::{RunData, RunInfo, StageSpan, Tick};
+pub use plot::{plot_run, PlotFormat};
+pub use reader::{read_mcap, Recording};
+pub use recorder::{RecordStats, Recorder, RecorderOptions};
+
+use std::path::PathBuf;
+
+/// Why a recording, a read-back, a figure or a video could not be made. Each names the file concerned.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecordError {
+    #[error("cannot write {path}: {message}")]
+    Write { path: PathBuf, message: String },
+    #[error("cannot read recording {path}: {message}")]
+    Read { path: PathBuf, message: String },
+    #[error("recording {path} has no ticks (no /robot/joint_states messages)")]
+    Empty { path: PathBuf },
+    #[error("cannot draw {path}: {message}")]
+    Plot { path: PathBuf, message: String },
+    #[error("recorder thread failed: {0}")]
+    Thread(String),
+}

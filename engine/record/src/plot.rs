@@ -1,0 +1,456 @@
+//! The standard figures of a run, drawn with plotters from `RunData` (in memory after a run, or read back
+//! from a recording): EE and base tracking per axis, W over time with stage bands, base speed,
+//! manipulability and a solve-time histogram. PNG (encoded with the png crate) or SVG.
+use crate::data::{RunData, StageSpan};
+use crate::RecordError;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum PlotFormat {
+    #[default]
+    Png,
+    Svg,
+}
+
+impl PlotFormat {
+    pub fn extension(self) -> &'static str {
+        match self {
+            PlotFormat::Png => "png",
+            PlotFormat::Svg => "svg",
+        }
+    }
+}
+
+const SIZE: (u32, u32) = (1000, 720);
+const SMALL: (u32, u32) = (1000, 420);
+const FONT: &str = "sans-serif";
+const FONT_PATHS: [&str; 5] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/liberation/LiberationSans-Regular.ttf",
+];
+
+/// Register a TrueType font for the labels once per process: $WBMPC_FONT, else the first of FONT_PATHS.
+fn ensure_font() -> Result<(), String> {
+    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
+    DONE.get_or_init(|| {
+        let env = std::env::var("WBMPC_FONT").ok();
+        let candidates: Vec<String> = env
+            .iter()
+            .cloned()
+            .chain(FONT_PATHS.iter().map(|s| s.to_string()))
+            .collect();
+        for p in &candidates {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_ok() {
+                    return Ok(());
+                }
+            }
+        }
+        Err(format!(
+            "no TrueType font for the figure labels (looked at {}); set WBMPC_FONT=/path/to/font.ttf",
+            candidates.join(", ")
+        ))
+    })
+    .clone()
+}
+
+/// Render every figure of `data` into `dir` (created if missing); returns the files written.
+pub fn plot_run(
+    data: &RunData,
+    dir: &Path,
+    format: PlotFormat,
+) -> Result<Vec<PathBuf>, RecordError> {
+    let perr = |path: &Path, message: String| RecordError::Plot {
+        path: path.to_path_buf(),
+        message,
+    };
+    if data.ticks.is_empty() {
+        return Err(perr(dir, "the run has no ticks to plot".into()));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| perr(dir, e.to_string()))?;
+    ensure_font().map_err(|m| perr(dir, m))?;
+    let figures: [(&str, (u32, u32), Figure); 6] = [
+        ("ee_tracking", SIZE, Figure::EeTracking),
+        ("base_tracking", SIZE, Figure::BaseTracking),
+        ("weights", SMALL, Figure::Weights),
+        ("base_speed", SMALL, Figure::BaseSpeed),
+        ("manipulability", SMALL, Figure::Manipulability),
+        ("solve_time_hist", SMALL, Figure::SolveHistogram),
+    ];
+    let stages = data.stages();
+    let mut out = Vec::new();
+    for (name, size, fig) in figures {
+        let path = dir.join(format!("{name}.{}", format.extension()));
+        render(&path, format, size, fig, data, &stages).map_err(|m| perr(&path, m))?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+#[derive(Clone, Copy)]
+enum Figure {
+    EeTracking,
+    BaseTracking,
+    Weights,
+    BaseSpeed,
+    Manipulability,
+    SolveHistogram,
+}
+
+fn render(
+    path: &Path,
+    format: PlotFormat,
+    size: (u32, u32),
+    fig: Figure,
+    data: &RunData,
+    stages: &[StageSpan],
+) -> Result<(), String> {
+    match format {
+        PlotFormat::Svg => {
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            fig.draw(&root, data, stages)?;
+            root.present().map_err(|e| e.to_string())
+        }
+        PlotFormat::Png => {
+            let mut buf = vec![0u8; (size.0 * size.1 * 3) as usize];
+            {
+                let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+                fig.draw(&root, data, stages)?;
+                root.present().map_err(|e| e.to_string())?;
+            }
+            write_png(path, size, &buf)
+        }
+    }
+}
+
+fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<(), String> {
+    let file = std::fs::File::create(path).map_err(|e| e.to_string())?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().map_err(|e| e.to_string())?;
+    writer.write_image_data(rgb).map_err(|e| e.to_string())?;
+    writer.finish().map_err(|e| e.to_string())
+}
+
+/// A named line of a time plot.
+struct Line {
+    name: String,
+    color: RGBColor,
+    dashed: bool,
+    points: Vec<(f64, f64)>,
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+const BANDS: [RGBColor; 4] = [
+    RGBColor(235, 242, 250),
+    RGBColor(250, 240, 228),
+    RGBColor(234, 247, 234),
+    RGBColor(245, 235, 247),
+];
+
+/// (lo, hi) of the finite values, padded by 5 % (and widened when flat).
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-6_f64.max(hi.abs().max(lo.abs()) * 1e-3));
+    (lo - pad, hi + pad)
+}
+
+fn time_range(data: &RunData) -> (f64, f64) {
+    let t0 = data.ticks.first().map_or(0.0, |t| t.t);
+    let t1 = data.ticks.last().map_or(1.0, |t| t.t);
+    if t1 > t0 {
+        (t0, t1)
+    } else {
+        (t0, t0 + 1.0)
+    }
+}
+
+fn e<E: std::fmt::Display>(err: E) -> String {
+    err.to_string()
+}
+
+/// One time plot with stage bands behind the lines.
+fn time_plot<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    y_desc: &str,
+    t_range: (f64, f64),
+    stages: &[StageSpan],
+    lines: &[Line],
+) -> Result<(), String> {
+    let (y0, y1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 18))
+        .margin(10)
+        .x_label_area_size(32)
+        .y_label_area_size(64)
+        .build_cartesian_2d(t_range.0..t_range.1, y0..y1)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .label_style((FONT, 12))
+        .light_line_style(RGBColor(238, 238, 238))
+        .draw()
+        .map_err(e)?;
+    if stages.len() > 1 || stages.first().is_some_and(|s| !s.name.is_empty()) {
+        chart
+            .draw_series(stages.iter().enumerate().map(|(i, s)| {
+                Rectangle::new(
+                    [(s.start_s, y0), (s.end_s.min(t_range.1), y1)],
+                    BANDS[i % BANDS.len()].filled(),
+                )
+            }))
+            .map_err(e)?;
+        chart
+            .draw_series(stages.iter().map(|s| {
+                Text::new(
+                    s.name.clone(),
+                    (s.start_s, y1),
+                    (FONT, 12).into_font().color(&RGBColor(90, 90, 90)),
+                )
+            }))
+            .map_err(e)?;
+    }
+    for l in lines {
+        let color = l.color;
+        let style = color.stroke_width(2);
+        if l.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(l.points.iter().copied(), 6, 4, style))
+                .map_err(e)?
+                .label(l.name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        } else {
+            chart
+                .draw_series(LineSeries::new(l.points.iter().copied(), style))
+                .map_err(e)?
+                .label(l.name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(e)?;
+    Ok(())
+}
+
+impl Figure {
+    fn draw<DB: DrawingBackend>(
+        self,
+        root: &DrawingArea<DB, Shift>,
+        data: &RunData,
+        stages: &[StageSpan],
+    ) -> Result<(), String> {
+        root.fill(&WHITE).map_err(e)?;
+        let tr = time_range(data);
+        let series = |f: &dyn Fn(&crate::Tick) -> Option<f64>| -> Vec<(f64, f64)> {
+            data.ticks
+                .iter()
+                .filter_map(|t| f(t).filter(|v| v.is_finite()).map(|v| (t.t, v)))
+                .collect()
+        };
+        match self {
+            Figure::EeTracking => {
+                let rows = root.split_evenly((3, 1));
+                for (a, area) in rows.iter().enumerate() {
+                    let axis = ["x", "y", "z"][a];
+                    let lines = vec![
+                        Line {
+                            name: format!("EE {axis}"),
+                            color: PALETTE[0],
+                            dashed: false,
+                            points: series(&|t| Some(t.ee_position[a])),
+                        },
+                        Line {
+                            name: format!("reference {axis}"),
+                            color: PALETTE[1],
+                            dashed: true,
+                            points: series(&|t| t.ee_reference.map(|r| r[a])),
+                        },
+                    ];
+                    time_plot(
+                        area,
+                        &format!("end effector {axis} (world)"),
+                        &format!("{axis} (m)"),
+                        tr,
+                        stages,
+                        &lines,
+                    )?;
+                }
+            }
+            Figure::BaseTracking => {
+                let rows = root.split_evenly((3, 1));
+                let nx = data.info.state_names.len().max(3);
+                for (a, area) in rows.iter().enumerate() {
+                    let (axis, unit) = [("x", "m"), ("y", "m"), ("theta", "rad")][a];
+                    let lines = vec![
+                        Line {
+                            name: format!("base {axis}"),
+                            color: PALETTE[0],
+                            dashed: false,
+                            points: series(&|t| t.x.get(a).copied()),
+                        },
+                        Line {
+                            name: format!("predicted {axis} at the horizon's end"),
+                            color: PALETTE[2],
+                            dashed: true,
+                            points: series(&|t| {
+                                let n = t.predicted_x.len() / nx;
+                                (n > 0).then(|| t.predicted_x[(n - 1) * nx + a])
+                            }),
+                        },
+                    ];
+                    time_plot(
+                        area,
+                        &format!("base {axis} (world)"),
+                        &format!("{axis} ({unit})"),
+                        tr,
+                        stages,
+                        &lines,
+                    )?;
+                }
+            }
+            Figure::Weights => {
+                let nk = data.info.n_knots;
+                let lines: Vec<Line> = data
+                    .info
+                    .task_names
+                    .iter()
+                    .enumerate()
+                    .map(|(i, name)| Line {
+                        name: format!("W[{name}, 0]"),
+                        color: PALETTE[i % PALETTE.len()],
+                        dashed: false,
+                        points: series(&|t| {
+                            (nk > 0).then(|| t.weights.get(i * nk)).flatten().copied()
+                        }),
+                    })
+                    .collect();
+                time_plot(
+                    root,
+                    "task weights at knot 0, with stages",
+                    "W",
+                    tr,
+                    stages,
+                    &lines,
+                )?;
+            }
+            Figure::BaseSpeed => {
+                let lines = vec![Line {
+                    name: "base speed".into(),
+                    color: PALETTE[0],
+                    dashed: false,
+                    points: series(&|t| Some(t.base_speed_mps)),
+                }];
+                time_plot(root, "base speed", "speed (m/s)", tr, stages, &lines)?;
+            }
+            Figure::Manipulability => {
+                let lines = vec![Line {
+                    name: "manipulability".into(),
+                    color: PALETTE[4],
+                    dashed: false,
+                    points: series(&|t| Some(t.manipulability)),
+                }];
+                time_plot(root, "arm manipulability", "m", tr, stages, &lines)?;
+            }
+            Figure::SolveHistogram => histogram(root, data)?,
+        }
+        Ok(())
+    }
+}
+
+fn histogram<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    data: &RunData,
+) -> Result<(), String> {
+    let ms: Vec<f64> = data
+        .ticks
+        .iter()
+        .map(|t| t.solve_ms)
+        .filter(|v| v.is_finite())
+        .collect();
+    let (lo, hi) = range(ms.iter().copied());
+    let lo = lo.max(0.0);
+    let bins = 40usize;
+    let w = (hi - lo) / bins as f64;
+    let mut counts = vec![0usize; bins];
+    for v in &ms {
+        let b = (((v - lo) / w).floor().max(0.0) as usize).min(bins - 1);
+        counts[b] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.1;
+    let mut sorted = ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let pct = |p: f64| {
+        sorted
+            .get(((sorted.len() as f64 - 1.0) * p).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let title = format!(
+        "solve time per tick: median {:.2} ms, p95 {:.2} ms, max {:.2} ms ({} ticks)",
+        pct(0.5),
+        pct(0.95),
+        sorted.last().copied().unwrap_or(f64::NAN),
+        sorted.len()
+    );
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 16))
+        .margin(10)
+        .x_label_area_size(32)
+        .y_label_area_size(64)
+        .build_cartesian_2d(lo..hi, 0.0..top)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("solve time (ms)")
+        .y_desc("ticks")
+        .label_style((FONT, 12))
+        .light_line_style(RGBColor(238, 238, 238))
+        .draw()
+        .map_err(e)?;
+    chart
+        .draw_series(
+            counts
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| **c > 0)
+                .map(|(i, c)| {
+                    let x0 = lo + i as f64 * w;
+                    Rectangle::new([(x0, 0.0), (x0 + w * 0.92, *c as f64)], PALETTE[0].filled())
+                }),
+        )
+        .map_err(e)?;
+    Ok(())
+}

@@ -1,0 +1,180 @@
+//! Read a wbmpc MCAP recording back into `RunData` (with the mcap crate), plus what each channel holds.
+use crate::data::{RunData, RunInfo, Tick};
+use crate::schema;
+use crate::RecordError;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One channel of a recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelSummary {
+    pub topic: String,
+    pub schema: String,
+    pub messages: u64,
+}
+
+/// A diagnostic as recorded on `/diagnostics` (foxglove.Log).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Diagnostic {
+    pub t: f64,
+    pub level: u8,
+    pub message: String,
+}
+
+/// A recording read back.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    pub data: RunData,
+    pub channels: Vec<ChannelSummary>,
+    pub diagnostics: Vec<Diagnostic>,
+    /// the recorder's own counts from `/run/summary` (ticks offered, recorded, dropped)
+    pub recorder: Option<Value>,
+}
+
+fn num(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+fn nums(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .map(|a| a.iter().map(num).collect())
+        .unwrap_or_default()
+}
+
+fn strs(v: &Value) -> Vec<String> {
+    v.as_array()
+        .map(|a| {
+            a.iter()
+                .map(|s| s.as_str().unwrap_or_default().to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn xyz(v: &Value) -> Option<[f64; 3]> {
+    v.as_object()
+        .map(|_| [num(&v["x"]), num(&v["y"]), num(&v["z"])])
+}
+
+/// Read `path`. Messages on unknown topics are counted but otherwise ignored.
+pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
+    let rerr = |m: String| RecordError::Read {
+        path: path.to_path_buf(),
+        message: m,
+    };
+    let buf = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
+    let stream = mcap::MessageStream::new(&buf).map_err(|e| rerr(e.to_string()))?;
+    let mut channels: Vec<ChannelSummary> = Vec::new();
+    let mut ticks: BTreeMap<u64, Tick> = BTreeMap::new();
+    let mut rec = Recording::default();
+    for m in stream {
+        let m = m.map_err(|e| rerr(e.to_string()))?;
+        let topic = m.channel.topic.as_str();
+        let schema_name = m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        match channels.iter_mut().find(|c| c.topic == topic) {
+            Some(c) => c.messages += 1,
+            None => channels.push(ChannelSummary {
+                topic: topic.to_string(),
+                schema: schema_name,
+                messages: 1,
+            }),
+        }
+        if m.channel.message_encoding != "json" {
+            continue;
+        }
+        let v: Value = serde_json::from_slice(&m.data).map_err(|e| {
+            rerr(format!(
+                "message {} on {topic} is not JSON: {e}",
+                m.sequence
+            ))
+        })?;
+        let tick_of = |v: &Value| v["tick"].as_u64();
+        match topic {
+            schema::RUN_INFO => {
+                rec.data.info = serde_json::from_value::<RunInfo>(v)
+                    .map_err(|e| rerr(format!("{topic}: {e}")))?;
+            }
+            schema::RUN_SUMMARY => {
+                if !v["metrics"].is_null() {
+                    rec.data.metrics = Some(v["metrics"].clone());
+                }
+                rec.recorder = Some(v["recorder"].clone());
+            }
+            schema::DIAGNOSTICS => {
+                let d = Diagnostic {
+                    t: m.log_time as f64 * 1e-9,
+                    level: v["level"].as_u64().unwrap_or(0) as u8,
+                    message: v["message"].as_str().unwrap_or_default().to_string(),
+                };
+                if let Some(k) = tick_of(&v) {
+                    ticks
+                        .entry(k)
+                        .or_default()
+                        .diagnostics
+                        .push(d.message.clone());
+                }
+                rec.diagnostics.push(d);
+            }
+            _ => {
+                let Some(k) = tick_of(&v) else { continue };
+                let t = ticks.entry(k).or_default();
+                t.t = num(&v["t"]);
+                match topic {
+                    schema::JOINT_STATES => {
+                        t.x = nums(&v["position"]);
+                        t.u = nums(&v["command"]);
+                        t.world_joints = strs(&v["world_joint_name"])
+                            .into_iter()
+                            .zip(nums(&v["world_joint_position"]))
+                            .collect();
+                    }
+                    schema::TRACKING => {
+                        t.ee_position = xyz(&v["ee_position"]).unwrap_or([f64::NAN; 3]);
+                        t.ee_reference = xyz(&v["ee_reference"]);
+                        t.manipulability = num(&v["manipulability"]);
+                        t.base_speed_mps = num(&v["base_speed_mps"]);
+                        // null is how a recording says "no obstacles" (+inf)
+                        t.clearance_m = v["clearance_m"].as_f64().unwrap_or(f64::INFINITY);
+                    }
+                    schema::MPC_SOLUTION => {
+                        t.status = v["status"].as_str().unwrap_or_default().to_string();
+                        t.mode = v["mode"].as_str().unwrap_or_default().to_string();
+                        t.qp_iterations = v["qp_iterations"].as_u64().unwrap_or(0) as usize;
+                        t.solve_ms = num(&v["solve_ms"]);
+                        t.predicted_x = v["predicted_x"]
+                            .as_array()
+                            .map(|a| a.iter().flat_map(nums).collect())
+                            .unwrap_or_default();
+                    }
+                    schema::MPC_WEIGHTS => {
+                        t.weights = v["w"]
+                            .as_array()
+                            .map(|a| a.iter().flat_map(nums).collect())
+                            .unwrap_or_default();
+                    }
+                    schema::MPC_TASK_COSTS => t.task_costs = nums(&v["cost"]),
+                    schema::STAGE => {
+                        t.stage = v["stage"].as_str().unwrap_or_default().to_string();
+                        t.plan_version = v["plan_version"].as_str().unwrap_or_default().to_string();
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    rec.channels = channels;
+    // a tick counts if its joint states were recorded (a tick is written whole or dropped whole)
+    rec.data.ticks = ticks.into_values().filter(|t| !t.x.is_empty()).collect();
+    if rec.data.ticks.is_empty() {
+        return Err(RecordError::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(rec)
+}
