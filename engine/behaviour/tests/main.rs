@@ -9,4 +9,5 @@ mod imports;
 mod runner;
 mod sampling;
 mod stdlib;
+mod timing;
 mod watch;
