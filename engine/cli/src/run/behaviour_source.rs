@@ -27,6 +27,11 @@ impl FrameSource for WorldFrames {
     fn joint_names(&self) -> Vec<String> {
         self.0.joint_names().iter().map(|s| s.to_string()).collect()
     }
+    fn obstacle_names(&self) -> Vec<String> {
+        let mut names = self.0.shape_names();
+        names.dedup();
+        names
+    }
 }
 
 /// Script context for `model` in `world`: libraries from the behaviour's folder (added by the engine),
@@ -193,5 +198,8 @@ impl ParamSource for BehaviourSource {
     }
     fn ee_reference(&self) -> Option<Isometry3<f64>> {
         self.ee_ref
+    }
+    fn ignored_obstacles(&self) -> &[String] {
+        self.runner.allowed_contacts()
     }
 }

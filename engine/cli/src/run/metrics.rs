@@ -64,4 +64,7 @@ pub struct RunMetrics {
     /// what the run recorded: {"mcap": counts and path, "video": frames and path}
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<serde_json::Value>,
+    /// door success criteria and timeline, in worlds with a door
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub door: Option<super::door::DoorMetrics>,
 }

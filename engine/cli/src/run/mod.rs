@@ -3,6 +3,7 @@
 //! and forth; Rhai never runs inside the controller's tick.
 pub mod behaviour_source;
 pub mod controller;
+pub mod door;
 pub mod metrics;
 pub mod source;
 
@@ -118,6 +119,8 @@ pub fn execute(
     let dt = 0.1; // knot spacing of the OCP (OcpSettings::dt); references are sampled at t + k dt
     let mut meas = sim.reset(x0)?;
     let mut field = ShapeField::default();
+    let shape_names = world.map(|w| w.shape_names()).unwrap_or_default();
+    let mut door_tracker = world.and_then(|w| door::DoorTracker::new(model, w));
     let mut wj = WorldJoints::new();
     let mut kin = KinematicsData::new(model);
     let mut samples: Vec<TickSample> = Vec::with_capacity((max_duration_s / tick_s) as usize + 1);
@@ -176,6 +179,20 @@ pub fn execute(
                     diagnostics.push(d);
                 }
             }
+        }
+        // obstacles the stage running now leaves out of the collision constraints (contact is the point)
+        door::drop_ignored(&mut field.shapes, &shape_names, source.ignored_obstacles());
+        if let Some(d) = door_tracker.as_mut() {
+            let stage = source.stage();
+            d.observe(
+                t,
+                &stage,
+                meas.x.as_slice(),
+                &meas.world_joints,
+                meas.grasped,
+                &obs.contacts,
+                source.ignored_obstacles(),
+            );
         }
         if let Some(s) = finished {
             success = s;
@@ -294,6 +311,14 @@ pub fn execute(
         &samples,
     );
     metrics.plan_versions = plan_versions;
+    let finished_ok = metrics.end_reason == "finished" && metrics.success;
+    metrics.door = door_tracker.map(|d| {
+        d.finish(
+            metrics.duration_s,
+            metrics.joint_limit_violation_max,
+            finished_ok,
+        )
+    });
     Ok(RunOutcome {
         metrics,
         samples,
@@ -394,5 +419,6 @@ fn summarize_run(
         plan_versions: Vec::new(),
         diagnostics,
         recording: None,
+        door: None,
     }
 }

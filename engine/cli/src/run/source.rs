@@ -54,6 +54,11 @@ pub trait ParamSource {
     fn stage(&self) -> String;
     /// the EE reference at knot 0, if an EE task is active (for error metrics)
     fn ee_reference(&self) -> Option<Isometry3<f64>>;
+    /// world obstacles (names of `World::shape_names`) the collision constraints leave out in the stage
+    /// running now, where contact is the point (the base blocking a door leaf)
+    fn ignored_obstacles(&self) -> &[String] {
+        &[]
+    }
 }
 
 /// Built-in behaviour: reach an EE position target (orientation of the start pose), hold it for

@@ -1,0 +1,300 @@
+//! Door runs: which obstacles the collision constraints see in a stage (a behaviour may let the base touch the
+//! leaf it blocks), and the door's success metrics (base through, door closed afterwards, no unintended contact,
+//! no joint limit violated, within the time limit) with a coarse timeline for plots.
+use serde::Serialize;
+use wbmpc_core::model::RobotModel;
+use wbmpc_core::world::{Door, Shape2, World};
+
+/// The base must clear the wall's far face by this much to count as through, m.
+pub const FAR_SIDE_MARGIN_M: f64 = 0.05;
+/// The door counts as closed below this hinge angle, rad.
+pub const CLOSED_ANGLE_RAD: f64 = 0.05;
+/// Door runs must end within this much sim time, s.
+pub const TIME_LIMIT_S: f64 = 60.0;
+/// One timeline entry every this many seconds.
+const TIMELINE_EVERY_S: f64 = 0.25;
+
+/// Drop the shapes named in `ignored` from `shapes` (in place; `names` is parallel to `shapes` as made by
+/// `World::shape_names`). No allocation.
+pub fn drop_ignored(shapes: &mut Vec<Shape2>, names: &[String], ignored: &[String]) {
+    if ignored.is_empty() || names.len() != shapes.len() {
+        return;
+    }
+    let mut keep = 0;
+    for i in 0..shapes.len() {
+        if !ignored.iter().any(|n| *n == names[i]) {
+            shapes.swap(keep, i);
+            keep += 1;
+        }
+    }
+    shapes.truncate(keep);
+}
+
+/// A contact (robot link, other body) seen during a stage: first and last time and how many ticks.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ContactSpan {
+    pub robot_link: String,
+    pub other: String,
+    pub stage: String,
+    pub first_s: f64,
+    pub last_s: f64,
+    pub ticks: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct DoorSample {
+    pub t: f64,
+    pub stage: String,
+    /// base x, y, theta
+    pub base: [f64; 3],
+    pub door_angle_rad: f64,
+    pub grasped: bool,
+}
+
+/// `metrics.json` key `door` of runs in a world with a door.
+#[derive(Clone, Debug, Serialize)]
+pub struct DoorMetrics {
+    /// every criterion below holds
+    pub success: bool,
+    /// the whole base footprint (its collision circles) ended beyond the wall's far face + margin
+    pub far_side: bool,
+    /// signed distance of the base footprint's nearest point past the wall's far face at the end, m
+    pub base_beyond_wall_m: f64,
+    /// the door angle at the end is below `closed_angle_rad`
+    pub closed_after: bool,
+    pub closed_angle_rad: f64,
+    pub door_angle_final_rad: f64,
+    pub door_angle_max_rad: f64,
+    /// the door was opened past 1 rad at some time, then closed (not just never opened)
+    pub opened_then_closed: bool,
+    /// contacts that are not the point of the behaviour: a robot link other than the gripper touching anything,
+    /// the gripper touching anything but the door, any link touching the wall; the base touching the leaf only
+    /// counts as intended in stages that ignore the leaf in their collision constraints
+    pub unintended_contacts: Vec<ContactSpan>,
+    pub intended_contacts: Vec<ContactSpan>,
+    pub joint_limits_ok: bool,
+    pub within_time: bool,
+    pub time_limit_s: f64,
+    /// the behaviour itself finished (all stages ran)
+    pub behaviour_finished: bool,
+    pub timeline: Vec<DoorSample>,
+}
+
+/// Collects what a door run needs, tick by tick.
+pub struct DoorTracker {
+    door: Door,
+    gripper_links: Vec<String>,
+    base_link: String,
+    /// base collision circles: offset in the base frame (x, y) and radius
+    base_circles: Vec<(f64, f64, f64)>,
+    unintended: Vec<ContactSpan>,
+    intended: Vec<ContactSpan>,
+    timeline: Vec<DoorSample>,
+    next_sample_s: f64,
+    angle_max: f64,
+    last_angle: f64,
+    last_x: [f64; 3],
+}
+
+/// The gripper's links: the subtree below the topmost link fixed to the EE link (hand, fingers, EE frame).
+pub fn gripper_links(model: &RobotModel) -> Vec<String> {
+    let tree = model.tree();
+    let Some(mut top) = tree.link_index(model.ee_link()) else {
+        return Vec::new();
+    };
+    while let Some(j) = tree.links[top].parent_joint {
+        let joint = &tree.joints[j];
+        if joint.kind.is_movable() {
+            break;
+        }
+        top = joint.parent_link;
+    }
+    let mut out = Vec::new();
+    for (i, link) in tree.links.iter().enumerate() {
+        let mut cur = i;
+        loop {
+            if cur == top {
+                out.push(link.name.clone());
+                break;
+            }
+            match tree.links[cur].parent_joint {
+                Some(j) => cur = tree.joints[j].parent_link,
+                None => break,
+            }
+        }
+    }
+    out
+}
+
+fn add(spans: &mut Vec<ContactSpan>, link: &str, other: &str, stage: &str, t: f64) {
+    if let Some(s) = spans
+        .iter_mut()
+        .find(|s| s.robot_link == link && s.other == other && s.stage == stage)
+    {
+        s.last_s = t;
+        s.ticks += 1;
+    } else {
+        spans.push(ContactSpan {
+            robot_link: link.into(),
+            other: other.into(),
+            stage: stage.into(),
+            first_s: t,
+            last_s: t,
+            ticks: 1,
+        });
+    }
+}
+
+impl DoorTracker {
+    /// None when the world has no door.
+    pub fn new(model: &RobotModel, world: &World) -> Option<Self> {
+        let door = world.door.clone()?;
+        let base_link = model.base_link().to_string();
+        let base_circles = model
+            .collision_circles()
+            .iter()
+            .filter(|c| c.link_name == base_link)
+            .map(|c| (c.offset.x, c.offset.y, c.radius))
+            .collect();
+        Some(DoorTracker {
+            door,
+            gripper_links: gripper_links(model),
+            base_link,
+            base_circles,
+            unintended: Vec::new(),
+            intended: Vec::new(),
+            timeline: Vec::new(),
+            next_sample_s: 0.0,
+            angle_max: f64::NEG_INFINITY,
+            last_angle: f64::NAN,
+            last_x: [f64::NAN; 3],
+        })
+    }
+
+    /// Is this contact the point of the behaviour in a stage whose collision constraints ignore `ignored`?
+    fn intended(&self, link: &str, other: &str, ignored: &[String]) -> bool {
+        if other == "door/wall" || other == "door/frame" {
+            return false;
+        }
+        let on_door = other == "door/leaf" || other == "door/handle";
+        if self.gripper_links.iter().any(|g| g == link) {
+            return on_door;
+        }
+        link == self.base_link && other == "door/leaf" && ignored.iter().any(|n| n == "door/leaf")
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        t: f64,
+        stage: &str,
+        x: &[f64],
+        world_joints: &[(String, f64)],
+        grasped: bool,
+        contacts: &[(String, String)],
+        ignored: &[String],
+    ) {
+        let angle = world_joints
+            .iter()
+            .find(|(n, _)| n == wbmpc_core::world::DOOR_HINGE)
+            .map_or(f64::NAN, |(_, a)| *a);
+        self.angle_max = self.angle_max.max(angle);
+        self.last_angle = angle;
+        self.last_x = [x[0], x[1], x[2]];
+        for (link, other) in contacts {
+            if self.intended(link, other, ignored) {
+                add(&mut self.intended, link, other, stage, t);
+            } else {
+                add(&mut self.unintended, link, other, stage, t);
+            }
+        }
+        if t + 1e-9 >= self.next_sample_s {
+            self.next_sample_s += TIMELINE_EVERY_S;
+            self.timeline.push(DoorSample {
+                t,
+                stage: stage.to_string(),
+                base: self.last_x,
+                door_angle_rad: angle,
+                grasped,
+            });
+        }
+    }
+
+    /// Signed distance of the base footprint past the wall's far face for base pose `x` (m; > 0 = through).
+    pub fn base_beyond_wall(&self, x: [f64; 3]) -> f64 {
+        let frame = self.door.world_from_frame();
+        // the wall lies on the non-swing side of the hinge-axis plane: that side's normal is the way through
+        let n = frame.rotation * nalgebra::Vector3::y() * (-self.door.opens.sign());
+        let o = frame.translation.vector;
+        let (s, c) = x[2].sin_cos();
+        self.base_circles
+            .iter()
+            .map(|&(ox, oy, r)| {
+                let px = x[0] + c * ox - s * oy - o.x;
+                let py = x[1] + s * ox + c * oy - o.y;
+                px * n.x + py * n.y - r - self.door.wall_thickness_m
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    pub fn finish(
+        self,
+        duration_s: f64,
+        joint_limit_violation_max: f64,
+        behaviour_finished: bool,
+    ) -> DoorMetrics {
+        let beyond = self.base_beyond_wall(self.last_x);
+        let far_side = beyond > FAR_SIDE_MARGIN_M;
+        let closed_after = self.last_angle.abs() < CLOSED_ANGLE_RAD;
+        let opened_then_closed = self.angle_max > 1.0 && closed_after;
+        let joint_limits_ok = joint_limit_violation_max <= 1e-3;
+        let within_time = duration_s <= TIME_LIMIT_S + 1e-9;
+        DoorMetrics {
+            success: far_side
+                && closed_after
+                && opened_then_closed
+                && self.unintended.is_empty()
+                && joint_limits_ok
+                && within_time
+                && behaviour_finished,
+            far_side,
+            base_beyond_wall_m: beyond,
+            closed_after,
+            closed_angle_rad: CLOSED_ANGLE_RAD,
+            door_angle_final_rad: self.last_angle,
+            door_angle_max_rad: self.angle_max,
+            opened_then_closed,
+            unintended_contacts: self.unintended,
+            intended_contacts: self.intended,
+            joint_limits_ok,
+            within_time,
+            time_limit_s: TIME_LIMIT_S,
+            behaviour_finished,
+            timeline: self.timeline,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point2;
+
+    #[test]
+    fn drop_ignored_keeps_order_and_drops_only_named_shapes() {
+        let c = |x: f64| Shape2::Circle {
+            center: Point2::new(x, 0.0),
+            radius: 0.1,
+        };
+        let mut shapes = vec![c(0.0), c(1.0), c(2.0), c(3.0)];
+        let names: Vec<String> = ["a", "door/leaf", "b", "door/leaf"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        drop_ignored(&mut shapes, &names, &["door/leaf".to_string()]);
+        assert_eq!(shapes, vec![c(0.0), c(2.0)]);
+        let mut same = vec![c(0.0)];
+        drop_ignored(&mut same, &["a".to_string()], &[]);
+        assert_eq!(same.len(), 1);
+    }
+}
