@@ -236,3 +236,27 @@ impl RobotInfo {
         }
     }
 }
+
+/// The world model's frames (`door/hinge`, `door/handle`, ...) as functions of its joints, with its
+/// obstacles (for `allow_contact`). World joints not given take 0 (the door closed).
+impl FrameSource for wbmpc_core::world::World {
+    fn frame(&self, name: &str, world_joints: &[(String, f64)]) -> Option<Isometry3<f64>> {
+        wbmpc_core::world::World::frame(
+            self,
+            name,
+            &wbmpc_core::world::WorldJoints::from_pairs(world_joints),
+        )
+    }
+    fn frame_names(&self) -> Vec<String> {
+        wbmpc_core::world::World::frame_names(self)
+    }
+    fn joint_names(&self) -> Vec<String> {
+        wbmpc_core::world::World::joint_names(self)
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
+    }
+    fn obstacle_names(&self) -> Vec<String> {
+        self.shape_names()
+    }
+}

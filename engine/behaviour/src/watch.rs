@@ -1,7 +1,7 @@
 //! `PlanWatcher`: hot reload. Watches the folders of a behaviour and its imports (editors save by
-//! writing a temp file and renaming it, so files themselves are not watched), recompiles after a
-//! change settles, and sends `Ok(plan)` or `Err(error)` to the run loop. Nothing here touches the
-//! running plan: the run loop decides to swap, and a broken edit only produces an `Err`.
+//! writing a temp file and renaming it, so files themselves are not watched) and the library roots,
+//! recompiles after a change settles, and sends `Ok(plan)` or `Err(error)` to the run loop. Nothing
+//! here touches the running plan: the run loop decides to swap, and a broken edit only gives an `Err`.
 use crate::compile::BehaviourEngine;
 use crate::error::{Origin, ScriptError, ScriptErrorKind};
 use crate::plan::Plan;
@@ -33,6 +33,23 @@ fn canonical(p: &Path) -> PathBuf {
     p.canonicalize().unwrap_or_else(|_| p.to_path_buf())
 }
 
+fn io_error(at: &Path, msg: String) -> ScriptError {
+    ScriptError::new(ScriptErrorKind::Io, Origin::new(at, 0, 0), msg)
+}
+
+/// Is this event about one of our files (or, after a failed compile, any script or manifest: a
+/// library created to fix a missing import)?
+fn relevant(ev: &notify::Event, files: &BTreeSet<PathBuf>, after_error: bool) -> bool {
+    matches!(
+        ev.kind,
+        EventKind::Create(_) | EventKind::Modify(_) | EventKind::Remove(_) | EventKind::Any
+    ) && ev.paths.iter().any(|p| {
+        files.contains(p)
+            || files.contains(&canonical(p))
+            || (after_error && p.extension().is_some_and(|e| e == "rhai" || e == "toml"))
+    })
+}
+
 impl PlanWatcher {
     /// Watch the files of `plan` (compiled from `plan.files()[0]`). Plans identical to the last one
     /// delivered (same content hash) are not sent again.
@@ -41,10 +58,9 @@ impl PlanWatcher {
         plan: &Plan,
     ) -> Result<(PlanWatcher, Receiver<WatchEvent>), ScriptError> {
         let main = plan.files().first().cloned().ok_or_else(|| {
-            ScriptError::new(
-                ScriptErrorKind::Io,
-                Origin::new("<plan>", 0, 0),
-                "the plan has no source file to watch",
+            io_error(
+                Path::new("<plan>"),
+                "the plan has no source file to watch".into(),
             )
         })?;
         let (tx, rx) = mpsc::channel::<Msg>();
@@ -53,26 +69,26 @@ impl PlanWatcher {
         let mut watcher = notify::recommended_watcher(move |ev| {
             let _ = fs_tx.send(Msg::Fs(ev));
         })
-        .map_err(|e| {
-            ScriptError::new(
-                ScriptErrorKind::Io,
-                Origin::new(&main, 0, 0),
-                format!("cannot watch for edits: {e}"),
-            )
-        })?;
+        .map_err(|e| io_error(&main, format!("cannot watch for edits: {e}")))?;
         let mut files: BTreeSet<PathBuf> = plan.files().iter().map(|f| canonical(f)).collect();
         let mut dirs: BTreeSet<PathBuf> = BTreeSet::new();
-        for f in &files {
-            if let Some(d) = f.parent() {
-                if dirs.insert(d.to_path_buf()) {
-                    watcher.watch(d, RecursiveMode::NonRecursive).map_err(|e| {
-                        ScriptError::new(
-                            ScriptErrorKind::Io,
-                            Origin::new(d, 0, 0),
-                            format!("cannot watch folder: {e}"),
-                        )
-                    })?;
-                }
+        let mut to_watch: Vec<PathBuf> = files
+            .iter()
+            .filter_map(|f| f.parent().map(Path::to_path_buf))
+            .collect();
+        to_watch.extend(
+            engine
+                .context()
+                .search_path
+                .iter()
+                .filter(|p| p.is_dir())
+                .map(|p| canonical(p)),
+        );
+        for d in to_watch {
+            if dirs.insert(d.clone()) {
+                watcher
+                    .watch(&d, RecursiveMode::NonRecursive)
+                    .map_err(|e| io_error(&d, format!("cannot watch folder: {e}")))?;
             }
         }
         let mut last_version = plan.version();
@@ -80,27 +96,12 @@ impl PlanWatcher {
         let thread = std::thread::Builder::new()
             .name("behaviour-watch".into())
             .spawn(move || {
-                let relevant = |ev: &notify::Event, files: &BTreeSet<PathBuf>| {
-                    matches!(
-                        ev.kind,
-                        EventKind::Create(_)
-                            | EventKind::Modify(_)
-                            | EventKind::Remove(_)
-                            | EventKind::Any
-                    ) && ev
-                        .paths
-                        .iter()
-                        .any(|p| files.contains(p) || files.contains(&canonical(p)))
-                };
+                let mut after_error = false;
                 loop {
-                    let msg = match rx.recv() {
-                        Ok(m) => m,
-                        Err(_) => return,
-                    };
-                    let hit = match msg {
-                        Msg::Stop => return,
-                        Msg::Fs(Ok(ev)) => relevant(&ev, &files),
-                        Msg::Fs(Err(_)) => false,
+                    let hit = match rx.recv() {
+                        Err(_) | Ok(Msg::Stop) => return,
+                        Ok(Msg::Fs(Ok(ev))) => relevant(&ev, &files, after_error),
+                        Ok(Msg::Fs(Err(_))) => false,
                     };
                     if !hit {
                         continue;
@@ -108,13 +109,13 @@ impl PlanWatcher {
                     // let the edit settle (an editor's save is several events)
                     loop {
                         match rx.recv_timeout(SETTLE) {
-                            Ok(Msg::Stop) => return,
+                            Ok(Msg::Stop) | Err(RecvTimeoutError::Disconnected) => return,
                             Ok(_) => continue,
                             Err(RecvTimeoutError::Timeout) => break,
-                            Err(RecvTimeoutError::Disconnected) => return,
                         }
                     }
                     let result = engine.compile_file(&main_path);
+                    after_error = result.is_err();
                     if let Ok(p) = &result {
                         if p.version() == last_version {
                             continue;
@@ -134,13 +135,7 @@ impl PlanWatcher {
                     }
                 }
             })
-            .map_err(|e| {
-                ScriptError::new(
-                    ScriptErrorKind::Io,
-                    Origin::new(&main, 0, 0),
-                    format!("cannot start the watcher thread: {e}"),
-                )
-            })?;
+            .map_err(|e| io_error(&main, format!("cannot start the watcher thread: {e}")))?;
         Ok((
             PlanWatcher {
                 tx,

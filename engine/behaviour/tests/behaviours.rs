@@ -16,12 +16,36 @@ fn behaviour_files() -> Vec<std::path::PathBuf> {
     files
 }
 
+/// The world a behaviour names in its header (`// World: door (...)`), from sim/worlds/.
+fn world_of(file: &std::path::Path) -> Arc<dyn FrameSource> {
+    let text = std::fs::read_to_string(file).unwrap();
+    let name = text
+        .lines()
+        .take_while(|l| l.starts_with("//"))
+        .find_map(|l| {
+            l.split_once("World: ").map(|(_, w)| {
+                w.split([' ', '(', '.', ','])
+                    .next()
+                    .unwrap_or("")
+                    .to_string()
+            })
+        });
+    match name.as_deref() {
+        Some(w) if root().join(format!("sim/worlds/{w}.toml")).is_file() => Arc::new(
+            wbmpc_core::world::World::load(root().join(format!("sim/worlds/{w}.toml"))).unwrap(),
+        ),
+        _ => door_world(),
+    }
+}
+
 #[test]
 fn every_behaviour_compiles_and_checks() {
     let files = behaviour_files();
     assert!(files.len() >= 3, "{files:?}");
     for f in files {
-        let report = check_file(&f, &ctx()).unwrap_or_else(|e| panic!("{e}"));
+        let mut c = ctx();
+        c.world = world_of(&f);
+        let report = check_file(&f, &c).unwrap_or_else(|e| panic!("{e}"));
         assert!(report.horizons_checked > 0);
         assert!(!report.stages.is_empty());
         assert_eq!(report.files[0], f);

@@ -73,6 +73,23 @@ fn the_watcher_picks_up_edits_and_rejects_broken_ones() {
         rx.recv_timeout(Duration::from_millis(700)).is_err(),
         "nothing new to deliver"
     );
+
+    // an edit that imports a library that does not exist yet; then the library is created
+    save_by_rename(
+        &main,
+        "import \"later\" as later;\nlet b = behaviour(\"w\");\nb.stage(\"a\", #{ duration: 1, tasks: [later::grip(2)] });\nb\n",
+    );
+    let e = next(&rx).unwrap_err();
+    assert!(
+        e.to_string().contains("cannot find library \"later\""),
+        "{e}"
+    );
+    save_by_rename(
+        &libs.join("later.rhai"),
+        "fn grip(w) { ee_pose(hold()).weight(w) }\n",
+    );
+    let p5 = next(&rx).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(p5.stages()[0].tasks[0].weight.value, 2.0);
     drop(watcher);
     // the watcher thread ended with the watcher: the channel is closed
     assert!(rx.recv_timeout(Duration::from_secs(2)).is_err());
