@@ -4,3 +4,4 @@ mod controller;
 mod fk_pybullet;
 mod model_cli;
 mod pybullet_run;
+mod record;

@@ -175,7 +175,13 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.05).max(1e-6_f64.max(hi.abs().max(lo.abs()) * 1e-3));
+    let scale = hi.abs().max(lo.abs());
+    let pad = if hi - lo > 1e-9 * scale.max(1e-12) {
+        (hi - lo) * 0.05
+    } else {
+        // flat: show the value in the middle of a readable range
+        (scale * 0.1).max(1e-3)
+    };
     (lo - pad, hi + pad)
 }
 
@@ -201,8 +207,11 @@ fn time_plot<DB: DrawingBackend>(
     t_range: (f64, f64),
     stages: &[StageSpan],
     lines: &[Line],
+    from_zero: bool,
 ) -> Result<(), String> {
     let (y0, y1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
+    // weights, speeds and manipulability are read against zero
+    let y0 = if from_zero && y0 > 0.0 { 0.0 } else { y0 };
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FONT, 18))
         .margin(10)
@@ -306,6 +315,7 @@ impl Figure {
                         tr,
                         stages,
                         &lines,
+                        false,
                     )?;
                 }
             }
@@ -338,6 +348,7 @@ impl Figure {
                         tr,
                         stages,
                         &lines,
+                        false,
                     )?;
                 }
             }
@@ -364,6 +375,7 @@ impl Figure {
                     tr,
                     stages,
                     &lines,
+                    true,
                 )?;
             }
             Figure::BaseSpeed => {
@@ -373,7 +385,7 @@ impl Figure {
                     dashed: false,
                     points: series(&|t| Some(t.base_speed_mps)),
                 }];
-                time_plot(root, "base speed", "speed (m/s)", tr, stages, &lines)?;
+                time_plot(root, "base speed", "speed (m/s)", tr, stages, &lines, true)?;
             }
             Figure::Manipulability => {
                 let lines = vec![Line {
@@ -382,7 +394,7 @@ impl Figure {
                     dashed: false,
                     points: series(&|t| Some(t.manipulability)),
                 }];
-                time_plot(root, "arm manipulability", "m", tr, stages, &lines)?;
+                time_plot(root, "arm manipulability", "m", tr, stages, &lines, true)?;
             }
             Figure::SolveHistogram => histogram(root, data)?,
         }

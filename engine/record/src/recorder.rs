@@ -263,6 +263,11 @@ fn nanos(t: f64) -> u64 {
     (t.max(0.0) * 1e9).round() as u64
 }
 
+/// Rounded to 1e-6 (um, urad): enough to look at, and half the bytes of a full-precision number.
+fn r6(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
 fn v3(p: &[f64; 3]) -> Value {
     json!({"x": p[0], "y": p[1], "z": p[2]})
 }
@@ -274,8 +279,8 @@ fn transform(t: &Value, parent: &str, child: &str, iso: &Isometry3<f64>) -> Valu
         "timestamp": t,
         "parent_frame_id": parent,
         "child_frame_id": child,
-        "translation": {"x": p.x, "y": p.y, "z": p.z},
-        "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
+        "translation": {"x": r6(p.x), "y": r6(p.y), "z": r6(p.z)},
+        "rotation": {"x": r6(q[0]), "y": r6(q[1]), "z": r6(q[2]), "w": r6(q[3])},
     })
 }
 
@@ -286,6 +291,13 @@ impl Logger {
         if let Err(e) = self.put(schema::RUN_INFO, 0.0, &info) {
             first_error = Some(e);
         }
+        let started = format!(
+            "recording {} on {} ({} sim, world '{}')",
+            self.info.behaviour, self.info.robot, self.info.sim, self.info.world
+        );
+        if let Err(e) = self.log(0.0, None, schema::LOG_INFO, &started) {
+            first_error.get_or_insert(e);
+        }
         let mut last_t = 0.0;
         for msg in rx.iter() {
             let r = match msg {
@@ -295,6 +307,24 @@ impl Logger {
                 }
                 Msg::Diagnostic { t, level, message } => self.log(t, None, level, &message),
                 Msg::Finish(summary) => {
+                    let end = match summary["metrics"]["end_reason"].as_str() {
+                        Some(why) => format!("run ended at t = {last_t:.2} s: {why}"),
+                        None => format!("recording closed at t = {last_t:.2} s"),
+                    };
+                    let dropped = summary["recorder"]["ticks_dropped"].as_u64().unwrap_or(0);
+                    let level = if dropped > 0 {
+                        schema::LOG_WARNING
+                    } else {
+                        schema::LOG_INFO
+                    };
+                    let end = if dropped > 0 {
+                        format!("{end}; the recorder dropped {dropped} ticks")
+                    } else {
+                        end
+                    };
+                    if let Err(e) = self.log(last_t, None, level, &end) {
+                        first_error.get_or_insert(e);
+                    }
                     let r = self.put(schema::RUN_SUMMARY, last_t, &summary);
                     if let (Err(e), None) = (r, &first_error) {
                         first_error = Some(e);
@@ -384,8 +414,11 @@ impl Logger {
         let tf = self.frames(s, &ts);
         self.put(schema::TF, s.t, &tf)?;
 
-        let predicted: Vec<&[f64]> = if nx > 0 {
-            s.predicted_x.chunks_exact(nx).collect()
+        let predicted: Vec<Vec<f64>> = if nx > 0 {
+            s.predicted_x
+                .chunks_exact(nx)
+                .map(|x| x.iter().map(|v| r6(*v)).collect())
+                .collect()
         } else {
             Vec::new()
         };
@@ -398,7 +431,7 @@ impl Logger {
                     * self.kin.base_from_link[self.model.ee_frame().0]
                     * self.model.link_from_ee()
                     * Point3::origin();
-                [p.x, p.y, p.z]
+                [r6(p.x), r6(p.y), r6(p.z)]
             })
             .collect();
         let solution = json!({

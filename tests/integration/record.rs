@@ -1,0 +1,421 @@
+//! Run records: the MCAP file of a short kinematic run read back by an independent reader (the Python
+//! `mcap` package), `wbmpc plot` / `wbmpc replay` on it, a consumer held back so the recorder must drop
+//! ticks (counted, never waited for), the --record / --no-record / --video options, and a pybullet GIF.
+use crate::common::{panda, root, venv_python, wbmpc};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+const PER_TICK: [&str; 7] = [
+    "/robot/joint_states",
+    "/robot/tracking",
+    "/tf",
+    "/mpc/solution",
+    "/mpc/weights",
+    "/mpc/task_costs",
+    "/behaviour/stage",
+];
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wbmpc-record-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn metrics(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
+}
+
+/// One short kinematic run (reach for 0.5 s, 50 ticks), recorded by default, shared by the tests below.
+fn recorded_run() -> &'static PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tmp("short");
+        let out = wbmpc()
+            .args(["run", "reach", "--reach-s", "0.5", "--out"])
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.code() == Some(0) || out.status.code() == Some(1),
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        dir
+    })
+}
+
+fn python_summary(mcap: &Path) -> Value {
+    let out = std::process::Command::new(venv_python())
+        .arg(root().join("sim/tests/test_mcap_reader.py"))
+        .arg(mcap)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python mcap reader failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_short_kinematic_run_is_read_back_by_the_python_mcap_package() {
+    let dir = recorded_run();
+    let m = metrics(dir);
+    let ticks = m["ticks"].as_u64().unwrap();
+    assert_eq!(ticks, 50);
+    let rec = &m["recording"]["mcap"];
+    assert_eq!(rec["ticks_recorded"].as_u64(), Some(ticks), "{rec}");
+    assert_eq!(rec["ticks_dropped"].as_u64(), Some(0));
+
+    let s = python_summary(&dir.join("run.mcap"));
+    let topics = &s["topics"];
+    for topic in PER_TICK {
+        let t = &topics[topic];
+        assert_eq!(t["count"].as_u64(), Some(ticks), "{topic}: {t}");
+        assert_eq!(t["schema_encoding"], "jsonschema", "{topic}");
+        assert_eq!(t["message_encoding"], "json", "{topic}");
+        assert_eq!(t["schema"], t["schema_json_title"], "{topic}");
+        // the summary section (what Foxglove reads first) agrees with the messages
+        assert_eq!(
+            s["summary_channel_counts"][topic].as_u64(),
+            Some(ticks),
+            "{topic}"
+        );
+    }
+    let names: Vec<(&str, &str)> = [
+        ("/robot/joint_states", "wbmpc.JointStates"),
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/mpc/solution", "wbmpc.MpcSolution"),
+        ("/mpc/weights", "wbmpc.Weights"),
+        ("/mpc/task_costs", "wbmpc.TaskCosts"),
+        ("/behaviour/stage", "wbmpc.Stage"),
+        ("/diagnostics", "foxglove.Log"),
+        ("/run/info", "wbmpc.RunInfo"),
+        ("/run/summary", "wbmpc.RunSummary"),
+    ]
+    .into();
+    for (topic, schema) in names {
+        assert_eq!(topics[topic]["schema"], schema, "{topic}");
+    }
+    assert_eq!(topics["/run/info"]["count"], 1);
+    assert_eq!(topics["/run/summary"]["count"], 1);
+    // "recording started" + "run ended", and one per diagnostic of the run
+    let n_diag = m["diagnostics"].as_array().unwrap().len() as u64;
+    assert_eq!(topics["/diagnostics"]["count"].as_u64(), Some(2 + n_diag));
+    let total: u64 = 7 * ticks + 2 + 2 + n_diag;
+    assert_eq!(s["message_count"].as_u64(), Some(total));
+    assert_eq!(s["library"], format!("wbmpc {}", env!("CARGO_PKG_VERSION")));
+    assert_eq!(s["joint_states_monotonic"], true);
+
+    // /tf: world -> base_link, then every link from its parent, the EE frame and its reference
+    let model = panda();
+    let tf = s["first_tf"]["transforms"].as_array().unwrap();
+    assert_eq!(tf.len(), model.n_frames() + 2);
+    assert_eq!(tf[0]["parent_frame_id"], "world");
+    assert_eq!(tf[0]["child_frame_id"], model.tree().links[0].name.as_str());
+    for t in tf {
+        for k in ["x", "y", "z", "w"] {
+            assert!(t["rotation"][k].is_number(), "{t}");
+        }
+        let q = &t["rotation"];
+        let norm: f64 = ["x", "y", "z", "w"]
+            .iter()
+            .map(|k| q[k].as_f64().unwrap().powi(2))
+            .sum();
+        assert!((norm - 1.0).abs() < 1e-5, "{t}");
+        assert!(t["timestamp"]["sec"].is_u64() && t["timestamp"]["nsec"].is_u64());
+    }
+    let ee = tf.iter().find(|t| t["child_frame_id"] == "ee").unwrap();
+    assert_eq!(ee["parent_frame_id"], model.ee_link());
+}
+
+#[test]
+fn the_recording_reads_back_in_rust_with_the_runs_own_numbers() {
+    let dir = recorded_run();
+    let m = metrics(dir);
+    let rec = wbmpc_record::read_mcap(&dir.join("run.mcap")).unwrap();
+    let d = &rec.data;
+    assert_eq!(d.ticks.len() as u64, m["ticks"].as_u64().unwrap());
+    assert_eq!(d.info.task_names, vec!["ee_pose".to_string()]);
+    assert_eq!(d.info.state_names, panda().state_names());
+    let last = d.ticks.last().unwrap();
+    let r = last.ee_reference.unwrap();
+    let err = ((last.ee_position[0] - r[0]).powi(2)
+        + (last.ee_position[1] - r[1]).powi(2)
+        + (last.ee_position[2] - r[2]).powi(2))
+    .sqrt();
+    assert!((err - m["ee_position_error_m"]["final"].as_f64().unwrap()).abs() < 1e-12);
+    assert_eq!(d.stages()[0].name, "reach");
+    assert_eq!(d.ticks[0].weights.len(), d.info.n_knots);
+    assert_eq!(
+        d.ticks[0].predicted_x.len(),
+        d.info.n_knots * d.info.state_names.len()
+    );
+    assert_eq!(d.metrics.as_ref().unwrap()["ticks"], m["ticks"]);
+}
+
+fn assert_png(path: &Path) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
+    // a blank 1000 x 420 canvas compresses to a few kB; axes, labels and lines make tens of kB
+    assert!(
+        bytes.len() > 12_000,
+        "{} is {} bytes",
+        path.display(),
+        bytes.len()
+    );
+}
+
+#[test]
+fn plot_renders_every_figure_from_a_run_folder_as_png_and_svg() {
+    let dir = recorded_run();
+    let png_dir = dir.join("figs-png");
+    let out = wbmpc()
+        .arg("plot")
+        .arg(dir)
+        .arg("--out")
+        .arg(&png_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let listed: Vec<&str> = std::str::from_utf8(&out.stdout).unwrap().lines().collect();
+    assert_eq!(listed.len(), 6);
+    for name in [
+        "ee_tracking",
+        "base_tracking",
+        "weights",
+        "base_speed",
+        "manipulability",
+        "solve_time_hist",
+    ] {
+        assert_png(&png_dir.join(format!("{name}.png")));
+    }
+    let svg_dir = dir.join("figs-svg");
+    let out = wbmpc()
+        .arg("plot")
+        .arg(dir.join("run.mcap"))
+        .args(["--format", "svg", "--out"])
+        .arg(&svg_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let svg = std::fs::read_to_string(svg_dir.join("ee_tracking.svg")).unwrap();
+    // 3 axes x (EE + reference) lines of 50 points each
+    assert!(
+        svg.matches("<polyline").count() >= 6,
+        "{}",
+        &svg[..svg.len().min(400)]
+    );
+    assert!(svg.contains("end effector z"));
+    let hist = std::fs::read_to_string(svg_dir.join("solve_time_hist.svg")).unwrap();
+    assert!(
+        hist.contains("(50 ticks)"),
+        "the histogram counts every tick"
+    );
+}
+
+#[test]
+fn replay_prints_the_timeline_statuses_and_metrics_and_rerenders_plots() {
+    let dir = recorded_run();
+    let plots = dir.join("replay-plots");
+    let out = wbmpc()
+        .arg("replay")
+        .arg(dir.join("run.mcap"))
+        .arg("--plots")
+        .arg(&plots)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("50 ticks"), "{stdout}");
+    assert!(
+        stdout.contains("stage timeline:") && stdout.contains("reach"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("status counts"), "{stdout}");
+    assert!(stdout.contains("foxglove.FrameTransforms"), "{stdout}");
+    assert!(
+        stdout.contains("recorder: 50 ticks offered, 50 recorded, 0 dropped"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("run metrics: success"), "{stdout}");
+    assert_png(&plots.join("ee_tracking.png"));
+}
+
+/// The logging thread is held before it reads anything: a loop of 500 ticks must still run to its end
+/// without waiting, the channel keeps exactly `capacity` ticks, every other tick is counted as dropped,
+/// and the file holds exactly the ticks that were accepted.
+#[test]
+fn a_slow_consumer_drops_ticks_and_counts_them_without_holding_the_loop() {
+    let src = wbmpc_record::read_mcap(&recorded_run().join("run.mcap")).unwrap();
+    let dir = tmp("slow");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("slow.mcap");
+    let (release, hold) = std::sync::mpsc::channel();
+    let capacity = 8;
+    let mut rec = wbmpc_record::Recorder::create(
+        &path,
+        panda(),
+        src.data.info.clone(),
+        wbmpc_record::RecorderOptions {
+            capacity,
+            hold_consumer: Some(hold),
+        },
+    )
+    .unwrap();
+    let n = 500;
+    let mut accepted = 0;
+    let mut returned = 0;
+    for i in 0..n {
+        let mut t = src.data.ticks[i % src.data.ticks.len()].clone();
+        t.t = i as f64 * 0.01;
+        if rec.record(t) {
+            accepted += 1;
+        }
+        returned += 1;
+    }
+    // every call returned while the consumer read nothing: the loop was never held
+    assert_eq!(returned, n);
+    assert_eq!(accepted, capacity);
+    assert_eq!(rec.ticks_dropped(), (n - capacity) as u64);
+    release.send(()).unwrap();
+    let stats = rec.finish(None).unwrap();
+    assert_eq!(stats.ticks_offered, n as u64);
+    assert_eq!(stats.ticks_recorded, capacity as u64);
+    assert_eq!(stats.ticks_dropped, (n - capacity) as u64);
+
+    let back = wbmpc_record::read_mcap(&path).unwrap();
+    assert_eq!(back.data.ticks.len(), capacity);
+    // the ticks kept are the first ones offered (the channel filled up, later ones were refused)
+    let kept: Vec<f64> = back.data.ticks.iter().map(|t| t.t).collect();
+    let want: Vec<f64> = (0..capacity).map(|i| i as f64 * 0.01).collect();
+    assert_eq!(kept, want);
+    for c in &back.channels {
+        if PER_TICK.contains(&c.topic.as_str()) {
+            assert_eq!(c.messages, capacity as u64, "{}", c.topic);
+        }
+    }
+    let r = back.recorder.unwrap();
+    assert_eq!(r["ticks_dropped"].as_u64(), Some((n - capacity) as u64));
+    assert!(back.diagnostics.iter().any(|d| d
+        .message
+        .contains(&format!("dropped {} ticks", n - capacity))));
+}
+
+#[test]
+fn record_options_no_record_custom_path_and_bad_paths() {
+    let dir = tmp("opts");
+    let out = wbmpc()
+        .args(["run", "reach", "--reach-s", "0.1", "--no-record", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.code().is_some_and(|c| c <= 1));
+    assert!(!dir.join("run.mcap").exists());
+    assert!(metrics(&dir).get("recording").is_none());
+
+    let custom = dir.join("elsewhere/custom.mcap");
+    let out = wbmpc()
+        .args(["run", "reach", "--reach-s", "0.1", "--out"])
+        .arg(&dir)
+        .arg("--record")
+        .arg(&custom)
+        .output()
+        .unwrap();
+    assert!(out.status.code().is_some_and(|c| c <= 1));
+    assert_eq!(
+        wbmpc_record::read_mcap(&custom).unwrap().data.ticks.len(),
+        10
+    );
+
+    // the parent of the recording is a file: a clear error naming the path, exit 2
+    let bad = dir.join("metrics.json/run.mcap");
+    let out = wbmpc()
+        .args(["run", "reach", "--reach-s", "0.1", "--out"])
+        .arg(&dir)
+        .arg("--record")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("metrics.json"), "{err}");
+
+    let out = wbmpc()
+        .args(["run", "reach", "--video", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--video needs --sim pybullet"));
+
+    for (input, want) in [
+        (dir.join("metrics.json"), "is not an .mcap recording"),
+        (dir.join("nothing-here.mcap"), "does not exist"),
+        (dir.join("elsewhere"), "no recording in run folder"),
+    ] {
+        let out = wbmpc().arg("replay").arg(&input).output().unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{}: {err}", input.display());
+    }
+    // not an MCAP file at all
+    let fake = dir.join("fake.mcap");
+    std::fs::write(&fake, b"not an mcap file").unwrap();
+    let out = wbmpc().arg("plot").arg(&fake).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("fake.mcap"));
+}
+
+/// A 1 s pybullet run with --video: a chase-camera GIF with a frame after reset and one per 0.1 s.
+#[test]
+fn pybullet_run_with_video_writes_a_gif() {
+    let dir = tmp("video");
+    let out = wbmpc()
+        .env("WBMPC_VENV_PYTHON", venv_python())
+        .args([
+            "run",
+            "reach",
+            "--sim",
+            "pybullet",
+            "--reach-s",
+            "1",
+            "--video",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.code().is_some_and(|c| c <= 1),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m = metrics(&dir);
+    let v = &m["recording"]["video"];
+    assert_eq!(v["frames"].as_u64(), Some(11), "{v}");
+    assert_eq!(v["camera_errors"].as_u64(), Some(0));
+    let gif = std::fs::read(dir.join("run.gif")).unwrap();
+    assert_eq!(&gif[..6], b"GIF89a");
+    assert_eq!(u16::from_le_bytes([gif[6], gif[7]]), 320);
+    assert_eq!(u16::from_le_bytes([gif[8], gif[9]]), 240);
+    assert!(gif.len() > 20_000, "{} bytes", gif.len());
+    // the recording of the same run is there too
+    assert_eq!(m["recording"]["mcap"]["ticks_recorded"], m["ticks"]);
+}
