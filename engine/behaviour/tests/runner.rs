@@ -290,3 +290,36 @@ fn allowed_contacts_follow_the_current_stage() {
     runner.update(&obs);
     assert_eq!(runner.allowed_contacts(), ["door/leaf".to_string()]);
 }
+
+#[test]
+fn a_swap_at_the_boundary_samples_exactly_like_the_plan_it_brings() {
+    // the edited plan only renames the second stage: after the boundary every W and reference must
+    // be what the unedited plan gives
+    let text = |second: &str| {
+        format!("let b = behaviour(\"x\");\nb.stage(\"hold\", #{{ duration: 3.5, tasks: [ee_pose(hold()).weight(1)] }});\nb.stage(\"{second}\", #{{ duration: 2, tasks: [ee_pose(hold()).weight(1)] }});\nb\n")
+    };
+    let v1 = Arc::new(compile_ok("r1.rhai", &text("second")));
+    let v2 = Arc::new(compile_ok("r2.rhai", &text("second_v2")));
+    let robot = robot();
+    let mut plain = PlanRunner::new(v1.clone());
+    let mut swapped = PlanRunner::new(v1);
+    let mut pa = plain.new_params(21);
+    let mut pb = swapped.new_params(21);
+    let mut obs = observation(0.0, &robot);
+    for i in 0..420 {
+        obs.t = i as f64 * 0.01;
+        obs.x[0] = 0.01 * obs.t;
+        obs.world_from_ee.translation.vector.x = 0.5 + 0.02 * obs.t;
+        if i == 59 {
+            swapped.swap(v2.clone(), SwapMode::AtStageBoundary).unwrap();
+        }
+        plain.update(&obs);
+        swapped.update(&obs);
+        plain.sample(obs.t, 0.1, &obs, &mut pa).unwrap();
+        swapped.sample(obs.t, 0.1, &obs, &mut pb).unwrap();
+        assert_eq!(pa.weights, pb.weights, "t = {}", obs.t);
+        assert_eq!(pa.refs, pb.refs, "t = {}", obs.t);
+        assert_eq!(pa.manipulability_weight, pb.manipulability_weight);
+    }
+    assert_eq!(swapped.current_stage(), (1, "second_v2"));
+}
