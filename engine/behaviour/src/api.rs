@@ -20,6 +20,13 @@ pub(crate) fn rt(msg: impl Into<String>) -> Box<EvalAltResult> {
     EvalAltResult::ErrorRuntime(Dynamic::from(msg.into()), Position::NONE).into()
 }
 
+/// A Rhai position for an origin (Rhai counts in u16; a line past that falls back to the call).
+fn rhai_pos(o: &Origin) -> Option<Position> {
+    let line = u16::try_from(o.line).ok().filter(|l| *l > 0)?;
+    let col = u16::try_from(o.col).ok()?;
+    Some(Position::new(line, col))
+}
+
 fn rt_at(msg: impl Into<String>, pos: Position) -> Box<EvalAltResult> {
     EvalAltResult::ErrorRuntime(Dynamic::from(msg.into()), pos).into()
 }
@@ -431,7 +438,7 @@ fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map
             );
             let p = at
                 .filter(|o| o.file == origin.file)
-                .map(|o| Position::new(o.line as u16, o.col as u16))
+                .and_then(|o| rhai_pos(&o))
                 .unwrap_or(pos);
             return Err(rt_at(msg, p));
         }
@@ -447,7 +454,7 @@ fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map
             .map(|(_, o)| o.clone());
         let p = at
             .filter(|o| o.file == origin.file)
-            .map(|o| Position::new(o.line as u16, o.col as u16))
+            .and_then(|o| rhai_pos(&o))
             .unwrap_or(pos);
         rt_at(format!("stage '{name}': {msg}"), p)
     };

@@ -112,9 +112,11 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
     let mut starts: Vec<f64> = vec![f64::NAN; plan.stages().len()];
     let mut duration = None;
     let mut horizons = 0;
-    let ticks = ((total + 2.0) / TICK).ceil() as usize;
+    // 10 ms ticks, coarser for very long behaviours (at most ~50 000 horizons)
+    let step = TICK.max((total + 2.0) / 50_000.0);
+    let ticks = ((total + 2.0) / step).ceil() as usize;
     for tick in 0..ticks {
-        obs.t = tick as f64 * TICK;
+        obs.t = tick as f64 * step;
         for e in runner.update(&obs) {
             match e {
                 StageEvent::StageStarted { index, t, .. } => starts[index] = t,

@@ -68,7 +68,7 @@ pub enum StageEvent {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SwapMode {
     /// the current stage runs to its end under the old plan, then the new plan continues after the
-    /// stage of the same name (the default)
+    /// stage of the same name (the default; a stage that never ends swaps at once)
     AtStageBoundary,
     /// now: the stage of the same name continues under the new plan with the same start and snapshot
     Immediately,
@@ -266,9 +266,11 @@ impl PlanRunner {
             plan: new_plan,
             from_layout,
         };
+        // a stage that never ends has no boundary to wait for
+        let endless = matches!(self.active.plan.stages()[self.stage].end, EndRule::Never);
         match (mode, self.phase) {
-            (SwapMode::AtStageBoundary, Phase::Running) => self.pending = Some(next),
-            (SwapMode::Immediately, Phase::Running) | (_, Phase::Finished { .. }) => {
+            (SwapMode::AtStageBoundary, Phase::Running) if !endless => self.pending = Some(next),
+            (_, Phase::Running) | (_, Phase::Finished { .. }) => {
                 let name = self.active.plan.stages()[self.stage].name.clone();
                 let t = self.last_obs.t_start;
                 let version = next.plan.version();

@@ -323,3 +323,27 @@ fn a_swap_at_the_boundary_samples_exactly_like_the_plan_it_brings() {
     }
     assert_eq!(swapped.current_stage(), (1, "second_v2"));
 }
+
+#[test]
+fn a_swap_into_a_stage_that_never_ends_happens_at_once() {
+    let text = |w: f64| {
+        format!("let b = behaviour(\"x\");\nb.stage(\"hold\", #{{ tasks: [ee_pose(hold()).weight({w:?})] }});\nb\n")
+    };
+    let v1 = Arc::new(compile_ok("e1.rhai", &text(1.0)));
+    let v2 = Arc::new(compile_ok("e2.rhai", &text(9.0)));
+    let robot = robot();
+    let mut runner = PlanRunner::new(v1);
+    let mut params = runner.new_params(3);
+    let mut obs = observation(0.0, &robot);
+    runner.update(&obs);
+    obs.t = 4.0;
+    runner.update(&obs);
+    runner.swap(v2.clone(), SwapMode::AtStageBoundary).unwrap();
+    assert!(!runner.has_pending_swap());
+    runner.sample(4.0, 0.1, &obs, &mut params).unwrap();
+    assert!(params
+        .weights
+        .row(wbmpc_core::ocp::TaskId(0))
+        .iter()
+        .all(|&w| w == 9.0));
+}

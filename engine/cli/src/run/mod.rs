@@ -46,6 +46,8 @@ pub struct TickSample {
     pub predicted_x: Vec<f64>,
     /// diagnostics raised during this tick (script errors, solver faults, reloads)
     pub diagnostics: Vec<String>,
+    /// base (x, y) reference at knot 0 of the first base-position task weighted there (for plots)
+    pub base_reference: Option<[f64; 2]>,
 }
 
 pub struct RunSetup<'a> {
@@ -258,6 +260,7 @@ pub fn execute(
                 .map(|tr| tr.x.iter().flat_map(|x| x.iter().copied()).collect())
                 .unwrap_or_default(),
             diagnostics: diagnostics[diagnostics_before..].to_vec(),
+            base_reference: base_reference(params),
         };
         if let Some(cb) = on_tick.as_mut() {
             cb(&sample);
@@ -421,4 +424,20 @@ fn summarize_run(
         recording: None,
         door: None,
     }
+}
+
+/// (x, y) reference at knot 0 of the first base-position task with a positive weight there.
+fn base_reference(params: &HorizonParams) -> Option<[f64; 2]> {
+    params.refs.iter().enumerate().find_map(|(i, r)| match r.first() {
+        Some(wbmpc_core::ocp::TaskReference::Position2(p))
+            if params
+                .weights
+                .row(wbmpc_core::ocp::TaskId(i))
+                .first()
+                .is_some_and(|w| *w > 0.0) =>
+        {
+            Some([p.x, p.y])
+        }
+        _ => None,
+    })
 }
