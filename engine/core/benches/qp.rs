@@ -43,6 +43,102 @@ fn reference_size(c: &mut Criterion) {
     g.finish();
 }
 
+/// The next RTI tick's QP: gradients and x0 moved a little (the linearisation point moves).
+fn next_tick(qp: &OcpQp, seed: u64, eps: f64) -> OcpQp {
+    let mut q = qp.clone();
+    let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut r = || {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        (st >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    for v in q.q_vec.iter_mut().chain(q.r_vec.iter_mut()) {
+        for x in v.iter_mut() {
+            *x += eps * 3.0 * r();
+        }
+    }
+    for x in q.x0.iter_mut() {
+        *x += eps * 0.2 * r();
+    }
+    q
+}
+
+fn copy_solution(from: &OcpQpSolution, to: &mut OcpQpSolution) {
+    for (a, b) in [
+        (&from.x, &mut to.x),
+        (&from.u, &mut to.u),
+        (&from.pi, &mut to.pi),
+    ] {
+        for (p, q) in a.iter().zip(b.iter_mut()) {
+            q.copy_from(p);
+        }
+    }
+    for (a, b) in [
+        (&from.lam_x, &mut to.lam_x),
+        (&from.lam_u, &mut to.lam_u),
+        (&from.lam_g, &mut to.lam_g),
+    ] {
+        for (p, q) in a.iter().zip(b.iter_mut()) {
+            q.copy_from(p);
+        }
+    }
+}
+
+/// Warm start as in RTI: the previous tick's solution for a slightly moved QP, at the default
+/// tolerances and at a controller's tolerance (1e-6 residuals, 1e-8 complementarity).
+fn warm_start(c: &mut Criterion) {
+    let base = qp_set(20);
+    let next: Vec<_> = base
+        .iter()
+        .enumerate()
+        .map(|(i, q)| next_tick(q, i as u64, 0.02))
+        .collect();
+    let mut prev: Vec<_> = base.iter().map(|q| OcpQpSolution::zeros(&q.dims)).collect();
+    let mut cold = RiccatiBackend::new(RiccatiSettings {
+        warm_start: false,
+        ..Default::default()
+    })
+    .unwrap();
+    for (q, s) in base.iter().zip(prev.iter_mut()) {
+        assert!(cold.solve(q, s).is_usable());
+    }
+    let mut g = c.benchmark_group("qp_next_tick_n20");
+    let configs = [
+        (
+            "riccati_cold",
+            RiccatiSettings {
+                warm_start: false,
+                ..Default::default()
+            },
+        ),
+        ("riccati_warm", RiccatiSettings::default()),
+        (
+            "riccati_warm_tol1e-6",
+            RiccatiSettings {
+                tol: 1e-6,
+                tol_comp: 1e-8,
+                ..Default::default()
+            },
+        ),
+    ];
+    for (name, settings) in configs {
+        let mut r = RiccatiBackend::new(settings).unwrap();
+        let mut sol = OcpQpSolution::zeros(&base[0].dims);
+        let mut i = 0usize;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let k = i % next.len();
+                i += 1;
+                copy_solution(&prev[k], &mut sol);
+                let st = r.solve(black_box(&next[k]), &mut sol);
+                assert!(st.is_usable(), "{name} failed on QP {k}: {st:?}");
+            })
+        });
+    }
+    g.finish();
+}
+
 fn horizon_growth(c: &mut Criterion) {
     let mut g = c.benchmark_group("riccati_cold_by_horizon");
     for n in [10, 20, 40, 80] {
@@ -61,5 +157,5 @@ fn horizon_growth(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, reference_size, horizon_growth);
+criterion_group!(benches, reference_size, warm_start, horizon_growth);
 criterion_main!(benches);

@@ -35,8 +35,9 @@ pub struct RiccatiSettings {
     /// start from the primal and dual values found in the solution buffer (default true). If that
     /// solve fails the backend retries once from a cold start.
     pub warm_start: bool,
-    /// iterative-refinement steps on the corrector's Newton system (default 1): the barrier terms of
-    /// nearly active bounds make the blocks ill-conditioned, refinement keeps the residuals falling
+    /// iterative-refinement steps on the corrector's Newton system once mu < 1e-4 (default 1): the
+    /// barrier terms of nearly active bounds make the blocks ill-conditioned, refinement keeps the
+    /// residuals falling
     pub refine_steps: usize,
     /// smallest slack of a warm start, which keeps it away from the boundary (default 1e-2)
     pub warm_start_floor: f64,
@@ -163,14 +164,16 @@ struct Knot {
     hbar_r: DMatrix<f64>,
     g_x: DVector<f64>,
     g_u: DVector<f64>,
-    p_mat: DMatrix<f64>,
+    /// Cholesky factor (lower) of [Huu Hux; Hxu Hxx] of the Q-function, u first: its top-left block is
+    /// chol(Huu), the bottom-right block is chol(P_k) of the cost-to-go (at k = N: chol(Qbar_N)).
+    fac: DMatrix<f64>,
+    /// [B A]^T L_{k+1} (nz x nx)
+    mbuf: DMatrix<f64>,
+    /// [B A]^T (nz x nx), copied once per solve
+    bat: DMatrix<f64>,
     p_vec: DVector<f64>,
-    pa: DMatrix<f64>,
-    pb: DMatrix<f64>,
-    huu_chol: DMatrix<f64>,
-    hux: DMatrix<f64>,
-    k_mat: DMatrix<f64>,
-    kff: DVector<f64>,
+    /// Luu^-1 hu of the backward pass
+    y_ff: DVector<f64>,
     // steps
     dx: DVector<f64>,
     du: DVector<f64>,
@@ -200,7 +203,6 @@ struct Knot {
     tmp_u: DVector<f64>,
     tmp_v: DVector<f64>,
     tmp_g: DVector<f64>,
-    tmp_gx: DMatrix<f64>,
 }
 
 impl Knot {
@@ -234,14 +236,11 @@ impl Knot {
             hbar_r: m(nu, nu),
             g_x: z(nx),
             g_u: z(nu),
-            p_mat: m(nx, nx),
+            fac: m(nu + nx, nu + nx),
+            mbuf: m(nu + nx, nx),
+            bat: m(nu + nx, nx),
             p_vec: z(nx),
-            pa: m(nx, nx),
-            pb: m(nx, nu),
-            huu_chol: m(nu, nu),
-            hux: m(nu, nx),
-            k_mat: m(nu, nx),
-            kff: z(nu),
+            y_ff: z(nu),
             dx: z(nx),
             du: z(nu),
             pi_new: z(nxp),
@@ -266,7 +265,6 @@ impl Knot {
             tmp_u: z(nu),
             tmp_v: z(nv),
             tmp_g: z(ng),
-            tmp_gx: m(ng, nx),
         }
     }
 }
@@ -294,49 +292,126 @@ impl Workspace {
     }
 }
 
-/// In-place Cholesky (lower triangle) with pivots floored at `floor`; returns how many were floored.
+/// Dot product with four accumulators (the blocks are short; this lets the compiler vectorise).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        acc[0] += x[0] * y[0];
+        acc[1] += x[1] * y[1];
+        acc[2] += x[2] * y[2];
+        acc[3] += x[3] * y[3];
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s += x * y;
+    }
+    s
+}
+
+/// y += alpha x
+#[inline]
+fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += alpha * xi;
+    }
+}
+
+/// In-place Cholesky of the lower triangle of the column-major n x n `a` (upper triangle ignored),
+/// with pivots floored at `floor` (which also catches NaN); returns how many were floored.
 fn chol_floor(a: &mut DMatrix<f64>, floor: f64) -> usize {
     let n = a.nrows();
+    let data = a.as_mut_slice();
     let mut floored = 0;
     for j in 0..n {
-        let mut d = a[(j, j)];
+        let (left, right) = data.split_at_mut(j * n);
+        let colj = &mut right[..n];
         for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
+            let ajk = left[k * n + j];
+            if ajk != 0.0 {
+                axpy(-ajk, &left[k * n + j..k * n + n], &mut colj[j..n]);
+            }
         }
-        if !(d > floor) {
-            // also catches NaN
+        let mut d = colj[j];
+        if d.is_nan() || d <= floor {
             d = floor;
             floored += 1;
         }
-        let ljj = d.sqrt();
-        a[(j, j)] = ljj;
-        for i in j + 1..n {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s / ljj;
+        let l = d.sqrt();
+        colj[j] = l;
+        let inv = 1.0 / l;
+        for v in colj[j + 1..n].iter_mut() {
+            *v *= inv;
         }
     }
     floored
 }
 
-/// Solve L L^T y = b in place (L from `chol_floor`, lower triangle).
-fn chol_solve_in_place(l: &DMatrix<f64>, b: &mut [f64]) {
-    let n = l.nrows();
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
+/// f (n x n, lower triangle) += M M^T for the column-major n x m `mt` (so entry (i, j) adds the dot of
+/// rows i and j of mt), in 4 x 4 register blocks.
+fn syrk_lower_add(mt: &[f64], n: usize, m: usize, f: &mut [f64]) {
+    let mut jb = 0;
+    while jb < n {
+        let jw = (n - jb).min(4);
+        let mut ib = jb;
+        while ib < n {
+            let iw = (n - ib).min(4);
+            if iw == 4 && jw == 4 {
+                let mut acc = [[0.0f64; 4]; 4];
+                for r in 0..m {
+                    let col = &mt[r * n..(r + 1) * n];
+                    let a: &[f64; 4] = col[ib..ib + 4].try_into().expect("4 rows");
+                    let b: &[f64; 4] = col[jb..jb + 4].try_into().expect("4 rows");
+                    for jj in 0..4 {
+                        for ii in 0..4 {
+                            acc[jj][ii] += a[ii] * b[jj];
+                        }
+                    }
+                }
+                for jj in 0..4 {
+                    for ii in 0..4 {
+                        if ib + ii >= jb + jj {
+                            f[(jb + jj) * n + ib + ii] += acc[jj][ii];
+                        }
+                    }
+                }
+            } else {
+                for jj in 0..jw {
+                    for ii in 0..iw {
+                        let (i, j) = (ib + ii, jb + jj);
+                        if i >= j {
+                            let mut sum = 0.0;
+                            for r in 0..m {
+                                sum += mt[r * n + i] * mt[r * n + j];
+                            }
+                            f[j * n + i] += sum;
+                        }
+                    }
+                }
+            }
+            ib += 4;
         }
-        b[i] = s / l[(i, i)];
+        jb += 4;
     }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[(k, i)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
+}
+
+/// out = P v with P = L L^T, L the lower n x n block of `fac` at (o, o).
+fn chol_block_mul(fac: &DMatrix<f64>, o: usize, v: &[f64], w: &mut [f64], out: &mut [f64]) {
+    let ld = fac.nrows();
+    let f = fac.as_slice();
+    let n = v.len();
+    for i in 0..n {
+        let col = &f[(o + i) * ld + o..(o + i) * ld + o + n];
+        w[i] = dot(&col[i..], &v[i..]);
+    }
+    out.fill(0.0);
+    for i in 0..n {
+        let col = &f[(o + i) * ld + o..(o + i) * ld + o + n];
+        axpy(w[i], &col[i..], &mut out[i..]);
     }
 }
 
@@ -344,14 +419,21 @@ fn amax(v: &DVector<f64>) -> f64 {
     v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
 }
 
-/// Largest step in (0, 1] keeping z + a dz >= 0 where `has` is 1.
-fn max_step(z: &DVector<f64>, dz: &DVector<f64>, has: &DVector<f64>, mut alpha: f64) -> f64 {
-    for i in 0..z.len() {
-        if has[i] > 0.0 && dz[i] < 0.0 {
-            alpha = alpha.min(-z[i] / dz[i]);
-        }
+/// Largest step in (0, alpha] keeping z + a dz >= 0 (steps of sides that do not exist are zero).
+/// Branch free, so that it vectorises.
+fn max_step(z: &DVector<f64>, dz: &DVector<f64>, alpha: f64) -> f64 {
+    let mut acc = [alpha; 4];
+    let (z, dz) = (z.as_slice(), dz.as_slice());
+    let n = z.len().min(dz.len());
+    for i in 0..n {
+        let r = if dz[i] < 0.0 {
+            -z[i] / dz[i]
+        } else {
+            f64::INFINITY
+        };
+        acc[i % 4] = acc[i % 4].min(r);
     }
-    alpha
+    acc[0].min(acc[1]).min(acc[2]).min(acc[3])
 }
 
 /// The Riccati interior point behind `QpBackend`.
@@ -436,6 +518,10 @@ impl RiccatiBackend {
     }
 
     fn run(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution, start: Start) -> QpStatus {
+        self.run_body(qp, sol, start)
+    }
+
+    fn run_body(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution, start: Start) -> QpStatus {
         let t0 = Instant::now();
         let s = self.settings.clone();
         let ws = self.ws.as_mut().expect("workspace built");
@@ -494,9 +580,17 @@ impl RiccatiBackend {
             // predictor
             self.info.floored_pivots = factorise(ws, qp, s.reg_floor);
             for kn in ws.knots.iter_mut() {
-                for i in 0..kn.v.len() {
-                    kn.rc_l[i] = kn.has_l[i] * kn.lam_l[i] * kn.t_l[i];
-                    kn.rc_u[i] = kn.has_u[i] * kn.lam_u[i] * kn.t_u[i];
+                let nv = kn.v.len();
+                let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+                let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+                let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+                let (rl, ru) = (
+                    &mut kn.rc_l.as_mut_slice()[..nv],
+                    &mut kn.rc_u.as_mut_slice()[..nv],
+                );
+                for i in 0..nv {
+                    rl[i] = hl[i] * ll[i] * tl[i];
+                    ru[i] = hu[i] * lu[i] * tu[i];
                 }
             }
             solve_newton(ws, qp, 0);
@@ -504,13 +598,15 @@ impl RiccatiBackend {
             let mu_aff = if ws.m > 0 {
                 let mut sum = 0.0;
                 for kn in ws.knots.iter() {
-                    for i in 0..kn.v.len() {
-                        sum += kn.has_l[i]
-                            * (kn.t_l[i] + alpha_aff * kn.dt_l[i])
-                            * (kn.lam_l[i] + alpha_aff * kn.dlam_l[i]);
-                        sum += kn.has_u[i]
-                            * (kn.t_u[i] + alpha_aff * kn.dt_u[i])
-                            * (kn.lam_u[i] + alpha_aff * kn.dlam_u[i]);
+                    let nv = kn.v.len();
+                    let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+                    let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+                    let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+                    let (dll, dlu) = (&kn.dlam_l.as_slice()[..nv], &kn.dlam_u.as_slice()[..nv]);
+                    let (dtl, dtu) = (&kn.dt_l.as_slice()[..nv], &kn.dt_u.as_slice()[..nv]);
+                    for i in 0..nv {
+                        sum += hl[i] * (tl[i] + alpha_aff * dtl[i]) * (ll[i] + alpha_aff * dll[i]);
+                        sum += hu[i] * (tu[i] + alpha_aff * dtu[i]) * (lu[i] + alpha_aff * dlu[i]);
                     }
                 }
                 sum / ws.m as f64
@@ -528,16 +624,28 @@ impl RiccatiBackend {
                 kn.aff_dt_u.copy_from(&kn.dt_u);
                 kn.aff_dlam_l.copy_from(&kn.dlam_l);
                 kn.aff_dlam_u.copy_from(&kn.dlam_u);
-                for i in 0..kn.v.len() {
-                    kn.rc_l[i] = kn.has_l[i]
-                        * (kn.lam_l[i] * kn.t_l[i] + kn.aff_dt_l[i] * kn.aff_dlam_l[i]
-                            - sigma * mu);
-                    kn.rc_u[i] = kn.has_u[i]
-                        * (kn.lam_u[i] * kn.t_u[i] + kn.aff_dt_u[i] * kn.aff_dlam_u[i]
-                            - sigma * mu);
+                let nv = kn.v.len();
+                let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+                let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+                let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+                let (dll, dlu) = (
+                    &kn.aff_dlam_l.as_slice()[..nv],
+                    &kn.aff_dlam_u.as_slice()[..nv],
+                );
+                let (dtl, dtu) = (&kn.aff_dt_l.as_slice()[..nv], &kn.aff_dt_u.as_slice()[..nv]);
+                let (rl, ru) = (
+                    &mut kn.rc_l.as_mut_slice()[..nv],
+                    &mut kn.rc_u.as_mut_slice()[..nv],
+                );
+                let smu = sigma * mu;
+                for i in 0..nv {
+                    rl[i] = hl[i] * (ll[i] * tl[i] + dtl[i] * dll[i] - smu);
+                    ru[i] = hu[i] * (lu[i] * tu[i] + dtu[i] * dlu[i] - smu);
                 }
             }
-            solve_newton(ws, qp, s.refine_steps);
+            // refinement matters only once the barrier terms are large (mu small)
+            let refine = if mu < 1e-4 { s.refine_steps } else { 0 };
+            solve_newton(ws, qp, refine);
             let alpha =
                 (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary)).min(1.0);
             if !alpha.is_finite() {
@@ -596,6 +704,17 @@ fn load_bounds(ws: &mut Workspace, qp: &OcpQp) {
     let (n, nx) = (ws.dims.n, ws.dims.nx);
     let mut m = 0;
     for (k, kn) in ws.knots.iter_mut().enumerate() {
+        if k < n {
+            let nu = kn.nu;
+            for r in 0..nx {
+                for j in 0..nu {
+                    kn.bat[(j, r)] = qp.b[k][(r, j)];
+                }
+                for j in 0..nx {
+                    kn.bat[(nu + j, r)] = qp.a[k][(r, j)];
+                }
+            }
+        }
         let nu = kn.nu;
         for i in 0..nx {
             let (l, u) = if k >= 1 {
@@ -735,17 +854,32 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
         eval_v(kn, qp, k, nx);
-        for i in 0..kn.v.len() {
-            kn.rp_l[i] = kn.has_l[i] * (-kn.v[i] + kn.t_l[i] + kn.lb[i]);
-            kn.rp_u[i] = kn.has_u[i] * (kn.v[i] + kn.t_u[i] - kn.ub[i]);
-            if kn.has_l[i] == 0.0 {
-                kn.rp_l[i] = 0.0;
+        {
+            let nv = kn.v.len();
+            let v = &kn.v.as_slice()[..nv];
+            let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+            let (lb, ub) = (&kn.lb.as_slice()[..nv], &kn.ub.as_slice()[..nv]);
+            let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+            let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+            let (rl, ru) = (
+                &mut kn.rp_l.as_mut_slice()[..nv],
+                &mut kn.rp_u.as_mut_slice()[..nv],
+            );
+            for i in 0..nv {
+                // sides that do not exist have infinite bounds: select, never multiply by 0
+                rl[i] = if hl[i] > 0.0 {
+                    -v[i] + tl[i] + lb[i]
+                } else {
+                    0.0
+                };
+                ru[i] = if hu[i] > 0.0 {
+                    v[i] + tu[i] - ub[i]
+                } else {
+                    0.0
+                };
+                r_ineq = r_ineq.max(rl[i].abs()).max(ru[i].abs());
+                comp += hl[i] * ll[i] * tl[i] + hu[i] * lu[i] * tu[i];
             }
-            if kn.has_u[i] == 0.0 {
-                kn.rp_u[i] = 0.0;
-            }
-            r_ineq = r_ineq.max(kn.rp_l[i].abs()).max(kn.rp_u[i].abs());
-            comp += kn.has_l[i] * kn.lam_l[i] * kn.t_l[i] + kn.has_u[i] * kn.lam_u[i] * kn.t_u[i];
         }
         // cost gradient H w + h
         kn.grad_x.copy_from(&qp.q_vec[k]);
@@ -801,16 +935,22 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
     (r_stat, r_eq, r_ineq, mu)
 }
 
-/// Condensed Hessians with the barrier terms, and the Riccati factorisation (P_k, K_k, chol(Huu_k)).
+/// Condensed Hessians with the barrier terms, and the Riccati factorisation (see `Knot::fac`).
 /// Returns the number of floored pivots.
 fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
     let (n, nx) = (ws.dims.n, ws.dims.nx);
     for (k, kn) in ws.knots.iter_mut().enumerate() {
         let nu = kn.nu;
         // diag of the barrier in v-space, into tmp_v
-        for i in 0..kn.v.len() {
-            kn.tmp_v[i] =
-                kn.has_l[i] * kn.lam_l[i] / kn.t_l[i] + kn.has_u[i] * kn.lam_u[i] / kn.t_u[i];
+        {
+            let nv = kn.v.len();
+            let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+            let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+            let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+            let d = &mut kn.tmp_v.as_mut_slice()[..nv];
+            for i in 0..nv {
+                d[i] = hl[i] * ll[i] / tl[i] + hu[i] * lu[i] / tu[i];
+            }
         }
         kn.hbar_q.copy_from(&qp.q_mat[k]);
         for i in 0..nx {
@@ -824,66 +964,96 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
             }
         }
         if kn.ng > 0 {
-            // tmp_gx = diag(d_g) C
-            kn.tmp_gx.copy_from(&qp.c_mat[k]);
+            // rank-one updates d_r c_r c_r^T (rows of C and D copied out, they are strided)
+            let (cm, dm) = (&qp.c_mat[k], &qp.d_mat[k]);
             for r in 0..kn.ng {
                 let d = kn.tmp_v[nx + nu + r];
-                kn.tmp_gx.row_mut(r).scale_mut(d);
-            }
-            kn.hbar_q.gemm_tr(1.0, &qp.c_mat[k], &kn.tmp_gx, 1.0);
-            if nu > 0 {
-                kn.hbar_s.gemm_tr(1.0, &qp.d_mat[k], &kn.tmp_gx, 1.0);
-                // R += D^T diag(d) D, column by column
-                for j in 0..nu {
-                    for i in 0..nu {
-                        let mut s = 0.0;
-                        for r in 0..kn.ng {
-                            s += qp.d_mat[k][(r, i)] * kn.tmp_v[nx + nu + r] * qp.d_mat[k][(r, j)];
+                if d == 0.0 {
+                    continue;
+                }
+                for j in 0..nx {
+                    kn.tmp_x2[j] = cm[(r, j)];
+                }
+                let c = kn.tmp_x2.as_slice();
+                let hq = kn.hbar_q.as_mut_slice();
+                for j in 0..nx {
+                    if c[j] != 0.0 {
+                        axpy(d * c[j], c, &mut hq[j * nx..(j + 1) * nx]);
+                    }
+                }
+                if nu > 0 {
+                    let mut any = false;
+                    for j in 0..nu {
+                        kn.tmp_u[j] = dm[(r, j)];
+                        any |= kn.tmp_u[j] != 0.0;
+                    }
+                    if any {
+                        let du = kn.tmp_u.as_slice();
+                        // S (nu x nx) += d D_r^T C_r, R += d D_r^T D_r
+                        let hs = kn.hbar_s.as_mut_slice();
+                        for j in 0..nx {
+                            axpy(d * c[j], du, &mut hs[j * nu..(j + 1) * nu]);
                         }
-                        kn.hbar_r[(i, j)] += s;
+                        let hr = kn.hbar_r.as_mut_slice();
+                        for j in 0..nu {
+                            axpy(d * du[j], du, &mut hr[j * nu..(j + 1) * nu]);
+                        }
                     }
                 }
             }
         }
     }
-    // backward recursion
+    // backward recursion in square-root form: M = L_{k+1}^T [B A], F F^T = [Rbar Sbar; Sbar^T Qbar] + M^T M
     let mut floored = 0;
     {
         let kn = &mut ws.knots[n];
-        kn.p_mat.copy_from(&kn.hbar_q);
+        kn.fac.copy_from(&kn.hbar_q);
+        floored += chol_floor(&mut kn.fac, floor);
     }
     for k in (0..n).rev() {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
-        let p_next = &tail[0].p_mat;
-        kn.pa.gemm(1.0, p_next, &qp.a[k], 0.0);
-        kn.pb.gemm(1.0, p_next, &qp.b[k], 0.0);
-        // Huu = Rbar + B^T P B
-        kn.huu_chol.copy_from(&kn.hbar_r);
-        kn.huu_chol.gemm_tr(1.0, &qp.b[k], &kn.pb, 1.0);
-        // Hux = Sbar + B^T P A
-        kn.hux.copy_from(&kn.hbar_s);
-        kn.hux.gemm_tr(1.0, &qp.b[k], &kn.pa, 1.0);
-        floored += chol_floor(&mut kn.huu_chol, floor);
-        // K = -Huu^-1 Hux
-        kn.k_mat.copy_from(&kn.hux);
-        for j in 0..nx {
-            chol_solve_in_place(&kn.huu_chol, kn.k_mat.column_mut(j).as_mut_slice());
-        }
-        kn.k_mat.neg_mut();
-        if k >= 1 {
-            // P = Qbar + A^T P A + Hux^T K, symmetrised
-            kn.p_mat.copy_from(&kn.hbar_q);
-            kn.p_mat.gemm_tr(1.0, &qp.a[k], &kn.pa, 1.0);
-            kn.p_mat.gemm_tr(1.0, &kn.hux, &kn.k_mat, 1.0);
-            for j in 0..nx {
-                for i in 0..j {
-                    let s = 0.5 * (kn.p_mat[(i, j)] + kn.p_mat[(j, i)]);
-                    kn.p_mat[(i, j)] = s;
-                    kn.p_mat[(j, i)] = s;
+        let next = &tail[0];
+        let nu = kn.nu;
+        let nz = nu + nx;
+        let (lf, ld, o) = (next.fac.as_slice(), next.fac.nrows(), next.nu);
+        {
+            // M^T = [B A]^T L (nz x nx): column c is sum_{r >= c} L[r, c] * (row r of [B A]), and the
+            // rows of [B A] are the contiguous columns of bat
+            let bat = kn.bat.as_slice();
+            let mt = kn.mbuf.as_mut_slice();
+            mt.fill(0.0);
+            for c in 0..nx {
+                let lcol = &lf[(o + c) * ld + o..(o + c) * ld + o + nx];
+                let out = &mut mt[c * nz..(c + 1) * nz];
+                for r in c..nx {
+                    axpy(lcol[r], &bat[r * nz..(r + 1) * nz], out);
                 }
             }
         }
+        {
+            let (hq, hs, hr) = (
+                kn.hbar_q.as_slice(),
+                kn.hbar_s.as_slice(),
+                kn.hbar_r.as_slice(),
+            );
+            let f = kn.fac.as_mut_slice();
+            for j in 0..nz {
+                let col = &mut f[j * nz..(j + 1) * nz];
+                if j < nu {
+                    col[j..nu].copy_from_slice(&hr[j * nu + j..(j + 1) * nu]);
+                    // rows of x: S^T[:, j] = S[j, :], a row of the column-major S (stride nu)
+                    for (i, c) in col[nu..nz].iter_mut().enumerate() {
+                        *c = hs[i * nu + j];
+                    }
+                } else {
+                    let jx = j - nu;
+                    col[j..nz].copy_from_slice(&hq[jx * nx + jx..(jx + 1) * nx]);
+                }
+            }
+            syrk_lower_add(kn.mbuf.as_slice(), nz, nx, f);
+        }
+        floored += chol_floor(&mut kn.fac, floor);
     }
     floored
 }
@@ -896,12 +1066,19 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
     //                                                     - (lam_l rp_l - rc_l)/t_l
     for (k, kn) in ws.knots.iter_mut().enumerate() {
         let nu = kn.nu;
-        for i in 0..kn.v.len() {
-            let gu =
-                kn.has_u[i] * (kn.lam_u[i] + (kn.lam_u[i] * kn.rp_u[i] - kn.rc_u[i]) / kn.t_u[i]);
-            let gl =
-                kn.has_l[i] * (kn.lam_l[i] + (kn.lam_l[i] * kn.rp_l[i] - kn.rc_l[i]) / kn.t_l[i]);
-            kn.tmp_v[i] = gu - gl;
+        {
+            let nv = kn.v.len();
+            let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+            let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+            let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+            let (rpl, rpu) = (&kn.rp_l.as_slice()[..nv], &kn.rp_u.as_slice()[..nv]);
+            let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
+            let gv = &mut kn.tmp_v.as_mut_slice()[..nv];
+            for i in 0..nv {
+                let gu = hu[i] * (lu[i] + (lu[i] * rpu[i] - rcu[i]) / tu[i]);
+                let gl = hl[i] * (ll[i] + (ll[i] * rpl[i] - rcl[i]) / tl[i]);
+                gv[i] = gu - gl;
+            }
         }
         kn.g_x.copy_from(&kn.grad_x);
         kn.g_x += kn.tmp_v.rows(0, nx);
@@ -970,11 +1147,26 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
             }
             kn.dv.rows_mut(nx + nu, kn.ng).copy_from(&kn.tmp_g);
         }
-        for i in 0..kn.v.len() {
-            kn.dt_l[i] = kn.has_l[i] * (-kn.rp_l[i] + kn.dv[i]);
-            kn.dt_u[i] = kn.has_u[i] * (-kn.rp_u[i] - kn.dv[i]);
-            kn.dlam_l[i] = kn.has_l[i] * (-kn.rc_l[i] - kn.lam_l[i] * kn.dt_l[i]) / kn.t_l[i];
-            kn.dlam_u[i] = kn.has_u[i] * (-kn.rc_u[i] - kn.lam_u[i] * kn.dt_u[i]) / kn.t_u[i];
+        let nv = kn.v.len();
+        let dv = &kn.dv.as_slice()[..nv];
+        let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+        let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+        let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+        let (rpl, rpu) = (&kn.rp_l.as_slice()[..nv], &kn.rp_u.as_slice()[..nv]);
+        let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
+        let (dtl, dtu) = (
+            &mut kn.dt_l.as_mut_slice()[..nv],
+            &mut kn.dt_u.as_mut_slice()[..nv],
+        );
+        let (dll, dlu) = (
+            &mut kn.dlam_l.as_mut_slice()[..nv],
+            &mut kn.dlam_u.as_mut_slice()[..nv],
+        );
+        for i in 0..nv {
+            dtl[i] = hl[i] * (-rpl[i] + dv[i]);
+            dtu[i] = hu[i] * (-rpu[i] - dv[i]);
+            dll[i] = hl[i] * (-rcl[i] - ll[i] * dtl[i]) / tl[i];
+            dlu[i] = hu[i] * (-rcu[i] - lu[i] * dtu[i]) / tu[i];
         }
     }
 }
@@ -983,9 +1175,9 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
 /// with the factorisation in the workspace; e_k = rdyn_k if `with_dynamics_residual`, else 0.
 /// Writes dx, du and the multipliers pi_new (= P_{k+1} dx_{k+1} + p_{k+1}).
 fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
-    let n = ws.dims.n;
-    // backward: p_N = g_x,N; hu = g_u + B^T (P e + p), hx = g_x + A^T (P e + p), kff = -Huu^-1 hu,
-    // p_k = hx + Hux^T kff
+    let (n, nx) = (ws.dims.n, ws.dims.nx);
+    // backward: t = p_{k+1} + P_{k+1} e, hu = g_u + B^T t, hx = g_x + A^T t, y = Luu^-1 hu,
+    // p_k = hx - Lxu y
     {
         let kn = &mut ws.knots[n];
         kn.p_vec.copy_from(&kn.g_x);
@@ -994,27 +1186,60 @@ fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
         let next = &tail[0];
-        kn.tmp_x.copy_from(&next.p_vec);
         if with_dynamics_residual {
-            kn.tmp_x.gemv(1.0, &next.p_mat, &kn.rdyn, 1.0);
+            chol_block_mul(
+                &next.fac,
+                next.nu,
+                kn.rdyn.as_slice(),
+                kn.tmp_x2.as_mut_slice(),
+                kn.tmp_x.as_mut_slice(),
+            );
+            kn.tmp_x += &next.p_vec;
+        } else {
+            kn.tmp_x.copy_from(&next.p_vec);
         }
-        kn.kff.copy_from(&kn.g_u);
-        kn.kff.gemv_tr(1.0, &qp.b[k], &kn.tmp_x, 1.0);
-        chol_solve_in_place(&kn.huu_chol, kn.kff.as_mut_slice());
-        kn.kff.neg_mut();
+        let nu = kn.nu;
+        let nz = nu + nx;
+        kn.y_ff.copy_from(&kn.g_u);
+        kn.y_ff.gemv_tr(1.0, &qp.b[k], &kn.tmp_x, 1.0);
+        let f = kn.fac.as_slice();
+        let y = kn.y_ff.as_mut_slice();
+        for j in 0..nu {
+            y[j] /= f[j * nz + j];
+            let yj = y[j];
+            axpy(-yj, &f[j * nz + j + 1..j * nz + nu], &mut y[j + 1..nu]);
+        }
         if k >= 1 {
             kn.p_vec.copy_from(&kn.g_x);
             kn.p_vec.gemv_tr(1.0, &qp.a[k], &kn.tmp_x, 1.0);
-            kn.p_vec.gemv_tr(1.0, &kn.hux, &kn.kff, 1.0);
+            let p = kn.p_vec.as_mut_slice();
+            for j in 0..nu {
+                axpy(-y[j], &f[j * nz + nu..(j + 1) * nz], p);
+            }
         }
     }
-    // forward
+    // forward: du = -Luu^-T (y + Lxu^T dx), dx_{k+1} = e + A dx + B du, pi = p_{k+1} + P_{k+1} dx_{k+1}
     ws.knots[0].dx.fill(0.0);
     for k in 0..n {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
-        kn.du.copy_from(&kn.kff);
-        kn.du.gemv(1.0, &kn.k_mat, &kn.dx, 1.0);
+        let nu = kn.nu;
+        let nz = nu + nx;
+        {
+            let f = kn.fac.as_slice();
+            let dx = kn.dx.as_slice();
+            let z = kn.du.as_mut_slice();
+            for j in 0..nu {
+                z[j] = kn.y_ff[j] + dot(&f[j * nz + nu..(j + 1) * nz], dx);
+            }
+            for j in (0..nu).rev() {
+                let s = z[j] - dot(&f[j * nz + j + 1..j * nz + nu], &z[j + 1..nu]);
+                z[j] = s / f[j * nz + j];
+            }
+            for v in z.iter_mut() {
+                *v = -*v;
+            }
+        }
         let next = &mut tail[0];
         if with_dynamics_residual {
             next.dx.copy_from(&kn.rdyn);
@@ -1023,8 +1248,14 @@ fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
         }
         next.dx.gemv(1.0, &qp.a[k], &kn.dx, 1.0);
         next.dx.gemv(1.0, &qp.b[k], &kn.du, 1.0);
-        kn.pi_new.copy_from(&next.p_vec);
-        kn.pi_new.gemv(1.0, &next.p_mat, &next.dx, 1.0);
+        chol_block_mul(
+            &next.fac,
+            next.nu,
+            next.dx.as_slice(),
+            kn.tmp_x2.as_mut_slice(),
+            kn.pi_new.as_mut_slice(),
+        );
+        kn.pi_new += &next.p_vec;
     }
 }
 
@@ -1032,10 +1263,10 @@ fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
 fn step_length(ws: &Workspace, cap: f64) -> f64 {
     let mut a = cap;
     for kn in &ws.knots {
-        a = max_step(&kn.t_l, &kn.dt_l, &kn.has_l, a);
-        a = max_step(&kn.t_u, &kn.dt_u, &kn.has_u, a);
-        a = max_step(&kn.lam_l, &kn.dlam_l, &kn.has_l, a);
-        a = max_step(&kn.lam_u, &kn.dlam_u, &kn.has_u, a);
+        a = max_step(&kn.t_l, &kn.dt_l, a);
+        a = max_step(&kn.t_u, &kn.dt_u, a);
+        a = max_step(&kn.lam_l, &kn.dlam_l, a);
+        a = max_step(&kn.lam_u, &kn.dlam_u, a);
     }
     a
 }
@@ -1051,16 +1282,11 @@ fn take_step(ws: &mut Workspace, alpha: f64) {
             // pi += alpha (pi_new - pi)
             kn.pi.axpy(alpha, &kn.pi_new, 1.0 - alpha);
         }
-        for i in 0..kn.v.len() {
-            if kn.has_l[i] > 0.0 {
-                kn.t_l[i] += alpha * kn.dt_l[i];
-                kn.lam_l[i] += alpha * kn.dlam_l[i];
-            }
-            if kn.has_u[i] > 0.0 {
-                kn.t_u[i] += alpha * kn.dt_u[i];
-                kn.lam_u[i] += alpha * kn.dlam_u[i];
-            }
-        }
+        // steps of sides that do not exist are zero, so every entry can be updated
+        kn.t_l.axpy(alpha, &kn.dt_l, 1.0);
+        kn.t_u.axpy(alpha, &kn.dt_u, 1.0);
+        kn.lam_l.axpy(alpha, &kn.dlam_l, 1.0);
+        kn.lam_u.axpy(alpha, &kn.dlam_u, 1.0);
     }
 }
 
@@ -1075,7 +1301,7 @@ fn primal_infeasible(ws: &mut Workspace, qp: &OcpQp) -> bool {
             .max(amax(&kn.lam_u))
             .max(amax(&kn.pi));
     }
-    if !(scale > 1e3) {
+    if scale.is_nan() || scale <= 1e3 {
         return false;
     }
     let inv = 1.0 / scale;
