@@ -775,3 +775,27 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn offsets_and_positions_round_trip() {
+        let text = "ab\ncdé f\n\nx";
+        assert_eq!(line_col(text, 0), (1, 1));
+        assert_eq!(line_col(text, 3), (2, 1));
+        let off = offset_of(text, 2, 5).unwrap();
+        assert_eq!(&text[off..off + 1], "f");
+        assert_eq!(line_col(text, off), (2, 5));
+        assert_eq!(offset_of(text, 9, 1), None);
+    }
+
+    #[test]
+    fn the_content_hash_is_fnv1a() {
+        // published FNV-1a 64 test vectors
+        assert_eq!(fnv1a(FNV_OFFSET, b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a(FNV_OFFSET, b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a(FNV_OFFSET, b"foobar"), 0x8594_4171_f739_67e8);
+    }
+}

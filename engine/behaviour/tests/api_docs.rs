@@ -31,3 +31,23 @@ fn every_api_example_runs() {
     }
     assert!(api_reference().contains("`frame(name) -> Pose`"));
 }
+
+#[test]
+fn the_readme_examples_compile() {
+    for readme in ["engine/behaviour/README.md", "stdlib/README.md"] {
+        let text = std::fs::read_to_string(root().join(readme)).unwrap();
+        let blocks: Vec<&str> = text
+            .split("```rhai\n")
+            .skip(1)
+            .map(|b| b.split("```").next().unwrap())
+            .collect();
+        assert!(!blocks.is_empty(), "{readme} has no rhai example");
+        for (i, code) in blocks.iter().enumerate() {
+            let dir = temp_dir("readme");
+            let p = write(&dir, "example.rhai", code);
+            if let Err(e) = engine().compile_file(&p) {
+                panic!("{readme} example {i} fails: {e}\n{code}");
+            }
+        }
+    }
+}
