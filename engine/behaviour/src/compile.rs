@@ -59,32 +59,9 @@ impl Session {
         let texts = lock(&self.texts);
         let text = texts.get(&origin.file.display().to_string())?;
         let start = offset_of(text, origin.line, origin.col)?;
-        let bytes = text.as_bytes();
-        let mut from = start;
-        while let Some(found) = text[from..].find(key) {
-            let at = from + found;
-            let end = at + key.len();
-            let before_ok = at == 0
-                || !is_ident(bytes[at - 1])
-                || (bytes[at - 1] == b'"' && end < bytes.len() && bytes[end] == b'"');
-            let mut after = end;
-            if after < bytes.len() && bytes[after] == b'"' {
-                after += 1;
-            }
-            while after < bytes.len() && (bytes[after] == b' ' || bytes[after] == b'\t') {
-                after += 1;
-            }
-            let after_ok = (end >= bytes.len() || !is_ident(bytes[end]))
-                && after < bytes.len()
-                && bytes[after] == b':'
-                && bytes.get(after + 1) != Some(&b':');
-            if before_ok && after_ok {
-                let (line, col) = line_col(text, at);
-                return Some(Origin::new(origin.file.clone(), line, col));
-            }
-            from = end;
-        }
-        None
+        let at = key_in_map_literal(text, start, key)?;
+        let (line, col) = line_col(text, at);
+        Some(Origin::new(origin.file.clone(), line, col))
     }
 
     /// Where `import "name"` is written, in any source loaded so far.
@@ -203,6 +180,87 @@ impl Session {
         out.context = calls;
         out
     }
+}
+
+/// The byte offset of `key:` among the top-level keys of the map literal `#{ ... }` that follows
+/// `start` in the same statement (None when the map is not written there, e.g. built by a function).
+/// Skips strings, characters and comments, and keys of nested maps.
+fn key_in_map_literal(text: &str, start: usize, key: &str) -> Option<usize> {
+    let b = text.as_bytes();
+    let mut i = start;
+    let mut depth = 0usize;
+    while i < b.len() {
+        let c = b[i];
+        match c {
+            b'"' | b'\'' | b'`' => {
+                // a quoted key at the top level: "duraton": ...
+                let q = c;
+                let s0 = i + 1;
+                i += 1;
+                while i < b.len() && b[i] != q {
+                    i += if b[i] == b'\\' { 2 } else { 1 };
+                }
+                if depth == 1 && q == b'"' && i <= b.len() && &text[s0..i.min(b.len())] == key {
+                    let mut j = i + 1;
+                    while j < b.len() && (b[j] == b' ' || b[j] == b'\t') {
+                        j += 1;
+                    }
+                    if b.get(j) == Some(&b':') {
+                        return Some(s0 - 1);
+                    }
+                }
+                i += 1;
+                continue;
+            }
+            b'/' if b.get(i + 1) == Some(&b'/') => {
+                while i < b.len() && b[i] != b'\n' {
+                    i += 1;
+                }
+                continue;
+            }
+            b'/' if b.get(i + 1) == Some(&b'*') => {
+                i += 2;
+                while i + 1 < b.len() && !(b[i] == b'*' && b[i + 1] == b'/') {
+                    i += 1;
+                }
+                i += 2;
+                continue;
+            }
+            b';' if depth == 0 => return None,
+            b'#' if b.get(i + 1) == Some(&b'{') => {
+                depth += 1;
+                i += 2;
+                continue;
+            }
+            b'{' | b'[' | b'(' if depth > 0 => depth += 1,
+            b'}' | b']' | b')' if depth > 0 => {
+                depth -= 1;
+                if depth == 0 {
+                    return None;
+                }
+            }
+            _ if depth == 1 && is_ident(c) && (i == 0 || !is_ident(b[i - 1])) => {
+                let mut j = i;
+                while j < b.len() && is_ident(b[j]) {
+                    j += 1;
+                }
+                if &text[i..j] == key {
+                    let mut k = j;
+                    while k < b.len() && (b[k] == b' ' || b[k] == b'\t') {
+                        k += 1;
+                    }
+                    if b.get(k) == Some(&b':') && b.get(k + 1) != Some(&b':') {
+                        return Some(i);
+                    }
+                }
+                i = j;
+                continue;
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    None
 }
 
 fn is_ident(b: u8) -> bool {
@@ -789,6 +847,23 @@ mod tests {
         assert_eq!(&text[off..off + 1], "f");
         assert_eq!(line_col(text, off), (2, 5));
         assert_eq!(offset_of(text, 9, 1), None);
+    }
+
+    #[test]
+    fn keys_are_found_in_the_map_literal_of_the_call_only() {
+        let text = "b.stage(\"a\", #{ tasks: [f(#{ duration: 1 })], // duration: no\n  \"duration\": 2 });\nb.stage(\"b\", #{ duration: 3 });";
+        let at = key_in_map_literal(text, 0, "duration").unwrap();
+        assert_eq!(line_col(text, at), (2, 3));
+        assert_eq!(key_in_map_literal(text, 0, "tasks"), Some(16));
+        // a map built elsewhere: nothing to point at in this statement
+        assert_eq!(
+            key_in_map_literal(
+                "b.stage(\"a\", lib::m());\nb.stage(\"b\", #{ duration: 3 });",
+                0,
+                "duration"
+            ),
+            None
+        );
     }
 
     #[test]
