@@ -273,3 +273,44 @@ fn wrong_shaped_params_are_an_error_not_a_panic() {
         "horizon parameters hold 0 tasks, the plan's controller layout has 2"
     );
 }
+
+#[test]
+fn several_switches_inside_one_horizon_are_all_previewed() {
+    // four 0.5 s stages inside a 2 s horizon: each knot gets the stage its time falls in
+    let plan = Arc::new(compile_ok(
+        "many.rhai",
+        r#"
+let b = behaviour("many");
+b.stage("s1", #{ duration: 0.5, tasks: [ee_pose(hold()).weight(1)] });
+b.stage("s2", #{ duration: 0.5, tasks: [ee_pose(hold()).weight(2)] });
+b.stage("s3", #{ duration: 0.5, tasks: [ee_pose(hold()).weight(3)] });
+b.stage("s4", #{ duration: 0.5, tasks: [ee_pose(hold()).weight(4)] });
+b
+"#,
+    ));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut params = runner.new_params(KNOTS);
+    let obs = observation(0.0, &robot);
+    runner.update(&obs);
+    let t = 0.05;
+    runner.sample(t, DT, &obs, &mut params).unwrap();
+    for k in 0..KNOTS {
+        let kf = k as f64;
+        let want = if kf > (1.5 - t) / DT {
+            4.0
+        } else if kf > (1.0 - t) / DT {
+            3.0
+        } else if kf > (0.5 - t) / DT {
+            2.0
+        } else {
+            1.0
+        };
+        assert_eq!(params.weights.get(TaskId(0), k), want, "knot {k}");
+    }
+    // past the last stage's end the horizon holds the last stage
+    let obs = observation(1.9, &robot);
+    runner.update(&obs);
+    runner.sample(1.9, DT, &obs, &mut params).unwrap();
+    assert!(params.weights.row(TaskId(0)).iter().all(|&w| w == 4.0));
+}
