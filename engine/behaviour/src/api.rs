@@ -1342,7 +1342,7 @@ pub fn api_reference() -> String {
     let mut out = String::from(
         "# wbmpc behaviour API\n\nA behaviour script returns a `Behaviour` built with `behaviour(name)` and `b.stage(...)`. \
          Numbers may be ints or floats; units are SI (m, rad, s). Imports: `import \"name\" as lib;` resolves over the \
-         behaviour's folder, the project stdlib/, WBMPC_BEHAVIOUR_PATH and --behaviour-path.\n\n",
+         behaviour's folder, --lib-path folders, WBMPC_BEHAVIOUR_PATH, then the project stdlib/.\n\n",
     );
     for d in API_DOCS {
         out.push_str(&format!(

@@ -52,6 +52,8 @@ pub struct Tick {
     pub predicted_x: Vec<f64>,
     /// diagnostics raised in this tick
     pub diagnostics: Vec<String>,
+    /// base (x, y) reference at knot 0, when a base-position task is weighted
+    pub base_reference: Option<[f64; 2]>,
 }
 
 /// A stage of the run, from its first tick to the first tick of the next stage (or the end).

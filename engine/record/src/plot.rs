@@ -332,6 +332,12 @@ impl Figure {
                             points: series(&|t| t.x.get(a).copied()),
                         },
                         Line {
+                            name: format!("reference {axis}"),
+                            color: PALETTE[1],
+                            dashed: true,
+                            points: series(&|t| t.base_reference.and_then(|b| b.get(a).copied())),
+                        },
+                        Line {
                             name: format!("predicted {axis} at the horizon's end"),
                             color: PALETTE[2],
                             dashed: true,

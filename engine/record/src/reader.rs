@@ -137,6 +137,12 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                     schema::TRACKING => {
                         t.ee_position = xyz(&v["ee_position"]).unwrap_or([f64::NAN; 3]);
                         t.ee_reference = xyz(&v["ee_reference"]);
+                        t.base_reference = v["base_reference"].as_object().map(|_| {
+                            [
+                                num(&v["base_reference"]["x"]),
+                                num(&v["base_reference"]["y"]),
+                            ]
+                        });
                         t.manipulability = num(&v["manipulability"]);
                         t.base_speed_mps = num(&v["base_speed_mps"]);
                         // null is how a recording says "no obstacles" (+inf)

@@ -409,6 +409,9 @@ impl Logger {
         if let Some(r) = &s.ee_reference {
             tracking["ee_reference"] = v3(r);
         }
+        if let Some(b) = &s.base_reference {
+            tracking["base_reference"] = json!({"x": b[0], "y": b[1]});
+        }
         self.put(schema::TRACKING, s.t, &tracking)?;
 
         let tf = self.frames(s, &ts);

@@ -174,6 +174,11 @@ fn tracking() -> Value {
         json!({
             "ee_position": vector3("wbmpc.Vector3", "world_from_ee translation, m"),
             "ee_reference": vector3("wbmpc.Vector3", "EE position reference at knot 0, m (absent without an EE task)"),
+            "base_reference": {
+                "type": "object",
+                "description": "base (x, y) reference at knot 0, m (absent without a weighted base task)",
+                "properties": {"x": {"type": "number"}, "y": {"type": "number"}}
+            },
             "manipulability": {"type": "number"},
             "base_speed_mps": {"type": "number"},
             "clearance_m": {"type": ["number", "null"], "description": "null: no obstacles"}

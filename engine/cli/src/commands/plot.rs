@@ -97,6 +97,7 @@ pub fn tick_from_sample(s: &TickSample) -> Tick {
         task_costs: s.task_costs.clone(),
         predicted_x: s.predicted_x.clone(),
         diagnostics: s.diagnostics.clone(),
+        base_reference: s.base_reference,
     }
 }
 
