@@ -347,3 +347,35 @@ fn a_swap_into_a_stage_that_never_ends_happens_at_once() {
         .iter()
         .all(|&w| w == 9.0));
 }
+
+#[test]
+fn plans_are_send_and_sync_and_runners_can_move_to_the_control_thread() {
+    fn send_sync<T: Send + Sync>() {}
+    fn send<T: Send>() {}
+    send_sync::<Plan>();
+    send_sync::<ScriptError>();
+    send::<PlanRunner>();
+    send::<BehaviourEngine>();
+}
+
+#[test]
+fn odd_measurements_never_panic() {
+    let plan = Arc::new(compile_ok("door.rhai", DOOR));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut params = runner.new_params(21);
+    let mut obs = observation(0.0, &robot);
+    for (i, v) in [f64::NAN, f64::INFINITY, -1e300, 0.0].iter().enumerate() {
+        obs.t = i as f64;
+        obs.x.fill(*v);
+        obs.world_joints = vec![("door/hinge".into(), *v)];
+        obs.world_from_ee.translation.vector.x = *v;
+        let _ = runner.update(&obs);
+        runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    }
+    // a state vector that is too short is read as zeros past its end
+    obs.x = dvec(&[1.0, 2.0]);
+    obs.t = 10.0;
+    let _ = runner.update(&obs);
+    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+}
