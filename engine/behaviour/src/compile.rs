@@ -417,7 +417,8 @@ impl BehaviourEngine {
             }
         });
         let name = path.display().to_string();
-        engine.on_print(move |s| eprintln!("[{name}] {s}"));
+        // script `print` goes to the log (target "script", shown by default; RUST_LOG=script=off hides it)
+        engine.on_print(move |s| tracing::info!(target: "script", "[{name}] {s}"));
         let mut roots = Vec::new();
         let own = path
             .parent()

@@ -36,11 +36,11 @@ const EXIT_JOB_FAILED: u8 = 1;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // logs on stderr, level from RUST_LOG (default: warnings and errors)
+    // logs on stderr, level from RUST_LOG (default: warnings and errors, and script `print`)
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,script=info")),
         )
         .with_writer(std::io::stderr)
         .with_target(false)
