@@ -83,7 +83,7 @@ fn endless_loop_is_stopped_by_the_wall_clock_budget() {
 }
 
 #[test]
-fn endless_loop_inside_a_library_names_the_library_and_the_call() {
+fn endless_loop_inside_a_library_points_at_the_call() {
     let dir = temp_dir("liblo");
     write(&dir, "spin.rhai", "fn forever() {\n    loop { }\n}\n");
     let p = write(
