@@ -22,6 +22,9 @@ enum Command {
     Check(commands::check::CheckArgs),
     /// Print the behaviour script API (every function, with an example)
     Doc,
+    /// Work with dumped QPs (`wbmpc run --dump-qp DIR`)
+    #[command(subcommand)]
+    Qp(commands::qp::QpCommand),
     /// Reproduce the paper's experiments (manipulability, transition, disturbance, door, all)
     Experiment(wbmpc::experiments::ExperimentArgs),
     /// Render a run's figures (EE/base tracking, W with stages, base speed, manipulability, solve times)
@@ -52,6 +55,7 @@ fn main() -> ExitCode {
         Command::Check(a) => commands::check::run(a).map(|()| true),
         Command::Doc => commands::check::doc().map(|()| true),
         Command::Experiment(a) => wbmpc::experiments::run(a),
+        Command::Qp(c) => commands::qp::run(c).map(|()| true),
         Command::Plot(a) => commands::plot::run(a).map(|()| true),
         Command::Replay(a) => commands::replay::run(a).map(|()| true),
     };

@@ -78,6 +78,12 @@ pub struct RunArgs {
     /// external push t_s,link,fx_n,fy_n,fz_n,duration_s (pybullet; repeatable), e.g. 5,base_link,0,60,0,0.5
     #[arg(long, allow_hyphen_values = true)]
     pub push: Vec<crate::run::Push>,
+    /// dump every failed QP (and with --dump-qp-every N every N-th tick's) as JSON into this folder
+    #[arg(long)]
+    pub dump_qp: Option<PathBuf>,
+    /// with --dump-qp: also dump every N-th tick's QP
+    #[arg(long)]
+    pub dump_qp_every: Option<usize>,
     /// watch the behaviour file and its imports; recompile and swap in the new plan on every save
     #[arg(long)]
     pub watch: bool,
@@ -301,8 +307,10 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         world_name: world.name.clone(),
         tick_s,
         max_duration_s: args.max_duration_s,
-        realtime: args.realtime,
+        // pybullet paces itself in --realtime mode
+        realtime: args.realtime && args.sim == SimChoice::Kinematic,
         on_tick: Some(&mut on_tick),
+        dump_qp: args.dump_qp.clone().map(|d| (d, args.dump_qp_every)),
         pushes: {
             let mut p = args.push.clone();
             p.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));

@@ -62,6 +62,8 @@ pub struct RunSetup<'a> {
     pub on_tick: Option<&'a mut dyn FnMut(&TickSample)>,
     /// external pushes applied by the simulator (physics backends only)
     pub pushes: Vec<Push>,
+    /// write QPs here as JSON (`wbmpc qp replay FILE`): every failed one, and every `dump_every`-th tick
+    pub dump_qp: Option<(std::path::PathBuf, Option<usize>)>,
 }
 
 /// An external force on a robot link: `force_n` (world frame) from `t_s` for `duration_s`.
@@ -116,6 +118,7 @@ pub fn execute(
         realtime,
         mut on_tick,
         pushes,
+        dump_qp,
     } = setup;
     let mut next_push = 0;
     let dt = 0.1; // knot spacing of the OCP (OcpSettings::dt); references are sampled at t + k dt
@@ -205,6 +208,18 @@ pub fn execute(
             diagnostics.push(format!("t = {t:.2} s: {e}"));
         }
         let report = ctl.tick(&meas.x, params, &field);
+        if let (Some((dir, every)), Some(status)) = (&dump_qp, report.qp_status) {
+            let periodic = every.is_some_and(|n| n > 0 && tick % n == 0);
+            if !status.is_usable() || periodic {
+                if let Some((qp, backend)) = ctl.last_qp() {
+                    let label = format!("t{:08.3}s_tick{tick}_{}", t, format!("{status:?}").to_lowercase());
+                    let dump = wbmpc_core::solver::qp_dump::QpDump::new(label.clone(), qp.clone()).with_result(backend, status, None);
+                    if let Err(e) = std::fs::create_dir_all(dir).map_err(|e| e.to_string()).and_then(|()| dump.save(&dir.join(format!("{label}.json"))).map_err(|e| e.to_string())) {
+                        diagnostics.push(format!("t = {t:.2} s: cannot dump the QP: {e}"));
+                    }
+                }
+            }
+        }
         if report.mode != ControlMode::Tracking {
             solver_failures += 1;
             if let (Some(st), true) = (report.qp_status, diagnostics.len() < 100) {

@@ -1,7 +1,7 @@
 //! Task residuals e_i(x, u) and their exact Jacobians, the pieces of the Gauss-Newton cost
 //! sum_i w_i ||e_i||^2_Q_i (paper eq. 6-7). Each is checked against finite differences in the tests.
 use super::tasks::{OrientationError, TaskKind, TaskReference};
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Rotation3, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Vector3};
 
 /// What the residuals need from the kinematics at one knot.
 pub struct KnotKinematics<'a> {
@@ -107,7 +107,9 @@ pub fn evaluate(
                     orientation: OrientationError::RotationVector,
                 } => {
                     // e = log(R Rref^T) (world frame); d e = Jl^-1(e) w
-                    let phi = Rotation3::from_matrix_unchecked(r * r_ref.transpose()).scaled_axis();
+                    // via quaternions: the matrix route (acos of the trace) turns NaN when rounding
+                    // pushes the trace of a near-identity product past 3
+                    let phi = (kin.world_from_ee.rotation * world_from_ref.rotation.inverse()).scaled_axis();
                     let jinv = left_jacobian_inverse(&phi);
                     for i in 0..3 {
                         out.e[3 + i] = phi[i];
@@ -187,7 +189,7 @@ pub fn reference_matches(
 mod tests {
     use super::*;
     use crate::model::{KinematicsData, RobotModel};
-    use nalgebra::{Translation3, UnitQuaternion, Vector2};
+    use nalgebra::{Rotation3, Translation3, UnitQuaternion, Vector2};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use std::path::Path;
@@ -321,6 +323,25 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// regression: the rotation-vector error was NaN when the EE sat exactly on its reference
+    #[test]
+    fn rotation_vector_error_is_finite_at_the_target() {
+        let m = panda();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let kind = TaskKind::EePose { orientation: OrientationError::RotationVector };
+        let mut b = ResidualBlock::new(6, m.nx(), m.nu());
+        for _ in 0..500 {
+            let mut x = random_state(&m, &mut rng);
+            let at = m.world_from_ee(&x);
+            for v in x.iter_mut() {
+                *v += rng.gen_range(-1e-9..1e-9); // rounding-level distance from the reference
+            }
+            eval(&m, &kind, &TaskReference::Pose(at), &x, &vec![0.0; m.nu()], &mut b);
+            assert!(b.e.iter().chain(b.jx.iter()).all(|v| v.is_finite()), "{:?}", b.e);
+            assert!(b.e.norm() < 1e-6);
         }
     }
 
