@@ -71,6 +71,8 @@ fn an_edit_takes_over_at_the_stage_boundary_and_a_broken_edit_is_rejected() {
             "--out",
             out.to_str().unwrap(),
         ])
+        // script `print` is logged with target "script": the test follows the compiles through it
+        .env("RUST_LOG", "warn,script=info")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
