@@ -3,6 +3,7 @@ mod behaviour_reload;
 mod common;
 mod controller;
 mod fk_pybullet;
+mod ik_wbc;
 mod model_cli;
 mod pybullet_run;
 mod record;

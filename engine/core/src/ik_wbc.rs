@@ -6,12 +6,15 @@
 //! wheels) and, for every task i active at knot 0, its residual e_i and Jacobian J_i from `ocp::residuals`:
 //!
 //! ```text
-//! minimise  sum_i w_i ||J_i G u + k e_i||^2_Qi  +  ||u||^2_R  -  c_m w_m grad m(q)^T qdot  +  sum_c (rho s_c^2 + sigma s_c)
+//! minimise  sum_i w_i ||J_i G u + k e_i||^2_Qi  +  ||u||^2_R  +  c_m d/dt(w_m / m(q))  -  k_eps theta_eps omega
+//!           +  sum_c (rho s_c^2 + sigma s_c)
 //! s.t.      -u_max <= u <= u_max
 //!           qdot_j >= -xi (q_j - q_lo_j - rho_s) / (rho_i - rho_s)     when q_j - q_lo_j < rho_i   (same at q_hi)
 //!           d_c_dot + s_c >= -xi_c (d_c - r_c - d_s) / (d_i - d_s)       when d_c - r_c < d_i,  s_c >= 0
 //! ```
-//! A task on the controls themselves (the wheel-velocity task) is tracked directly: w ||e(x, u)||^2_Q.
+//! with d/dt(w_m / m) = -(w_m / m^2) grad m^T qdot: Haviland's manipulability gradient ascent, weighted
+//! so that it is the rate of the MPC's own manipulability cost w_m / m (paper eq. 9); k_eps theta_eps omega
+//! is Haviland's term turning the base toward the arm. A task on the controls themselves (the wheel-velocity task) is tracked directly: w ||e(x, u)||^2_Q.
 //! The weights W[i, 0], Q_i, R and the references are the MPC's, so both controllers share one cost.
 use crate::model::{CollisionCircle, KinematicsData, RobotModel};
 use crate::ocp::residuals::{evaluate, reference_matches, KnotKinematics, ResidualBlock};
@@ -25,8 +28,12 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// Gains and limits of the baseline, fixed when it is built. The defaults were tuned on the paper's
-/// reach experiment (EE target (0, 0, 0.6) from base starts (-2, 0), (1, -2), (4, 0)) on the kinematic
-/// simulator: every start converges to < 1 cm well within 20 s, without a joint-limit violation.
+/// reach experiment (EE target (0, 0, 0.6), orientation of the start, from base starts (-2, 0), (1, -2),
+/// (4, 0), heading 0) on the kinematic simulator. With k = 1, cap 0.8, c_m = 1, k_eps = 0.5 every start
+/// reaches 1 cm in 5.6 / 6.5 / 9.0 s and ends within 0.2 mm (the MPC ends within 0.2-0.5 mm), no QP
+/// fails, no joint limit is touched. Swept and rejected: no rate cap (the (1, -2) start stalls with
+/// k = 2 and ends at 3.5 mm with k = 1), c_m = 2..4 (steady EE offset 0.4-0.8 mm from the manipulability
+/// pull), k = 0.5 (reach times near 11-14 s).
 #[derive(Clone, Debug)]
 pub struct IkWbcSettings {
     /// control period, s; default 0.01 (100 Hz, as the MPC)
@@ -37,9 +44,14 @@ pub struct IkWbcSettings {
     /// Far from the target the rate saturates instead of asking for metres per second, as in Haviland's
     /// servoing, so that the least-squares compromise under the velocity bounds keeps its direction.
     pub task_rate_max: f64,
-    /// c_m: scale of the manipulability gradient term, applied to the plan's manipulability weight at
-    /// knot 0 (the MPC's weight on 1/m); default 10.0 (0 turns the term off; a zero plan weight does too)
+    /// c_m: scale of the manipulability term c_m d/dt(w_m / m), w_m the plan's manipulability weight at
+    /// knot 0 (the MPC's weight on 1/m, 0 = off); default 1.0: the baseline descends the MPC's own
+    /// manipulability cost at its instantaneous rate
     pub manipulability_gain: f64,
+    /// k_eps: Haviland's base-orientation term -k_eps theta_eps omega, theta_eps the bearing of the EE
+    /// in the base frame: turns a non-holonomic base to face its arm while an EE task is active, so the
+    /// myopic QP does not stall with the target beside the base; default 0.5 (0 = off)
+    pub base_heading_gain: f64,
     /// epsilon inside the root of m(q) (as the OCP's); default 1e-6
     pub manipulability_eps: f64,
     /// diagonal of R, one entry per control (the MPC's defaults: 1e-3 base controls, 1e-2 joints)
@@ -76,7 +88,8 @@ impl IkWbcSettings {
             tick_s: 0.01,
             task_gain: 1.0,
             task_rate_max: 0.8,
-            manipulability_gain: 10.0,
+            manipulability_gain: 1.0,
+            base_heading_gain: 0.5,
             manipulability_eps: 1e-6,
             control_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
@@ -115,6 +128,7 @@ impl IkWbcSettings {
         let non_negative = [
             ("task_gain", self.task_gain),
             ("manipulability_gain", self.manipulability_gain),
+            ("base_heading_gain", self.base_heading_gain),
             ("manipulability_eps", self.manipulability_eps),
             ("joint_stop_rad", self.joint_stop_rad),
             ("collision_stop_m", self.collision_stop_m),
@@ -587,6 +601,7 @@ impl IkWbcController {
         self.fill_control_map(xs);
         let s = &self.settings;
         let world_from_ee = self.model.ee_jacobian(xs, &mut self.kin, &mut self.ee_jac);
+        let mut ee_active = false;
         // tasks: w ||M u + o||^2_Q with M = J G, o = k e (state tasks) or M = J_u, o = e(x, 0) (control tasks)
         for (i, task) in self.tasks.iter().enumerate() {
             self.task_costs[i] = 0.0;
@@ -594,6 +609,7 @@ impl IkWbcController {
             if w == 0.0 {
                 continue;
             }
+            ee_active |= matches!(task.kind, TaskKind::EePose { .. } | TaskKind::EePosition);
             let kin = KnotKinematics {
                 x: xs,
                 u: Some(self.zero_u.as_slice()),
@@ -636,6 +652,16 @@ impl IkWbcController {
         for i in 0..nu {
             self.qp.h[(i, i)] += 2.0 * s.control_cost[i];
         }
+        // Haviland's base orientation term: reward turning toward the EE (bearing in the base frame)
+        if ee_active && s.base_heading_gain > 0.0 {
+            let base_from_ee =
+                self.kin.base_from_link[self.model.ee_frame().0] * self.model.link_from_ee();
+            let p = base_from_ee.translation.vector;
+            let bearing = p.y.atan2(p.x);
+            for j in 0..nu {
+                self.qp.g[j] -= s.base_heading_gain * bearing * self.g_mat[(2, j)];
+            }
+        }
         // manipulability: ascend m along its gradient (Haviland's -J_m^T qdot)
         let wm = params.manipulability_weight[0] * s.manipulability_gain;
         let m = self.model.manipulability_gradient(
@@ -645,9 +671,10 @@ impl IkWbcController {
             &mut self.manip_grad,
         );
         self.last_manipulability = m;
-        if wm > 0.0 {
+        if wm > 0.0 && m > 0.0 {
+            let scale = wm / (m * m);
             for j in 0..self.manip_grad.len() {
-                self.qp.g[nb + j] -= wm * self.manip_grad[j];
+                self.qp.g[nb + j] -= scale * self.manip_grad[j];
             }
         }
         // bounds with joint-limit velocity dampers
@@ -922,7 +949,8 @@ mod tests {
     }
 
     /// The baseline's cost written from its definition, with every rate taken by finite differences
-    /// along the motion x +- h f(x, u): sum_i w_i ||e_i_dot + k e_i||^2_Q + ||u||^2_R - c_m w_m m_dot.
+    /// along the motion x +- h f(x, u): sum_i w_i ||e_i_dot + k e_i||^2_Q + ||u||^2_R + c_m d/dt(w_m / m)
+    /// - k_eps theta_eps omega.
     fn direct_cost(c: &IkWbcController, p: &HorizonParams, x: &[f64], u: &[f64]) -> f64 {
         let m = c.model();
         let s = c.settings();
@@ -954,10 +982,24 @@ mod tests {
             cost += r * u[i] * u[i];
         }
         let mut data = KinematicsData::new(m);
-        let mdot = (m.manipulability(&xp[3..], s.manipulability_eps, &mut data)
-            - m.manipulability(&xm[3..], s.manipulability_eps, &mut data))
+        let inv_m_dot = (1.0 / m.manipulability(&xp[3..], s.manipulability_eps, &mut data)
+            - 1.0 / m.manipulability(&xm[3..], s.manipulability_eps, &mut data))
             / (2.0 * h);
-        cost - s.manipulability_gain * p.manipulability_weight[0] * mdot
+        cost += s.manipulability_gain * p.manipulability_weight[0] * inv_m_dot;
+        let ee_on = c.tasks.iter().enumerate().any(|(i, t)| {
+            p.weights.get(TaskId(i), 0) > 0.0
+                && matches!(t.kind, TaskKind::EePose { .. } | TaskKind::EePosition)
+        });
+        if ee_on {
+            // bearing of the EE in the base frame, and the turn rate theta_dot
+            let mut data = KinematicsData::new(m);
+            m.forward_kinematics(&x[3..], &mut data);
+            let b = (data.base_from_link[m.ee_frame().0] * m.link_from_ee())
+                .translation
+                .vector;
+            cost -= s.base_heading_gain * b.y.atan2(b.x) * xdot[2];
+        }
+        cost
     }
 
     #[test]
@@ -1235,7 +1277,11 @@ mod tests {
         for i in 0..200 {
             let r = f.tick(&x, &p, &EmptyField);
             // the QP is retried while braking (and reported), then the stop is latched: no more QPs
-            assert_eq!(r.qp_status, (i <= 10).then_some(QpStatus::MaxIterations), "tick {i}");
+            assert_eq!(
+                r.qp_status,
+                (i <= 10).then_some(QpStatus::MaxIterations),
+                "tick {i}"
+            );
             modes.push(r.mode);
         }
         assert!(
