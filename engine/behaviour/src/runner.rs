@@ -548,10 +548,8 @@ impl PlanRunner {
             let at = self.timeline[j].start;
             let (head, tail) = self.pred.split_at_mut(j);
             let target = &mut tail[0];
+            // what the previous stage does not steer stays as predicted (or measured, for the current one)
             target.copy_from(&head[j - 1]);
-            if j == 1 {
-                target.copy_from(&head[0]);
-            }
             target.t_start = at;
             let plan = if prev.pending {
                 &self.pending.as_ref().expect("pending in timeline").plan

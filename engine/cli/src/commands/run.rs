@@ -278,9 +278,6 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     };
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create run folder {}", out_dir.display()))?;
-    if let Some(sink) = &video {
-        sink.start(&out_dir.join("run.gif"))?;
-    }
     let record_info = wbmpc_record::RunInfo {
         robot: model.name().to_string(),
         behaviour: source.name(),
@@ -300,6 +297,10 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         args.max_duration_s,
         wbmpc_record::RecorderOptions::default(),
     )?;
+    if let Some(sink) = &video {
+        // the GIF, and the same frames as PNG on the recording's /camera/chase
+        sink.start(&out_dir.join("run.gif"), recording.image_sink())?;
+    }
     let mut on_tick = |s: &crate::run::TickSample| recording.on_tick(s);
     let setup = RunSetup {
         model: &model,
