@@ -84,7 +84,8 @@ pub struct DoorMetrics {
 pub struct DoorTracker {
     door: Door,
     gripper_links: Vec<String>,
-    base_link: String,
+    /// the base and what rides on it below the arm (wheels, casters)
+    base_links: Vec<String>,
     /// base collision circles: offset in the base frame (x, y) and radius
     base_circles: Vec<(f64, f64, f64)>,
     unintended: Vec<ContactSpan>,
@@ -126,6 +127,28 @@ pub fn gripper_links(model: &RobotModel) -> Vec<String> {
     out
 }
 
+/// The base's links: every link that no arm joint moves (the base, its wheels and casters).
+pub fn base_links(model: &RobotModel) -> Vec<String> {
+    let tree = model.tree();
+    let arm: Vec<&str> = model.arm_joints().iter().map(|j| j.name.as_str()).collect();
+    let mut out = Vec::new();
+    for (i, link) in tree.links.iter().enumerate() {
+        let mut cur = i;
+        let mut moved_by_arm = false;
+        while let Some(j) = tree.links[cur].parent_joint {
+            if arm.contains(&tree.joints[j].name.as_str()) {
+                moved_by_arm = true;
+                break;
+            }
+            cur = tree.joints[j].parent_link;
+        }
+        if !moved_by_arm {
+            out.push(link.name.clone());
+        }
+    }
+    out
+}
+
 fn add(spans: &mut Vec<ContactSpan>, link: &str, other: &str, stage: &str, t: f64) {
     if let Some(s) = spans
         .iter_mut()
@@ -159,7 +182,7 @@ impl DoorTracker {
         Some(DoorTracker {
             door,
             gripper_links: gripper_links(model),
-            base_link,
+            base_links: base_links(model),
             base_circles,
             unintended: Vec::new(),
             intended: Vec::new(),
@@ -180,7 +203,9 @@ impl DoorTracker {
         if self.gripper_links.iter().any(|g| g == link) {
             return on_door;
         }
-        link == self.base_link && other == "door/leaf" && ignored.iter().any(|n| n == "door/leaf")
+        self.base_links.iter().any(|b| b == link)
+            && other == "door/leaf"
+            && ignored.iter().any(|n| n == "door/leaf")
     }
 
     #[allow(clippy::too_many_arguments)]

@@ -1,0 +1,85 @@
+// door: open a self-closing pull door and drive through it (the paper's Table II, Fig. 7-8).
+// World: door (sim/worlds/door.toml: a wall with a doorway and a hinged door that swings toward the robot and
+// closes by itself). Robot: panda-diffdrive, starting in front of the door.
+//   grasp    the EE reaches the handle along its approach axis; the gripper closes
+//   open     the EE follows the arc about the hinge (the base stands still on the latch side)
+//   block    the EE holds the door while a base task enters at the switching time: a straight line from the
+//            predicted base position to a point where the leaf, let go, comes to rest on the base
+//   release  the gripper opens, the EE goes round the latch edge to the leaf's other face and pushes the door
+//            wide open; the base task becomes the zero wheel-velocity task
+//   exit     the base drives into the doorway while the EE holds the door (sliding along the leaf)
+//   close    the EE lets the door swing shut behind the base as the base drives on
+//   retract  the arm returns to its ready posture; ends when the door is closed and the base is through
+// exit, close and retract are the paper's one Exit stage. Every keypoint comes from the world's door frames, so
+// moving or turning the door in the world file moves them.
+import "door_tools" as door;
+import "arm" as arm;
+
+const HANDLE = frame("door/handle");
+const HINGE = frame("door/hinge");
+const LEAF = frame("door/leaf");
+const DOORWAY = frame("door/doorway");
+
+const OPEN = deg(50.0);        // the EE pulls the door this far open
+const REST = deg(45.0);        // where the leaf, let go, rests on the base
+const HELD = deg(85.0);        // the EE pushes it this far open from the other side
+const SHUT = deg(20.0);        // the EE lets go of the closing door here
+const FAR = 0.75;              // where the EE first pushes the leaf, m from the hinge axis
+const NEAR = 0.35;             // where it holds the leaf last, m from the hinge axis
+const HEIGHT = 0.95;           // EE height on the leaf, m
+
+let s = door::open_sign(HINGE, HANDLE);
+let block = door::polar(HINGE, HANDLE, s * deg(30.0), 1.11);   // the leaf, let go, rests on the base
+let at_rest = door::handle_at(HINGE, HANDLE, s * REST);
+let edge = pose(door::past_edge(HINGE, HANDLE, LEAF, s * REST, 0.15, HEIGHT), door::turned_grip(HINGE, HANDLE, s * REST, deg(90)));
+let push_pre = door::other_side(HINGE, HANDLE, LEAF, s * REST, FAR, 0.12, HEIGHT);
+let push = door::other_side(HINGE, HANDLE, LEAF, s * REST, FAR, 0.0, HEIGHT);
+let held_near = door::other_side(HINGE, HANDLE, LEAF, s * HELD, NEAR, 0.0, HEIGHT);
+let entry = door::through(DOORWAY, HINGE, HANDLE, -0.3, 0.04);
+let in_doorway = door::through(DOORWAY, HINGE, HANDLE, 0.25, 0.0);
+let beyond = door::through(DOORWAY, HINGE, HANDLE, 0.85, 0.0);
+
+let b = behaviour("door");
+b.stage("grasp", #{
+    duration: 8.0,
+    tasks: [arm::reach_via_approach(HANDLE, 0.12, 7.0, 100.0)],
+    on_end: close_gripper(),
+});
+b.stage("open", #{
+    duration: 6.0,
+    tasks: [ee_pose(hold().wait(0.5).arc_about(HINGE, s * OPEN, 5.0)).weight(100.0), wheel_velocity(0.0).weight(100.0)],
+});
+b.stage("block", #{
+    duration: 6.0,
+    tasks: [ee_pose(previous()).weight(100.0), base_position(line_to(block, 4.0)).weight(50.0)],
+});
+b.stage("release", #{
+    duration: 8.0,
+    on_start: open_gripper(),
+    tasks: [
+        ee_pose(hold().wait(0.3).line_to(approach(at_rest, 0.12), 1.2).line_to(edge, 1.5).line_to(push_pre, 1.5)
+            .line_to(push, 1.0).arc_about(HINGE, s * (HELD - REST), 2.5)).weight(100.0),
+        wheel_velocity(0.0).weight(100.0),
+    ],
+    allow_contact: ["door/leaf"],
+});
+b.stage("exit", #{
+    duration: 7.0,
+    tasks: [
+        ee_pose(hold().line_to(held_near, 6.0)).weight(100.0),
+        base_position(line_to(entry, 3.0).line_to(in_doorway, 3.5)).weight(50.0),
+    ],
+});
+b.stage("close", #{
+    duration: 4.0,
+    tasks: [
+        ee_pose(hold(held_near).arc_about(HINGE, s * (SHUT - HELD), 4.0)).weight(100.0),
+        base_position(line_to(beyond, 5.0)).weight(50.0),
+    ],
+});
+b.stage("retract", #{
+    end_when: all([joint_below("door/hinge", 0.03), base_beyond(beyond - door::way_through(DOORWAY, HINGE, HANDLE) * 0.05, door::way_through(DOORWAY, HINGE, HANDLE))]),
+    timeout: 10.0,
+    tasks: [arm::retract(10.0), base_position(previous()).weight(50.0)],
+});
+b
