@@ -204,8 +204,12 @@ fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
         let qp2 = next_tick(&qp, seed, 0.02);
         let (st_c, sol_c) = cold(&qp2, &mut r);
         its_cold += r.info().iterations;
+        // the previous solution of a slightly moved QP: primal and dual warm start; at these tight
+        // tolerances the warm start needs more than the default 8 iterations of budget
         let mut w = RiccatiBackend::new(RiccatiSettings {
             warm_start: true,
+            warm_start_primal: true,
+            warm_start_max_iter: 15,
             ..tight()
         })
         .unwrap();
@@ -222,6 +226,45 @@ fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
 }
 
 #[test]
+fn default_warm_start_keeps_the_solution_and_cools_down_after_a_failure() {
+    let spec = SyntheticSpec::reference(20);
+    let qp = synthetic_qp(&spec, 310);
+    let qp2 = next_tick(&qp, 3, 0.02);
+    let mut r = RiccatiBackend::new(RiccatiSettings::default()).unwrap();
+    let mut sol = OcpQpSolution::zeros(&qp.dims);
+    assert_eq!(r.solve(&qp, &mut sol), QpStatus::Solved);
+    let mut cold_sol = OcpQpSolution::zeros(&qp.dims);
+    let mut c = RiccatiBackend::new(RiccatiSettings {
+        warm_start: false,
+        ..Default::default()
+    })
+    .unwrap();
+    assert_eq!(c.solve(&qp2, &mut cold_sol), QpStatus::Solved);
+    assert_eq!(r.solve(&qp2, &mut sol), QpStatus::Solved);
+    assert!(r.info().warm_started || r.info().cold_retry);
+    assert!(max_primal_diff(&sol, &cold_sol) < 1e-5);
+    // a warm start that fails (a budget of one iteration) is retried cold, and the next
+    // `warm_start_cooldown` solves start cold
+    let mut f = RiccatiBackend::new(RiccatiSettings {
+        warm_start_max_iter: 1,
+        ..Default::default()
+    })
+    .unwrap();
+    let mut s = sol.clone();
+    assert_eq!(f.solve(&qp2, &mut s), QpStatus::Solved);
+    assert!(f.info().cold_retry);
+    for _ in 0..f.settings().warm_start_cooldown {
+        assert_eq!(f.solve(&qp2, &mut s), QpStatus::Solved);
+        assert!(!f.info().warm_started && !f.info().cold_retry);
+    }
+    assert_eq!(f.solve(&qp2, &mut s), QpStatus::Solved);
+    assert!(
+        f.info().cold_retry,
+        "warm starts are tried again after the cooldown"
+    );
+}
+
+#[test]
 fn a_warm_start_from_a_different_problem_falls_back_safely() {
     let spec = SyntheticSpec::reference(12);
     let qp = synthetic_qp(&spec, 400);
@@ -230,6 +273,7 @@ fn a_warm_start_from_a_different_problem_falls_back_safely() {
     let (_, sol_ref) = cold(&qp, &mut riccati());
     let mut w = RiccatiBackend::new(RiccatiSettings {
         warm_start: true,
+        warm_start_primal: true,
         ..tight()
     })
     .unwrap();

@@ -329,6 +329,10 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     )?;
     drop(sim); // the camera wrapper holds the video's last frames
     let mut record = serde_json::Map::new();
+    // the video first: its encoder still hands frames to the recording
+    if let Some(sink) = &video {
+        record.insert("video".into(), serde_json::to_value(sink.finish()?)?);
+    }
     if let Some(stats) = recording.finish(&outcome.metrics)? {
         if stats.ticks_dropped > 0 {
             outcome.metrics.diagnostics.push(format!(
@@ -337,9 +341,6 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
             ));
         }
         record.insert("mcap".into(), serde_json::to_value(&stats)?);
-    }
-    if let Some(sink) = &video {
-        record.insert("video".into(), serde_json::to_value(sink.finish()?)?);
     }
     outcome.metrics.recording = (!record.is_empty()).then_some(serde_json::Value::Object(record));
     let metrics_path = out_dir.join("metrics.json");

@@ -39,6 +39,15 @@ pub struct RiccatiSettings {
     /// barrier terms of nearly active bounds make the blocks ill-conditioned, refinement keeps the
     /// residuals falling
     pub refine_steps: usize,
+    /// take the primal values of the warm start from the solution buffer too (default false: only the
+    /// multipliers; in RTI the buffer holds the previous step, and the new step is near zero)
+    pub warm_start_primal: bool,
+    /// iterations allowed to a warm-started solve before it is abandoned for a cold start (default 8;
+    /// a warm start that helps needs 3-6 on the RTI QPs, one that does not helps never)
+    pub warm_start_max_iter: usize,
+    /// after an abandoned warm start, this many solves start cold before warm starts are tried again
+    /// (default 4): when the active set is changing, warm starts keep failing for a while
+    pub warm_start_cooldown: usize,
     /// smallest slack of a warm start, which keeps it away from the boundary (default 1e-2)
     pub warm_start_floor: f64,
     /// smallest complementarity lam * t of a warm start: multipliers are raised to at least this over
@@ -57,6 +66,9 @@ impl Default for RiccatiSettings {
             reg_floor: 1e-10,
             fraction_to_boundary: 0.995,
             warm_start: true,
+            warm_start_primal: false,
+            warm_start_max_iter: 8,
+            warm_start_cooldown: 4,
             refine_steps: 1,
             warm_start_floor: 1e-2,
             warm_start_mu: 1e-4,
@@ -442,8 +454,11 @@ pub struct RiccatiBackend {
     ws: Option<Workspace>,
     info: RiccatiInfo,
     last_error: Option<QpDataError>,
+    /// solves left to start cold after an abandoned warm start
+    cooldown: usize,
 }
 
+#[derive(Clone, Copy)]
 enum Start {
     Cold,
     Warm,
@@ -457,6 +472,7 @@ impl RiccatiBackend {
             ws: None,
             info: RiccatiInfo::default(),
             last_error: None,
+            cooldown: 0,
         })
     }
 
@@ -503,15 +519,23 @@ impl RiccatiBackend {
         if self.ws.as_ref().is_none_or(|w| w.dims != qp.dims) {
             self.ws = Some(Workspace::new(&qp.dims));
         }
-        let warm = self.settings.warm_start && warm_ok && solution_is_finite(sol);
+        // a buffer of zeros (a first solve) holds no warm start
+        let mut warm =
+            self.settings.warm_start && warm_ok && solution_is_finite(sol) && has_duals(sol);
+        if warm && self.cooldown > 0 {
+            self.cooldown -= 1;
+            warm = false;
+        }
         let mut status = self.run(qp, sol, if warm { Start::Warm } else { Start::Cold });
         self.info.warm_started = warm;
-        if warm && !status.is_usable() && status != QpStatus::MaxTime {
+        // a warm start that does not reach full accuracy within its budget is abandoned
+        if warm && status != QpStatus::Solved && status != QpStatus::MaxTime {
             let its = self.info.iterations;
             status = self.run(qp, sol, Start::Cold);
             self.info.iterations += its;
             self.info.warm_started = false;
             self.info.cold_retry = true;
+            self.cooldown = self.settings.warm_start_cooldown;
         }
         sol.iterations = self.info.iterations;
         Ok(status)
@@ -528,7 +552,14 @@ impl RiccatiBackend {
         load_bounds(ws, qp);
         match start {
             Start::Cold => cold_start(ws, qp),
-            Start::Warm => warm_start(ws, qp, sol, s.warm_start_floor, s.warm_start_mu),
+            Start::Warm => warm_start(
+                ws,
+                qp,
+                sol,
+                s.warm_start_floor,
+                s.warm_start_mu,
+                s.warm_start_primal,
+            ),
         }
         // scales for the relative tolerances
         let grad_scale = 1.0
@@ -545,7 +576,11 @@ impl RiccatiBackend {
         let eq_scale = 1.0 + qp.c.iter().map(amax).fold(amax(&qp.x0), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut stalls = 0;
-        for it in 0..s.max_iter {
+        let max_iter = match start {
+            Start::Cold => s.max_iter,
+            Start::Warm => s.max_iter.min(s.warm_start_max_iter),
+        };
+        for it in 0..max_iter {
             self.info.iterations = it + 1;
             let (res_stat, res_eq, res_ineq, mu) = residuals(ws, qp);
             self.info.res_stat = res_stat;
@@ -689,6 +724,11 @@ impl RiccatiBackend {
     }
 }
 
+fn has_duals(sol: &OcpQpSolution) -> bool {
+    let nz = |v: &[DVector<f64>]| v.iter().any(|e| e.iter().any(|&x| x != 0.0));
+    nz(&sol.pi) || nz(&sol.lam_x) || nz(&sol.lam_u) || nz(&sol.lam_g)
+}
+
 fn solution_is_finite(sol: &OcpQpSolution) -> bool {
     let fin = |v: &[DVector<f64>]| v.iter().all(|e| e.iter().all(|x| x.is_finite()));
     fin(&sol.x)
@@ -779,6 +819,17 @@ fn slacks_from_v(kn: &mut Knot, floor: f64) {
 /// Cold start: u = 0 moved inside its bounds, x rolled out through the dynamics, slacks at least 1,
 /// multipliers 1.
 fn cold_start(ws: &mut Workspace, qp: &OcpQp) {
+    rollout(ws, qp);
+    for kn in ws.knots.iter_mut() {
+        slacks_from_v(kn, 1.0);
+        kn.lam_l.copy_from(&kn.has_l);
+        kn.lam_u.copy_from(&kn.has_u);
+        kn.pi.fill(0.0);
+    }
+}
+
+/// Primal start: u = 0 moved inside its bounds, x rolled out through the dynamics from x0; fills v.
+fn rollout(ws: &mut Workspace, qp: &OcpQp) {
     let (n, nx) = (ws.dims.n, ws.dims.nx);
     ws.knots[0].x.copy_from(&qp.x0);
     for k in 0..=n {
@@ -805,25 +856,33 @@ fn cold_start(ws: &mut Workspace, qp: &OcpQp) {
             next.x.copy_from(&qp.c[k]);
             next.x.gemv(1.0, &qp.a[k], &kn.x, 1.0);
             next.x.gemv(1.0, &qp.b[k], &kn.u, 1.0);
-            kn.pi.fill(0.0);
         }
         eval_v(kn, qp, k, nx);
-        slacks_from_v(kn, 1.0);
-        for i in 0..kn.v.len() {
-            kn.lam_l[i] = kn.has_l[i];
-            kn.lam_u[i] = kn.has_u[i];
-        }
     }
 }
 
-/// Warm start from `sol` (x_0 replaced by x0); slacks floored at `floor`, multipliers raised to at
-/// least `mu / t`.
-fn warm_start(ws: &mut Workspace, qp: &OcpQp, sol: &OcpQpSolution, floor: f64, mu: f64) {
+/// Warm start from `sol`: multipliers, and the primal values if `primal` (x_0 replaced by x0;
+/// otherwise the cold-start rollout); slacks floored at `floor`, multipliers raised to at least `mu / t`.
+fn warm_start(
+    ws: &mut Workspace,
+    qp: &OcpQp,
+    sol: &OcpQpSolution,
+    floor: f64,
+    mu: f64,
+    primal: bool,
+) {
     let (n, nx) = (ws.dims.n, ws.dims.nx);
+    if !primal {
+        rollout(ws, qp);
+    }
     for (k, kn) in ws.knots.iter_mut().enumerate() {
-        kn.x.copy_from(if k == 0 { &qp.x0 } else { &sol.x[k] });
+        if primal {
+            kn.x.copy_from(if k == 0 { &qp.x0 } else { &sol.x[k] });
+        }
         if k < n {
-            kn.u.copy_from(&sol.u[k]);
+            if primal {
+                kn.u.copy_from(&sol.u[k]);
+            }
             kn.pi.copy_from(&sol.pi[k]);
         }
         eval_v(kn, qp, k, nx);

@@ -1,0 +1,398 @@
+//! The Clarabel cross-check on real QPs: the QPs of the reference scenario's closed loop (RTI on the
+//! exact model, Clarabel driving), re-solved by the Riccati interior point, and the recorded QP set in
+//! tests/data/qp_set (active collision rows, active joint limits, infeasible and ill-conditioned ones).
+//!
+//! Regenerate the set: `WBMPC_REGENERATE_QP_SET=1 cargo test -p wbmpc-core --test qp_recorded`
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use wbmpc_core::model::{Rk4Workspace, RobotModel};
+use wbmpc_core::ocp::{DistanceField, Ocp};
+use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::solver::qp_dump::{max_primal_diff, QpDump};
+use wbmpc_core::solver::{
+    ClarabelBackend, ClarabelSettings, ControllerSettings, MpcController, OcpQp, OcpQpSolution,
+    QpBackend, QpStatus, RiccatiBackend, RiccatiSettings, RtiSolver,
+};
+
+/// Solves with `inner` and keeps every QP with its outcome.
+struct Recorder {
+    inner: Box<dyn QpBackend>,
+    tick: usize,
+    out: Arc<Mutex<Vec<QpDump>>>,
+}
+
+impl QpBackend for Recorder {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+    fn solve(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution) -> QpStatus {
+        let st = self.inner.solve(qp, sol);
+        let dump = QpDump::new(format!("reference scenario, qp {}", self.tick), qp.clone())
+            .with_result(self.inner.name(), st, Some(sol.clone()));
+        self.out.lock().unwrap().push(dump);
+        self.tick += 1;
+        st
+    }
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+struct LoopResult {
+    qps: Vec<QpDump>,
+    final_error_a: f64,
+    final_error_b: f64,
+    statuses: Vec<Option<QpStatus>>,
+}
+
+/// The reference scenario, closed loop on the exact model (RK4, 10 substeps), QPs by `backend`.
+fn closed_loop(backend: Box<dyn QpBackend>, ticks: usize) -> LoopResult {
+    let model =
+        Arc::new(RobotModel::resolve("panda-diffdrive", &root().join("sim/robots")).unwrap());
+    let sc = ReferenceScenario::new(model.clone(), 20);
+    let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).unwrap();
+    let mut params = ocp.new_params();
+    let out = Arc::new(Mutex::new(Vec::new()));
+    let rec = Recorder {
+        inner: backend,
+        tick: 0,
+        out: out.clone(),
+    };
+    let rti = RtiSolver::new(ocp, Box::new(rec));
+    let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
+    cs.tick_s = sc.tick_s;
+    let mut ctl = MpcController::new(rti, cs);
+    let mut ws = Rk4Workspace::new(&model);
+    let mut x = sc.x0.clone();
+    let (mut ea, mut eb) = (f64::NAN, f64::NAN);
+    let mut statuses = Vec::new();
+    for tick in 0..ticks {
+        sc.params_at(tick, &mut params);
+        let report = ctl.tick(&x, &params, &sc.field as &dyn DistanceField);
+        statuses.push(report.qp_status);
+        let (u, _) = ctl.command();
+        x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
+        let err = (model.world_from_ee(x.as_slice()).translation.vector
+            - sc.target(tick).translation.vector)
+            .norm();
+        if tick + 1 == ticks / 2 {
+            ea = err;
+        }
+        if tick + 1 == ticks {
+            eb = err;
+        }
+    }
+    let qps = std::mem::take(&mut *out.lock().unwrap());
+    LoopResult {
+        qps,
+        final_error_a: ea,
+        final_error_b: eb,
+        statuses,
+    }
+}
+
+fn tight_clarabel() -> ClarabelBackend {
+    ClarabelBackend::new(ClarabelSettings {
+        tol_gap: 1e-11,
+        tol_feas: 1e-11,
+        ..Default::default()
+    })
+    .unwrap()
+}
+fn tight_riccati() -> RiccatiBackend {
+    RiccatiBackend::new(RiccatiSettings {
+        tol: 1e-10,
+        tol_comp: 1e-13,
+        warm_start: false,
+        ..Default::default()
+    })
+    .unwrap()
+}
+
+fn objective(qp: &OcpQp, s: &OcpQpSolution) -> f64 {
+    let mut f = 0.0;
+    for k in 0..=qp.dims.n {
+        let x = &s.x[k];
+        f += 0.5 * x.dot(&(&qp.q_mat[k] * x)) + qp.q_vec[k].dot(x);
+        if k < qp.dims.n {
+            let u = &s.u[k];
+            f += 0.5 * u.dot(&(&qp.r_mat[k] * u)) + u.dot(&(&qp.s_mat[k] * x)) + qp.r_vec[k].dot(u);
+        }
+    }
+    f
+}
+
+fn violation(qp: &OcpQp, s: &OcpQpSolution) -> f64 {
+    let mut v = 0.0f64;
+    let n = qp.dims.n;
+    v = v.max((&s.x[0] - &qp.x0).amax());
+    for k in 0..=n {
+        if k < n {
+            v = v.max((&qp.a[k] * &s.x[k] + &qp.b[k] * &s.u[k] + &qp.c[k] - &s.x[k + 1]).amax());
+            for i in 0..qp.dims.nu {
+                v = v
+                    .max(qp.u_lb[k][i] - s.u[k][i])
+                    .max(s.u[k][i] - qp.u_ub[k][i]);
+            }
+        }
+        if k >= 1 {
+            for i in 0..qp.dims.nx {
+                v = v
+                    .max(qp.x_lb[k][i] - s.x[k][i])
+                    .max(s.x[k][i] - qp.x_ub[k][i]);
+            }
+        }
+        let mut g = &qp.c_mat[k] * &s.x[k];
+        if k < n {
+            g += &qp.d_mat[k] * &s.u[k];
+        }
+        for i in 0..qp.dims.ng[k] {
+            v = v.max(qp.g_lb[k][i] - g[i]).max(g[i] - qp.g_ub[k][i]);
+        }
+    }
+    v
+}
+
+/// Both backends at tight tolerances on one QP: same status class; when solved, the same primal
+/// solution to 1e-6, or (on QPs that are flat in some direction, where no interior point pins the
+/// solution to 1e-6) the same objective to 1e-9 relative with both points feasible to 1e-8.
+/// Returns the primal difference (NaN when not solved).
+fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64) {
+    let mut c = tight_clarabel();
+    let mut sc = OcpQpSolution::zeros(&qp.dims);
+    let stc = c.solve(qp, &mut sc);
+    let mut r = tight_riccati();
+    let mut sr = OcpQpSolution::zeros(&qp.dims);
+    let str_ = r.solve(qp, &mut sr);
+    assert_eq!(
+        stc.class(),
+        str_.class(),
+        "{what}: clarabel {stc:?}, riccati {str_:?} ({:?})",
+        r.info()
+    );
+    if !stc.is_usable() {
+        return (str_, f64::NAN);
+    }
+    let diff = max_primal_diff(&sc, &sr);
+    if diff > 1e-6 {
+        let (fc, fr) = (objective(qp, &sc), objective(qp, &sr));
+        let rel = (fc - fr).abs() / (1.0 + fc.abs());
+        assert!(
+            rel < 1e-9 && violation(qp, &sc) < 1e-8 && violation(qp, &sr) < 1e-8,
+            "{what}: primal difference {diff:e}, objectives {fc:e} / {fr:e}"
+        );
+    }
+    (str_, diff)
+}
+
+#[test]
+fn closed_loop_qps_match_clarabel() {
+    let r = closed_loop(
+        Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
+        200,
+    );
+    assert!(r.qps.len() >= 200);
+    let mut within = 0;
+    let mut worst = 0.0f64;
+    for (i, d) in r.qps.iter().enumerate() {
+        let (st, diff) = cross_check(&d.qp, &format!("closed-loop qp {i}"));
+        assert_eq!(st, QpStatus::Solved, "closed-loop qp {i}");
+        worst = worst.max(diff);
+        within += usize::from(diff <= 1e-6);
+    }
+    eprintln!(
+        "{within} of {} closed-loop QPs agree to 1e-6, worst {worst:e}",
+        r.qps.len()
+    );
+    // the others are flat in some direction (equal objectives, checked above); they must stay rare
+    assert!(
+        within * 100 >= r.qps.len() * 95,
+        "only {within} of {} within 1e-6",
+        r.qps.len()
+    );
+}
+
+/// The closed loop driven by the Riccati backend. Phase A (target A, ticks 0-99) ends within 0.1 mm of
+/// the Clarabel-driven loop. Phase B is path-sensitive: the loop is chaotic enough there that QP
+/// solutions differing by 1e-6 lead to different paths, some of which end in a ~2 cm limit cycle of
+/// the Gauss-Newton RTI on the trace orientation error (Clarabel's path happens to converge; the
+/// Riccati backend cold-started converges too, warm-started or at tight tolerances it cycles). So phase
+/// B must match only for the cold-started Riccati loop, and stay in that band for the warm one.
+#[test]
+fn riccati_closed_loop_tracks_like_clarabel() {
+    let c = closed_loop(
+        Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
+        200,
+    );
+    let r = closed_loop(
+        Box::new(RiccatiBackend::new(RiccatiSettings::default()).unwrap()),
+        200,
+    );
+    let cold = closed_loop(
+        Box::new(
+            RiccatiBackend::new(RiccatiSettings {
+                warm_start: false,
+                ..Default::default()
+            })
+            .unwrap(),
+        ),
+        200,
+    );
+    eprintln!(
+        "final EE errors [m]: clarabel A {:.3e} B {:.3e}; riccati warm A {:.3e} B {:.3e}; riccati cold A {:.3e} B {:.3e}",
+        c.final_error_a, c.final_error_b, r.final_error_a, r.final_error_b, cold.final_error_a, cold.final_error_b
+    );
+    for l in [&r, &cold] {
+        assert!((c.final_error_a - l.final_error_a).abs() < 1e-4);
+        assert!(l.final_error_a < 1e-3 && l.final_error_b < 3e-2);
+        let used = l
+            .statuses
+            .iter()
+            .filter(|s| s.is_some_and(|s| s.is_usable()))
+            .count();
+        assert!(used >= 195, "riccati solved only {used} of 200 ticks");
+    }
+    assert!((c.final_error_b - cold.final_error_b).abs() < 1e-4);
+}
+
+fn set_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/qp_set")
+}
+
+/// Pick the recorded set from closed loops: the first QP (cold, converging), QPs with active
+/// collision rows, with active joint limits and saturated velocities, a real infeasible QP of the
+/// Riccati-driven loop (if one occurs), and two made from real ones: ill-conditioned (Hessian blocks
+/// scaled over 8 orders of magnitude) and infeasible (a joint limit no control can reach).
+fn build_set() -> Vec<QpDump> {
+    let c = closed_loop(
+        Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
+        200,
+    );
+    let r = closed_loop(
+        Box::new(RiccatiBackend::new(RiccatiSettings::default()).unwrap()),
+        200,
+    );
+    let active =
+        |d: &QpDump, f: fn(&OcpQpSolution) -> &Vec<nalgebra::DVector<f64>>, from: usize| {
+            d.solution.as_ref().map_or(0, |s| {
+                f(s).iter()
+                    .map(|l| {
+                        l.rows(from, l.len() - from.min(l.len()))
+                            .iter()
+                            .filter(|v| v.abs() > 1e-6)
+                            .count()
+                    })
+                    .sum::<usize>()
+            })
+        };
+    let mut set = Vec::new();
+    let mut push = |name: &str, d: &QpDump| {
+        let mut d = d.clone();
+        d.label = format!("{name}: {}", d.label);
+        set.push((name.to_string(), d));
+    };
+    push("first", &c.qps[0]);
+    if let Some(d) = c
+        .qps
+        .iter()
+        .filter(|d| active(d, |s| &s.lam_g, 0) > 0)
+        .max_by_key(|d| active(d, |s| &s.lam_g, 0))
+    {
+        push("collision_active", d);
+    }
+    if let Some(d) = c
+        .qps
+        .iter()
+        .filter(|d| active(d, |s| &s.lam_x, 3) > 0)
+        .max_by_key(|d| active(d, |s| &s.lam_x, 3))
+    {
+        push("joint_limits_active", d);
+    }
+    if let Some(d) = c.qps.iter().max_by_key(|d| active(d, |s| &s.lam_u, 0)) {
+        push("velocities_saturated", d);
+    }
+    push("steady", &c.qps[c.qps.len() - 1]);
+    if let Some(d) = r
+        .qps
+        .iter()
+        .find(|d| d.status == Some(QpStatus::PrimalInfeasible))
+    {
+        push("infeasible_real", d); // from the Riccati-driven loop
+    }
+    let mut ill = c.qps[c.qps.len() / 2].clone();
+    for (k, q) in ill.qp.q_mat.iter_mut().enumerate() {
+        *q *= if k % 2 == 0 { 1e4 } else { 1e-4 };
+    }
+    ill.solution = None;
+    ill.status = None;
+    push("ill_conditioned", &ill);
+    let mut inf = c.qps[40].clone();
+    inf.qp.x_lb[3][5] = 50.0;
+    inf.qp.x_ub[3][5] = 51.0;
+    inf.solution = None;
+    inf.status = None;
+    push("infeasible_joint_limit", &inf);
+    // outcome of a tight Clarabel solve is what the file records
+    set.into_iter()
+        .map(|(name, mut d)| {
+            let mut cl = tight_clarabel();
+            let mut s = OcpQpSolution::zeros(&d.qp.dims);
+            let st = cl.solve(&d.qp, &mut s);
+            d.backend = Some("clarabel".into());
+            d.status = Some(st);
+            d.solution = st.is_usable().then_some(s);
+            d.label = format!("{name} | {}", d.label);
+            d
+        })
+        .collect()
+}
+
+#[test]
+fn recorded_qp_set_matches_clarabel() {
+    if std::env::var("WBMPC_REGENERATE_QP_SET").is_ok() {
+        let dir = set_dir();
+        std::fs::create_dir_all(&dir).unwrap();
+        for old in std::fs::read_dir(&dir).unwrap() {
+            let p = old.unwrap().path();
+            if p.extension().is_some_and(|e| e == "json") {
+                std::fs::remove_file(p).unwrap();
+            }
+        }
+        for d in build_set() {
+            let name = d.label.split(" | ").next().unwrap().to_string();
+            d.save(&dir.join(format!("{name}.json"))).unwrap();
+        }
+    }
+    let mut files: Vec<_> = std::fs::read_dir(set_dir())
+        .expect("tests/data/qp_set exists")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 7, "the recorded set has {} QPs", files.len());
+    let mut infeasible = 0;
+    for f in &files {
+        let d = QpDump::load(f).unwrap();
+        let what = f.file_name().unwrap().to_string_lossy().to_string();
+        let (st, _) = cross_check(&d.qp, &what);
+        assert_eq!(
+            Some(st.class()),
+            d.status.map(|s| s.class()),
+            "{what}: the recorded status class"
+        );
+        if let (Some(old), true) = (&d.solution, st.is_usable()) {
+            let mut r = tight_riccati();
+            let mut s = OcpQpSolution::zeros(&d.qp.dims);
+            let _ = r.solve(&d.qp, &mut s);
+            let diff = max_primal_diff(old, &s);
+            let (fo, fr) = (objective(&d.qp, old), objective(&d.qp, &s));
+            assert!(
+                diff < 1e-6 || (fo - fr).abs() / (1.0 + fo.abs()) < 1e-9,
+                "{what}: {diff:e} from the recorded solution"
+            );
+        }
+        infeasible += usize::from(st == QpStatus::PrimalInfeasible);
+    }
+    assert!(infeasible >= 1, "the set must hold an infeasible QP");
+}
