@@ -10,8 +10,9 @@ say "python venv"
 PY="$(bash sim/setup_venv.sh)"
 export WBMPC_VENV_PYTHON="$PY"
 
-say "cargo test (workspace)"
-cargo test --workspace --locked
+# one profile for tests, benches and the binary: the release build is shared by all three
+say "cargo test (workspace, release profile)"
+cargo test --workspace --release --locked
 
 say "pytest sim/tests"
 if [ -d sim/tests ]; then
@@ -19,10 +20,8 @@ if [ -d sim/tests ]; then
 fi
 
 say "benchmarks compile"
-cargo bench --workspace --locked --no-run -q
+cargo bench --workspace --locked --no-run
 
-if ls behaviours/*.rhai >/dev/null 2>&1 && cargo run -q --release --locked -- --help 2>/dev/null | grep -q '^  check'; then
-    say "wbmpc check behaviours/*.rhai"
-    for f in behaviours/*.rhai; do cargo run -q --release --locked -- check "$f"; done
-fi
+say "wbmpc check behaviours/*.rhai"
+cargo run -q --release --locked -- check behaviours/*.rhai
 say "all tests passed"

@@ -2,6 +2,8 @@
 mod behaviour_reload;
 mod common;
 mod controller;
+mod door;
+mod experiments;
 mod fk_pybullet;
 mod ik_wbc;
 mod model_cli;

@@ -7,32 +7,12 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::Receiver;
 use std::sync::Arc;
 use wbmpc_behaviour::{
-    FrameSource, GripperCommand, Observation, Plan, PlanRunner, PlanWatcher, RobotInfo,
-    ScriptContext, StageEvent, SwapMode, WatchEvent,
+    GripperCommand, Observation, Plan, PlanRunner, PlanWatcher, RobotInfo, ScriptContext,
+    StageEvent, SwapMode, WatchEvent,
 };
 use wbmpc_core::model::RobotModel;
 use wbmpc_core::ocp::{HorizonParams, TaskId, TaskKind, TaskReference, TaskSpec};
-use wbmpc_core::world::{World, WorldJoints};
-
-/// A world's named frames (e.g. `door/handle`) for scripts, as functions of the world joints.
-pub struct WorldFrames(pub World);
-
-impl FrameSource for WorldFrames {
-    fn frame(&self, name: &str, world_joints: &[(String, f64)]) -> Option<Isometry3<f64>> {
-        self.0.frame(name, &WorldJoints::from_pairs(world_joints))
-    }
-    fn frame_names(&self) -> Vec<String> {
-        self.0.frame_names()
-    }
-    fn joint_names(&self) -> Vec<String> {
-        self.0.joint_names().iter().map(|s| s.to_string()).collect()
-    }
-    fn obstacle_names(&self) -> Vec<String> {
-        let mut names = self.0.shape_names();
-        names.dedup();
-        names
-    }
-}
+use wbmpc_core::world::World;
 
 /// Script context for `model` in `world`: libraries from the behaviour's folder (added by the engine),
 /// `extra` folders (CLI flags), WBMPC_BEHAVIOUR_PATH, then the project's stdlib/.
@@ -48,7 +28,7 @@ pub fn script_context(
     )));
     ScriptContext::new(
         RobotInfo::from_model(model),
-        Arc::new(WorldFrames(world.clone())),
+        Arc::new(world.clone()),
         search,
     )
 }
