@@ -416,6 +416,52 @@ fn pybullet_run_with_video_writes_a_gif() {
     assert_eq!(u16::from_le_bytes([gif[6], gif[7]]), 320);
     assert_eq!(u16::from_le_bytes([gif[8], gif[9]]), 240);
     assert!(gif.len() > 20_000, "{} bytes", gif.len());
-    // the recording of the same run is there too
+    // the recording of the same run is there too, with the same frames as foxglove.CompressedImage PNGs
     assert_eq!(m["recording"]["mcap"]["ticks_recorded"], m["ticks"]);
+    let s = python_summary(&dir.join("run.mcap"));
+    assert_eq!(
+        s["topics"]["/camera/chase"]["schema"],
+        "foxglove.CompressedImage"
+    );
+    assert_eq!(s["topics"]["/camera/chase"]["count"], 11);
+    // replay re-renders the video from the recording alone
+    let again = dir.join("again.gif");
+    let out = wbmpc()
+        .arg("replay")
+        .arg(dir.join("run.mcap"))
+        .arg("--gif")
+        .arg(&again)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("(11 frames from the recording)"),
+        "{stdout}"
+    );
+    let re = std::fs::read(&again).unwrap();
+    assert_eq!(&re[..6], b"GIF89a");
+    // the frames are stored losslessly: the same pixels give the same GIF
+    assert_eq!(re, gif);
+}
+
+#[test]
+fn replay_gif_of_a_run_without_video_says_how_to_get_one() {
+    let out = wbmpc()
+        .arg("replay")
+        .arg(recorded_run())
+        .arg("--gif")
+        .arg(recorded_run().join("x.gif"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no camera frames") && err.contains("--video"),
+        "{err}"
+    );
 }

@@ -2,6 +2,7 @@
 //! channels, Foxglove schemas where one exists) from a logging thread that the control loop feeds through a
 //! bounded channel without ever blocking; `reader` reads a recording back into `RunData`; `plot` renders the
 //! standard figures from `RunData` (in memory or read back); `video` turns camera frames into a GIF.
+pub mod base64;
 pub mod data;
 pub mod plot;
 pub mod reader;
@@ -12,7 +13,7 @@ pub mod video;
 pub use data::{RunData, RunInfo, StageSpan, Tick};
 pub use plot::{plot_run, PlotFormat};
 pub use reader::{read_mcap, Recording};
-pub use recorder::{RecordStats, Recorder, RecorderOptions};
+pub use recorder::{ImageSink, RecordStats, Recorder, RecorderOptions};
 
 use std::path::PathBuf;
 

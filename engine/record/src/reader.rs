@@ -30,6 +30,8 @@ pub struct Recording {
     pub diagnostics: Vec<Diagnostic>,
     /// the recorder's own counts from `/run/summary` (ticks offered, recorded, dropped)
     pub recorder: Option<Value>,
+    /// camera frames from `/camera/chase`: (sim time, PNG bytes)
+    pub images: Vec<(f64, Vec<u8>)>,
 }
 
 fn num(v: &Value) -> f64 {
@@ -105,6 +107,18 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                     rec.data.metrics = Some(v["metrics"].clone());
                 }
                 rec.recorder = Some(v["recorder"].clone());
+            }
+            schema::CAMERA => {
+                let png = v["data"]
+                    .as_str()
+                    .and_then(crate::base64::decode)
+                    .ok_or_else(|| {
+                        rerr(format!(
+                            "message {} on {topic} has no base64 data",
+                            m.sequence
+                        ))
+                    })?;
+                rec.images.push((m.log_time as f64 * 1e-9, png));
             }
             schema::DIAGNOSTICS => {
                 let d = Diagnostic {

@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -54,7 +55,16 @@ pub struct RecordStats {
 
 enum Msg {
     Tick(Box<Tick>),
-    Diagnostic { t: f64, level: u8, message: String },
+    /// a PNG camera frame at sim time t
+    Image {
+        t: f64,
+        png: Vec<u8>,
+    },
+    Diagnostic {
+        t: f64,
+        level: u8,
+        message: String,
+    },
     Finish(Box<Value>),
 }
 
@@ -66,7 +76,26 @@ pub struct Recorder {
     offered: u64,
     dropped: u64,
     diagnostics_dropped: u64,
+    images_dropped: Arc<AtomicU64>,
     handle: Option<JoinHandle<Result<(u64, u64), RecordError>>>,
+}
+
+/// Hands camera frames (PNG) to the recorder from another thread (the video encoder); never waits.
+#[derive(Clone)]
+pub struct ImageSink {
+    tx: SyncSender<Msg>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl ImageSink {
+    /// Record a PNG frame taken at sim time `t` on `/camera/chase`; false if it was dropped.
+    pub fn send(&self, t: f64, png: Vec<u8>) -> bool {
+        let ok = self.tx.try_send(Msg::Image { t, png }).is_ok();
+        if !ok {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        ok
+    }
 }
 
 impl Recorder {
@@ -126,6 +155,7 @@ impl Recorder {
             offered: 0,
             dropped: 0,
             diagnostics_dropped: 0,
+            images_dropped: Arc::default(),
             handle: Some(handle),
         })
     }
@@ -161,6 +191,14 @@ impl Recorder {
         }
     }
 
+    /// A handle for camera frames (None once finished).
+    pub fn image_sink(&self) -> Option<ImageSink> {
+        self.tx.as_ref().map(|tx| ImageSink {
+            tx: tx.clone(),
+            dropped: self.images_dropped.clone(),
+        })
+    }
+
     pub fn ticks_dropped(&self) -> u64 {
         self.dropped
     }
@@ -185,6 +223,7 @@ impl Recorder {
                 "ticks_recorded": self.offered - self.dropped,
                 "ticks_dropped": self.dropped,
                 "diagnostics_dropped": self.diagnostics_dropped,
+                "images_dropped": self.images_dropped.load(Ordering::Relaxed),
             }
         });
         if let Some(tx) = self.tx.take() {
@@ -306,6 +345,15 @@ impl Logger {
                     self.tick(&tick)
                 }
                 Msg::Diagnostic { t, level, message } => self.log(t, None, level, &message),
+                Msg::Image { t, png } => {
+                    let v = json!({
+                        "timestamp": stamp(t),
+                        "frame_id": "chase_camera",
+                        "format": "png",
+                        "data": crate::base64::encode(&png),
+                    });
+                    self.put(schema::CAMERA, t, &v)
+                }
                 Msg::Finish(summary) => {
                     let end = match summary["metrics"]["end_reason"].as_str() {
                         Some(why) => format!("run ended at t = {last_t:.2} s: {why}"),

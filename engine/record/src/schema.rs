@@ -11,6 +11,7 @@ pub const MPC_WEIGHTS: &str = "/mpc/weights";
 pub const MPC_TASK_COSTS: &str = "/mpc/task_costs";
 pub const STAGE: &str = "/behaviour/stage";
 pub const DIAGNOSTICS: &str = "/diagnostics";
+pub const CAMERA: &str = "/camera/chase";
 pub const RUN_INFO: &str = "/run/info";
 pub const RUN_SUMMARY: &str = "/run/summary";
 
@@ -27,6 +28,7 @@ pub const PER_TICK: [&str; 7] = [
 
 pub const FRAME_TRANSFORMS: &str = "foxglove.FrameTransforms";
 pub const LOG: &str = "foxglove.Log";
+pub const COMPRESSED_IMAGE: &str = "foxglove.CompressedImage";
 
 /// foxglove.Log levels
 pub const LOG_INFO: u8 = 2;
@@ -45,6 +47,7 @@ pub fn channels() -> Vec<(&'static str, &'static str, Value)> {
         (MPC_TASK_COSTS, "wbmpc.TaskCosts", task_costs()),
         (STAGE, "wbmpc.Stage", stage()),
         (DIAGNOSTICS, LOG, log()),
+        (CAMERA, COMPRESSED_IMAGE, compressed_image()),
         (RUN_SUMMARY, "wbmpc.RunSummary", run_summary()),
     ]
 }
@@ -140,6 +143,23 @@ pub fn log() -> Value {
             "name": {"type": "string", "description": "Process or node name"},
             "file": {"type": "string", "description": "Filename"},
             "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"}
+        }
+    })
+}
+
+/// The published foxglove.CompressedImage JSON schema (with frame_id, as in current Foxglove schemas).
+pub fn compressed_image() -> Value {
+    let mut ts = time();
+    ts["description"] = json!("Timestamp of image");
+    json!({
+        "title": COMPRESSED_IMAGE,
+        "description": "A compressed image",
+        "type": "object",
+        "properties": {
+            "timestamp": ts,
+            "frame_id": {"type": "string", "description": "Frame of reference for the image"},
+            "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
+            "format": {"type": "string", "description": "Image format"}
         }
     })
 }

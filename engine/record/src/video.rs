@@ -1,6 +1,7 @@
 //! Video of a run: `CameraSim` wraps the pybullet backend and, every N steps, asks it for a chase-camera
 //! TinyRenderer frame after the step (outside the solver's timing; it slows the loop's wall time only);
 //! a `VideoSink` hands the frames to an encoder thread that writes an animated GIF.
+use crate::recorder::ImageSink;
 use crate::RecordError;
 use nalgebra::DVector;
 use std::fs::File;
@@ -24,9 +25,98 @@ pub struct VideoStats {
 }
 
 struct Frame {
+    t: f64,
     width: u16,
     height: u16,
     rgb: Vec<u8>,
+}
+
+/// An animated GIF written frame by frame (NeuQuant palette per frame, speed 10).
+pub struct GifWriter {
+    out: Option<BufWriter<File>>,
+    encoder: Option<gif::Encoder<BufWriter<File>>>,
+    delay_cs: u16,
+    frames: u64,
+}
+
+impl GifWriter {
+    /// `delay_cs`: time between frames, in hundredths of a second
+    pub fn create(path: &Path, delay_cs: u16) -> Result<GifWriter, RecordError> {
+        let file = File::create(path).map_err(|e| RecordError::Write {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Ok(GifWriter {
+            out: Some(BufWriter::new(file)),
+            encoder: None,
+            delay_cs,
+            frames: 0,
+        })
+    }
+
+    /// Add an RGB frame (3 bytes per pixel, row-major); every frame must have the first frame's size.
+    pub fn add(&mut self, width: u16, height: u16, rgb: &[u8]) -> Result<(), String> {
+        if rgb.len() != width as usize * height as usize * 3 {
+            return Err(format!(
+                "frame of {} bytes is not {width}x{height} RGB",
+                rgb.len()
+            ));
+        }
+        if let Some(w) = self.out.take() {
+            let mut enc = gif::Encoder::new(w, width, height, &[]).map_err(|e| e.to_string())?;
+            enc.set_repeat(gif::Repeat::Infinite)
+                .map_err(|e| e.to_string())?;
+            self.encoder = Some(enc);
+        }
+        let mut frame = gif::Frame::from_rgb_speed(width, height, rgb, 10);
+        frame.delay = self.delay_cs;
+        if let Some(enc) = self.encoder.as_mut() {
+            enc.write_frame(&frame).map_err(|e| e.to_string())?;
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Write the trailer; returns the number of frames.
+    pub fn finish(self) -> Result<u64, String> {
+        if let Some(enc) = self.encoder {
+            let mut w = enc.into_inner().map_err(|e| e.to_string())?;
+            std::io::Write::flush(&mut w).map_err(|e| e.to_string())?;
+        }
+        Ok(self.frames)
+    }
+}
+
+/// PNG bytes of an RGB frame.
+pub fn encode_png(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, width, height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().map_err(|e| e.to_string())?;
+        w.write_image_data(rgb).map_err(|e| e.to_string())?;
+        w.finish().map_err(|e| e.to_string())?;
+    }
+    Ok(out)
+}
+
+/// (width, height, RGB bytes) of a PNG (RGB or RGBA, 8 bits).
+pub fn decode_png(bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), String> {
+    let dec = png::Decoder::new(bytes);
+    let mut reader = dec.read_info().map_err(|e| e.to_string())?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).map_err(|e| e.to_string())?;
+    buf.truncate(info.buffer_size());
+    let rgb = match (info.color_type, info.bit_depth) {
+        (png::ColorType::Rgb, png::BitDepth::Eight) => buf,
+        (png::ColorType::Rgba, png::BitDepth::Eight) => buf
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
+        other => return Err(format!("unsupported PNG layout {other:?}")),
+    };
+    Ok((info.width, info.height, rgb))
 }
 
 #[derive(Default)]
@@ -56,40 +146,22 @@ impl VideoSink {
         }
     }
 
-    /// Open `path` and start the encoder thread.
-    pub fn start(&self, path: &Path) -> Result<(), RecordError> {
-        let file = File::create(path).map_err(|e| RecordError::Write {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+    /// Open `path` and start the encoder thread; with `images`, every frame is also recorded (PNG) on
+    /// the MCAP's `/camera/chase`.
+    pub fn start(&self, path: &Path, images: Option<ImageSink>) -> Result<(), RecordError> {
+        let mut gif = GifWriter::create(path, self.frame_delay_cs)?;
         let (tx, rx) = mpsc::sync_channel::<Frame>(16);
-        let delay = self.frame_delay_cs;
         let handle = std::thread::Builder::new()
             .name("wbmpc-video".into())
             .spawn(move || -> Result<u64, String> {
-                let mut out = Some(BufWriter::new(file));
-                let mut encoder: Option<gif::Encoder<BufWriter<File>>> = None;
-                let mut n = 0;
                 for f in rx.iter() {
-                    if let Some(w) = out.take() {
-                        let mut enc = gif::Encoder::new(w, f.width, f.height, &[])
-                            .map_err(|e| e.to_string())?;
-                        enc.set_repeat(gif::Repeat::Infinite)
-                            .map_err(|e| e.to_string())?;
-                        encoder = Some(enc);
+                    gif.add(f.width, f.height, &f.rgb)?;
+                    if let Some(sink) = &images {
+                        let png = encode_png(f.width.into(), f.height.into(), &f.rgb)?;
+                        sink.send(f.t, png);
                     }
-                    let mut frame = gif::Frame::from_rgb_speed(f.width, f.height, &f.rgb, 10);
-                    frame.delay = delay;
-                    if let Some(enc) = encoder.as_mut() {
-                        enc.write_frame(&frame).map_err(|e| e.to_string())?;
-                    }
-                    n += 1;
                 }
-                if let Some(enc) = encoder {
-                    let mut w = enc.into_inner().map_err(|e| e.to_string())?;
-                    std::io::Write::flush(&mut w).map_err(|e| e.to_string())?;
-                }
-                Ok(n)
+                gif.finish()
             })
             .map_err(|e| RecordError::Thread(e.to_string()))?;
         let mut s = self
@@ -102,13 +174,14 @@ impl VideoSink {
         Ok(())
     }
 
-    fn push(&self, width: u32, height: u32, rgb: Vec<u8>, render_ms: f64) {
+    fn push(&self, t: f64, width: u32, height: u32, rgb: Vec<u8>, render_ms: f64) {
         let Ok(mut s) = self.state.lock() else { return };
         s.render_ms_sum += render_ms;
         s.renders += 1;
         if let Some(tx) = &s.tx {
             // blocking: a frame costs ~46 ms to render, the encoder keeps up; never drop video frames
             let _ = tx.send(Frame {
+                t,
                 width: width as u16,
                 height: height as u16,
                 rgb,
@@ -181,9 +254,9 @@ impl CameraSim {
         }
     }
 
-    fn capture(&mut self) {
+    fn capture(&mut self, t: f64) {
         match self.inner.camera(self.width, self.height) {
-            Ok(f) => self.sink.push(f.width, f.height, f.rgb, f.render_ms),
+            Ok(f) => self.sink.push(t, f.width, f.height, f.rgb, f.render_ms),
             Err(e) => {
                 tracing::warn!("video frame: {e}");
                 self.sink.camera_error();
@@ -199,14 +272,14 @@ impl SimBackend for CameraSim {
     fn reset(&mut self, x0: &DVector<f64>) -> Result<MeasuredState, SimError> {
         let m = self.inner.reset(x0)?;
         self.steps = 0;
-        self.capture();
+        self.capture(m.t);
         Ok(m)
     }
     fn step(&mut self, cmd: &Command, dt: f64) -> Result<MeasuredState, SimError> {
         let m = self.inner.step(cmd, dt)?;
         self.steps += 1;
         if self.steps % self.every_steps == 0 {
-            self.capture();
+            self.capture(m.t);
         }
         Ok(m)
     }

@@ -28,6 +28,9 @@ pub struct ReplayArgs {
     /// image format for --plots
     #[arg(long, value_enum, default_value_t = FormatChoice::Png)]
     pub format: FormatChoice,
+    /// re-render the run's video from the camera frames in the recording (runs made with --video)
+    #[arg(long, value_name = "FILE.gif")]
+    pub gif: Option<PathBuf>,
 }
 
 fn fmt_num(v: &serde_json::Value, key: &str) -> String {
@@ -163,6 +166,31 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             println!("{}", f.display());
         }
     }
+    if let Some(path) = &args.gif {
+        if rec.images.is_empty() {
+            bail!(
+                "{} has no camera frames (/camera/chase): record the run with --sim pybullet --video",
+                file.display()
+            );
+        }
+        let dt = if rec.images.len() > 1 {
+            (rec.images[rec.images.len() - 1].0 - rec.images[0].0) / (rec.images.len() - 1) as f64
+        } else {
+            0.1
+        };
+        let mut gif =
+            wbmpc_record::video::GifWriter::create(path, (dt * 100.0).round().max(1.0) as u16)?;
+        for (t, png) in &rec.images {
+            let (w, h, rgb) = wbmpc_record::video::decode_png(png)
+                .map_err(|e| anyhow::anyhow!("camera frame at t = {t:.2} s: {e}"))?;
+            gif.add(w as u16, h as u16, &rgb)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
+        let n = gif
+            .finish()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        println!("{} ({n} frames from the recording)", path.display());
+    }
     Ok(())
 }
 
@@ -267,6 +295,11 @@ impl RunRecording {
                     ))
             ));
         }
+    }
+
+    /// Where camera frames go into the recording (None with --no-record).
+    pub fn image_sink(&self) -> Option<wbmpc_record::ImageSink> {
+        self.recorder.as_ref().and_then(|r| r.image_sink())
     }
 
     /// Close the progress bar and the recording (with the run's metrics as its summary).
