@@ -1,8 +1,9 @@
 // door: open a self-closing pull door and drive through it (the paper's Table II, Fig. 7-8).
 // World: door (sim/worlds/door.toml: a wall with a doorway and a hinged door that swings toward the robot and
 // closes by itself). Robot: panda-diffdrive, starting in front of the door.
-//   grasp    the EE reaches the handle along its approach axis; the gripper closes
-//   open     the EE follows the arc about the hinge (the base stands still on the latch side)
+//   grasp    the EE reaches the handle along its approach axis while the base goes to a standing point on the
+//            latch side, out of the leaf's swing; the gripper closes
+//   open     the EE follows the arc about the hinge; the base stands still (zero wheel speeds)
 //   block    the EE holds the door while a base task enters at the switching time: a straight line from the
 //            predicted base position to a point where the leaf, let go, comes to rest on the base
 //   release  the gripper opens, the EE goes round the latch edge to the leaf's other face and pushes the door
@@ -10,8 +11,9 @@
 //   exit     the base drives into the doorway while the EE holds the door (sliding along the leaf)
 //   close    the EE lets the door swing shut behind the base as the base drives on
 //   retract  the arm returns to its ready posture; ends when the door is closed and the base is through
-// exit, close and retract are the paper's one Exit stage. Every keypoint comes from the world's door frames, so
-// moving or turning the door in the world file moves them.
+// exit, close and retract are the paper's one Exit stage. Unlike Table II, grasp and open also give the base a
+// task (a standing point, then zero wheel speeds): left free, the base wanders into the leaf's swing.
+// Every keypoint comes from the world's door frames, so moving or turning the door in the world file moves them.
 import "door_tools" as door;
 import "arm" as arm;
 
@@ -29,6 +31,7 @@ const NEAR = 0.35;             // where it holds the leaf last, m from the hinge
 const HEIGHT = 0.95;           // EE height on the leaf, m
 
 let s = door::open_sign(HINGE, HANDLE);
+let stand = door::polar(HINGE, HANDLE, s * deg(44.0), 1.30);   // where the base stands to grasp and open
 let block = door::polar(HINGE, HANDLE, s * deg(30.0), 1.11);   // the leaf, let go, rests on the base
 let at_rest = door::handle_at(HINGE, HANDLE, s * REST);
 let edge = pose(door::past_edge(HINGE, HANDLE, LEAF, s * REST, 0.15, HEIGHT), door::turned_grip(HINGE, HANDLE, s * REST, deg(90)));
@@ -42,7 +45,7 @@ let beyond = door::through(DOORWAY, HINGE, HANDLE, 0.85, 0.0);
 let b = behaviour("door");
 b.stage("grasp", #{
     duration: 8.0,
-    tasks: [arm::reach_via_approach(HANDLE, 0.12, 7.0, 100.0)],
+    tasks: [arm::reach_via_approach(HANDLE, 0.12, 7.0, 100.0), base_position(line_to(stand, 6.0)).weight(10.0)],
     on_end: close_gripper(),
 });
 b.stage("open", #{

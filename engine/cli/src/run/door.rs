@@ -97,19 +97,19 @@ pub struct DoorTracker {
     last_x: [f64; 3],
 }
 
-/// The gripper's links: the subtree below the topmost link fixed to the EE link (hand, fingers, EE frame).
+/// The gripper's links: the hand (the link the finger joints hang from) and everything below it (fingers, the EE
+/// frame); without a gripper, the EE link alone.
 pub fn gripper_links(model: &RobotModel) -> Vec<String> {
     let tree = model.tree();
-    let Some(mut top) = tree.link_index(model.ee_link()) else {
+    let hand = model
+        .gripper()
+        .and_then(|g| g.joints.first())
+        .and_then(|j| tree.joint_index(j))
+        .map(|j| tree.joints[j].parent_link)
+        .or_else(|| tree.link_index(model.ee_link()));
+    let Some(top) = hand else {
         return Vec::new();
     };
-    while let Some(j) = tree.links[top].parent_joint {
-        let joint = &tree.joints[j];
-        if joint.kind.is_movable() {
-            break;
-        }
-        top = joint.parent_link;
-    }
     let mut out = Vec::new();
     for (i, link) in tree.links.iter().enumerate() {
         let mut cur = i;

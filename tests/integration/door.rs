@@ -1,0 +1,215 @@
+//! The headline: `behaviours/door.rhai` opens the self-closing door and drives through it in pybullet, judged by
+//! the door metrics of `metrics.json` (base fully through, door closed afterwards, no unintended contact, no joint
+//! limit violated, within 60 s); the metrics themselves fail a run that does not go through.
+use crate::common::{panda, root, wbmpc};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wbmpc-door-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Run `wbmpc run ARGS --out DIR` and return metrics.json with the command's output (for messages).
+fn run(args: &[&str], dir: &Path) -> (Value, String) {
+    let out = wbmpc().args(args).arg("--out").arg(dir).output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m = std::fs::read_to_string(dir.join("metrics.json"))
+        .unwrap_or_else(|e| panic!("no metrics.json ({e}): {text}"));
+    (serde_json::from_str(&m).unwrap(), text)
+}
+
+/// Every door criterion, each with its own message.
+fn assert_door_success(m: &Value, text: &str) {
+    let d = &m["door"];
+    let summary = format!(
+        "door metrics (timeline left out): {}\n{text}",
+        serde_json::to_string_pretty(&{
+            let mut d = d.clone();
+            d["timeline"] = Value::Null;
+            d
+        })
+        .unwrap()
+    );
+    assert_eq!(m["end_reason"], "finished", "{summary}");
+    assert_eq!(d["behaviour_finished"], true, "{summary}");
+    assert_eq!(d["far_side"], true, "base not fully through: {summary}");
+    assert!(
+        d["base_beyond_wall_m"].as_f64().unwrap() > 0.05,
+        "{summary}"
+    );
+    assert_eq!(
+        d["closed_after"], true,
+        "door not closed at the end: {summary}"
+    );
+    assert!(
+        d["door_angle_max_rad"].as_f64().unwrap() > 1.2,
+        "the door was never held wide open: {summary}"
+    );
+    assert_eq!(
+        d["unintended_contacts"].as_array().unwrap().len(),
+        0,
+        "{summary}"
+    );
+    assert_eq!(d["joint_limits_ok"], true, "{summary}");
+    assert!(
+        m["joint_limit_violation_max"].as_f64().unwrap() < 1e-3,
+        "{summary}"
+    );
+    assert_eq!(d["within_time"], true, "{summary}");
+    assert!(m["duration_s"].as_f64().unwrap() <= 60.0, "{summary}");
+    assert_eq!(d["success"], true, "{summary}");
+    // the stages of Table II ran in order (exit split into exit, close, retract)
+    let names: Vec<&str> = m["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        ["grasp", "open", "block", "release", "exit", "close", "retract"],
+        "{summary}"
+    );
+    // the handle was grasped, and the base did block the door while the EE changed sides
+    let intended = d["intended_contacts"].as_array().unwrap();
+    let touched = |stage: &str, other: &str, base: bool| {
+        intended.iter().any(|c| {
+            let link = c["robot_link"].as_str().unwrap();
+            c["stage"] == stage
+                && c["other"] == other
+                && (link.contains("wheel") || link == "base_link") == base
+        })
+    };
+    assert!(
+        touched("open", "door/handle", false),
+        "the gripper never held the handle while opening: {summary}"
+    );
+    assert!(
+        touched("release", "door/leaf", true),
+        "the leaf never rested on the base during release: {summary}"
+    );
+    assert!(
+        touched("exit", "door/leaf", false),
+        "the EE did not hold the leaf during exit: {summary}"
+    );
+}
+
+#[test]
+fn door_opened_traversed_and_closed_in_pybullet() {
+    let dir = out_dir("pybullet");
+    let (m, text) = run(
+        &[
+            "run",
+            "behaviours/door.rhai",
+            "--sim",
+            "pybullet",
+            "--world",
+            "door",
+        ],
+        &dir,
+    );
+    assert_eq!(m["sim"], "pybullet");
+    assert_eq!(m["world"], "door");
+    assert_door_success(&m, &text);
+    let timeline = m["door"]["timeline"].as_array().unwrap();
+    assert!(timeline.len() > 100, "one entry every 0.25 s");
+}
+
+/// The keypoints come from the world's frames: the same behaviour goes through a door moved 5 cm along the
+/// wall and 3 cm toward the robot, turned by 2 degrees, from a perturbed start.
+#[test]
+fn door_moved_in_the_world_file_still_works() {
+    let text = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
+    let moved = text
+        .replace("hinge_xy_m = [1.5, -0.49]", "hinge_xy_m = [1.47, -0.44]")
+        .replace(
+            "closed_yaw_rad = 1.5707963267948966",
+            "closed_yaw_rad = 1.6056",
+        )
+        .replace("name = \"door\"", "name = \"door-moved\"");
+    assert_ne!(moved, text);
+    let dir = out_dir("moved");
+    std::fs::create_dir_all(&dir).unwrap();
+    let world = dir.join("door-moved.toml");
+    std::fs::write(&world, moved).unwrap();
+    let (m, text) = run(
+        &[
+            "run",
+            "behaviours/door.rhai",
+            "--sim",
+            "pybullet",
+            "--world",
+            world.to_str().unwrap(),
+            "--start=0.02,-0.03,0.03",
+        ],
+        &dir,
+    );
+    assert_eq!(m["world"], "door-moved");
+    assert_door_success(&m, &text);
+}
+
+/// A run that never opens the door is not a door success, and says why.
+#[test]
+fn door_metrics_fail_a_run_that_stays_in_front() {
+    let dir = out_dir("reach");
+    let (m, text) = run(
+        &[
+            "run",
+            "reach",
+            "--world",
+            "door",
+            "--target",
+            "0.8,0.3,0.8",
+            "--reach-s",
+            "2",
+        ],
+        &dir,
+    );
+    assert_eq!(m["success"], true, "the reach itself works: {text}");
+    let d = &m["door"];
+    assert_eq!(d["success"], false);
+    assert_eq!(d["far_side"], false);
+    assert!(d["base_beyond_wall_m"].as_f64().unwrap() < -0.5);
+    assert_eq!(d["closed_after"], true, "never opened");
+    assert_eq!(d["opened_then_closed"], false);
+    // worlds without a door have no door key
+    let dir = out_dir("empty");
+    let (m, _) = run(
+        &["run", "reach", "--world", "empty", "--reach-s", "1"],
+        &dir,
+    );
+    assert!(m.get("door").is_none());
+}
+
+#[test]
+fn gripper_and_base_links_of_the_panda() {
+    let model = panda();
+    let mut gripper = wbmpc::run::door::gripper_links(&model);
+    gripper.sort();
+    assert_eq!(
+        gripper,
+        [
+            "panda_grasptarget",
+            "panda_hand",
+            "panda_leftfinger",
+            "panda_rightfinger"
+        ]
+    );
+    let base = wbmpc::run::door::base_links(&model);
+    assert!(
+        base.iter().any(|l| l == "base_link") && base.iter().any(|l| l == "left_wheel_link"),
+        "{base:?}"
+    );
+    assert!(
+        !base
+            .iter()
+            .any(|l| l.starts_with("panda_link1") || l.contains("finger")),
+        "{base:?}"
+    );
+}
