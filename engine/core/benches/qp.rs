@@ -112,10 +112,18 @@ fn warm_start(c: &mut Criterion) {
                 ..Default::default()
             },
         ),
-        ("riccati_warm", RiccatiSettings::default()),
+        ("riccati_warm_duals_only", RiccatiSettings::default()),
+        (
+            "riccati_warm",
+            RiccatiSettings {
+                warm_start_primal: true,
+                ..Default::default()
+            },
+        ),
         (
             "riccati_warm_tol1e-6",
             RiccatiSettings {
+                warm_start_primal: true,
                 tol: 1e-6,
                 tol_comp: 1e-8,
                 ..Default::default()

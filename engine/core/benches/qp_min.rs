@@ -86,13 +86,22 @@ fn main() {
             false,
         ),
         (
-            "riccati warm next tick n20",
+            "riccati warm (duals only) next tick n20",
             RiccatiSettings::default(),
+            true,
+        ),
+        (
+            "riccati warm next tick n20",
+            RiccatiSettings {
+                warm_start_primal: true,
+                ..Default::default()
+            },
             true,
         ),
         (
             "riccati warm next tick n20 tol 1e-6",
             RiccatiSettings {
+                warm_start_primal: true,
                 tol: 1e-6,
                 tol_comp: 1e-8,
                 ..Default::default()
