@@ -6,8 +6,23 @@
 //! t >= 0 and a multiplier lam >= 0. Eliminating slacks and multipliers from the Newton system leaves an
 //! equality-constrained LQ problem with the barrier terms lam/t added to the stage Hessians; its
 //! Riccati factorisation is computed once per iteration and reused by the predictor and the corrector.
-//! Cholesky pivots of the control blocks are floored (`reg_floor`), so a singular block cannot stop the
-//! recursion. All buffers live in a workspace built once per `OcpDims`: no allocation per solve.
+//! The recursion is in square-root form: per knot one Cholesky of the (nu + nx) block
+//! [Huu Hux; Hxu Hxx] of the Q-function (u first), whose bottom-right block is chol(P_k) of the
+//! cost-to-go. Pivots are floored (`reg_floor`), so a singular block cannot stop the recursion; one
+//! step of iterative refinement on the corrector keeps the residuals falling once the barrier terms
+//! are large. All buffers live in a workspace built once per `OcpDims`: no allocation per solve.
+//!
+//! Statuses: `Solved` at `tol` / `tol_comp`; `ReducedAccuracy` at the iteration limit or a stall
+//! within `reduced_tol`; `PrimalInfeasible` from a Farkas certificate built from the growing
+//! multipliers (and for crossed bounds); `NumericalError` for non-finite data or iterates. An
+//! unbounded QP (singular cost, no bounds) is not detected as `DualInfeasible`: it ends as
+//! `MaxIterations` or `NumericalError` (the RTI QPs have R > 0, so they are bounded).
+//!
+//! Warm start (`warm_start`): the multipliers in the solution buffer (and the primal values too with
+//! `warm_start_primal`), with slacks and multipliers pushed off the boundary. A warm solve that is not
+//! `Solved` within `warm_start_max_iter` iterations is repeated cold, and the next
+//! `warm_start_cooldown` solves start cold: interior points warm-start poorly while the active set
+//! changes (measured on the reference closed loop: 4 iterations in steady state, against 7-11 cold).
 use super::ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpStatus};
 use super::QpSettingsError;
 use nalgebra::{DMatrix, DVector};
