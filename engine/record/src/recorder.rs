@@ -130,6 +130,7 @@ impl Recorder {
         let (tx, rx) = mpsc::sync_channel(options.capacity.max(1));
         let mut logger = Logger {
             writer,
+            plan_version: String::new(),
             ids,
             sequence: 0,
             written: 0,
@@ -281,6 +282,7 @@ impl LinkTree {
 
 struct Logger {
     writer: Writer<BufWriter<File>>,
+    plan_version: String,
     ids: BTreeMap<&'static str, u16>,
     sequence: u32,
     written: u64,
@@ -296,6 +298,22 @@ fn stamp(t: f64) -> Value {
     let sec = t.floor();
     let nsec = ((t - sec) * 1e9).round().min(999_999_999.0);
     json!({"sec": sec as u64, "nsec": nsec as u64})
+}
+
+/// foxglove.Log level of a run diagnostic: accepted reloads are news, faults and rejections are errors.
+fn level_of(message: &str, mode: &str) -> u8 {
+    let m = message.to_lowercase();
+    if m.contains("accepted") {
+        schema::LOG_INFO
+    } else if mode != "tracking"
+        || ["error", "rejected", "failed", "fault", "cannot"]
+            .iter()
+            .any(|w| m.contains(w))
+    {
+        schema::LOG_ERROR
+    } else {
+        schema::LOG_WARNING
+    }
 }
 
 fn nanos(t: f64) -> u64 {
@@ -516,13 +534,15 @@ impl Logger {
         });
         self.put(schema::STAGE, s.t, &stage)?;
 
+        if s.plan_version != self.plan_version {
+            if !self.plan_version.is_empty() {
+                let msg = format!("t = {:.2} s: plan {} takes over", s.t, s.plan_version);
+                self.log(s.t, Some(k), schema::LOG_INFO, &msg)?;
+            }
+            self.plan_version.clone_from(&s.plan_version);
+        }
         for d in &s.diagnostics {
-            let level = if s.mode == "tracking" {
-                schema::LOG_WARNING
-            } else {
-                schema::LOG_ERROR
-            };
-            self.log(s.t, Some(k), level, d)?;
+            self.log(s.t, Some(k), level_of(d, &s.mode), d)?;
         }
         Ok(())
     }
@@ -559,5 +579,37 @@ impl Logger {
             out.push(transform(ts, "world", "ee_reference", &iso));
         }
         json!({ "transforms": out })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn diagnostics_get_log_levels_by_what_they_say() {
+        let info =
+            "t = 3.00 s: hot reload: plan 00ab accepted (takes over at the next stage boundary)";
+        assert_eq!(level_of(info, "tracking"), schema::LOG_INFO);
+        let rejected = "t = 3.00 s: hot reload rejected, the running plan continues: x";
+        assert_eq!(level_of(rejected, "tracking"), schema::LOG_ERROR);
+        assert_eq!(
+            level_of(
+                "t = 1.00 s: qp numericalerror, controller holding",
+                "holding"
+            ),
+            schema::LOG_ERROR
+        );
+        assert_eq!(
+            level_of("t = 9.00 s: stage 'open' timed out", "tracking"),
+            schema::LOG_WARNING
+        );
+    }
+
+    #[test]
+    fn timestamps_split_seconds_and_nanoseconds() {
+        assert_eq!(stamp(1.25), json!({"sec": 1, "nsec": 250_000_000}));
+        assert_eq!(stamp(-1.0), json!({"sec": 0, "nsec": 0}));
+        assert_eq!(nanos(2.5), 2_500_000_000);
     }
 }

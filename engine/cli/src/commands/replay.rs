@@ -207,6 +207,45 @@ fn level_name(l: u8) -> &'static str {
 
 // ---- recording a run (used by `wbmpc run`)
 
+/// The progress bar on screen, if any: log lines are printed above it instead of through it.
+static ACTIVE_BAR: std::sync::Mutex<Option<ProgressBar>> = std::sync::Mutex::new(None);
+
+/// The tracing writer of `wbmpc`: stderr, with the progress bar (if any) moved out of the way per line.
+pub struct LogWriter;
+
+/// One log event, written to stderr when dropped.
+pub struct LogLine(Vec<u8>);
+
+impl std::io::Write for LogLine {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Drop for LogLine {
+    fn drop(&mut self) {
+        use std::io::Write;
+        let write = || {
+            let _ = std::io::stderr().write_all(&self.0);
+        };
+        match ACTIVE_BAR.lock().ok().and_then(|b| b.clone()) {
+            Some(bar) => bar.suspend(write),
+            None => write(),
+        }
+    }
+}
+
+impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for LogWriter {
+    type Writer = LogLine;
+    fn make_writer(&'a self) -> LogLine {
+        LogLine(Vec::new())
+    }
+}
+
 /// The recorder, progress bar and counters of one `wbmpc run`.
 pub struct RunRecording {
     recorder: Option<Recorder>,
@@ -258,6 +297,11 @@ impl RunRecording {
         } else {
             ProgressBar::hidden()
         };
+        if !progress.is_hidden() {
+            if let Ok(mut b) = ACTIVE_BAR.lock() {
+                *b = Some(progress.clone());
+            }
+        }
         Ok(RunRecording {
             recorder,
             progress,
@@ -304,6 +348,9 @@ impl RunRecording {
 
     /// Close the progress bar and the recording (with the run's metrics as its summary).
     pub fn finish(self, metrics: &RunMetrics) -> Result<Option<RecordStats>> {
+        if let Ok(mut b) = ACTIVE_BAR.lock() {
+            *b = None;
+        }
         self.progress.finish_and_clear();
         match self.recorder {
             Some(r) => Ok(Some(r.finish(serde_json::to_value(metrics).ok())?)),
