@@ -58,7 +58,7 @@ fn ik_wbc_reaches_the_origin_from_the_papers_start_points_within_joint_limits() 
         assert_eq!(m["controller"], "ik-wbc");
         assert_eq!(m["success"], true, "start {start}: {m}");
         let err = m["ee_position_error_m"]["final"].as_f64().unwrap();
-        assert!(err < 0.005, "start {start}: final EE error {err} m");
+        assert!(err < 0.001, "start {start}: final EE error {err} m");
         assert_eq!(
             m["joint_limit_violation_max"].as_f64().unwrap(),
             0.0,

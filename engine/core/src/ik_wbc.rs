@@ -29,11 +29,14 @@ use std::time::Instant;
 
 /// Gains and limits of the baseline, fixed when it is built. The defaults were tuned on the paper's
 /// reach experiment (EE target (0, 0, 0.6), orientation of the start, from base starts (-2, 0), (1, -2),
-/// (4, 0), heading 0) on the kinematic simulator. With k = 1, cap 0.8, c_m = 1, k_eps = 0.5 every start
-/// reaches 1 cm in 5.6 / 6.5 / 9.0 s and ends within 0.2 mm (the MPC ends within 0.2-0.5 mm), no QP
-/// fails, no joint limit is touched. Swept and rejected: no rate cap (the (1, -2) start stalls with
-/// k = 2 and ends at 3.5 mm with k = 1), c_m = 2..4 (steady EE offset 0.4-0.8 mm from the manipulability
-/// pull), k = 0.5 (reach times near 11-14 s).
+/// (4, 0), heading 0) on both simulators. With k = 1, rate cap 0.8, c_m = 1, k_eps = 0.5, e_s = 0.05 the
+/// kinematic runs reach 1 cm in 5.6 / 6.5 / 9.0 s and end within 0.1 mm (the MPC: 0.2-0.5 mm), with no
+/// failed QP and no joint limit touched; in pybullet (4, 0) ends at 9 mm with joint 7 on its damper stop
+/// after the base turned round (the myopic baseline's weakness), the others within 0.1 mm.
+/// Swept and rejected: no rate cap (the (1, -2) start stalls with k = 2, ends at 3.5 mm with k = 1);
+/// k_eps = 0 (pybullet: (1, -2) and (4, 0) stall 0.9 m and 1.4 m away); c_m = 2..4 without stiffening
+/// (steady EE offsets of 0.4-0.8 mm); k = 0.5 (reach times 11-14 s); e_s = 0 (0.2 mm kinematic and
+/// 12.8 mm pybullet steady offsets, from the linear terms pulling against the task).
 #[derive(Clone, Debug)]
 pub struct IkWbcSettings {
     /// control period, s; default 0.01 (100 Hz, as the MPC)
@@ -48,6 +51,11 @@ pub struct IkWbcSettings {
     /// knot 0 (the MPC's weight on 1/m, 0 = off); default 1.0: the baseline descends the MPC's own
     /// manipulability cost at its instantaneous rate
     pub manipulability_gain: f64,
+    /// e_s: below this residual norm a state task's weight is multiplied by e_s / |e| (Haviland's slack
+    /// cost 1/e), up to task_stiffening_max; default 0.05 (0 = off)
+    pub task_stiffening_error_m: f64,
+    /// cap of that factor; default 100
+    pub task_stiffening_max: f64,
     /// k_eps: Haviland's base-orientation term -k_eps theta_eps omega, theta_eps the bearing of the EE
     /// in the base frame: turns a non-holonomic base to face its arm while an EE task is active, so the
     /// myopic QP does not stall with the target beside the base; default 0.5 (0 = off)
@@ -90,6 +98,8 @@ impl IkWbcSettings {
             task_rate_max: 0.8,
             manipulability_gain: 1.0,
             base_heading_gain: 0.5,
+            task_stiffening_error_m: 0.05,
+            task_stiffening_max: 100.0,
             manipulability_eps: 1e-6,
             control_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
@@ -129,6 +139,7 @@ impl IkWbcSettings {
             ("task_gain", self.task_gain),
             ("manipulability_gain", self.manipulability_gain),
             ("base_heading_gain", self.base_heading_gain),
+            ("task_stiffening_error_m", self.task_stiffening_error_m),
             ("manipulability_eps", self.manipulability_eps),
             ("joint_stop_rad", self.joint_stop_rad),
             ("collision_stop_m", self.collision_stop_m),
@@ -155,6 +166,12 @@ impl IkWbcSettings {
                 self.collision_influence_m, self.collision_stop_m
             ));
         }
+        if !(self.task_stiffening_max.is_finite() && self.task_stiffening_max >= 1.0) {
+            return bad(format!(
+                "task_stiffening_max = {} must be finite and >= 1",
+                self.task_stiffening_max
+            ));
+        }
         if self.slack_quadratic <= 0.0 && !self.collision_circles.is_empty() {
             return bad("slack_quadratic must be > 0 when there are collision circles".into());
         }
@@ -177,6 +194,16 @@ impl IkWbcSettings {
         }
         Ok(())
     }
+}
+
+/// Haviland's error-adaptive task stiffness (his slack cost 1/e): max(1, e_s / |e|), capped. Near the
+/// target a state task grows stiffer, so the linear manipulability and heading terms cannot hold the EE
+/// at a steady offset; far away it is 1 and the weights are the MPC's.
+pub fn task_stiffening(error_norm: f64, s: &IkWbcSettings) -> f64 {
+    if s.task_stiffening_error_m <= 0.0 {
+        return 1.0;
+    }
+    (s.task_stiffening_error_m / error_norm.max(1e-12)).clamp(1.0, s.task_stiffening_max)
 }
 
 /// The QP in Clarabel's standard form, built once; every tick refills the values in place.
@@ -620,12 +647,14 @@ impl IkWbcController {
             let block = &mut self.blocks[i];
             evaluate(&task.kind, &params.refs[i][0], &kin, block);
             let (map, off) = (&mut self.rate_maps[i], &mut self.offsets[i]);
+            let mut stiffening = 1.0;
             if matches!(task.kind, TaskKind::WheelVelocity) {
                 map.copy_from(&block.ju);
                 off.copy_from(&block.e);
             } else {
                 block.jx.mul_to(&self.g_mat, map);
                 off.copy_from(&block.e);
+                stiffening = task_stiffening(off.norm(), s);
                 let norm = off.norm() * s.task_gain;
                 let scale = if norm > s.task_rate_max {
                     s.task_rate_max / norm
@@ -635,12 +664,12 @@ impl IkWbcController {
                 *off *= s.task_gain * scale;
             }
             for (c, &qc) in task.q_diag.iter().enumerate() {
-                let sc = w * qc;
-                if sc == 0.0 {
+                if w * qc == 0.0 {
                     continue;
                 }
                 let e = block.e[c];
-                self.task_costs[i] += sc * e * e;
+                self.task_costs[i] += w * qc * e * e;
+                let sc = w * qc * stiffening;
                 self.lin_row.copy_from(&map.row(c).transpose());
                 let o = off[c];
                 let mut huu = self.qp.h.view_mut((0, 0), (nu, nu));
@@ -966,16 +995,18 @@ mod tests {
         for (i, t) in c.tasks.iter().enumerate() {
             let w = p.weights.get(TaskId(i), 0);
             let r = &p.refs[i][0];
+            let mut stiff = 1.0;
             let v = if matches!(t.kind, TaskKind::WheelVelocity) {
                 residual(c, i, r, x, u)
             } else {
                 let e = residual(c, i, r, x, &zero);
+                stiff = task_stiffening(e.norm(), s);
                 let rate =
                     (residual(c, i, r, &xp, &zero) - residual(c, i, r, &xm, &zero)) / (2.0 * h);
                 rate + s.task_gain * e
             };
             for (k, q) in t.q_diag.iter().enumerate() {
-                cost += w * q * v[k] * v[k];
+                cost += w * stiff * q * v[k] * v[k];
             }
         }
         for (i, r) in s.control_cost.iter().enumerate() {
@@ -1107,6 +1138,17 @@ mod tests {
         c.assemble_only(&m.default_state(), &p, &EmptyField)
             .unwrap();
         assert!((c.offsets[0][0] + 0.3).abs() < 1e-12 && (c.offsets[0][1] + 0.4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn tasks_stiffen_near_their_target_up_to_the_cap() {
+        let m = panda();
+        let mut s = IkWbcSettings::for_robot(&m);
+        assert_eq!(task_stiffening(1.0, &s), 1.0);
+        assert!((task_stiffening(0.01, &s) - 5.0).abs() < 1e-12);
+        assert_eq!(task_stiffening(0.0, &s), 100.0);
+        s.task_stiffening_error_m = 0.0;
+        assert_eq!(task_stiffening(1e-6, &s), 1.0);
     }
 
     fn simulate(
