@@ -368,3 +368,31 @@ fn solution_buffers_of_other_dims_are_resized() {
     assert_eq!(r.solve(&qp, &mut sol), QpStatus::Solved);
     assert!(sol.matches(&qp.dims));
 }
+
+/// Regression: ReducedAccuracy was once given at a stall with mean complementarity 1.6e-6 while one
+/// pair sat at 3e-4 (primal off by 5e-2). Whatever the iteration limit, a usable status must mean a
+/// solution near the converged one.
+#[test]
+fn reduced_accuracy_at_the_iteration_limit_is_close_to_the_solution() {
+    for seed in 0..6 {
+        let qp = synthetic_qp(&SyntheticSpec::reference(20), 800 + seed);
+        let (_, exact) = cold(&qp, &mut riccati());
+        for max_iter in 1..12 {
+            let mut r = RiccatiBackend::new(RiccatiSettings {
+                max_iter,
+                warm_start: false,
+                ..Default::default()
+            })
+            .unwrap();
+            let mut s = OcpQpSolution::zeros(&qp.dims);
+            let st = r.solve(&qp, &mut s);
+            if st.is_usable() {
+                let d = max_primal_diff(&s, &exact);
+                assert!(
+                    d < 1e-2,
+                    "seed {seed}, max_iter {max_iter}: {st:?} but {d:e} from the solution"
+                );
+            }
+        }
+    }
+}

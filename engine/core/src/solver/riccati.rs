@@ -41,7 +41,8 @@ pub struct RiccatiSettings {
     /// ... and the mean complementarity lam^T t / m is below this (default 1e-11; the primal error at
     /// a weakly active bound goes like sqrt(mu), so this decides the accuracy of the solution)
     pub tol_comp: f64,
-    /// accept the iterate as `ReducedAccuracy` at the iteration limit or a stall if within this (default 1e-5)
+    /// accept the iterate as `ReducedAccuracy` at the iteration limit or a stall if the residuals and
+    /// every complementarity pair lam * t are within this (default 1e-5)
     pub reduced_tol: f64,
     /// floor on the Cholesky pivots of the control blocks (default 1e-10)
     pub reg_floor: f64,
@@ -724,9 +725,12 @@ impl RiccatiBackend {
                     && res_ineq <= tol * eq_scale
                     && mu <= tol_comp
             };
-            if ok(s.tol, s.tol_comp) {
+            // the mean complementarity can hide one pair far from complementary (seen on a real QP:
+            // mean 1.6e-6, one pair 3e-4, primal off by 5e-2), so the fallbacks check every pair
+            let worst_pair = max_complementarity(ws);
+            if ok(s.tol, s.tol_comp) && worst_pair <= s.reduced_tol * 1e-2 {
                 status = QpStatus::Solved;
-            } else if ok(s.reduced_tol, s.reduced_tol) {
+            } else if ok(s.reduced_tol, s.reduced_tol) && worst_pair <= s.reduced_tol {
                 status = QpStatus::ReducedAccuracy;
             } else if primal_infeasible(ws, qp) {
                 status = QpStatus::PrimalInfeasible;
@@ -737,6 +741,19 @@ impl RiccatiBackend {
         }
         status
     }
+}
+
+/// Largest lam * t over the sides that exist.
+fn max_complementarity(ws: &Workspace) -> f64 {
+    let mut m = 0.0f64;
+    for kn in &ws.knots {
+        for i in 0..kn.v.len() {
+            m = m
+                .max(kn.has_l[i] * kn.lam_l[i] * kn.t_l[i])
+                .max(kn.has_u[i] * kn.lam_u[i] * kn.t_u[i]);
+        }
+    }
+    m
 }
 
 fn has_duals(sol: &OcpQpSolution) -> bool {
