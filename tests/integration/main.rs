@@ -3,7 +3,6 @@ mod behaviour_reload;
 mod common;
 mod controller;
 mod door;
-mod door;
 mod experiments;
 mod fk_pybullet;
 mod ik_wbc;
