@@ -213,3 +213,114 @@ fn gripper_and_base_links_of_the_panda() {
         "{base:?}"
     );
 }
+
+/// The stdlib's door_tools keypoints agree with the world's door geometry (engine/core/src/world.rs), for a door
+/// opening counter-clockwise (the shipped world) and the same door hung to open clockwise.
+#[test]
+fn door_tools_keypoints_match_the_world_geometry() {
+    use nalgebra::{Isometry3, Point2, Vector2, Vector3};
+    use wbmpc_behaviour::{BehaviourEngine, Reference};
+    use wbmpc_core::world::{World, WorldJoints};
+    let script = r#"
+import "door_tools" as door;
+const HANDLE = frame("door/handle");
+const HINGE = frame("door/hinge");
+const LEAF = frame("door/leaf");
+const DOORWAY = frame("door/doorway");
+let s = door::open_sign(HINGE, HANDLE);
+let b = behaviour("door_tools_check");
+b.stage("handle", #{ duration: 1.0, tasks: [ee_pose(hold(door::handle_at(HINGE, HANDLE, s * 0.7)))] });
+b.stage("other", #{ duration: 1.0, tasks: [ee_pose(hold(door::other_side(HINGE, HANDLE, LEAF, s * 0.7, 0.5, 0.0, 0.9)))] });
+b.stage("polar", #{ duration: 1.0, tasks: [base_position(hold(door::polar(HINGE, HANDLE, s * 0.7, 0.6)))] });
+b.stage("beside", #{ duration: 1.0, tasks: [base_position(hold(door::beside_leaf(HINGE, HANDLE, s * 0.7, 0.5, 0.3)))] });
+b.stage("through", #{ duration: 1.0, tasks: [base_position(hold(door::through(DOORWAY, HINGE, HANDLE, 0.5, 0.1)))] });
+b
+"#;
+    let model = panda();
+    let shipped = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
+    let dir = out_dir("tools");
+    std::fs::create_dir_all(&dir).unwrap();
+    for opens in ["ccw", "cw"] {
+        let text = shipped.replace("opens = \"ccw\"", &format!("opens = \"{opens}\""));
+        let world_path = dir.join(format!("door-{opens}.toml"));
+        std::fs::write(&world_path, &text).unwrap();
+        let world = World::load(&world_path).unwrap();
+        let ctx = wbmpc::run::behaviour_source::script_context(&model, &world, &[], &root());
+        let plan = BehaviourEngine::new(ctx)
+            .compile_source(&dir.join("check.rhai"), script)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let pose_of = |i: usize| -> Isometry3<f64> {
+            match &plan.stages()[i].tasks[0].reference {
+                Reference::Pose(t) => t.start.unwrap(),
+                other => panic!("{other:?}"),
+            }
+        };
+        let point_of = |i: usize| -> Vector2<f64> {
+            match &plan.stages()[i].tasks[0].reference {
+                Reference::Position2(t) => t.start.unwrap(),
+                other => panic!("{other:?}"),
+            }
+        };
+        let mut at = WorldJoints::new();
+        at.set("door/hinge", 0.7);
+        let door = world.door.as_ref().unwrap();
+        let leaf_index = world
+            .shape_names()
+            .iter()
+            .position(|n| n == "door/leaf")
+            .unwrap();
+        let leaf = world.shapes_2d(&at)[leaf_index].clone();
+        let dist = |p: Vector2<f64>| leaf.signed_distance(&Point2::from(p));
+        // the handle frame at the opened angle
+        let h = pose_of(0);
+        let want = world.frame("door/handle", &at).unwrap();
+        assert!(
+            (h.translation.vector - want.translation.vector).norm() < 1e-9,
+            "{opens}: {h} vs {want}"
+        );
+        assert!(h.rotation.angle_to(&want.rotation) < 1e-9, "{opens}");
+        // on the face without the handle, approach axis at the leaf, x up
+        let o = pose_of(1);
+        assert!(
+            dist(o.translation.vector.xy()).abs() < 1e-9,
+            "{opens}: {}",
+            dist(o.translation.vector.xy())
+        );
+        let z = o.rotation * Vector3::z();
+        assert!(
+            dist((o.translation.vector + z * 0.02).xy()) < 0.0,
+            "{opens}: z points into the leaf"
+        );
+        assert!(
+            (o.rotation * Vector3::x() - Vector3::z()).norm() < 1e-9,
+            "{opens}"
+        );
+        let handle_side = want.translation.vector.xy();
+        let face_side = o.translation.vector.xy();
+        let hinge = world.frame("door/hinge", &at).unwrap();
+        let normal = (hinge.rotation * Vector3::y()).xy();
+        assert!(
+            (handle_side - hinge.translation.vector.xy()).dot(&normal)
+                * (face_side - hinge.translation.vector.xy()).dot(&normal)
+                < 0.0,
+            "{opens}: the other face is across the leaf from the handle"
+        );
+        // polar: on the leaf's swing face, 0.6 m from the hinge axis
+        let p = point_of(2);
+        assert!(((p - door.hinge_xy_m).norm() - 0.6).abs() < 1e-9);
+        assert!(dist(p).abs() < 1e-9, "{opens}");
+        // beside the leaf on the side it closes towards: 0.3 m from the hinge-axis plane
+        assert!(
+            (dist(point_of(3)) - (0.3 - door.thickness_m)).abs() < 1e-9,
+            "{opens}"
+        );
+        // through the doorway: the far side of the wall (the swing side's opposite)
+        let t = point_of(4);
+        let doorway = door.world_from_doorway();
+        let rel = doorway.inverse() * nalgebra::Point3::new(t.x, t.y, 0.0);
+        assert!(
+            (rel.y - (-door.opens.sign() * 0.5)).abs() < 1e-9 && (rel.x - 0.1).abs() < 1e-9,
+            "{opens}: {rel}"
+        );
+    }
+}
