@@ -2,7 +2,6 @@
 //! IK-based WBC baseline (`ik-wbc`).
 use nalgebra::DVector;
 use wbmpc_core::ik_wbc::IkWbcController;
-use wbmpc_core::ik_wbc::IkWbcController;
 use wbmpc_core::ocp::{DistanceField, HorizonParams, Trajectory};
 use wbmpc_core::solver::{MpcController, TickReport};
 
@@ -49,30 +48,6 @@ impl WholeBodyController for MpcController {
     }
     fn last_qp(&self) -> Option<(&wbmpc_core::solver::OcpQp, &'static str)> {
         Some((self.rti().qp(), self.rti().backend_name()))
-    }
-}
-
-impl WholeBodyController for IkWbcController {
-    fn name(&self) -> &'static str {
-        "ik-wbc"
-    }
-    fn tick(
-        &mut self,
-        x: &DVector<f64>,
-        params: &HorizonParams,
-        field: &dyn DistanceField,
-    ) -> TickReport {
-        IkWbcController::tick(self, x, params, field)
-    }
-    fn command(&self) -> (&DVector<f64>, &DVector<f64>) {
-        IkWbcController::command(self)
-    }
-    /// the baseline is myopic: no horizon
-    fn predicted(&self) -> Option<&Trajectory> {
-        None
-    }
-    fn task_costs(&self) -> &[f64] {
-        IkWbcController::task_costs(self)
     }
 }
 
