@@ -63,6 +63,9 @@ pub struct RunArgs {
     /// built-in reach: come back to the start EE pose afterwards
     #[arg(long)]
     pub and_back: bool,
+    /// built-in reach: weight of the manipulability term 1/m(q) (0 = off)
+    #[arg(long, default_value_t = 0.01)]
+    pub manipulability_weight: f64,
     /// built-in reach: seconds per leg
     #[arg(long, default_value_t = 8.0)]
     pub reach_s: f64,
@@ -180,10 +183,17 @@ pub fn make_source(
     world: &World,
 ) -> Result<Box<dyn ParamSource>> {
     if args.behaviour == "reach" {
+        if !(args.manipulability_weight.is_finite() && args.manipulability_weight >= 0.0) {
+            bail!(
+                "--manipulability-weight {} must be finite and >= 0",
+                args.manipulability_weight
+            );
+        }
         return Ok(Box::new(ReachTarget::new(
             parse_xyz(&args.target)?,
             args.and_back,
             args.reach_s,
+            args.manipulability_weight,
         )));
     }
     let path = Path::new(&args.behaviour);

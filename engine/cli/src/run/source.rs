@@ -62,8 +62,9 @@ pub trait ParamSource {
 }
 
 /// Built-in behaviour: reach an EE position target (orientation of the start pose), hold it for
-/// `hold_s`, then optionally return to the start EE pose. Manipulability weight 0.01, Q = 10 I4.
+/// `hold_s`, then optionally return to the start EE pose. Q = 10 I4, manipulability weight as given.
 pub struct ReachTarget {
+    manipulability_weight: f64,
     target: [f64; 3],
     back: bool,
     reach_s: f64,
@@ -74,8 +75,9 @@ pub struct ReachTarget {
 }
 
 impl ReachTarget {
-    pub fn new(target: [f64; 3], back: bool, reach_s: f64) -> Self {
+    pub fn new(target: [f64; 3], back: bool, reach_s: f64, manipulability_weight: f64) -> Self {
         ReachTarget {
+            manipulability_weight,
             target,
             back,
             reach_s,
@@ -162,7 +164,7 @@ impl ParamSource for ReachTarget {
                 .weights
                 .set(TaskId(0), k, if k == n { 10.0 } else { 1.0 });
         }
-        params.manipulability_weight.fill(0.01);
+        params.manipulability_weight.fill(self.manipulability_weight);
         self.current = Some(self.pose_at(obs.t));
         Ok(())
     }

@@ -26,6 +26,11 @@ pub struct OcpSettings {
     pub control_cost: Vec<f64>,
     /// circles constrained against the distance field; default: the robot file's
     pub collision_circles: Vec<CollisionCircle>,
+    /// diagonal of R_d in ||u_0 - u_prev||^2_Rd, the change of control from the last applied command
+    /// (one entry per control). Without it the 100 Hz loop can chatter between bounds when R is small
+    /// (wheel speed steps also make a real base slip). Default 1e-2 for base controls, 1e-3 for joints;
+    /// the reference scenario sets it to 0 to match the peers.
+    pub control_rate_cost: Vec<f64>,
 }
 
 impl OcpSettings {
@@ -40,6 +45,7 @@ impl OcpSettings {
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
                 .collect(),
             collision_circles: model.collision_circles().to_vec(),
+            control_rate_cost: (0..model.nu()).map(|i| if i < nb { 1e-2 } else { 1e-3 }).collect(),
         }
     }
 }
@@ -139,6 +145,8 @@ pub struct Ocp {
     task_costs: Vec<f64>,
     /// min over knots >= 1 and circles of d - r at the last linearisation, m
     min_clearance: f64,
+    /// the control applied in the last tick, for the control-rate cost (None: first tick)
+    u_prev: Option<DVector<f64>>,
 }
 
 impl Ocp {
@@ -165,6 +173,13 @@ impl Ocp {
             return Err(OcpError::Settings(
                 "lm_damping and manipulability_eps must be finite and >= 0".into(),
             ));
+        }
+        if settings.control_rate_cost.len() != nu
+            || settings.control_rate_cost.iter().any(|r| !(r.is_finite() && *r >= 0.0))
+        {
+            return Err(OcpError::Settings(format!(
+                "control_rate_cost needs {nu} finite entries >= 0"
+            )));
         }
         if settings.control_cost.len() != nu
             || settings
@@ -239,6 +254,7 @@ impl Ocp {
             x_next: DVector::zeros(nx),
             task_costs: vec![0.0; tasks.len()],
             min_clearance: f64::INFINITY,
+            u_prev: None,
             task_names: tasks.iter().map(|t| t.name.clone()).collect(),
             model,
             tasks,
@@ -275,6 +291,14 @@ impl Ocp {
     /// joint position bounds with the robot's margin
     pub fn q_bounds(&self) -> (&[f64], &[f64]) {
         (&self.q_lo, &self.q_hi)
+    }
+    /// The control applied last tick (the control-rate cost pulls u_0 toward it); None forgets it.
+    pub fn set_previous_control(&mut self, u: Option<&DVector<f64>>) {
+        match (u, &mut self.u_prev) {
+            (Some(u), Some(p)) => p.copy_from(u),
+            (Some(u), None) => self.u_prev = Some(u.clone()),
+            (None, p) => *p = None,
+        }
     }
     pub fn task_costs(&self) -> &[f64] {
         &self.task_costs
@@ -409,6 +433,15 @@ impl Ocp {
                     let r = self.settings.control_cost[i];
                     qp.r_mat[k][(i, i)] = lm2 + 2.0 * r;
                     qp.r_vec[k][i] = 2.0 * r * traj.u[k][i];
+                }
+                if k == 0 {
+                    if let Some(u_prev) = &self.u_prev {
+                        for i in 0..nu {
+                            let rd = self.settings.control_rate_cost[i];
+                            qp.r_mat[0][(i, i)] += 2.0 * rd;
+                            qp.r_vec[0][i] += 2.0 * rd * (traj.u[0][i] - u_prev[i]);
+                        }
+                    }
                 }
             }
             let world_from_ee = self.model.ee_jacobian(x, &mut self.kin, &mut self.ee_jac);

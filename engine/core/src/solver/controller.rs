@@ -131,6 +131,8 @@ impl MpcController {
             }
             self.rti.reset(x_meas);
         }
+        let u_prev = if self.first { None } else { Some(&self.u) };
+        self.rti.ocp_mut().set_previous_control(u_prev);
         let result = if self.first && self.settings.init_iterations > 1 {
             self.rti
                 .converge(x_meas, params, field, self.settings.init_iterations, 1e-4)

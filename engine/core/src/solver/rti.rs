@@ -44,6 +44,9 @@ impl RtiSolver {
     pub fn ocp(&self) -> &Ocp {
         &self.ocp
     }
+    pub fn ocp_mut(&mut self) -> &mut Ocp {
+        &mut self.ocp
+    }
     pub fn backend_name(&self) -> &'static str {
         self.backend.name()
     }
