@@ -63,10 +63,9 @@ def _wbmpc_binary() -> Path | None:
     env = os.environ.get("WBMPC_BIN")
     if env:
         return Path(env)
-    for p in (ROOT / "target" / "debug" / "wbmpc", ROOT / "target" / "release" / "wbmpc"):
-        if p.exists():
-            return p
-    return None
+    built = [p for p in (ROOT / "target" / "debug" / "wbmpc", ROOT / "target" / "release" / "wbmpc") if p.exists()]
+    # the most recent build (a stale one from an older checkout would not record)
+    return max(built, key=lambda p: p.stat().st_mtime, default=None)
 
 
 def test_a_short_kinematic_run_reads_back_with_every_channel():

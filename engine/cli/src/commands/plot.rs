@@ -1,6 +1,14 @@
 //! `wbmpc plot <run dir | file.mcap>`: render a run's standard figures (the figure code is in
 //! wbmpc-record). Also the bridge from the run loop's `TickSample`s to wbmpc-record's `RunData`, so the
 //! experiment reports can draw the same figures from runs held in memory.
+
+/// println! that stops quietly when stdout is closed (`wbmpc replay ... | head`) instead of panicking.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
 use crate::run::{RunOutcome, TickSample};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -70,7 +78,7 @@ pub fn run(args: &PlotArgs) -> Result<()> {
     let files = wbmpc_record::plot_run(&rec.data, &dir, args.format.into())
         .with_context(|| format!("plotting {}", file.display()))?;
     for f in files {
-        println!("{}", f.display());
+        say!("{}", f.display());
     }
     Ok(())
 }

@@ -1,6 +1,14 @@
 //! `wbmpc replay <file.mcap>`: the stage timeline, status counts and summary metrics of a recording, read
 //! back with the mcap crate, and optionally its figures again (`--plots DIR`). Also the glue that records a
 //! `wbmpc run` (MCAP recorder, progress bar, chase-camera video), used by commands::run.
+
+/// println! that stops quietly when stdout is closed (`wbmpc replay ... | head`) instead of panicking.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
 use crate::commands::plot::{resolve_recording, tick_from_sample, FormatChoice};
 use crate::commands::run::{RunArgs, SimChoice};
 use crate::paths;
@@ -45,7 +53,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let d = &rec.data;
     let i = &d.info;
     let (t0, t1) = (d.ticks[0].t, d.ticks[d.ticks.len() - 1].t);
-    println!(
+    say!(
         "{}: {} on robot {} ({} sim, world '{}'), {} ticks from {t0:.2} s to {t1:.2} s",
         file.display(),
         i.behaviour,
@@ -54,14 +62,16 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         i.world,
         d.ticks.len()
     );
-    println!("channels:");
+    say!("channels:");
     for c in &rec.channels {
-        println!(
+        say!(
             "  {:<22} {:<26} {:>7} messages",
-            c.topic, c.schema, c.messages
+            c.topic,
+            c.schema,
+            c.messages
         );
     }
-    println!("stage timeline:");
+    say!("stage timeline:");
     for s in d.stages() {
         let version = d
             .ticks
@@ -69,7 +79,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             .find(|t| t.t >= s.start_s && t.stage == s.name)
             .map(|t| t.plan_version.as_str())
             .unwrap_or("");
-        println!(
+        say!(
             "  {:>8.2} s - {:>8.2} s  ({:>6.2} s)  {}{}",
             s.start_s,
             s.end_s,
@@ -82,9 +92,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             }
         );
     }
-    println!("status counts (QP status / controller mode):");
+    say!("status counts (QP status / controller mode):");
     for (status, mode, n) in d.status_counts() {
-        println!("  {status:<24} {mode:<10} {n:>7}");
+        say!("  {status:<24} {mode:<10} {n:>7}");
     }
     let mut solve: Vec<f64> = d
         .ticks
@@ -111,8 +121,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             })
         })
         .collect();
-    println!("summary (from the recorded ticks):");
-    println!(
+    say!("summary (from the recorded ticks):");
+    say!(
         "  solve ms median {:.3} p95 {:.3} max {:.3}; EE error final {} m, max {} m",
         q(0.5),
         q(0.95),
@@ -123,7 +133,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             .reduce(f64::max)
             .map_or("-".into(), |e| format!("{e:.4}")),
     );
-    println!(
+    say!(
         "  manipulability min {:.4}, base speed max {:.3} m/s, min clearance {:.3} m",
         d.ticks
             .iter()
@@ -136,7 +146,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             .fold(f64::INFINITY, f64::min),
     );
     if let Some(m) = &d.metrics {
-        println!(
+        say!(
             "run metrics: success {}, end {}, duration {} s, solver failures {}, EE error final {} m",
             m["success"],
             m["end_reason"],
@@ -145,25 +155,25 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             fmt_num(m, "/ee_position_error_m/final")
         );
     } else {
-        println!(
-            "run metrics: none (the recording ended without a summary: did the run stop early?)"
-        );
+        say!("run metrics: none (the recording ended without a summary: did the run stop early?)");
     }
     if let Some(r) = &rec.recorder {
-        println!(
+        say!(
             "recorder: {} ticks offered, {} recorded, {} dropped",
-            r["ticks_offered"], r["ticks_recorded"], r["ticks_dropped"]
+            r["ticks_offered"],
+            r["ticks_recorded"],
+            r["ticks_dropped"]
         );
     }
     if !rec.diagnostics.is_empty() {
-        println!("diagnostics ({}):", rec.diagnostics.len());
+        say!("diagnostics ({}):", rec.diagnostics.len());
         for x in rec.diagnostics.iter().take(20) {
-            println!("  {:>8.2} s  [{}] {}", x.t, level_name(x.level), x.message);
+            say!("  {:>8.2} s  [{}] {}", x.t, level_name(x.level), x.message);
         }
     }
     if let Some(dir) = &args.plots {
         for f in wbmpc_record::plot_run(d, dir, args.format.into())? {
-            println!("{}", f.display());
+            say!("{}", f.display());
         }
     }
     if let Some(path) = &args.gif {
@@ -189,7 +199,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         let n = gif
             .finish()
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        println!("{} ({n} frames from the recording)", path.display());
+        say!("{} ({n} frames from the recording)", path.display());
     }
     Ok(())
 }
