@@ -72,9 +72,50 @@ fn main() {
     let mut sol = OcpQpSolution::zeros(&base[0].dims);
     if run("clarabel") {
         let mut c = ClarabelBackend::new(ClarabelSettings::default()).unwrap();
+        let mut its = 0;
         time("clarabel n20", base.len(), |k| {
-            assert!(c.solve(black_box(&base[k]), &mut sol).is_usable())
+            assert!(c.solve(black_box(&base[k]), &mut sol).is_usable());
+            its += sol.iterations;
         });
+        println!(
+            "{:<40} {:.1} iterations per QP",
+            "",
+            its as f64 / (41 * base.len()) as f64
+        );
+    }
+    if run("clarabel") {
+        // the alternative to a finite-bound pattern: every bound row present, infinite ones clipped
+        let clip =
+            |v: &mut nalgebra::DVector<f64>| v.iter_mut().for_each(|x| *x = x.clamp(-1e6, 1e6));
+        let clipped: Vec<OcpQp> = base
+            .iter()
+            .map(|q| {
+                let mut q = q.clone();
+                q.x_lb
+                    .iter_mut()
+                    .chain(q.x_ub.iter_mut())
+                    .skip(0)
+                    .for_each(clip);
+                q.u_lb.iter_mut().chain(q.u_ub.iter_mut()).for_each(clip);
+                q.g_lb.iter_mut().chain(q.g_ub.iter_mut()).for_each(clip);
+                q
+            })
+            .collect();
+        let mut c = ClarabelBackend::new(ClarabelSettings::default()).unwrap();
+        let mut its = 0;
+        time(
+            "clarabel n20, infinite bounds clipped to 1e6",
+            clipped.len(),
+            |k| {
+                assert!(c.solve(black_box(&clipped[k]), &mut sol).is_usable());
+                its += sol.iterations;
+            },
+        );
+        println!(
+            "{:<40} {:.1} iterations per QP",
+            "",
+            its as f64 / (41 * base.len()) as f64
+        );
     }
     let configs = [
         (
