@@ -25,8 +25,16 @@ fn experiment(name: &str, sim: &str) -> serde_json::Value {
     m
 }
 
-fn manipulability_at(m: &serde_json::Value, start: [f64; 2]) -> (serde_json::Value, serde_json::Value) {
-    let s = m["starts"].as_array().unwrap().iter().find(|s| s["start"] == serde_json::json!(start)).expect("start point run");
+fn manipulability_at(
+    m: &serde_json::Value,
+    start: [f64; 2],
+) -> (serde_json::Value, serde_json::Value) {
+    let s = m["starts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["start"] == serde_json::json!(start))
+        .expect("start point run");
     (s["wbmpc"].clone(), s["ik_wbc"].clone())
 }
 
@@ -45,7 +53,10 @@ fn manipulability_wbmpc_at_least_the_baseline() {
     for start in [[-2.0, 0.0], [1.0, -2.0]] {
         let (w, b) = manipulability_at(&m, start);
         assert_at_least(&w, &b, start);
-        assert!(w["final_ee_error_m"].as_f64().unwrap() < 0.01, "wbmpc reaches the target from {start:?}");
+        assert!(
+            w["final_ee_error_m"].as_f64().unwrap() < 0.01,
+            "wbmpc reaches the target from {start:?}"
+        );
     }
 }
 
@@ -70,4 +81,18 @@ fn disturbance_ee_error_within_five_centimetres() {
         m["base_displacement_max_m"].as_f64().unwrap() > 0.005,
         "the pushes must move the robot"
     );
+}
+
+/// Fig. 6 direction: the predictive transition lowers the max base speed (target: at least 50 %).
+/// Known failure (see the issue note and report.md): with the shipped weights the MPC catches up the
+/// base's lag at the switch faster than the baseline (kinematic: 1.0 vs 0.3 m/s).
+#[test]
+#[ignore = "fails today: WBMPC's base speed at the priority switch is higher than the baseline's"]
+fn transition_lowers_the_base_speed() {
+    let m = experiment("transition", "kinematic");
+    let (w, b) = (
+        m["base_speed_max_mps"]["wbmpc"].as_f64().unwrap(),
+        m["base_speed_max_mps"]["ik_wbc"].as_f64().unwrap(),
+    );
+    assert!(w <= 0.5 * b, "wbmpc {w} m/s vs ik-wbc {b} m/s");
 }

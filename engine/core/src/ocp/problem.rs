@@ -360,7 +360,8 @@ impl Ocp {
 
     /// Reject a measured state that is not finite or whose joints are far outside their limits.
     pub fn validate_state(&self, x: &DVector<f64>) -> Result<(), OcpError> {
-        let names = self.model.state_names();
+        // names only on the error path: this runs every tick and must not allocate
+        let names = || self.model.state_names();
         if x.len() != self.dims.nx {
             return Err(OcpError::BadState {
                 index: x.len(),
@@ -373,7 +374,7 @@ impl Ocp {
             if !v.is_finite() {
                 return Err(OcpError::BadState {
                     index: i,
-                    name: names[i].clone(),
+                    name: names()[i].clone(),
                     value: v,
                     why: "not finite".into(),
                 });
@@ -385,7 +386,7 @@ impl Ocp {
             if q < joint.lower - tol || q > joint.upper + tol {
                 return Err(OcpError::BadState {
                     index: 3 + j,
-                    name: names[3 + j].clone(),
+                    name: names()[3 + j].clone(),
                     value: q,
                     why: format!(
                         "outside the joint limits [{}, {}]",
