@@ -91,11 +91,7 @@ fn main() {
             .iter()
             .map(|q| {
                 let mut q = q.clone();
-                q.x_lb
-                    .iter_mut()
-                    .chain(q.x_ub.iter_mut())
-                    .skip(0)
-                    .for_each(clip);
+                q.x_lb.iter_mut().chain(q.x_ub.iter_mut()).for_each(clip);
                 q.u_lb.iter_mut().chain(q.u_ub.iter_mut()).for_each(clip);
                 q.g_lb.iter_mut().chain(q.g_ub.iter_mut()).for_each(clip);
                 q
