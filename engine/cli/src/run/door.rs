@@ -21,8 +21,8 @@ pub fn drop_ignored(shapes: &mut Vec<Shape2>, names: &[String], ignored: &[Strin
         return;
     }
     let mut keep = 0;
-    for i in 0..shapes.len() {
-        if !ignored.iter().any(|n| *n == names[i]) {
+    for (i, name) in names.iter().enumerate() {
+        if !ignored.contains(name) {
             shapes.swap(keep, i);
             keep += 1;
         }
