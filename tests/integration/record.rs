@@ -275,6 +275,7 @@ fn a_slow_consumer_drops_ticks_and_counts_them_without_holding_the_loop() {
         wbmpc_record::RecorderOptions {
             capacity,
             hold_consumer: Some(hold),
+            consumer_delay: None,
         },
     )
     .unwrap();
@@ -315,6 +316,64 @@ fn a_slow_consumer_drops_ticks_and_counts_them_without_holding_the_loop() {
     assert!(back.diagnostics.iter().any(|d| d
         .message
         .contains(&format!("dropped {} ticks", n - capacity))));
+}
+
+/// The same through a real `wbmpc run`: a logging thread slowed to 200 ms per tick behind a 4-tick
+/// channel. The loop still runs all 100 ticks; what the recorder could not take is counted, reported in
+/// metrics.json and its diagnostics, and the file holds exactly the ticks it says it recorded.
+#[test]
+fn a_slow_logging_thread_in_a_real_run_drops_ticks_but_the_loop_runs_every_tick() {
+    let dir = tmp("slow-run");
+    let out = wbmpc()
+        .env("WBMPC_RECORDER_CAPACITY", "4")
+        .env("WBMPC_RECORDER_DELAY_MS", "200")
+        .args(["run", "reach", "--reach-s", "1", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.code().is_some_and(|c| c <= 1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m = metrics(&dir);
+    assert_eq!(m["ticks"].as_u64(), Some(100), "the loop ran every tick");
+    let r = &m["recording"]["mcap"];
+    let (offered, recorded, dropped) = (
+        r["ticks_offered"].as_u64().unwrap(),
+        r["ticks_recorded"].as_u64().unwrap(),
+        r["ticks_dropped"].as_u64().unwrap(),
+    );
+    assert_eq!(offered, 100);
+    assert_eq!(recorded + dropped, 100);
+    // taking all 100 ticks at 200 ms each would need 20 s; the loop is done in about one
+    assert!(dropped > 0, "{r}");
+    assert!(
+        m["diagnostics"].as_array().unwrap().iter().any(|d| d
+            .as_str()
+            .unwrap()
+            .contains(&format!("recorder dropped {dropped} of 100 ticks"))),
+        "{}",
+        m["diagnostics"]
+    );
+    let back = wbmpc_record::read_mcap(&dir.join("run.mcap")).unwrap();
+    assert_eq!(back.data.ticks.len() as u64, recorded);
+    for c in back
+        .channels
+        .iter()
+        .filter(|c| PER_TICK.contains(&c.topic.as_str()))
+    {
+        assert_eq!(c.messages, recorded, "{}", c.topic);
+    }
+
+    let out = wbmpc()
+        .env("WBMPC_RECORDER_CAPACITY", "lots")
+        .args(["run", "reach", "--reach-s", "0.1", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("WBMPC_RECORDER_CAPACITY"));
 }
 
 #[test]

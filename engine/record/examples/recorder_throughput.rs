@@ -18,6 +18,7 @@ fn main() {
     let options = RecorderOptions {
         capacity: n + 1,
         hold_consumer: None,
+        consumer_delay: None,
     };
     let mut r = Recorder::create(&out, model, rec.data.info.clone(), options).expect("create");
     let t0 = Instant::now();

@@ -26,6 +26,8 @@ pub struct RecorderOptions {
     /// testing hook: the logging thread waits for one message on this before it reads anything, so a test
     /// can force a consumer that is slower than the producer
     pub hold_consumer: Option<Receiver<()>>,
+    /// testing hook: the logging thread sleeps this long after every message (a slow disk, a busy core)
+    pub consumer_delay: Option<std::time::Duration>,
 }
 
 impl Default for RecorderOptions {
@@ -33,6 +35,7 @@ impl Default for RecorderOptions {
         RecorderOptions {
             capacity: 1024,
             hold_consumer: None,
+            consumer_delay: None,
         }
     }
 }
@@ -130,6 +133,7 @@ impl Recorder {
         let (tx, rx) = mpsc::sync_channel(options.capacity.max(1));
         let mut logger = Logger {
             writer,
+            delay: None,
             plan_version: String::new(),
             ids,
             sequence: 0,
@@ -141,6 +145,7 @@ impl Recorder {
             path: path.to_path_buf(),
         };
         let hold = options.hold_consumer;
+        logger.delay = options.consumer_delay;
         let handle = std::thread::Builder::new()
             .name("wbmpc-recorder".into())
             .spawn(move || {
@@ -282,6 +287,7 @@ impl LinkTree {
 
 struct Logger {
     writer: Writer<BufWriter<File>>,
+    delay: Option<std::time::Duration>,
     plan_version: String,
     ids: BTreeMap<&'static str, u16>,
     sequence: u32,
@@ -357,6 +363,9 @@ impl Logger {
         }
         let mut last_t = 0.0;
         for msg in rx.iter() {
+            if let Some(d) = self.delay {
+                std::thread::sleep(d);
+            }
             let r = match msg {
                 Msg::Tick(tick) => {
                     last_t = tick.t;

@@ -278,13 +278,31 @@ pub fn record_path(args: &RunArgs, out_dir: &Path) -> Option<PathBuf> {
 }
 
 impl RunRecording {
+    /// `options` as given, except for two testing knobs from the environment: WBMPC_RECORDER_CAPACITY
+    /// (ticks the channel holds) and WBMPC_RECORDER_DELAY_MS (the logging thread sleeps after every message).
     pub fn start(
         path: Option<&Path>,
         model: Arc<RobotModel>,
         info: RunInfo,
         max_duration_s: f64,
-        options: RecorderOptions,
+        mut options: RecorderOptions,
     ) -> Result<RunRecording> {
+        let knob = |name: &str| -> Result<Option<u64>> {
+            match std::env::var(name) {
+                Ok(v) => v
+                    .trim()
+                    .parse::<u64>()
+                    .map(Some)
+                    .with_context(|| format!("{name}={v:?} is not a whole number")),
+                Err(_) => Ok(None),
+            }
+        };
+        if let Some(c) = knob("WBMPC_RECORDER_CAPACITY")? {
+            options.capacity = c.max(1) as usize;
+        }
+        if let Some(ms) = knob("WBMPC_RECORDER_DELAY_MS")? {
+            options.consumer_delay = Some(std::time::Duration::from_millis(ms));
+        }
         let recorder = match path {
             Some(p) => {
                 if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
