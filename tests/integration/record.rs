@@ -524,3 +524,43 @@ fn replay_gif_of_a_run_without_video_says_how_to_get_one() {
         "{err}"
     );
 }
+
+/// The reports' path: figures from a run held in memory (no recording), the same code as `wbmpc plot`.
+#[test]
+fn figures_from_an_in_memory_run_match_those_from_its_recording() {
+    let dir = tmp("memory");
+    let words: Vec<String> = ["reach", "--reach-s", "0.3", "--out"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([dir.display().to_string()])
+        .collect();
+    let args = wbmpc::experiments::run_args(&words).unwrap();
+    let (outcome, out_dir) = wbmpc::commands::run::run_with(&args).unwrap();
+    let from_file = wbmpc_record::read_mcap(&out_dir.join("run.mcap")).unwrap();
+    let files = wbmpc::commands::plot::plot_outcome(
+        &outcome,
+        from_file.data.info.clone(),
+        &dir.join("mem"),
+        wbmpc_record::PlotFormat::Svg,
+    )
+    .unwrap();
+    assert_eq!(files.len(), 6);
+    // in memory and read back: the same ticks, so the same SVG bytes
+    let disk = wbmpc_record::plot_run(
+        &from_file.data,
+        &dir.join("disk"),
+        wbmpc_record::PlotFormat::Svg,
+    )
+    .unwrap();
+    for (a, b) in files.iter().zip(&disk) {
+        let (sa, sb) = (
+            std::fs::read_to_string(a).unwrap(),
+            std::fs::read_to_string(b).unwrap(),
+        );
+        assert!(sa.len() > 5_000, "{}", a.display());
+        if a.ends_with("base_tracking.svg") {
+            continue; // its predicted states are rounded to 1e-6 in the file
+        }
+        assert_eq!(sa, sb, "{}", a.display());
+    }
+}
