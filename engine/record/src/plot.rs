@@ -148,6 +148,24 @@ struct Line {
     points: Vec<(f64, f64)>,
 }
 
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn unwrapped_headings_are_continuous() {
+        let mut p: Vec<(f64, f64)> = [3.0, 3.1, -3.1, -3.0, 3.1, 0.0]
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (i as f64, *v))
+            .collect();
+        super::unwrap_angles(&mut p);
+        let tau = std::f64::consts::TAU;
+        let want = [3.0, 3.1, -3.1 + tau, -3.0 + tau, 3.1, 0.0];
+        for (got, w) in p.iter().zip(want) {
+            assert!((got.1 - w).abs() < 1e-12, "{p:?}");
+        }
+    }
+}
+
 const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -164,6 +182,22 @@ const BANDS: [RGBColor; 4] = [
     RGBColor(234, 247, 234),
     RGBColor(245, 235, 247),
 ];
+
+/// Remove the 2 pi jumps of a wrapped angle series.
+fn unwrap_angles(points: &mut [(f64, f64)]) {
+    let tau = std::f64::consts::TAU;
+    let mut offset = 0.0;
+    let mut prev: Option<f64> = None;
+    for p in points.iter_mut() {
+        let raw = p.1;
+        if let Some(q) = prev {
+            let d = raw - q;
+            offset -= tau * (d / tau).round();
+        }
+        prev = Some(raw);
+        p.1 = raw + offset;
+    }
+}
 
 /// (lo, hi) of the finite values, padded by 5 % (and widened when flat).
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -246,7 +280,7 @@ fn time_plot<DB: DrawingBackend>(
             }))
             .map_err(e)?;
     }
-    for l in lines {
+    for l in lines.iter().filter(|l| !l.points.is_empty()) {
         let color = l.color;
         let style = color.stroke_width(2);
         if l.dashed {
@@ -347,6 +381,13 @@ impl Figure {
                             }),
                         },
                     ];
+                    let mut lines = lines;
+                    if a == 2 {
+                        // headings come wrapped to (-pi, pi]; plot them continuous
+                        for l in &mut lines {
+                            unwrap_angles(&mut l.points);
+                        }
+                    }
                     time_plot(
                         area,
                         &format!("base {axis} (world)"),
