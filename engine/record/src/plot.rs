@@ -148,24 +148,6 @@ struct Line {
     points: Vec<(f64, f64)>,
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn unwrapped_headings_are_continuous() {
-        let mut p: Vec<(f64, f64)> = [3.0, 3.1, -3.1, -3.0, 3.1, 0.0]
-            .iter()
-            .enumerate()
-            .map(|(i, v)| (i as f64, *v))
-            .collect();
-        super::unwrap_angles(&mut p);
-        let tau = std::f64::consts::TAU;
-        let want = [3.0, 3.1, -3.1 + tau, -3.0 + tau, 3.1, 0.0];
-        for (got, w) in p.iter().zip(want) {
-            assert!((got.1 - w).abs() < 1e-12, "{p:?}");
-        }
-    }
-}
-
 const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -512,4 +494,22 @@ fn histogram<DB: DrawingBackend>(
         )
         .map_err(e)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn unwrapped_headings_are_continuous() {
+        let mut p: Vec<(f64, f64)> = [3.0, 3.1, -3.1, -3.0, 3.1, 0.0]
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (i as f64, *v))
+            .collect();
+        super::unwrap_angles(&mut p);
+        let tau = std::f64::consts::TAU;
+        let want = [3.0, 3.1, -3.1 + tau, -3.0 + tau, 3.1, 0.0];
+        for (got, w) in p.iter().zip(want) {
+            assert!((got.1 - w).abs() < 1e-12, "{p:?}");
+        }
+    }
 }

@@ -75,6 +75,9 @@ enum Msg {
 /// [`Recorder::finish`] after it (dropping it finishes the file too, without a summary).
 pub struct Recorder {
     tx: Option<SyncSender<Msg>>,
+    recycled: Receiver<Box<Tick>>,
+    /// a tick buffer kept from a refused send
+    spare: Option<Box<Tick>>,
     path: PathBuf,
     offered: u64,
     dropped: u64,
@@ -131,8 +134,11 @@ impl Recorder {
             ids.insert(topic, cid);
         }
         let (tx, rx) = mpsc::sync_channel(options.capacity.max(1));
+        // written ticks come back for reuse, so a steady recording allocates nothing on the loop's side
+        let (recycle_tx, recycle_rx) = mpsc::sync_channel(options.capacity.max(1) + 1);
         let mut logger = Logger {
             writer,
+            recycle: recycle_tx,
             delay: None,
             plan_version: String::new(),
             ids,
@@ -157,6 +163,8 @@ impl Recorder {
             .map_err(|e| RecordError::Thread(e.to_string()))?;
         Ok(Recorder {
             tx: Some(tx),
+            recycled: recycle_rx,
+            spare: None,
             path: path.to_path_buf(),
             offered: 0,
             dropped: 0,
@@ -169,12 +177,36 @@ impl Recorder {
     /// Hand one tick to the logging thread without waiting; false if it was dropped (channel full or the
     /// thread gone).
     pub fn record(&mut self, tick: Tick) -> bool {
+        self.record_with(|t| *t = tick)
+    }
+
+    /// Like `record`, but `fill` writes into a tick buffer the logging thread has finished with (use
+    /// `clone_from` to keep its capacity): once the buffers have grown, recording allocates nothing here.
+    pub fn record_with(&mut self, fill: impl FnOnce(&mut Tick)) -> bool {
         self.offered += 1;
-        let ok = self.try_send(Msg::Tick(Box::new(tick)));
-        if !ok {
+        let mut buf = self
+            .spare
+            .take()
+            .or_else(|| self.recycled.try_recv().ok())
+            .unwrap_or_default();
+        fill(&mut buf);
+        let sent = match self.tx.as_ref() {
+            Some(tx) => match tx.try_send(Msg::Tick(buf)) {
+                Ok(()) => true,
+                Err(
+                    TrySendError::Full(Msg::Tick(b)) | TrySendError::Disconnected(Msg::Tick(b)),
+                ) => {
+                    self.spare = Some(b);
+                    false
+                }
+                Err(_) => false,
+            },
+            None => false,
+        };
+        if !sent {
             self.dropped += 1;
         }
-        ok
+        sent
     }
 
     /// A diagnostic that belongs to no tick (foxglove.Log level: schema::LOG_INFO, LOG_WARNING, LOG_ERROR).
@@ -287,6 +319,7 @@ impl LinkTree {
 
 struct Logger {
     writer: Writer<BufWriter<File>>,
+    recycle: SyncSender<Box<Tick>>,
     delay: Option<std::time::Duration>,
     plan_version: String,
     ids: BTreeMap<&'static str, u16>,
@@ -369,7 +402,9 @@ impl Logger {
             let r = match msg {
                 Msg::Tick(tick) => {
                     last_t = tick.t;
-                    self.tick(&tick)
+                    let r = self.tick(&tick);
+                    let _ = self.recycle.try_send(tick);
+                    r
                 }
                 Msg::Diagnostic { t, level, message } => self.log(t, None, level, &message),
                 Msg::Image { t, png } => {

@@ -83,6 +83,44 @@ pub fn run(args: &PlotArgs) -> Result<()> {
     Ok(())
 }
 
+/// Copy a tick of the run loop into a wbmpc-record tick, reusing its buffers (no allocation once they
+/// have grown to the run's sizes).
+pub fn fill_tick(t: &mut Tick, s: &TickSample) {
+    use std::fmt::Write as _;
+    t.t = s.t;
+    t.x.clone_from(&s.x);
+    t.u.clone_from(&s.u);
+    t.ee_position = s.ee_position;
+    t.ee_reference = s.ee_reference;
+    t.manipulability = s.manipulability;
+    t.base_speed_mps = s.base_speed_mps;
+    t.clearance_m = s.clearance_m;
+    t.solve_ms = s.solve_ms;
+    t.qp_iterations = s.qp_iterations;
+    t.status.clone_from(&s.status);
+    t.mode.clear();
+    let _ = write!(t.mode, "{:?}", s.mode);
+    t.mode.make_ascii_lowercase();
+    t.stage.clone_from(&s.stage);
+    t.plan_version.clone_from(&s.plan_version);
+    // element by element: a tuple's clone_from would reallocate its String
+    t.world_joints.truncate(s.world_joints.len());
+    for (i, (name, angle)) in s.world_joints.iter().enumerate() {
+        match t.world_joints.get_mut(i) {
+            Some(slot) => {
+                slot.0.clone_from(name);
+                slot.1 = *angle;
+            }
+            None => t.world_joints.push((name.clone(), *angle)),
+        }
+    }
+    t.weights.clone_from(&s.weights);
+    t.task_costs.clone_from(&s.task_costs);
+    t.predicted_x.clone_from(&s.predicted_x);
+    t.diagnostics.clone_from(&s.diagnostics);
+    t.base_reference = s.base_reference;
+}
+
 /// One tick of the run loop as wbmpc-record holds it.
 pub fn tick_from_sample(s: &TickSample) -> Tick {
     Tick {

@@ -9,7 +9,7 @@ macro_rules! say {
         let _ = writeln!(std::io::stdout(), $($t)*);
     }};
 }
-use crate::commands::plot::{resolve_recording, tick_from_sample, FormatChoice};
+use crate::commands::plot::{fill_tick, resolve_recording, FormatChoice};
 use crate::commands::run::{RunArgs, SimChoice};
 use crate::paths;
 use crate::run::metrics::RunMetrics;
@@ -346,7 +346,7 @@ impl RunRecording {
             self.failures += 1;
         }
         if let Some(r) = self.recorder.as_mut() {
-            r.record(tick_from_sample(s));
+            r.record_with(|t| fill_tick(t, s));
         }
         if self.ticks % 10 == 0 && !self.progress.is_hidden() {
             let wall = self.wall.elapsed().as_secs_f64();
