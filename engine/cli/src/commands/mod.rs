@@ -2,7 +2,7 @@
 pub mod bench;
 pub mod check;
 pub mod model;
-pub mod qp;
 pub mod plot;
+pub mod qp;
 pub mod replay;
 pub mod run;

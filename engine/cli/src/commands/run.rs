@@ -381,6 +381,17 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         "  EE error final {:.4} m (max {:.3} m), manipulability min/mean/final {:.4}/{:.4}/{:.4}, solve median {:.2} ms p95 {:.2} ms, solver failures {}",
         m.ee_position_error_m.r#final, m.ee_position_error_m.max, m.manipulability.min, m.manipulability.mean, m.manipulability.r#final, m.solve_ms.median, m.solve_ms.p95, m.solver_failures
     );
+    if let Some(d) = &m.door {
+        println!(
+            "  door: {} (far side {}, closed after {}, unintended contacts {}, joint limits ok {}, within time {})",
+            if d.success { "success" } else { "FAILED" },
+            d.far_side,
+            d.closed_after,
+            d.unintended_contacts.len(),
+            d.joint_limits_ok,
+            d.within_time
+        );
+    }
     for d in m.diagnostics.iter().take(5) {
         println!("  note: {d}");
     }

@@ -1,5 +1,7 @@
 //! Fig. 7-8 / Table II: open and traverse the self-closing door (behaviours/door.rhai) in pybullet,
-//! 5 runs with the robot's start pose perturbed (seeded) by a few centimetres and degrees.
+//! 5 runs with the robot's start pose (+-3 cm, +-3 deg) and the door's placement (hinge +-2 cm, yaw
+//! +-2 deg, via a perturbed copy of the world file) perturbed, seeded. Success is the door verdict
+//! (`metrics.door.success`), not just the behaviour finishing.
 use super::{run_one, sim_word, write_outputs};
 use crate::commands::run::SimChoice;
 use crate::paths;
@@ -21,8 +23,8 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     let mut runs = Vec::new();
     let mut successes = 0;
     let mut report = String::from("# Door opening and traversing (paper Fig. 7-8, Table II)\n\n");
-    writeln!(report, "`behaviours/door.rhai` on the `door` world, `{}` simulator, {n} runs; start pose perturbed by up to +-3 cm and +-3 degrees (seed {SEED}).\n", sim_word(sim))?;
-    report.push_str("| run | start (x, y, theta) | success | duration [s] | stages (start s) |\n|---|---|---|---|---|\n");
+    writeln!(report, "`behaviours/door.rhai` on the `door` world, `{}` simulator, {n} runs; robot start perturbed by up to +-3 cm and +-3 degrees, door hinge by up to +-2 cm and +-2 degrees (seed {SEED}; run 0 is unperturbed). The door's initial opening angle is not perturbed (it starts closed).\n", sim_word(sim))?;
+    report.push_str("| run | perturbation: robot start (x, y, theta); door | door success | duration [s] | stages (start s) |\n|---|---|---|---|---|\n");
     for i in 0..n {
         let (dx, dy, dth) = if i == 0 {
             (0.0, 0.0, 0.0)
@@ -33,21 +35,29 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
                 rng.gen_range(-3f64..3.0).to_radians(),
             )
         };
+        let (hx, hy, hyaw) = if i == 0 {
+            (0.0, 0.0, 0.0)
+        } else {
+            (
+                rng.gen_range(-0.02..0.02),
+                rng.gen_range(-0.02..0.02),
+                rng.gen_range(-2f64..2.0).to_radians(),
+            )
+        };
+        let world = perturbed_world(&dir.join("worlds"), i, hx, hy, hyaw)?;
         let start = format!("--start={dx:.4},{dy:.4},{dth:.4}");
-        let out = run_one(
-            dir,
-            &format!("run{i}"),
-            vec![
-                file.display().to_string(),
-                "--sim".into(),
-                sim_word(sim),
-                "--world".into(),
-                "door".into(),
-                start.clone(),
-            ],
-        )?;
+        let words = vec![
+            file.display().to_string(),
+            "--sim".into(),
+            sim_word(sim),
+            "--world".into(),
+            world.display().to_string(),
+            start,
+        ];
+        let out = run_one(dir, &format!("run{i}"), words)?;
         let m = &out.metrics;
-        successes += m.success as usize;
+        let door_ok = m.door.as_ref().is_some_and(|d| d.success);
+        successes += door_ok as usize;
         let stages: Vec<String> = m
             .stages
             .iter()
@@ -55,9 +65,9 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             .collect();
         writeln!(
             report,
-            "| {i} | ({dx:.3}, {dy:.3}, {:.1} deg) | {} | {:.1} | {} |",
+            "| {i} | ({dx:.3}, {dy:.3}, {:.1} deg); hinge ({hx:+.3}, {hy:+.3}) m, {:+.1} deg | {door_ok} | {:.1} | {} |",
             dth.to_degrees(),
-            m.success,
+            hyaw.to_degrees(),
             m.duration_s,
             stages.join(", ")
         )?;
@@ -90,4 +100,41 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     )?;
     print!("{report}");
     Ok(successes == n)
+}
+
+/// A copy of sim/worlds/door.toml with the hinge moved by (dx, dy) m and the door turned by dyaw rad.
+fn perturbed_world(
+    dir: &Path,
+    i: usize,
+    dx: f64,
+    dy: f64,
+    dyaw: f64,
+) -> Result<std::path::PathBuf> {
+    let src = paths::project_root()?.join("sim/worlds/door.toml");
+    let mut doc: toml::Table = std::fs::read_to_string(&src)?.parse()?;
+    let door = doc
+        .get_mut("door")
+        .and_then(|d| d.as_table_mut())
+        .ok_or_else(|| anyhow::anyhow!("{}: no [door]", src.display()))?;
+    let hinge = door
+        .get("hinge_xy_m")
+        .and_then(|v| v.as_array())
+        .ok_or_else(|| anyhow::anyhow!("{}: no door.hinge_xy_m", src.display()))?;
+    let (x, y) = (
+        hinge[0].as_float().unwrap_or(0.0),
+        hinge[1].as_float().unwrap_or(0.0),
+    );
+    door.insert(
+        "hinge_xy_m".into(),
+        toml::Value::Array(vec![(x + dx).into(), (y + dy).into()]),
+    );
+    let yaw = door
+        .get("closed_yaw_rad")
+        .and_then(|v| v.as_float())
+        .unwrap_or(0.0);
+    door.insert("closed_yaw_rad".into(), (yaw + dyaw).into());
+    std::fs::create_dir_all(dir)?;
+    let out = dir.join(format!("door_run{i}.toml"));
+    std::fs::write(&out, toml::to_string(&doc)?)?;
+    Ok(out)
 }

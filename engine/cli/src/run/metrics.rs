@@ -61,10 +61,10 @@ pub struct RunMetrics {
     pub realtime_factor: f64,
     pub plan_versions: Vec<String>,
     pub diagnostics: Vec<String>,
-    /// what the run recorded: {"mcap": counts and path, "video": frames and path}
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub recording: Option<serde_json::Value>,
     /// door success criteria and timeline, in worlds with a door
     #[serde(skip_serializing_if = "Option::is_none")]
     pub door: Option<super::door::DoorMetrics>,
+    /// what the run recorded: {"mcap": counts and path, "video": frames and path}
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<serde_json::Value>,
 }
