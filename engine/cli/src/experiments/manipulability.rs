@@ -65,7 +65,10 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     }
     writeln!(report, "\nWBMPC at least as good as the baseline on min, mean and final manipulability at every start: **{}**. Smallest gain in mean manipulability: {:.1} % (paper: 36 % in the worst case at (4, 0)).", if ok { "yes" } else { "no" }, 100.0 * worst_gain)?;
     for r in &rows {
-        let lost: Vec<&str> = ["min", "mean", "final"].into_iter().filter(|k| r["wbmpc"][*k].as_f64() < r["ik_wbc"][*k].as_f64()).collect();
+        let lost: Vec<&str> = ["min", "mean", "final"]
+            .into_iter()
+            .filter(|k| r["wbmpc"][*k].as_f64() < r["ik_wbc"][*k].as_f64())
+            .collect();
         if !lost.is_empty() {
             writeln!(report, "\n- From {}: WBMPC is below the baseline on {}. Measured, not explained away: the MPC moves the arm toward the target from the first tick while the base turns (its 2 s horizon sees the whole reach), which lowers m(q) early; the baseline turns the base first and climbs the manipulability gradient at every tick.", r["start"], lost.join(", "))?;
         }

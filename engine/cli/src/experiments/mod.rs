@@ -62,9 +62,29 @@ pub fn run_one(dir: &Path, label: &str, mut words: Vec<String>) -> Result<RunOut
     let out = dir.join("runs").join(label);
     words.push("--out".into());
     words.push(out.display().to_string());
+    // metrics, figures and the report are the experiment's record; an MCAP per run would be ~50 MB/min
+    words.push("--no-record".into());
     let args = run_args(&words)?;
     eprintln!("[experiment] {label}: wbmpc run {}", words.join(" "));
     let (outcome, _) = run_with(&args).with_context(|| format!("experiment run '{label}'"))?;
+    let model = crate::commands::model::load_robot(&args.robot)?;
+    let info = wbmpc_record::RunInfo {
+        robot: model.name().to_string(),
+        behaviour: outcome.metrics.behaviour.clone(),
+        sim: outcome.metrics.sim.clone(),
+        world: outcome.metrics.world.clone(),
+        tick_s: 0.01,
+        knot_dt_s: 0.1,
+        n_knots: args.horizon + 1,
+        state_names: model.state_names(),
+        control_names: model.control_names(),
+        task_names: outcome.task_names.clone(),
+    };
+    if let Err(e) =
+        crate::commands::plot::plot_outcome(&outcome, info, &out, wbmpc_record::PlotFormat::Png)
+    {
+        eprintln!("[experiment] {label}: figures not written: {e:#}");
+    }
     let m = &outcome.metrics;
     eprintln!(
         "[experiment] {label}: {} in {:.1} s sim time ({:.1}x real time)",
