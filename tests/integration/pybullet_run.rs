@@ -5,13 +5,31 @@ use crate::common::wbmpc;
 fn reach_and_back_in_pybullet_within_two_centimetres() {
     let dir = std::env::temp_dir().join(format!("wbmpc-pb-reach-{}", std::process::id()));
     let out = wbmpc()
-        .args(["run", "reach", "--sim", "pybullet", "--world", "empty", "--target", "1.0,0.4,0.8", "--and-back", "--reach-s", "6", "--out"])
+        .args([
+            "run",
+            "reach",
+            "--sim",
+            "pybullet",
+            "--world",
+            "empty",
+            "--target",
+            "1.0,0.4,0.8",
+            "--and-back",
+            "--reach-s",
+            "6",
+            "--out",
+        ])
         .arg(&dir)
         .output()
         .unwrap();
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(out.status.success(), "{text}");
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(m["sim"], "pybullet");
     assert_eq!(m["success"], true, "{text}");
     let err = m["ee_position_error_m"]["final"].as_f64().unwrap();

@@ -3,7 +3,7 @@
 use crate::backend::{Command, GripperCommand, MeasuredState, SimBackend, SimError};
 use nalgebra::DVector;
 use std::sync::Arc;
-use wbmpc_core::model::{RobotModel, Rk4Workspace};
+use wbmpc_core::model::{Rk4Workspace, RobotModel};
 
 pub struct KinematicSim {
     model: Arc<RobotModel>,
@@ -20,7 +20,15 @@ impl KinematicSim {
     /// `substeps` RK4 steps per command (default in the CLI: 10).
     pub fn new(model: Arc<RobotModel>, substeps: usize) -> Self {
         let x = model.default_state();
-        KinematicSim { ws: Rk4Workspace::new(&model), model, x, t: 0.0, substeps: substeps.max(1), grasped: false, world_joints: Vec::new() }
+        KinematicSim {
+            ws: Rk4Workspace::new(&model),
+            model,
+            x,
+            t: 0.0,
+            substeps: substeps.max(1),
+            grasped: false,
+            world_joints: Vec::new(),
+        }
     }
 
     pub fn set_world_joints(&mut self, joints: Vec<(String, f64)>) {
@@ -28,7 +36,13 @@ impl KinematicSim {
     }
 
     fn measured(&self) -> MeasuredState {
-        MeasuredState { t: self.t, x: self.x.clone(), world_joints: self.world_joints.clone(), grasped: self.grasped, contacts: Vec::new() }
+        MeasuredState {
+            t: self.t,
+            x: self.x.clone(),
+            world_joints: self.world_joints.clone(),
+            grasped: self.grasped,
+            contacts: Vec::new(),
+        }
     }
 }
 
@@ -39,7 +53,10 @@ impl SimBackend for KinematicSim {
 
     fn reset(&mut self, x0: &DVector<f64>) -> Result<MeasuredState, SimError> {
         if x0.len() != self.model.nx() || x0.iter().any(|v| !v.is_finite()) {
-            return Err(SimError::InvalidState(format!("reset state must have {} finite entries", self.model.nx())));
+            return Err(SimError::InvalidState(format!(
+                "reset state must have {} finite entries",
+                self.model.nx()
+            )));
         }
         self.x.copy_from(x0);
         self.t = 0.0;
@@ -49,16 +66,31 @@ impl SimBackend for KinematicSim {
 
     fn step(&mut self, cmd: &Command, dt: f64) -> Result<MeasuredState, SimError> {
         if cmd.u.len() != self.model.nu() {
-            return Err(SimError::InvalidCommand(format!("command has {} controls, the robot has {}", cmd.u.len(), self.model.nu())));
+            return Err(SimError::InvalidCommand(format!(
+                "command has {} controls, the robot has {}",
+                cmd.u.len(),
+                self.model.nu()
+            )));
         }
         if let Some(i) = cmd.u.iter().position(|v| !v.is_finite()) {
-            return Err(SimError::InvalidCommand(format!("control {i} is {}", cmd.u[i])));
+            return Err(SimError::InvalidCommand(format!(
+                "control {i} is {}",
+                cmd.u[i]
+            )));
         }
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(SimError::InvalidCommand(format!("step dt = {dt} s must be > 0")));
+            return Err(SimError::InvalidCommand(format!(
+                "step dt = {dt} s must be > 0"
+            )));
         }
         // the joints cannot pass their limits: clamp like a real arm's end stops
-        let x = self.model.integrate(self.x.as_slice(), cmd.u.as_slice(), dt, self.substeps, &mut self.ws);
+        let x = self.model.integrate(
+            self.x.as_slice(),
+            cmd.u.as_slice(),
+            dt,
+            self.substeps,
+            &mut self.ws,
+        );
         self.x.copy_from(&x);
         for (j, joint) in self.model.arm_joints().iter().enumerate() {
             self.x[3 + j] = self.x[3 + j].clamp(joint.lower, joint.upper);

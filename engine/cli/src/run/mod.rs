@@ -80,12 +80,24 @@ impl std::str::FromStr for Push {
     /// `t,link,fx,fy,fz,duration` e.g. `5,base_link,0,60,0,0.5`
     fn from_str(s: &str) -> Result<Self, String> {
         let p: Vec<&str> = s.split(',').map(str::trim).collect();
-        let bad = || format!("push '{s}' must be t_s,link,fx_n,fy_n,fz_n,duration_s (e.g. 5,base_link,0,60,0,0.5)");
+        let bad = || {
+            format!("push '{s}' must be t_s,link,fx_n,fy_n,fz_n,duration_s (e.g. 5,base_link,0,60,0,0.5)")
+        };
         if p.len() != 6 {
             return Err(bad());
         }
-        let num = |i: usize| p[i].parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(bad);
-        let push = Push { t_s: num(0)?, link: p[1].to_string(), force_n: [num(2)?, num(3)?, num(4)?], duration_s: num(5)? };
+        let num = |i: usize| {
+            p[i].parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(bad)
+        };
+        let push = Push {
+            t_s: num(0)?,
+            link: p[1].to_string(),
+            force_n: [num(2)?, num(3)?, num(4)?],
+            duration_s: num(5)?,
+        };
         if push.t_s < 0.0 || push.duration_s <= 0.0 {
             return Err(bad());
         }
@@ -212,9 +224,20 @@ pub fn execute(
             let periodic = every.is_some_and(|n| n > 0 && tick % n == 0);
             if !status.is_usable() || periodic {
                 if let Some((qp, backend)) = ctl.last_qp() {
-                    let label = format!("t{:08.3}s_tick{tick}_{}", t, format!("{status:?}").to_lowercase());
-                    let dump = wbmpc_core::solver::qp_dump::QpDump::new(label.clone(), qp.clone()).with_result(backend, status, None);
-                    if let Err(e) = std::fs::create_dir_all(dir).map_err(|e| e.to_string()).and_then(|()| dump.save(&dir.join(format!("{label}.json"))).map_err(|e| e.to_string())) {
+                    let label = format!(
+                        "t{:08.3}s_tick{tick}_{}",
+                        t,
+                        format!("{status:?}").to_lowercase()
+                    );
+                    let dump = wbmpc_core::solver::qp_dump::QpDump::new(label.clone(), qp.clone())
+                        .with_result(backend, status, None);
+                    if let Err(e) = std::fs::create_dir_all(dir)
+                        .map_err(|e| e.to_string())
+                        .and_then(|()| {
+                            dump.save(&dir.join(format!("{label}.json")))
+                                .map_err(|e| e.to_string())
+                        })
+                    {
                         diagnostics.push(format!("t = {t:.2} s: cannot dump the QP: {e}"));
                     }
                 }
@@ -223,7 +246,9 @@ pub fn execute(
         if report.mode != ControlMode::Tracking {
             solver_failures += 1;
             if let (Some(st), true) = (report.qp_status, diagnostics.len() < 100) {
-                diagnostics.push(format!("t = {t:.2} s: QP {st:?}, controller {:?}", report.mode).to_lowercase());
+                diagnostics.push(
+                    format!("t = {t:.2} s: QP {st:?}, controller {:?}", report.mode).to_lowercase(),
+                );
             }
         }
         if let Some(f) = &report.fault {
@@ -289,8 +314,14 @@ pub fn execute(
             let p = &pushes[next_push];
             next_push += 1;
             match sim.apply_force(&p.link, p.force_n, p.duration_s) {
-                Ok(true) => diagnostics.push(format!("t = {t:.2} s: push {:?} N on {} for {} s", p.force_n, p.link, p.duration_s)),
-                Ok(false) => diagnostics.push(format!("t = {t:.2} s: the {} simulator has no physics: push ignored", sim.name())),
+                Ok(true) => diagnostics.push(format!(
+                    "t = {t:.2} s: push {:?} N on {} for {} s",
+                    p.force_n, p.link, p.duration_s
+                )),
+                Ok(false) => diagnostics.push(format!(
+                    "t = {t:.2} s: the {} simulator has no physics: push ignored",
+                    sim.name()
+                )),
                 Err(e) => diagnostics.push(format!("t = {t:.2} s: push failed: {e}")),
             }
         }
@@ -443,16 +474,20 @@ fn summarize_run(
 
 /// (x, y) reference at knot 0 of the first base-position task with a positive weight there.
 fn base_reference(params: &HorizonParams) -> Option<[f64; 2]> {
-    params.refs.iter().enumerate().find_map(|(i, r)| match r.first() {
-        Some(wbmpc_core::ocp::TaskReference::Position2(p))
-            if params
-                .weights
-                .row(wbmpc_core::ocp::TaskId(i))
-                .first()
-                .is_some_and(|w| *w > 0.0) =>
-        {
-            Some([p.x, p.y])
-        }
-        _ => None,
-    })
+    params
+        .refs
+        .iter()
+        .enumerate()
+        .find_map(|(i, r)| match r.first() {
+            Some(wbmpc_core::ocp::TaskReference::Position2(p))
+                if params
+                    .weights
+                    .row(wbmpc_core::ocp::TaskId(i))
+                    .first()
+                    .is_some_and(|w| *w > 0.0) =>
+            {
+                Some([p.x, p.y])
+            }
+            _ => None,
+        })
 }

@@ -164,7 +164,9 @@ impl ParamSource for ReachTarget {
                 .weights
                 .set(TaskId(0), k, if k == n { 10.0 } else { 1.0 });
         }
-        params.manipulability_weight.fill(self.manipulability_weight);
+        params
+            .manipulability_weight
+            .fill(self.manipulability_weight);
         self.current = Some(self.pose_at(obs.t));
         Ok(())
     }

@@ -45,7 +45,9 @@ impl OcpSettings {
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
                 .collect(),
             collision_circles: model.collision_circles().to_vec(),
-            control_rate_cost: (0..model.nu()).map(|i| if i < nb { 1e-2 } else { 1e-3 }).collect(),
+            control_rate_cost: (0..model.nu())
+                .map(|i| if i < nb { 1e-2 } else { 1e-3 })
+                .collect(),
         }
     }
 }
@@ -175,7 +177,10 @@ impl Ocp {
             ));
         }
         if settings.control_rate_cost.len() != nu
-            || settings.control_rate_cost.iter().any(|r| !(r.is_finite() && *r >= 0.0))
+            || settings
+                .control_rate_cost
+                .iter()
+                .any(|r| !(r.is_finite() && *r >= 0.0))
         {
             return Err(OcpError::Settings(format!(
                 "control_rate_cost needs {nu} finite entries >= 0"

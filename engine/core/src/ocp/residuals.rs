@@ -109,7 +109,8 @@ pub fn evaluate(
                     // e = log(R Rref^T) (world frame); d e = Jl^-1(e) w
                     // via quaternions: the matrix route (acos of the trace) turns NaN when rounding
                     // pushes the trace of a near-identity product past 3
-                    let phi = (kin.world_from_ee.rotation * world_from_ref.rotation.inverse()).scaled_axis();
+                    let phi = (kin.world_from_ee.rotation * world_from_ref.rotation.inverse())
+                        .scaled_axis();
                     let jinv = left_jacobian_inverse(&phi);
                     for i in 0..3 {
                         out.e[3 + i] = phi[i];
@@ -331,7 +332,9 @@ mod tests {
     fn rotation_vector_error_is_finite_at_the_target() {
         let m = panda();
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let kind = TaskKind::EePose { orientation: OrientationError::RotationVector };
+        let kind = TaskKind::EePose {
+            orientation: OrientationError::RotationVector,
+        };
         let mut b = ResidualBlock::new(6, m.nx(), m.nu());
         for _ in 0..500 {
             let mut x = random_state(&m, &mut rng);
@@ -339,8 +342,19 @@ mod tests {
             for v in x.iter_mut() {
                 *v += rng.gen_range(-1e-9..1e-9); // rounding-level distance from the reference
             }
-            eval(&m, &kind, &TaskReference::Pose(at), &x, &vec![0.0; m.nu()], &mut b);
-            assert!(b.e.iter().chain(b.jx.iter()).all(|v| v.is_finite()), "{:?}", b.e);
+            eval(
+                &m,
+                &kind,
+                &TaskReference::Pose(at),
+                &x,
+                &vec![0.0; m.nu()],
+                &mut b,
+            );
+            assert!(
+                b.e.iter().chain(b.jx.iter()).all(|v| v.is_finite()),
+                "{:?}",
+                b.e
+            );
             assert!(b.e.norm() < 1e-6);
         }
     }
