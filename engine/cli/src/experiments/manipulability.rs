@@ -64,19 +64,29 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         rows.push(entry);
     }
     writeln!(report, "\nWBMPC at least as good as the baseline on min, mean and final manipulability at every start: **{}**. Smallest gain in mean manipulability: {:.1} % (paper: 36 % in the worst case at (4, 0)).", if ok { "yes" } else { "no" }, 100.0 * worst_gain)?;
+    let mut any_lost = false;
     for r in &rows {
         let lost: Vec<&str> = ["min", "mean", "final"]
             .into_iter()
             .filter(|k| r["wbmpc"][*k].as_f64() < r["ik_wbc"][*k].as_f64())
             .collect();
         if !lost.is_empty() {
-            writeln!(report, "\n- From {}: WBMPC is below the baseline on {}. Measured, not explained away: the MPC moves the arm toward the target from the first tick while the base turns (its 2 s horizon sees the whole reach), which lowers m(q) early; the baseline turns the base first and climbs the manipulability gradient at every tick.", r["start"], lost.join(", "))?;
+            any_lost = true;
+            writeln!(
+                report,
+                "\n- From {}: WBMPC is below the baseline on {}.",
+                r["start"],
+                lost.join(", ")
+            )?;
         }
         for (key, name) in [("wbmpc", "WBMPC"), ("ik_wbc", "the baseline")] {
             if r[key]["final_ee_error_m"].as_f64().unwrap_or(0.0) > 0.01 {
                 writeln!(report, "\n- From {}: {name} did not reach the target (final EE error {:.3} m), so its manipulability is not comparable there.", r["start"], r[key]["final_ee_error_m"].as_f64().unwrap_or(f64::NAN))?;
             }
         }
+    }
+    if any_lost {
+        report.push_str("\nThis does not reproduce the paper's Table I. Not yet explained; candidates, none verified: the weight mapping (the baseline climbs the manipulability gradient at every tick with the same w_m, and without that term the MPC beats it from every start), and the MPC moving the arm toward the target while the base still turns, which lowers m(q) early.\n");
     }
     report.push_str("\nBase paths are in metrics.json (`starts[i].wbmpc.base_path`, every 0.1 s) and in each run folder.\n");
     write_outputs(

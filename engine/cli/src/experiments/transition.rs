@@ -52,6 +52,9 @@ pub fn run(dir: &Path, sim: SimChoice, _quick: bool) -> Result<bool> {
     }
     let reduction = 1.0 - speeds[0] / speeds[1];
     let ok = reduction >= 0.5;
+    if !ok {
+        report.push_str("\nThis does not reproduce the paper's Fig. 6. Measured: both controllers leave the base behind its reference while the EE has priority (the arm reaches its limit); at the switch the MPC closes that gap close to its wheel-speed limit (its control cost R on the wheels is small next to the base weight), while the baseline's proportional task gain closes it more slowly. The preview starts the MPC's motion only ~0.2 s before the switch, because moving earlier would cost EE error at the knots that still give the EE priority.\n");
+    }
     writeln!(
         report,
         "\nReduction of the max base speed by the WBMPC: {:.0} % (target >= 50 %; paper 53 %).",
