@@ -167,7 +167,7 @@ impl RobotModel {
                 let l = file.base.track_width_m.ok_or_else(|| {
                     err("[base] kind = \"diff-drive\" needs track_width_m".into())
                 })?;
-                if !(r.is_finite() && r > 0.0) || !(l.is_finite() && l > 0.0) {
+                if !(r.is_finite() && r > 0.0 && l.is_finite() && l > 0.0) {
                     return Err(err(format!(
                         "[base] wheel_radius_m ({r}) and track_width_m ({l}) must be > 0"
                     )));
@@ -340,9 +340,8 @@ impl RobotModel {
         let mut collision_circles = Vec::new();
         for (i, c) in file.collision_circles.iter().enumerate() {
             let l = link(&c.link, &format!("collision circle #{}", i + 1))?;
-            if !(c.radius_m.is_finite() && c.radius_m > 0.0)
-                || !c.offset_m.iter().all(|v| v.is_finite())
-            {
+            let finite_offset = c.offset_m.iter().all(|v| v.is_finite());
+            if !(c.radius_m.is_finite() && c.radius_m > 0.0 && finite_offset) {
                 return Err(err(format!(
                     "collision circle #{} on '{}' needs a finite offset and radius_m > 0",
                     i + 1,

@@ -169,9 +169,8 @@ impl Ocp {
                 settings.n, settings.dt
             )));
         }
-        if !(settings.lm_damping.is_finite() && settings.lm_damping >= 0.0)
-            || !(settings.manipulability_eps.is_finite() && settings.manipulability_eps >= 0.0)
-        {
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        if !(non_negative(settings.lm_damping) && non_negative(settings.manipulability_eps)) {
             return Err(OcpError::Settings(
                 "lm_damping and manipulability_eps must be finite and >= 0".into(),
             ));

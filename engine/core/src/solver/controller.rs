@@ -164,8 +164,8 @@ impl MpcController {
     fn take_command_from_plan(&mut self) {
         let traj = self.rti.trajectory();
         let u_max = self.rti.ocp().u_max();
-        for i in 0..self.u.len() {
-            self.u[i] = traj.u[0][i].clamp(-u_max[i], u_max[i]);
+        for ((u, plan), max) in self.u.iter_mut().zip(traj.u[0].iter()).zip(u_max) {
+            *u = plan.clamp(-max, *max);
         }
         // the state predicted at the end of this tick: linear between x_0 and x_1
         let a = (self.settings.tick_s / self.rti.ocp().settings().dt).min(1.0);
