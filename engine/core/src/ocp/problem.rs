@@ -296,6 +296,37 @@ impl Ocp {
     pub fn q_bounds(&self) -> (&[f64], &[f64]) {
         (&self.q_lo, &self.q_hi)
     }
+    /// The structural zeros of this OCP's QPs: A_k = I + the theta column of the base rows (f depends on
+    /// the state only through theta, and theta_dot not at all), B_k = the base rows for the base controls
+    /// plus the arm's identity, S_k = 0 and D_k = 0 (no task or constraint mixes x and u), R_k diagonal
+    /// (control costs and the wheel-velocity task are diagonal).
+    pub fn qp_sparsity(&self) -> crate::solver::QpSparsity {
+        let (nx, nu) = (self.dims.nx, self.dims.nu);
+        let nb = self.model.base().n_controls();
+        let mut a = nalgebra::DMatrix::from_element(nx, nx, false);
+        for i in 0..nx {
+            a[(i, i)] = true;
+        }
+        a[(0, 2)] = true;
+        a[(1, 2)] = true;
+        let mut b = nalgebra::DMatrix::from_element(nx, nu, false);
+        for i in 0..3 {
+            for j in 0..nb {
+                b[(i, j)] = true;
+            }
+        }
+        for i in 0..self.model.n_arm() {
+            b[(3 + i, nb + i)] = true;
+        }
+        crate::solver::QpSparsity {
+            a: Some(a),
+            b: Some(b),
+            s_zero: true,
+            r_diagonal: true,
+            d_zero: true,
+        }
+    }
+
     /// The control applied last tick (the control-rate cost pulls u_0 toward it); None forgets it.
     pub fn set_previous_control(&mut self, u: Option<&DVector<f64>>) {
         match (u, &mut self.u_prev) {

@@ -14,7 +14,9 @@
 //! Clarabel returns `Solved` at a stationary point that is a *maximiser* when P is indefinite: this
 //! backend does not check convexity (that would cost an eigen-decomposition per block each tick); the
 //! OCP side guarantees PSD Hessian blocks (Gauss-Newton plus validated, non-negative weights).
-use super::ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpStatus};
+use super::ocp_qp::{
+    Block, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSparsity, QpStatus,
+};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -169,6 +171,8 @@ enum BSrc {
 /// The standard-form problem for one pattern, with the recipe to refill its values.
 struct StandardForm {
     dims: OcpDims,
+    /// the structural zeros the pattern leaves out
+    sparsity: QpSparsity,
     /// finite-ness of every bound side, in row order (the pattern key)
     finite: Vec<bool>,
     p: CscMatrix<f64>,
@@ -253,12 +257,17 @@ impl StandardForm {
             }
             if k < n {
                 let uo = u_off(&d, k);
+                let sp = &qp.sparsity;
                 for j in 0..nu {
                     for i in 0..nx {
-                        pt.push((xo + i, uo + j, PSrc::S { k, row: j, col: i }));
+                        if sp.may_be_nonzero(Block::S, j, i) {
+                            pt.push((xo + i, uo + j, PSrc::S { k, row: j, col: i }));
+                        }
                     }
                     for i in 0..=j {
-                        pt.push((uo + i, uo + j, PSrc::R { k, i, j }));
+                        if sp.may_be_nonzero(Block::R, i, j) {
+                            pt.push((uo + i, uo + j, PSrc::R { k, i, j }));
+                        }
                     }
                 }
             }
@@ -278,10 +287,14 @@ impl StandardForm {
             for i in 0..nx {
                 at.push((row, x_off(&d, k + 1) + i, ASrc::Const(1.0)));
                 for j in 0..nx {
-                    at.push((row, x_off(&d, k) + j, ASrc::NegA { k, i, j }));
+                    if qp.sparsity.may_be_nonzero(Block::A, i, j) {
+                        at.push((row, x_off(&d, k) + j, ASrc::NegA { k, i, j }));
+                    }
                 }
                 for j in 0..nu {
-                    at.push((row, u_off(&d, k) + j, ASrc::NegB { k, i, j }));
+                    if qp.sparsity.may_be_nonzero(Block::B, i, j) {
+                        at.push((row, u_off(&d, k) + j, ASrc::NegB { k, i, j }));
+                    }
                 }
                 b_src.push(BSrc::Dyn { k, i });
                 row += 1;
@@ -308,7 +321,9 @@ impl StandardForm {
                     }
                     if k < n {
                         for j in 0..nu {
-                            at.push((row, u_off(&d, k) + j, ASrc::D { k, i, j, sign }));
+                            if qp.sparsity.may_be_nonzero(Block::D, i, j) {
+                                at.push((row, u_off(&d, k) + j, ASrc::D { k, i, j, sign }));
+                            }
                         }
                     }
                 }
@@ -323,6 +338,7 @@ impl StandardForm {
             cones.push(SupportedConeT::NonnegativeConeT(m - n_eq));
         }
         let mut sf = StandardForm {
+            sparsity: qp.sparsity.clone(),
             dims: d,
             finite,
             p,
@@ -341,7 +357,7 @@ impl StandardForm {
 
     /// Whether `qp` has this form's dimensions and finite-bound pattern (allocation free).
     fn matches(&self, qp: &OcpQp) -> bool {
-        if qp.dims != self.dims {
+        if qp.dims != self.dims || qp.sparsity != self.sparsity {
             return false;
         }
         let mut idx = 0;
@@ -519,6 +535,16 @@ impl ClarabelBackend {
                 return Ok(QpStatus::NumericalError);
             }
             return Err(e);
+        }
+        if let Some((block, k, i, j)) = qp.structural_violation() {
+            // a structural zero with a value: leaving it out would solve a different QP
+            self.last_error = Some(QpDataError::StructuralNonzero {
+                block,
+                knot: k,
+                row: i,
+                col: j,
+            });
+            return Ok(QpStatus::NumericalError);
         }
         self.last_error = None;
         sol.ensure_dims(&qp.dims);

@@ -1,5 +1,7 @@
 pub mod ocp_qp;
-pub use ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpStatus};
+pub use ocp_qp::{
+    Block, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSparsity, QpStatus,
+};
 pub mod clarabel_backend;
 pub use clarabel_backend::{ClarabelBackend, ClarabelSettings, QpSettingsError};
 pub mod controller;

@@ -54,9 +54,74 @@ pub struct OcpQp {
     pub d_mat: Vec<DMatrix<f64>>,
     pub g_lb: Vec<DVector<f64>>,
     pub g_ub: Vec<DVector<f64>>,
+    /// entries that are zero by the problem's structure (the same at every tick), so that sparse
+    /// backends leave them out; default: none (dense blocks)
+    pub sparsity: QpSparsity,
+}
+
+/// Structural zeros of an OCP QP, known from the model (not from this tick's values). A backend that
+/// uses them must refuse data that breaks them (`OcpQp::structural_violation`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct QpSparsity {
+    /// the entries of A_k that can be non-zero (every k); None: all
+    pub a: Option<DMatrix<bool>>,
+    /// the entries of B_k that can be non-zero (every k); None: all
+    pub b: Option<DMatrix<bool>>,
+    /// S_k = 0 for every k
+    pub s_zero: bool,
+    /// R_k diagonal for every k
+    pub r_diagonal: bool,
+    /// D_k = 0 for every k
+    pub d_zero: bool,
+}
+
+/// A block of the per-knot data that `QpSparsity` describes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Block {
+    A,
+    B,
+    S,
+    R,
+    D,
+}
+
+impl QpSparsity {
+    /// Whether entry (i, j) of `block` may be non-zero.
+    pub fn may_be_nonzero(&self, block: Block, i: usize, j: usize) -> bool {
+        match block {
+            Block::A => self.a.as_ref().is_none_or(|m| m[(i, j)]),
+            Block::B => self.b.as_ref().is_none_or(|m| m[(i, j)]),
+            Block::S => !self.s_zero,
+            Block::R => !self.r_diagonal || i == j,
+            Block::D => !self.d_zero,
+        }
+    }
 }
 
 impl OcpQp {
+    /// The first entry that breaks `sparsity` (a structural zero holding a non-zero value), as
+    /// (block, knot, row, col); allocation free.
+    pub fn structural_violation(&self) -> Option<(Block, usize, usize, usize)> {
+        let sp = &self.sparsity;
+        let check = |block: Block, mats: &[DMatrix<f64>]| {
+            for (k, m) in mats.iter().enumerate() {
+                for j in 0..m.ncols() {
+                    for i in 0..m.nrows() {
+                        if m[(i, j)] != 0.0 && !sp.may_be_nonzero(block, i, j) {
+                            return Some((block, k, i, j));
+                        }
+                    }
+                }
+            }
+            None
+        };
+        check(Block::A, &self.a)
+            .or_else(|| check(Block::B, &self.b))
+            .or_else(|| check(Block::S, &self.s_mat))
+            .or_else(|| check(Block::R, &self.r_mat))
+            .or_else(|| check(Block::D, &self.d_mat[..self.dims.n]))
+    }
+
     /// A zero QP (no cost, zero dynamics, no bounds) of the given dimensions.
     pub fn zeros(dims: OcpDims) -> Self {
         let (n, nx, nu) = (dims.n, dims.nx, dims.nu);
@@ -88,6 +153,7 @@ impl OcpQp {
                 .iter()
                 .map(|&g| DVector::from_element(g, inf))
                 .collect(),
+            sparsity: QpSparsity::default(),
             dims,
         }
     }
@@ -177,6 +243,14 @@ impl OcpQpSolution {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum QpDataError {
+    /// an entry declared structurally zero by `OcpQp::sparsity` holds a value
+    #[error("qp block {block:?} at knot {knot} entry ({row}, {col}) is non-zero but declared structurally zero")]
+    StructuralNonzero {
+        block: Block,
+        knot: usize,
+        row: usize,
+        col: usize,
+    },
     /// `field` at knot `knot` has shape `found`, `expected` was asked for by the dims.
     #[error("qp field '{field}' at knot {knot} has shape {found:?}, expected {expected:?}")]
     Shape {

@@ -299,6 +299,7 @@ impl QpDump {
             d_mat: mats_from_j(&j.qp.d_mat, "d_mat")?,
             g_lb: vecs_from_j(&j.qp.g_lb, "g_lb")?,
             g_ub: vecs_from_j(&j.qp.g_ub, "g_ub")?,
+            sparsity: Default::default(),
         };
         // shapes must match the dims; non-finite numbers are kept (a dump of a NaN tick must load)
         if let Err(e) = qp.validate() {

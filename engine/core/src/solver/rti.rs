@@ -29,8 +29,10 @@ impl RtiSolver {
     pub fn new(ocp: Ocp, backend: Box<dyn QpBackend>) -> Self {
         let dims = ocp.dims().clone();
         let x0 = DVector::zeros(dims.nx);
+        let mut qp = OcpQp::zeros(dims.clone());
+        qp.sparsity = ocp.qp_sparsity();
         RtiSolver {
-            qp: OcpQp::zeros(dims.clone()),
+            qp,
             step: OcpQpSolution::zeros(&dims),
             traj: Trajectory::constant(&x0, dims.n, dims.nu),
             ocp,
