@@ -87,54 +87,34 @@ fn qp_solutions_satisfy_their_constraints_in_closed_loop() {
     println!("q = {:?}", &x.as_slice()[3..]);
 }
 
+/// The structural zeros the OCP declares hold for its real QPs, and a QP that breaks them is refused
+/// (NumericalError), never solved with the entry silently left out.
 #[test]
-#[ignore]
-fn explore_variants() {
+fn structural_zeros_hold_and_violations_are_refused() {
     let model = panda();
-    for (wm, lm, term) in [(0.01, 1e-2, 10.0), (0.0, 1e-2, 10.0), (0.01, 1e-1, 10.0)] {
-        let mut sc = ReferenceScenario::new(model.clone(), 20);
-        sc.manipulability_weight = wm;
-        sc.terminal_weight = term;
-        sc.settings.lm_damping = lm;
-        if std::env::var("NOOBS").is_ok() {
-            sc.field.shapes.clear();
-        }
-        let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).unwrap();
-        let mut params = ocp.new_params();
-        let mut rti = RtiSolver::new(
-            ocp,
-            Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
-        );
-        let mut ws = Rk4Workspace::new(&model);
-        let mut x = sc.x0.clone();
-        rti.reset(&x);
-        let mut errs = vec![];
-        if std::env::var("CONVERGE").is_ok() {
-            sc.params_at(0, &mut params);
-            let r = rti.converge(&x, &params, &sc.field, 50, 1e-6).unwrap();
-            println!("converge: {r:?}");
-            rti.shift(0.0);
-        }
-        for tick in 0..100 {
-            if tick > 0 {
-                rti.shift(1.0);
-            }
-            sc.params_at(tick, &mut params);
-            rti.prepare(&params, &sc.field).unwrap();
-            let _ = rti.feedback(&x).unwrap();
-            let u = rti.trajectory().u[0].clone();
-            x = model.integrate(x.as_slice(), u.as_slice(), 0.1, 10, &mut ws);
-            if tick % 20 == 19 {
-                errs.push(
-                    (model.world_from_ee(x.as_slice()).translation.vector
-                        - sc.target(tick).translation.vector)
-                        .norm(),
-                );
-            }
-        }
-        println!(
-            "wm {wm} lm {lm} term {term}: errs {errs:.5?} base {:.3?}",
-            &x.as_slice()[..3]
-        );
-    }
+    let sc = ReferenceScenario::new(model.clone(), 20);
+    let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).unwrap();
+    let mut params = ocp.new_params();
+    sc.params_at(0, &mut params);
+    let mut rti = RtiSolver::new(
+        ocp,
+        Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
+    );
+    let mut x = sc.x0.clone();
+    x[2] = 0.7; // a heading with sin, cos != 0
+    rti.reset(&x);
+    rti.prepare(&params, &sc.field).unwrap();
+    assert!(rti.feedback(&x).unwrap().is_usable());
+    let qp = rti.qp().clone();
+    assert_eq!(qp.structural_violation(), None);
+    let mut bad = qp.clone();
+    bad.a[3][(5, 6)] = 1e-3;
+    let mut backend = ClarabelBackend::new(ClarabelSettings::default()).unwrap();
+    let mut sol = OcpQpSolution::zeros(&bad.dims);
+    assert_eq!(backend.solve(&bad, &mut sol), QpStatus::NumericalError);
+    assert!(backend
+        .last_data_error()
+        .unwrap()
+        .to_string()
+        .contains("declared structurally zero"));
 }
