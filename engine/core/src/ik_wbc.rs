@@ -415,46 +415,9 @@ impl IkWbcController {
             model.base().n_controls(),
         );
         settings.validate(nu)?;
-        for t in &tasks {
-            let want = t.kind.residual_dim(na, nb);
-            if t.q_diag.len() != want {
-                return Err(OcpError::QSize {
-                    task: t.name.clone(),
-                    got: t.q_diag.len(),
-                    want,
-                });
-            }
-            if let Some((index, &value)) = t
-                .q_diag
-                .iter()
-                .enumerate()
-                .find(|(_, q)| !(q.is_finite() && **q >= 0.0))
-            {
-                return Err(OcpError::BadQ {
-                    task: t.name.clone(),
-                    index,
-                    value,
-                });
-            }
-        }
-        let margin = model.position_margin();
-        let q_lo = model
-            .arm_joints()
-            .iter()
-            .map(|j| j.lower + margin)
-            .collect();
-        let q_hi = model
-            .arm_joints()
-            .iter()
-            .map(|j| j.upper - margin)
-            .collect();
-        let mut u_max: Vec<f64> = model.base_control_max().to_vec();
-        u_max.extend(
-            model
-                .arm_joints()
-                .iter()
-                .map(|j| j.velocity * model.velocity_scale()),
-        );
+        crate::ocp::problem::validate_tasks(&tasks, na, nb)?;
+        let crate::ocp::problem::RobotBounds { q_lo, q_hi, u_max } =
+            crate::ocp::problem::RobotBounds::of(&model);
         let nc = settings.collision_circles.len();
         let qp = Qp::new(nu, nc, settings.qp_max_iter)?;
         let dims: Vec<usize> = tasks.iter().map(|t| t.kind.residual_dim(na, nb)).collect();

@@ -125,6 +125,56 @@ impl Trajectory {
     }
 }
 
+/// Refuse tasks whose Q has the wrong size or an entry that is not finite and >= 0 (Q must be PSD:
+/// Clarabel returns "Solved" at a maximiser for an indefinite cost).
+pub fn validate_tasks(tasks: &[TaskSpec], n_arm: usize, n_base_u: usize) -> Result<(), OcpError> {
+    for t in tasks {
+        let want = t.kind.residual_dim(n_arm, n_base_u);
+        if t.q_diag.len() != want {
+            return Err(OcpError::QSize {
+                task: t.name.clone(),
+                got: t.q_diag.len(),
+                want,
+            });
+        }
+        if let Some((index, &value)) = t
+            .q_diag
+            .iter()
+            .enumerate()
+            .find(|(_, q)| !(q.is_finite() && **q >= 0.0))
+        {
+            return Err(OcpError::BadQ {
+                task: t.name.clone(),
+                index,
+                value,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The robot's limits as the controllers use them: joint positions with the robot file's margin, and
+/// |u_i| <= u_max[i] (base control limits, then URDF joint velocities times the velocity scale).
+pub struct RobotBounds {
+    pub q_lo: Vec<f64>,
+    pub q_hi: Vec<f64>,
+    pub u_max: Vec<f64>,
+}
+
+impl RobotBounds {
+    pub fn of(model: &RobotModel) -> Self {
+        let margin = model.position_margin();
+        let joints = model.arm_joints();
+        let mut u_max = model.base_control_max().to_vec();
+        u_max.extend(joints.iter().map(|j| j.velocity * model.velocity_scale()));
+        RobotBounds {
+            q_lo: joints.iter().map(|j| j.lower + margin).collect(),
+            q_hi: joints.iter().map(|j| j.upper - margin).collect(),
+            u_max,
+        }
+    }
+}
+
 /// The OCP for one robot and task set, with every buffer the linearisation needs.
 pub struct Ocp {
     model: Arc<RobotModel>,
@@ -195,46 +245,8 @@ impl Ocp {
                 "control_cost needs {nu} finite entries >= 0"
             )));
         }
-        for t in &tasks {
-            let want = t.kind.residual_dim(na, nb);
-            if t.q_diag.len() != want {
-                return Err(OcpError::QSize {
-                    task: t.name.clone(),
-                    got: t.q_diag.len(),
-                    want,
-                });
-            }
-            if let Some((index, &value)) = t
-                .q_diag
-                .iter()
-                .enumerate()
-                .find(|(_, q)| !(q.is_finite() && **q >= 0.0))
-            {
-                return Err(OcpError::BadQ {
-                    task: t.name.clone(),
-                    index,
-                    value,
-                });
-            }
-        }
-        let margin = model.position_margin();
-        let q_lo = model
-            .arm_joints()
-            .iter()
-            .map(|j| j.lower + margin)
-            .collect();
-        let q_hi = model
-            .arm_joints()
-            .iter()
-            .map(|j| j.upper - margin)
-            .collect();
-        let mut u_max: Vec<f64> = model.base_control_max().to_vec();
-        u_max.extend(
-            model
-                .arm_joints()
-                .iter()
-                .map(|j| j.velocity * model.velocity_scale()),
-        );
+        validate_tasks(&tasks, na, nb)?;
+        let RobotBounds { q_lo, q_hi, u_max } = RobotBounds::of(&model);
         let nc = settings.collision_circles.len();
         let mut ng = vec![nc; settings.n + 1];
         ng[0] = 0;
