@@ -128,8 +128,7 @@ fn dropping_ticks_allocates_nothing() {
 }
 
 /// Consumer running: written buffers come back and are refilled in place. Over 500 ticks the loop
-/// allocates for a few new buffers at most (when none had come back yet), not for every tick
-/// (which would be about 10 allocations per tick).
+/// allocates only for new buffers when none had come back yet, not ~10 times every tick.
 #[test]
 fn steady_recording_reuses_buffers() {
     let (model, info, src) = setup();
@@ -149,5 +148,8 @@ fn steady_recording_reuses_buffers() {
     let _ = std::fs::remove_file(&path);
     assert_eq!(stats.ticks_dropped, 0);
     eprintln!("{allocs} allocations on the loop thread for 500 ticks");
-    assert!(allocs <= 100, "{allocs} allocations for 500 ticks");
+    // Without reuse every tick allocates ~10 times (5000 here). How many buffers come back in time depends
+    // on scheduling: 0-9 on an idle machine, 513 seen with the other test of this binary loading both cores.
+    // The bound separates reuse from no reuse without depending on the scheduler.
+    assert!(allocs <= 1500, "{allocs} allocations for 500 ticks");
 }
