@@ -547,15 +547,7 @@ impl IkWbcController {
                 want_tasks: self.tasks.len(),
             });
         }
-        params.weights.validate(&self.task_names)?;
-        if let Some((knot, &value)) = params
-            .manipulability_weight
-            .iter()
-            .enumerate()
-            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
-        {
-            return Err(OcpError::BadManipulabilityWeight { knot, value });
-        }
+        crate::ocp::problem::validate_weights(params, &self.task_names)?;
         let (na, nb) = (self.model.n_arm(), self.model.base().n_controls());
         for (i, t) in self.tasks.iter().enumerate() {
             match params.refs[i].first() {

@@ -40,6 +40,8 @@ pub struct BehaviourSource {
     ee_task: Option<usize>,
     ee_ref: Option<Isometry3<f64>>,
     started: bool,
+    /// the runner's view of the last observation, refreshed in place
+    obs: Observation,
 }
 
 impl BehaviourSource {
@@ -60,6 +62,14 @@ impl BehaviourSource {
             ee_task,
             ee_ref: None,
             started: false,
+            obs: Observation {
+                t: 0.0,
+                x: nalgebra::DVector::zeros(0),
+                world_from_ee: Isometry3::identity(),
+                world_joints: Vec::new(),
+                grasped: false,
+                contacts: Vec::new(),
+            },
         }
     }
     /// Parameters laid out for this behaviour's tasks.
@@ -68,15 +78,18 @@ impl BehaviourSource {
     }
 }
 
-fn observation(obs: &RunObservation) -> Observation {
-    Observation {
-        t: obs.t,
-        x: obs.x.clone(),
-        world_from_ee: obs.world_from_ee,
-        world_joints: obs.world_joints.clone(),
-        grasped: obs.grasped,
-        contacts: obs.contacts.clone(),
+/// Copy the run's observation into the runner's, reusing its buffers (called every tick).
+fn refresh(buf: &mut Observation, obs: &RunObservation) {
+    buf.t = obs.t;
+    if buf.x.len() == obs.x.len() {
+        buf.x.copy_from(&obs.x);
+    } else {
+        buf.x = obs.x.clone();
     }
+    buf.world_from_ee = obs.world_from_ee;
+    buf.world_joints.clone_from(&obs.world_joints);
+    buf.grasped = obs.grasped;
+    buf.contacts.clone_from(&obs.contacts);
 }
 
 fn gripper(g: GripperCommand) -> wbmpc_sim::GripperCommand {
@@ -130,7 +143,8 @@ impl ParamSource for BehaviourSource {
                 }
             }
         }
-        for ev in self.runner.update(&observation(obs)) {
+        refresh(&mut self.obs, obs);
+        for ev in self.runner.update(&self.obs) {
             match ev {
                 StageEvent::StageStarted { stage, t, .. } => {
                     out.push(SourceEvent::StageStarted { name: stage, t })
@@ -162,8 +176,9 @@ impl ParamSource for BehaviourSource {
         dt: f64,
         params: &mut HorizonParams,
     ) -> Result<(), String> {
+        refresh(&mut self.obs, obs);
         self.runner
-            .sample(obs.t, dt, &observation(obs), params)
+            .sample(obs.t, dt, &self.obs, params)
             .map_err(|e| e.to_string())?;
         self.ee_ref = self.ee_task.and_then(|i| {
             match (&params.refs[i][0], params.weights.get(TaskId(i), 0) > 0.0) {

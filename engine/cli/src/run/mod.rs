@@ -152,22 +152,31 @@ pub fn execute(
     let wall = Instant::now();
     let max_ticks = (max_duration_s / tick_s).round() as usize;
     let mut prev_x = meas.x.clone();
+    let mut obs = RunObservation {
+        t: meas.t,
+        x: meas.x.clone(),
+        world_from_ee: nalgebra::Isometry3::identity(),
+        world_joints: Vec::new(),
+        grasped: false,
+        contacts: Vec::new(),
+    };
     for tick in 0..max_ticks {
         let diagnostics_before = diagnostics.len();
         let t = meas.t;
         let world_from_ee = model.world_from_ee(meas.x.as_slice());
-        let obs = RunObservation {
-            t,
-            x: meas.x.clone(),
-            world_from_ee,
-            world_joints: meas.world_joints.clone(),
-            grasped: meas.grasped,
-            contacts: meas
-                .contacts
+        // refreshed in place: no allocation per tick once the buffers have grown
+        obs.t = t;
+        obs.x.copy_from(&meas.x);
+        obs.world_from_ee = world_from_ee;
+        obs.world_joints.clone_from(&meas.world_joints);
+        obs.grasped = meas.grasped;
+        obs.contacts.clear();
+        obs.contacts.extend(
+            meas.contacts
                 .iter()
-                .map(|c| (c.robot_link.clone(), c.other.clone()))
-                .collect(),
-        };
+                .map(|c| (c.robot_link.clone(), c.other.clone())),
+        );
+        let obs = &obs;
         if let Some(w) = world {
             wj.update_from(&meas.world_joints);
             w.shapes_2d_into(&wj, &mut field.shapes);

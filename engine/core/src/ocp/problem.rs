@@ -153,6 +153,20 @@ pub fn validate_tasks(tasks: &[TaskSpec], n_arm: usize, n_base_u: usize) -> Resu
     Ok(())
 }
 
+/// Refuse NaN, infinite or negative weights in W and in the manipulability weights, naming task and knot.
+pub fn validate_weights(params: &HorizonParams, task_names: &[String]) -> Result<(), OcpError> {
+    params.weights.validate(task_names)?;
+    if let Some((knot, &value)) = params
+        .manipulability_weight
+        .iter()
+        .enumerate()
+        .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+    {
+        return Err(OcpError::BadManipulabilityWeight { knot, value });
+    }
+    Ok(())
+}
+
 /// The robot's limits as the controllers use them: joint positions with the robot file's margin, and
 /// |u_i| <= u_max[i] (base control limits, then URDF joint velocities times the velocity scale).
 pub struct RobotBounds {
@@ -376,15 +390,7 @@ impl Ocp {
                 want_tasks: self.tasks.len(),
             });
         }
-        params.weights.validate(&self.task_names)?;
-        if let Some((knot, &value)) = params
-            .manipulability_weight
-            .iter()
-            .enumerate()
-            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
-        {
-            return Err(OcpError::BadManipulabilityWeight { knot, value });
-        }
+        validate_weights(params, &self.task_names)?;
         let (na, nb) = (self.model.n_arm(), self.model.base().n_controls());
         for (i, t) in self.tasks.iter().enumerate() {
             if params.refs[i].len() != n_knots {
