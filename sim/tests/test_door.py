@@ -194,3 +194,42 @@ def test_the_base_fits_through_the_open_doorway(make_sim, tmp_path, world_path):
         assert not st["contacts"], st["contacts"]
     assert st["x"][0] > 1.5 + 0.12 + 0.4, st["x"]  # the whole chassis is past the wall
     assert abs(st["x"][1] - doorway_y) < 0.01
+
+
+def test_door_can_start_ajar_and_the_closer_shuts_it(make_sim, tmp_path, world_path):
+    """`door.initial_angle_rad`: the door starts there (at construction and on a reset without world joints),
+    an explicit reset angle still wins, and the self-closing door shuts from it without overshoot."""
+    ajar = math.radians(4.0)
+    text = world_path("door").read_text()
+    assert "initial_angle_rad = 0.0" in text
+    f = tmp_path / "ajar.toml"
+    f.write_text(text.replace("initial_angle_rad = 0.0", f"initial_angle_rad = {ajar!r}"))
+    assert load_world(f).door.initial_angle_rad == ajar
+    sim = make_sim(world_file=f)
+    assert abs(sim.door_angle() - ajar) < 1e-9
+    x = [-1.0, 0.0, 0.0] + SEED  # robot well away from the door
+    st = sim.reset(x)
+    assert abs(st["world_joints"]["door/hinge"] - ajar) < 1e-9
+    assert abs(sim.reset(x, {"door/hinge": 0.3})["world_joints"]["door/hinge"] - 0.3) < 1e-9
+    sim.reset(x)
+    angles = [s["world_joints"]["door/hinge"] for s in _hold(sim, x, 600)]
+    assert all(b <= a + 1e-6 for a, b in zip(angles, angles[1:])), "not monotonic: the closer oscillates"
+    assert min(angles) > -0.002, f"overshot past closed to {min(angles):.4f} rad"
+    t_shut = next(i for i, a in enumerate(angles) if a < math.radians(0.2)) * 0.01
+    print(f"door: {math.degrees(ajar):.1f} deg -> 0.2 deg in {t_shut:.2f} s")
+    assert t_shut < 5.0  # shut well before the behaviour's EE reaches the handle (grasp stage: 8 s)
+    # the default world starts closed
+    assert load_world(world_path("door")).door.initial_angle_rad == 0.0
+    no_key = tmp_path / "no_key.toml"
+    no_key.write_text(text.replace("initial_angle_rad = 0.0", ""))
+    assert load_world(no_key).door.initial_angle_rad == 0.0
+
+
+@pytest.mark.parametrize("value, needle", [("nan", "finite"), ("inf", "finite"), ("1.95", r"\[-0\.1, 1\.9\]"),
+                                           ("-0.2", "within angle_limits_rad"), ('"ajar"', "wrong type")])
+def test_bad_initial_door_angle_is_one_clear_error(tmp_path, world_path, value, needle):
+    f = tmp_path / "w.toml"
+    f.write_text(world_path("door").read_text().replace("initial_angle_rad = 0.0", f"initial_angle_rad = {value}"))
+    with pytest.raises(ConfigError, match=needle) as e:
+        load_world(f)
+    assert "door.initial_angle_rad" in str(e.value) and str(f) in str(e.value)

@@ -130,6 +130,7 @@ _DOOR = {
     "floor_clearance_m": (NUM, True, None, "nonneg"),
     "leaf_mass_kg": (NUM, True, None, "pos"),
     "angle_limits_rad": (list, True, None, "xy"),
+    "initial_angle_rad": (NUM, False, 0.0, "finite"),
     "closer_stiffness_nm_per_rad": (NUM, True, None, "nonneg"),
     "closer_damping_nms_per_rad": (NUM, True, None, "nonneg"),
     "hinge_friction_nm": (NUM, False, 0.0, "nonneg"),
@@ -227,6 +228,7 @@ class Door:
     floor_clearance_m: float
     leaf_mass_kg: float
     angle_limits_rad: list[float]
+    initial_angle_rad: float
     closer_stiffness_nm_per_rad: float
     closer_damping_nms_per_rad: float
     hinge_friction_nm: float
@@ -361,6 +363,9 @@ def load_world(path: str | Path) -> World:
         lo, hi = door.angle_limits_rad
         if not (lo <= 0.0 < hi <= math.pi):
             raise c.err("door.angle_limits_rad", f"must satisfy lower <= 0 < upper <= pi, got [{lo}, {hi}]")
+        if not lo <= door.initial_angle_rad <= hi:
+            raise c.err("door.initial_angle_rad",
+                        f"must lie within angle_limits_rad [{lo}, {hi}], got {door.initial_angle_rad}")
         if door.handle_offset_m + door.handle_radius_m >= door.width_m:
             raise c.err("door.handle_offset_m", f"puts the handle off the leaf (width {door.width_m} m)")
         if door.handle_standoff_m <= door.handle_radius_m:

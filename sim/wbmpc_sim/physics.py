@@ -279,6 +279,7 @@ class Sim:
         # the default velocity motor becomes the hinge's Coulomb friction; the closer is an explicit torque
         c.setJointMotorControl2(self.door, self.door_hinge, pb.VELOCITY_CONTROL, targetVelocity=0.0,
                                 force=d.hinge_friction_nm)
+        c.resetJointState(self.door, self.door_hinge, d.initial_angle_rad, 0.0)
 
     def _build_robot(self):
         c, r = self.c, self.robot_file
@@ -408,7 +409,8 @@ class Sim:
         for f in self.fingers:
             c.resetJointState(self.robot, f.index, self._gripper_target, 0.0)
         if self.door is not None:
-            angle = float(world_joints.get(DOOR_HINGE, 0.0))
+            # not given: where the world file starts the door (door.initial_angle_rad, 0 = closed)
+            angle = float(world_joints.get(DOOR_HINGE, self.world.door.initial_angle_rad))
             lo, hi = self.world.door.angle_limits_rad
             if not (math.isfinite(angle) and lo <= angle <= hi):
                 raise CommandError(f"door angle {angle} rad is outside the hinge limits [{lo}, {hi}]")

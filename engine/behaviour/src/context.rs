@@ -238,7 +238,7 @@ impl RobotInfo {
 }
 
 /// The world model's frames (`door/hinge`, `door/handle`, ...) as functions of its joints, with its
-/// obstacles (for `allow_contact`). World joints not given take 0 (the door closed).
+/// obstacles (for `allow_contact`). At compile time the joints are at the world's start (`initial_joints`).
 impl FrameSource for wbmpc_core::world::World {
     fn frame(&self, name: &str, world_joints: &[(String, f64)]) -> Option<Isometry3<f64>> {
         wbmpc_core::world::World::frame(
@@ -249,6 +249,12 @@ impl FrameSource for wbmpc_core::world::World {
     }
     fn frame_names(&self) -> Vec<String> {
         wbmpc_core::world::World::frame_names(self)
+    }
+    /// The door at the world file's `initial_angle_rad`: `frame(...)` in a script sees the world's start.
+    fn initial_joints(&self) -> Vec<(String, f64)> {
+        wbmpc_core::world::World::initial_joints(self)
+            .as_slice()
+            .to_vec()
     }
     fn joint_names(&self) -> Vec<String> {
         wbmpc_core::world::World::joint_names(self)

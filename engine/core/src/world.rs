@@ -199,6 +199,8 @@ pub struct Door {
     pub floor_clearance_m: f64,
     pub leaf_mass_kg: f64,
     pub angle_limits_rad: [f64; 2],
+    /// The door angle when the world starts (0 = closed), within `angle_limits_rad`.
+    pub initial_angle_rad: f64,
     pub closer_stiffness_nm_per_rad: f64,
     pub closer_damping_nms_per_rad: f64,
     pub hinge_friction_nm: f64,
@@ -410,6 +412,16 @@ impl World {
         } else {
             Vec::new()
         }
+    }
+
+    /// Every world joint at its angle when the world starts (the door at `initial_angle_rad`): what the
+    /// simulators start from and what a behaviour's `frame(...)` sees at compile time.
+    pub fn initial_joints(&self) -> WorldJoints {
+        let mut j = WorldJoints::new();
+        if let Some(d) = &self.door {
+            j.set(DOOR_HINGE, d.initial_angle_rad);
+        }
+        j
     }
 
     /// Position limits of a world joint, rad.
@@ -627,6 +639,8 @@ struct RawDoor {
     floor_clearance_m: f64,
     leaf_mass_kg: f64,
     angle_limits_rad: [f64; 2],
+    #[serde(default)]
+    initial_angle_rad: f64,
     closer_stiffness_nm_per_rad: f64,
     closer_damping_nms_per_rad: f64,
     #[serde(default)]
@@ -810,6 +824,7 @@ impl RawDoor {
                 c.finite("door.angle_limits_rad[0]", self.angle_limits_rad[0])?,
                 c.finite("door.angle_limits_rad[1]", self.angle_limits_rad[1])?,
             ],
+            initial_angle_rad: c.finite("door.initial_angle_rad", self.initial_angle_rad)?,
             closer_stiffness_nm_per_rad: c.non_negative(
                 "door.closer_stiffness_nm_per_rad",
                 self.closer_stiffness_nm_per_rad,
@@ -839,6 +854,15 @@ impl RawDoor {
             return Err(c.err(
                 "door.angle_limits_rad",
                 format!("must satisfy lower <= 0 < upper <= pi, got [{lo}, {hi}]"),
+            ));
+        }
+        if !(lo..=hi).contains(&d.initial_angle_rad) {
+            return Err(c.err(
+                "door.initial_angle_rad",
+                format!(
+                    "must lie within angle_limits_rad [{lo}, {hi}], got {}",
+                    d.initial_angle_rad
+                ),
             ));
         }
         if d.handle_offset_m + d.handle_radius_m >= d.width_m {
@@ -973,6 +997,46 @@ mod tests {
         assert!(e.contains("cylinders[1].name"), "{e}");
         let e = err_of(&door_text().replace("handle_offset_m = 0.09", "handle_offset_m = 0.99"));
         assert!(e.contains("door.handle_offset_m"), "{e}");
+    }
+
+    #[test]
+    fn initial_door_angle_is_read_validated_and_seen_by_the_frames() {
+        const KEY: &str = "initial_angle_rad = 0.0";
+        let with = |v: &str| door_text().replace(KEY, &format!("initial_angle_rad = {v}"));
+        assert!(door_text().contains(KEY));
+        // the shipped door starts closed, and so does a file without the key
+        let w = door_world();
+        assert_eq!(w.initial_joints().get(DOOR_HINGE), Some(0.0));
+        let without =
+            World::from_toml_str(&door_text().replace(KEY, ""), Path::new("a.toml")).unwrap();
+        assert_eq!(without.door.as_ref().unwrap().initial_angle_rad, 0.0);
+        let ajar = World::from_toml_str(&with("0.07"), Path::new("ajar.toml")).unwrap();
+        assert_eq!(ajar.door.as_ref().unwrap().initial_angle_rad, 0.07);
+        let j = ajar.initial_joints();
+        assert_eq!(j.get(DOOR_HINGE), Some(0.07));
+        // the start frames are those of the door at its initial angle; door/frame stays the closed hinge frame
+        let handle = ajar.frame("door/handle", &j).unwrap();
+        let want = w.frame("door/handle", &at(0.07)).unwrap();
+        assert!((handle.translation.vector - want.translation.vector).norm() < 1e-12);
+        assert_eq!(
+            ajar.frame("door/frame", &j),
+            w.frame("door/hinge", &at(0.0))
+        );
+        // a world without a door has no joints to start
+        let empty = World::load(worlds_dir().join("empty.toml")).unwrap();
+        assert!(empty.initial_joints().as_slice().is_empty());
+        // NaN, infinite, outside the hinge limits, or not a number: one message naming the field and file
+        for bad in ["nan", "inf", "1.95", "-0.2", "\"ajar\""] {
+            let e = err_of(&with(bad));
+            assert!(
+                e.contains("initial_angle_rad") && e.contains("bad.toml"),
+                "{bad}: {e}"
+            );
+        }
+        let e = err_of(&with("1.95"));
+        assert!(e.contains("[-0.1, 1.9]") && e.contains("1.95"), "{e}");
+        let e = err_of(&with("nan"));
+        assert!(e.contains("finite"), "{e}");
     }
 
     #[test]

@@ -152,16 +152,8 @@ pub fn make_sim(
     Ok(match args.sim {
         SimChoice::Kinematic => {
             let mut s = KinematicSim::new(model.clone(), 10);
-            if let Some(d) = &world.door {
-                let _ = d;
-                s.set_world_joints(
-                    world
-                        .joint_names()
-                        .iter()
-                        .map(|n| (n.to_string(), 0.0))
-                        .collect(),
-                );
-            }
+            // not simulated here: the world joints stay where the world file starts them
+            s.set_world_joints(world.initial_joints().as_slice().to_vec());
             Box::new(s)
         }
         SimChoice::Pybullet => {
