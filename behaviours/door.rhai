@@ -17,9 +17,13 @@
 import "door_tools" as door;
 import "arm" as arm;
 
-const HANDLE = frame("door/handle");
-const HINGE = frame("door/hinge");
-const LEAF = frame("door/leaf");
+// The door may start ajar (the world's door.initial_angle_rad): the frames at the world's start are then those of
+// the open leaf, but its closer shuts it within about 4 s (from 5 degrees), before the EE reaches the handle (the
+// approach takes 7 s), so every keypoint is taken on the closed door.
+const FRAME = frame("door/frame");
+const HINGE = door::when_closed(FRAME, frame("door/hinge"), frame("door/hinge"));
+const HANDLE = door::when_closed(FRAME, frame("door/hinge"), frame("door/handle"));
+const LEAF = door::when_closed(FRAME, frame("door/hinge"), frame("door/leaf"));
 const DOORWAY = frame("door/doorway");
 
 const OPEN = deg(50.0);        // the EE pulls the door this far open

@@ -1,5 +1,6 @@
 // door_tools: keypoints of a hinged door computed from the world's frames at the world's start (`door/hinge`,
-// `door/handle`, `door/leaf`, `door/doorway`), so that moving or turning the door in the world file moves them.
+// `door/handle`, `door/leaf`, `door/doorway`, and `door/frame`, the hinge frame of the closed door), so that moving
+// or turning the door in the world file moves them; `when_closed` takes a door that starts ajar back to closed.
 //   import "door_tools" as door;
 //   let a = door::open_sign(HINGE, HANDLE) * deg(60);     // a signed opening angle
 //   hinge::swing(HINGE, a, 5.0, 100.0)                     // what the EE does with the handle
@@ -10,6 +11,21 @@
 fn open_sign(hinge, handle) {
     let d = handle.position - hinge.position;
     if d.dot(hinge.y_axis) >= 0.0 { 1.0 } else { -1.0 }
+}
+
+/// The door's opening angle (rad, signed as `handle_at` takes it) in the frames taken at the world's start:
+/// the hinge frame `door/hinge` measured from the closed door's hinge frame `door/frame`.
+/// e.g. `door::start_angle(frame("door/frame"), frame("door/hinge"))`
+fn start_angle(door_frame, hinge) {
+    (door_frame.rotation.inverse() * hinge.rotation).yaw
+}
+
+/// A door frame taken at the world's start (`door/hinge`, `door/handle`, `door/leaf`) turned back about the
+/// hinge axis to where it is with the door closed. A self-closing door that starts ajar (the world's
+/// `door.initial_angle_rad`) is shut by its closer within seconds, so that is where the robot will meet it.
+/// e.g. `door::when_closed(frame("door/frame"), frame("door/hinge"), frame("door/handle"))`
+fn when_closed(door_frame, hinge, f) {
+    handle_at(hinge, f, -start_angle(door_frame, hinge))
 }
 
 /// The leaf's thickness, from the leaf frame (the leaf box centre) and the hinge frame.

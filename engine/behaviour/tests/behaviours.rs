@@ -190,3 +190,71 @@ fn reach_goes_to_target_a_with_the_start_orientation() {
         other => panic!("{other:?}"),
     }
 }
+
+/// The door may start ajar (`door.initial_angle_rad`): the frames at the world's start are then those of the open
+/// leaf, but the self-closing door is shut before the EE gets there, so door.rhai takes every keypoint on the
+/// closed door: its references are those of the door starting closed.
+#[test]
+fn door_keypoints_are_those_of_the_closed_door_when_it_starts_ajar() {
+    let file = root().join("behaviours/door.rhai");
+    let text = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
+    assert!(text.contains("initial_angle_rad = 0.0"));
+    let world = |angle: f64| {
+        let t = text.replace(
+            "initial_angle_rad = 0.0",
+            &format!("initial_angle_rad = {angle}"),
+        );
+        Arc::new(
+            wbmpc_core::world::World::from_toml_str(&t, std::path::Path::new("d.toml")).unwrap(),
+        )
+    };
+    let (closed, ajar) = (world(0.0), world(5f64.to_radians()));
+    let handle_moved = closed
+        .frame("door/handle", &closed.initial_joints())
+        .unwrap()
+        .translation
+        .vector
+        - ajar
+            .frame("door/handle", &ajar.initial_joints())
+            .unwrap()
+            .translation
+            .vector;
+    assert!(
+        handle_moved.norm() > 0.05,
+        "the start frames differ: {handle_moved}"
+    );
+    let runner = |w: Arc<wbmpc_core::world::World>| {
+        let mut c = ctx();
+        c.world = w;
+        PlanRunner::new(Arc::new(
+            BehaviourEngine::new(c).compile_file(&file).unwrap(),
+        ))
+    };
+    let (mut a, mut b) = (runner(closed), runner(ajar));
+    let robot = robot();
+    let (mut pa, mut pb) = (a.new_params(21), b.new_params(21));
+    let mut compared = 0;
+    for i in 0..90 {
+        let obs = observation(i as f64 * 0.5, &robot);
+        a.update(&obs);
+        b.update(&obs);
+        a.sample(obs.t, 0.1, &obs, &mut pa).unwrap();
+        b.sample(obs.t, 0.1, &obs, &mut pb).unwrap();
+        for (ra, rb) in pa.refs.iter().flatten().zip(pb.refs.iter().flatten()) {
+            let d = match (ra, rb) {
+                (TaskReference::Pose(x), TaskReference::Pose(y)) => {
+                    (x.translation.vector - y.translation.vector).norm()
+                        + x.rotation.angle_to(&y.rotation)
+                }
+                (TaskReference::Position2(x), TaskReference::Position2(y)) => (x - y).norm(),
+                (TaskReference::Heading(x), TaskReference::Heading(y)) => (x - y).abs(),
+                (TaskReference::Velocity(x), TaskReference::Velocity(y))
+                | (TaskReference::Posture(x), TaskReference::Posture(y)) => (x - y).norm(),
+                other => panic!("t = {}: different references {other:?}", obs.t),
+            };
+            assert!(d < 1e-9, "t = {}: {ra:?} vs {rb:?}", obs.t);
+            compared += 1;
+        }
+    }
+    assert!(compared > 1000, "{compared}");
+}
