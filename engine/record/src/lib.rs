@@ -1,9 +1,10 @@
 //! wbmpc-record: what a run leaves behind for people to look at. `recorder` writes an MCAP file (JSON
 //! channels, Foxglove schemas where one exists) from a logging thread that the control loop feeds through a
 //! bounded channel without ever blocking; `reader` reads a recording back into `RunData`; `plot` renders the
-//! standard figures from `RunData` (in memory or read back); `video` turns camera frames into a GIF.
+//! standard figures from `RunData` (in memory or read back); `figures` draws several runs in one figure; `video` turns camera frames into a GIF.
 pub mod base64;
 pub mod data;
+pub mod figures;
 pub mod plot;
 pub mod reader;
 pub mod recorder;

@@ -26,7 +26,7 @@ impl PlotFormat {
 
 const SIZE: (u32, u32) = (1000, 720);
 const SMALL: (u32, u32) = (1000, 420);
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const FONT_PATHS: [&str; 5] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
     "/usr/share/fonts/TTF/DejaVuSans.ttf",
@@ -36,7 +36,7 @@ const FONT_PATHS: [&str; 5] = [
 ];
 
 /// Register a TrueType font for the labels once per process: $WBMPC_FONT, else the first of FONT_PATHS.
-fn ensure_font() -> Result<(), String> {
+pub(crate) fn ensure_font() -> Result<(), String> {
     static DONE: OnceLock<Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {
         let env = std::env::var("WBMPC_FONT").ok();
@@ -130,7 +130,7 @@ fn render(
     }
 }
 
-fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<(), String> {
+pub(crate) fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<(), String> {
     let file = std::fs::File::create(path).map_err(|e| e.to_string())?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(png::ColorType::Rgb);
@@ -148,7 +148,7 @@ struct Line {
     points: Vec<(f64, f64)>,
 }
 
-const PALETTE: [RGBColor; 8] = [
+pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -182,7 +182,7 @@ fn unwrap_angles(points: &mut [(f64, f64)]) {
 }
 
 /// (lo, hi) of the finite values, padded by 5 % (and widened when flat).
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(crate) fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite()) {
         lo = lo.min(v);
@@ -211,7 +211,7 @@ fn time_range(data: &RunData) -> (f64, f64) {
     }
 }
 
-fn e<E: std::fmt::Display>(err: E) -> String {
+pub(crate) fn e<E: std::fmt::Display>(err: E) -> String {
     err.to_string()
 }
 

@@ -1,7 +1,8 @@
 //! Fig. 7-8 / Table II: open and traverse the self-closing door (behaviours/door.rhai) in pybullet,
-//! 5 runs with the robot's start pose (+-3 cm, +-3 deg) and the door's placement (hinge +-2 cm, yaw
-//! +-2 deg, via a perturbed copy of the world file) perturbed, seeded. Success is the door verdict
-//! (`metrics.door.success`), not just the behaviour finishing.
+//! 5 runs with the robot's start pose (+-3 cm, +-3 deg), the door's placement (hinge +-2 cm, yaw +-2 deg)
+//! and its initial opening angle (0..5 deg ajar; the closer shuts it in the first seconds) perturbed, seeded,
+//! via a perturbed copy of the world file. Success is the door verdict (`metrics.door.success`), not just the
+//! behaviour finishing. `door_runs.png`: the door angle of every run and the base paths over the collision field.
 use super::{run_one, sim_word, write_outputs};
 use crate::commands::run::SimChoice;
 use crate::paths;
@@ -12,6 +13,8 @@ use std::fmt::Write;
 use std::path::Path;
 
 pub const SEED: u64 = 2024;
+/// The door starts up to this far open (degrees), drawn uniformly from [0, MAX_AJAR_DEG).
+pub const MAX_AJAR_DEG: f64 = 5.0;
 
 pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     let file = paths::project_root()?.join("behaviours/door.rhai");
@@ -22,9 +25,10 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(SEED);
     let mut runs = Vec::new();
     let mut successes = 0;
+    let mut figure_runs = Vec::new();
     let mut report = String::from("# Door opening and traversing (paper Fig. 7-8, Table II)\n\n");
-    writeln!(report, "`behaviours/door.rhai` on the `door` world, `{}` simulator, {n} runs; robot start perturbed by up to +-3 cm and +-3 degrees, door hinge by up to +-2 cm and +-2 degrees (seed {SEED}; run 0 is unperturbed). The door's initial opening angle is not perturbed (it starts closed).\n", sim_word(sim))?;
-    report.push_str("| run | perturbation: robot start (x, y, theta); door | door success | duration [s] | stages (start s) |\n|---|---|---|---|---|\n");
+    writeln!(report, "`behaviours/door.rhai` on the `door` world, `{}` simulator, {n} runs; robot start perturbed by up to +-3 cm and +-3 degrees, door hinge by up to +-2 cm and +-2 degrees, and the door's initial opening angle by 0 to {MAX_AJAR_DEG} degrees ajar (its closer shuts it within about 4 s, before the EE reaches the handle; the behaviour takes its keypoints on the closed door) (seed {SEED}; run 0 is unperturbed).\n", sim_word(sim))?;
+    report.push_str("| run | perturbation: robot start (x, y, theta); door hinge; door start angle | door success | duration [s] | stages (start s) |\n|---|---|---|---|---|\n");
     for i in 0..n {
         let (dx, dy, dth) = if i == 0 {
             (0.0, 0.0, 0.0)
@@ -44,7 +48,12 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
                 rng.gen_range(-2f64..2.0).to_radians(),
             )
         };
-        let world = perturbed_world(&dir.join("worlds"), i, hx, hy, hyaw)?;
+        let ajar = if i == 0 {
+            0.0
+        } else {
+            rng.gen_range(0f64..MAX_AJAR_DEG).to_radians()
+        };
+        let world = perturbed_world(&dir.join("worlds"), i, hx, hy, hyaw, ajar)?;
         let start = format!("--start={dx:.4},{dy:.4},{dth:.4}");
         let words = vec![
             file.display().to_string(),
@@ -65,13 +74,15 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             .collect();
         writeln!(
             report,
-            "| {i} | ({dx:.3}, {dy:.3}, {:.1} deg); hinge ({hx:+.3}, {hy:+.3}) m, {:+.1} deg | {door_ok} | {:.1} | {} |",
+            "| {i} | ({dx:.3}, {dy:.3}, {:.1} deg); hinge ({hx:+.3}, {hy:+.3}) m, {:+.1} deg; {:.1} deg | {door_ok} | {:.1} | {} |",
             dth.to_degrees(),
             hyaw.to_degrees(),
+            ajar.to_degrees(),
             m.duration_s,
             stages.join(", ")
         )?;
         let mut mj = serde_json::to_value(m)?;
+        mj["perturbation"] = json!({"robot_start": [dx, dy, dth], "hinge_xy_m": [hx, hy], "hinge_yaw_rad": hyaw, "door_initial_angle_rad": ajar});
         mj["door_angle"] = json!(out
             .samples
             .iter()
@@ -90,7 +101,25 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             .step_by(10)
             .map(|t| [t.x[0], t.x[1]])
             .collect::<Vec<_>>());
+        figure_runs.push(super::figures::DoorRun {
+            label: format!(
+                "run {i} (ajar {:.1} deg){}",
+                ajar.to_degrees(),
+                if door_ok { "" } else { " FAILED" }
+            ),
+            angle_deg: super::figures::pairs(&mj["door_angle"])
+                .into_iter()
+                .map(|(t, a)| (t, a.to_degrees()))
+                .collect(),
+            base_path: super::figures::pairs(&mj["base_path"]),
+        });
         runs.push(mj);
+    }
+    let shipped =
+        wbmpc_core::world::World::load(paths::project_root()?.join("sim/worlds/door.toml"))?;
+    match super::figures::door_runs(dir, &shipped, &figure_runs, &[45.0, 85.0]) {
+        Ok(p) => writeln!(report, "\n![door runs]({}): the door angle of every run, and the base paths over the collision field of the unperturbed world (shaded within 0.5 m of the walls, the door frame and the closed leaf; the leaf also outlined at 45 and 85 degrees).", p.file_name().and_then(|n| n.to_str()).unwrap_or("door_runs.png"))?,
+        Err(e) => eprintln!("[experiment] door: figure not written: {e:#}"),
     }
     writeln!(report, "\nSuccesses: **{successes} of {n}** (success = base fully on the far side, door closed afterwards, no unintended contact, no joint limit violated, within 60 s).")?;
     write_outputs(
@@ -102,13 +131,15 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     Ok(successes == n)
 }
 
-/// A copy of sim/worlds/door.toml with the hinge moved by (dx, dy) m and the door turned by dyaw rad.
+/// A copy of sim/worlds/door.toml with the hinge moved by (dx, dy) m, the door turned by dyaw rad and
+/// starting `ajar` rad open.
 fn perturbed_world(
     dir: &Path,
     i: usize,
     dx: f64,
     dy: f64,
     dyaw: f64,
+    ajar: f64,
 ) -> Result<std::path::PathBuf> {
     let src = paths::project_root()?.join("sim/worlds/door.toml");
     let mut doc: toml::Table = std::fs::read_to_string(&src)?.parse()?;
@@ -133,6 +164,7 @@ fn perturbed_world(
         .and_then(|v| v.as_float())
         .unwrap_or(0.0);
     door.insert("closed_yaw_rad".into(), (yaw + dyaw).into());
+    door.insert("initial_angle_rad".into(), ajar.into());
     std::fs::create_dir_all(dir)?;
     let out = dir.join(format!("door_run{i}.toml"));
     std::fs::write(&out, toml::to_string(&doc)?)?;

@@ -89,6 +89,12 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         report.push_str("\nThis does not reproduce the paper's Table I. Not yet explained; candidates, none verified: the weight mapping (the baseline climbs the manipulability gradient at every tick with the same w_m, and without that term the MPC beats it from every start), and the MPC moving the arm toward the target while the base still turns, which lowers m(q) early.\n");
     }
     report.push_str("\nBase paths are in metrics.json (`starts[i].wbmpc.base_path`, every 0.1 s) and in each run folder.\n");
+    match super::figures::manipulability_paths(dir, &rows) {
+        Ok(_) => report.push_str(
+            "\n![base paths](base_paths.png): every base path, WBMPC solid, IK-WBC dashed.\n",
+        ),
+        Err(e) => eprintln!("[experiment] manipulability: figure not written: {e:#}"),
+    }
     write_outputs(
         dir,
         &json!({"experiment": "manipulability", "sim": sim_word(sim), "starts": rows, "wbmpc_at_least_as_good": ok}),

@@ -4,6 +4,7 @@
 //! and `DIR/<name>/report.md`.
 pub mod disturbance;
 pub mod door;
+pub mod figures;
 pub mod manipulability;
 pub mod transition;
 
