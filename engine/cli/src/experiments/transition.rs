@@ -1,68 +1,157 @@
 //! Fig. 6: the EE pose is fixed while the base is commanded backward; the priority shifts from the EE
 //! task to the base task at 7 s (behaviours/transition.rhai, manipulability off). The measure is the max
 //! base speed during the transition, for both controllers (the paper: 0.108 vs 0.229 m/s, -53 %).
+//!
+//! Besides the behaviour as shipped, a control variant runs the same file with the base task off
+//! before the switch (`BASE_W_BEFORE = 0`): both controllers then reach the switch with the same lag,
+//! so its reduction is the preview's alone (in the shipped behaviour part of the reduction comes from
+//! the MPC tracking the base line more closely while the EE has priority). `--quick` skips it.
+//!
+//! Also measured (2026-12-12, not run here): the base weight ramped in after the switch
+//! (`.ramp(BASE_W_BEFORE, 1.0)` / `2.0` on the base task of the second stage) lowers the baseline's
+//! peak more than the MPC's: reductions 37 % / 30 % kinematic, 34 % / 27 % pybullet.
 use super::{run_one, sim_word, write_outputs};
 use crate::commands::run::SimChoice;
 use crate::paths;
-use anyhow::Result;
+use crate::run::TickSample;
+use anyhow::{Context, Result};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::Path;
 
 pub const SWITCH_S: f64 = 7.0;
+/// the MPC's horizon (N = 20 knots of 0.1 s): the switch enters it this long before SWITCH_S
+const PREVIEW_S: f64 = 2.0;
+const CONTROL_LINE: &str = "const BASE_W_BEFORE = ";
 
 /// Max base speed from the moment the switch enters the MPC horizon (2 s before) to the end of the run.
-pub fn transition_speed(samples: &[crate::run::TickSample]) -> f64 {
+pub fn transition_speed(samples: &[TickSample]) -> f64 {
     samples
         .iter()
-        .filter(|t| t.t >= SWITCH_S - 2.0)
+        .filter(|t| t.t >= SWITCH_S - PREVIEW_S)
         .map(|t| t.base_speed_mps)
         .fold(0.0, f64::max)
 }
 
-pub fn run(dir: &Path, sim: SimChoice, _quick: bool) -> Result<bool> {
-    let file = paths::project_root()?
-        .join("behaviours/transition.rhai")
-        .display()
-        .to_string();
-    let mut speeds = [0.0; 2];
-    let mut report = String::from("# Task priority transition (paper Fig. 6)\n\n");
-    writeln!(report, "`behaviours/transition.rhai`: EE pose held, base commanded backward, priority switches from the EE task to the base task at {SWITCH_S} s, manipulability term off, `{}` simulator. Max base speed from {:.0} s (when the switch enters the 2 s horizon) to the end.\n", sim_word(sim), SWITCH_S - 2.0)?;
-    report.push_str("| controller | max base speed [m/s] | final EE error [m] |\n|---|---|---|\n");
-    let mut runs = Vec::new();
+/// Distance of the base from its reference at the first tick at or after `at` that has one, within
+/// 0.1 s (NaN when no base-position task is weighted then).
+fn base_lag(samples: &[TickSample], at: f64) -> f64 {
+    samples
+        .iter()
+        .filter(|t| t.t >= at - 1e-9 && t.t <= at + 0.1)
+        .find_map(|t| {
+            t.base_reference
+                .map(|r| ((r[0] - t.x[0]).powi(2) + (r[1] - t.x[1]).powi(2)).sqrt())
+        })
+        .unwrap_or(f64::NAN)
+}
+
+fn metres(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.3}")
+    } else {
+        "-".into()
+    }
+}
+
+struct Pair {
+    speed: [f64; 2],
+    lag_preview: [f64; 2],
+    lag_switch: [f64; 2],
+    ee_final: [f64; 2],
+    series: Vec<serde_json::Value>,
+}
+
+impl Pair {
+    fn reduction(&self) -> f64 {
+        1.0 - self.speed[0] / self.speed[1]
+    }
+}
+
+fn run_pair(dir: &Path, prefix: &str, file: &str, sim: SimChoice) -> Result<Pair> {
+    let mut p = Pair {
+        speed: [0.0; 2],
+        lag_preview: [0.0; 2],
+        lag_switch: [0.0; 2],
+        ee_final: [0.0; 2],
+        series: Vec::new(),
+    };
     for (i, ctl) in ["wbmpc", "ik-wbc"].iter().enumerate() {
         let out = run_one(
             dir,
-            ctl,
+            &format!("{prefix}{ctl}"),
             vec![
-                file.clone(),
+                file.to_string(),
                 "--sim".into(),
                 sim_word(sim),
                 "--controller".into(),
                 ctl.to_string(),
             ],
         )?;
-        speeds[i] = transition_speed(&out.samples);
+        p.speed[i] = transition_speed(&out.samples);
+        p.lag_preview[i] = base_lag(&out.samples, SWITCH_S - PREVIEW_S);
+        p.lag_switch[i] = base_lag(&out.samples, SWITCH_S);
+        p.ee_final[i] = out.metrics.ee_position_error_m.r#final;
+        p.series.push(json!({"controller": ctl, "base_speed": out.samples.iter().step_by(5).map(|t| [t.t, t.base_speed_mps]).collect::<Vec<_>>()}));
+    }
+    Ok(p)
+}
+
+fn table(report: &mut String, p: &Pair) -> Result<()> {
+    report.push_str("| controller | max base speed [m/s] | base lag at 5 s [m] | base lag at 7 s [m] | final EE error [m] |\n|---|---|---|---|---|\n");
+    for (i, ctl) in ["wbmpc", "ik-wbc"].iter().enumerate() {
         writeln!(
             report,
-            "| {ctl} | {:.3} | {:.3} |",
-            speeds[i], out.metrics.ee_position_error_m.r#final
+            "| {ctl} | {:.3} | {} | {} | {:.3} |",
+            p.speed[i],
+            metres(p.lag_preview[i]),
+            metres(p.lag_switch[i]),
+            p.ee_final[i]
         )?;
-        runs.push(json!({"controller": ctl, "base_speed": out.samples.iter().step_by(5).map(|t| [t.t, t.base_speed_mps]).collect::<Vec<_>>()}));
-    }
-    let reduction = 1.0 - speeds[0] / speeds[1];
-    let ok = reduction >= 0.5;
-    if !ok {
-        report.push_str("\nThis does not reproduce the paper's Fig. 6. Measured: both controllers leave the base behind its reference while the EE has priority (the arm reaches its limit); at the switch the MPC closes that gap close to its wheel-speed limit (its control cost R on the wheels is small next to the base weight), while the baseline's proportional task gain closes it more slowly. The preview starts the MPC's motion only ~0.2 s before the switch, because moving earlier would cost EE error at the knots that still give the EE priority.\n");
     }
     writeln!(
         report,
         "\nReduction of the max base speed by the WBMPC: {:.0} % (target >= 50 %; paper 53 %).",
-        100.0 * reduction
+        100.0 * p.reduction()
     )?;
+    Ok(())
+}
+
+pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
+    let path = paths::project_root()?.join("behaviours/transition.rhai");
+    let file = path.display().to_string();
+    let mut report = String::from("# Task priority transition (paper Fig. 6)\n\n");
+    writeln!(report, "`behaviours/transition.rhai`: EE pose held, base commanded backward (a line of 1 m in 10 s), priority switches from the EE task to the base task at {SWITCH_S} s, light wheel-speed cost in both stages, manipulability term off, `{}` simulator. Max base speed from {:.0} s (when the switch enters the MPC's 2 s horizon) to the end; base lag = distance of the base from its line.\n", sim_word(sim), SWITCH_S - PREVIEW_S)?;
+    let main = run_pair(dir, "", &file, sim)?;
+    table(&mut report, &main)?;
+    let ok = main.reduction() >= 0.5;
+
+    let mut control_json = serde_json::Value::Null;
+    if !quick {
+        // the same behaviour with the base task off before the switch: equal lags, the preview alone
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {file}"))?;
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(CONTROL_LINE))
+            .with_context(|| format!("{file} has no line starting '{CONTROL_LINE}'"))?;
+        std::fs::create_dir_all(dir)?;
+        let variant = dir.join("transition_preview_only.rhai");
+        std::fs::write(&variant, text.replace(line, &format!("{CONTROL_LINE}0.0;")))?;
+        let control = run_pair(dir, "preview_only-", &variant.display().to_string(), sim)?;
+        writeln!(report, "\n## Control: the preview alone\n\nThe same behaviour with the base task off before the switch (`BASE_W_BEFORE = 0`, `{}`): the base stays where it is until the switch under both controllers, so both reach it with the same lag and only the MPC's preview can spread the catch-up.\n", variant.display())?;
+        table(&mut report, &control)?;
+        control_json = json!({"base_speed_max_mps": {"wbmpc": control.speed[0], "ik_wbc": control.speed[1]}, "reduction": control.reduction(), "base_lag_at_switch_m": {"wbmpc": control.lag_switch[0], "ik_wbc": control.lag_switch[1]}, "runs": control.series});
+    }
+
+    report.push_str("\n## Reading\n\n");
+    writeln!(report, "Both controllers run the same file with the same weights. While the EE has priority the base falls behind its line, and after the switch the stiff base task makes every controller close that gap. The baseline sees only the current weights: it starts closing the gap at the switch with its task gain k = 1/s, so its peak is about k times the lag at 7 s. The MPC sees the next stage's base weight from {:.0} s on (the switch enters its 2 s horizon) and spreads the catch-up over the preview: its lag at 7 s is mostly closed already, and its peak is about its lag at 5 s divided by the preview time, plus the line's own speed. For equal lags that puts the reduction near 1 - 1/(k T) = 50 % at best (T = 2 s, the paper's horizon), less the line's speed: the control run measures the preview alone. In the shipped behaviour the MPC also tracks the line more closely while the EE has priority (its lag at 5 s is smaller than the baseline's under the same weights), which adds a few points. The paper's 0.108 vs 0.229 m/s (-53 %) is close to the same bound.", SWITCH_S - PREVIEW_S)?;
+    if !ok {
+        report.push_str("\nThe 50 % target is not reached in this run (see the table).\n");
+    }
+    report.push_str("\nWithout a wheel-speed cost (the earlier version of this behaviour: EE 100 / base 10, then EE 1 / base 100) the MPC does not spread the catch-up at all: its control cost on the wheels (R = 1e-3) is tiny next to the base weight, so closing the gap at the wheel-speed limit right at the switch is its optimum (measured then: 1.0 vs 0.28 m/s kinematic, 0.65 vs 0.31 m/s pybullet). For a pure lag, with one wheel cost shared by both controllers, the MPC's feedback gain (1/sqrt(rho), rho = wheel cost / base weight per unit of speed) is always at least twice the baseline's (k/(1 + rho)); a lower peak can only come from starting early, i.e. from the preview.\n");
     write_outputs(
         dir,
-        &json!({"experiment": "transition", "sim": sim_word(sim), "base_speed_max_mps": {"wbmpc": speeds[0], "ik_wbc": speeds[1]}, "reduction": reduction, "runs": runs}),
+        &json!({"experiment": "transition", "sim": sim_word(sim), "base_speed_max_mps": {"wbmpc": main.speed[0], "ik_wbc": main.speed[1]}, "reduction": main.reduction(), "base_lag_at_switch_m": {"wbmpc": main.lag_switch[0], "ik_wbc": main.lag_switch[1]}, "runs": main.series, "preview_only": control_json}),
         &report,
     )?;
     print!("{report}");
