@@ -324,3 +324,41 @@ b
         );
     }
 }
+
+/// The door may start ajar (`door.initial_angle_rad`, here 5 degrees, the largest start angle of
+/// `wbmpc experiment door`): its closer shuts it before the EE gets there, and the behaviour, which takes its
+/// keypoints on the closed door, still grasps, opens and goes through.
+#[test]
+fn door_starting_ajar_still_works() {
+    let text = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
+    let ajar = text
+        .replace(
+            "initial_angle_rad = 0.0",
+            &format!("initial_angle_rad = {}", 5f64.to_radians()),
+        )
+        .replace("name = \"door\"", "name = \"door-ajar\"");
+    assert_ne!(ajar, text);
+    let dir = out_dir("ajar");
+    std::fs::create_dir_all(&dir).unwrap();
+    let world = dir.join("door-ajar.toml");
+    std::fs::write(&world, ajar).unwrap();
+    let (m, text) = run(
+        &[
+            "run",
+            "behaviours/door.rhai",
+            "--sim",
+            "pybullet",
+            "--world",
+            world.to_str().unwrap(),
+            "--no-record",
+        ],
+        &dir,
+    );
+    assert_eq!(m["world"], "door-ajar");
+    let first = m["door"]["timeline"][0]["door_angle_rad"].as_f64().unwrap();
+    assert!(
+        (first - 5f64.to_radians()).abs() < 0.01,
+        "the door starts ajar: {first} rad"
+    );
+    assert_door_success(&m, &text);
+}

@@ -147,6 +147,27 @@ const Y_LABELS: u32 = 60;
 const MARGIN: u32 = 12;
 const CAPTION: u32 = 30;
 
+/// The view (x range, y range) that shows `xr` x `yr` with one metre as long on x as on y in a panel of
+/// `panel_px` pixels (the narrower range is widened about its centre). A figure of `n` panels side by side of
+/// `size` pixels has panels of (size.0 / n, size.1).
+pub fn equal_aspect_view(
+    panel_px: (u32, u32),
+    xr: (f64, f64),
+    yr: (f64, f64),
+) -> ((f64, f64), (f64, f64)) {
+    let (w, h) = panel_px;
+    let pw = w.saturating_sub(Y_LABELS + 2 * MARGIN).max(1) as f64;
+    let ph = h.saturating_sub(X_LABELS + CAPTION + 2 * MARGIN).max(1) as f64;
+    let (sx, sy) = ((xr.1 - xr.0) / pw, (yr.1 - yr.0) / ph);
+    if sx > sy {
+        let c = 0.5 * (yr.0 + yr.1);
+        (xr, (c - 0.5 * sx * ph, c + 0.5 * sx * ph))
+    } else {
+        let c = 0.5 * (xr.0 + xr.1);
+        ((c - 0.5 * sy * pw, c + 0.5 * sy * pw), yr)
+    }
+}
+
 fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String> {
     let (mut xr, mut yr) = p.view.unwrap_or_else(|| {
         let pts = || p.curves.iter().flat_map(|c| c.points.iter());
@@ -157,18 +178,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
         )
     });
     if p.equal_aspect {
-        // widen the narrower range so that a metre has the same length in pixels on both axes
-        let (w, h) = area.dim_in_pixel();
-        let pw = w.saturating_sub(Y_LABELS + 2 * MARGIN).max(1) as f64;
-        let ph = h.saturating_sub(X_LABELS + CAPTION + 2 * MARGIN).max(1) as f64;
-        let (sx, sy) = ((xr.1 - xr.0) / pw, (yr.1 - yr.0) / ph);
-        if sx > sy {
-            let c = 0.5 * (yr.0 + yr.1);
-            yr = (c - 0.5 * sx * ph, c + 0.5 * sx * ph);
-        } else {
-            let c = 0.5 * (xr.0 + xr.1);
-            xr = (c - 0.5 * sy * pw, c + 0.5 * sy * pw);
-        }
+        (xr, yr) = equal_aspect_view(area.dim_in_pixel(), xr, yr);
     }
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, (FONT, 18))

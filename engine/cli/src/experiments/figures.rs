@@ -4,7 +4,9 @@ use anyhow::{Context, Result};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use wbmpc_core::world::{World, WorldJoints, DOOR_HINGE};
-use wbmpc_record::figures::{plot_panels, shape_outline, Curve, Field, Outline, Panel};
+use wbmpc_record::figures::{
+    equal_aspect_view, plot_panels, shape_outline, Curve, Field, Outline, Panel,
+};
 use wbmpc_record::PlotFormat;
 
 /// (a, b) pairs from a JSON list of [a, b] (entries that are not two numbers are skipped).
@@ -119,7 +121,9 @@ pub fn door_runs(
             (-1.0, 1.0)
         }
     };
-    let (xr, yr) = (lim(&xs), lim(&ys));
+    const SIZE: (u32, u32) = (1700, 700);
+    // the field is sampled over exactly what the panel (the right half) shows
+    let (xr, yr) = equal_aspect_view((SIZE.0 / 2, SIZE.1), lim(&xs), lim(&ys));
     let closed = WorldJoints::new();
     let (nx, ny) = (160usize, 160usize);
     let mut values = Vec::with_capacity(nx * ny);
@@ -189,7 +193,7 @@ pub fn door_runs(
         view: Some((xr, yr)),
     };
     let path = dir.join("door_runs.png");
-    plot_panels(&path, PlotFormat::Png, (1700, 700), &[angle, paths])
+    plot_panels(&path, PlotFormat::Png, SIZE, &[angle, paths])
         .with_context(|| format!("figure {}", path.display()))?;
     Ok(path)
 }
