@@ -93,6 +93,22 @@ impl Default for RiccatiSettings {
 }
 
 impl RiccatiSettings {
+    /// The tolerance an RTI controller needs, with an early exit there: residuals 1e-8 (relative, as
+    /// Clarabel's default), mean complementarity 1e-9, no iterative refinement, warm starts abandoned
+    /// after 5 iterations. One RTI step is a Gauss-Newton step of the NLP, so solving its QP to 1e-9
+    /// buys nothing; measured on the reference closed loop this takes the steady-state solve from 8 to
+    /// 3 iterations (`wbmpc bench --qp riccati` vs `--qp riccati-full`). `Default` is the full accuracy
+    /// used for the cross-check against Clarabel.
+    pub fn rti() -> Self {
+        RiccatiSettings {
+            tol: 1e-8,
+            tol_comp: 1e-9,
+            refine_steps: 0,
+            warm_start_max_iter: 5,
+            ..Default::default()
+        }
+    }
+
     pub fn validate(&self) -> Result<(), QpSettingsError> {
         let bad = |name, value, why| Err(QpSettingsError { name, value, why });
         if self.max_iter == 0 {
@@ -195,10 +211,15 @@ struct Knot {
     /// Cholesky factor (lower) of [Huu Hux; Hxu Hxx] of the Q-function, u first: its top-left block is
     /// chol(Huu), the bottom-right block is chol(P_k) of the cost-to-go (at k = N: chol(Qbar_N)).
     fac: DMatrix<f64>,
-    /// [B A]^T L_{k+1} (nz x nx)
-    mbuf: DMatrix<f64>,
-    /// [B A]^T (nz x nx), copied once per solve
-    bat: DMatrix<f64>,
+    /// P_{k+1} [B A] (nx x nz) of the backward recursion
+    wbuf: DMatrix<f64>,
+    /// the non-zeros of [B A] by column, found once per solve (k < N)
+    ba: SparseCols,
+    /// S_k = 0 and R_k diagonal, found once per solve
+    s_zero: bool,
+    r_diagonal: bool,
+    /// the cost-to-go Hessian P_k = L L^T (full, symmetric), formed from `fac` (k >= 1)
+    p_mat: DMatrix<f64>,
     p_vec: DVector<f64>,
     /// Luu^-1 hu of the backward pass
     y_ff: DVector<f64>,
@@ -265,8 +286,11 @@ impl Knot {
             g_x: z(nx),
             g_u: z(nu),
             fac: m(nu + nx, nu + nx),
-            mbuf: m(nu + nx, nx),
-            bat: m(nu + nx, nx),
+            wbuf: m(nx, nu + nx),
+            ba: SparseCols::with_capacity(nu + nx, nx * (nu + nx)),
+            s_zero: false,
+            r_diagonal: false,
+            p_mat: m(nx, nx),
             p_vec: z(nx),
             y_ff: z(nu),
             dx: z(nx),
@@ -293,6 +317,75 @@ impl Knot {
             tmp_u: z(nu),
             tmp_v: z(nv),
             tmp_g: z(ng),
+        }
+    }
+}
+
+/// A matrix stored by columns, non-zeros only. The dynamics [B A] of a mobile manipulator are mostly
+/// zeros (A = I plus the heading column, B = the wheel columns plus dt I for the arm): using only the
+/// non-zeros makes the Riccati step O(nz^2) per knot instead of O(nz nx^2).
+struct SparseCols {
+    ptr: Vec<usize>,
+    row: Vec<usize>,
+    val: Vec<f64>,
+}
+
+impl SparseCols {
+    fn with_capacity(ncols: usize, nnz: usize) -> Self {
+        SparseCols {
+            ptr: Vec::with_capacity(ncols + 1),
+            row: Vec::with_capacity(nnz),
+            val: Vec::with_capacity(nnz),
+        }
+    }
+
+    /// Load the non-zeros of [B A] (no allocation: the capacity is the dense size).
+    fn load(&mut self, b: &DMatrix<f64>, a: &DMatrix<f64>) {
+        self.ptr.clear();
+        self.row.clear();
+        self.val.clear();
+        self.ptr.push(0);
+        for m in [b, a] {
+            for j in 0..m.ncols() {
+                for (r, &v) in m.column(j).iter().enumerate() {
+                    if v != 0.0 {
+                        self.row.push(r);
+                        self.val.push(v);
+                    }
+                }
+                self.ptr.push(self.row.len());
+            }
+        }
+    }
+
+    /// Column j as (rows, values).
+    #[inline]
+    fn col(&self, j: usize) -> (&[usize], &[f64]) {
+        let (s, e) = (self.ptr[j], self.ptr[j + 1]);
+        (&self.row[s..e], &self.val[s..e])
+    }
+
+    /// out += [B A] [u; x]
+    fn mul_add(&self, u: &[f64], x: &[f64], out: &mut [f64]) {
+        for (j, &wj) in u.iter().chain(x).enumerate() {
+            if wj != 0.0 {
+                let (rows, vals) = self.col(j);
+                for (&r, &v) in rows.iter().zip(vals) {
+                    out[r] += v * wj;
+                }
+            }
+        }
+    }
+
+    /// out_u += B^T v, out_x += A^T v
+    fn tr_mul_add(&self, v: &[f64], out_u: &mut [f64], out_x: &mut [f64]) {
+        for (j, o) in out_u.iter_mut().chain(out_x.iter_mut()).enumerate() {
+            let (rows, vals) = self.col(j);
+            let mut s = 0.0;
+            for (&r, &val) in rows.iter().zip(vals) {
+                s += val * v[r];
+            }
+            *o += s;
         }
     }
 }
@@ -358,10 +451,23 @@ fn chol_floor(a: &mut DMatrix<f64>, floor: f64) -> usize {
     for j in 0..n {
         let (left, right) = data.split_at_mut(j * n);
         let colj = &mut right[..n];
-        for k in 0..j {
-            let ajk = left[k * n + j];
-            if ajk != 0.0 {
-                axpy(-ajk, &left[k * n + j..k * n + n], &mut colj[j..n]);
+        // column j -= sum_k L[j, k] L[j.., k], four columns k per pass over column j
+        let m = n - j;
+        let col = |k: usize| &left[k * n + j..k * n + n];
+        let mut k = 0;
+        while k + 4 <= j {
+            let (c0, c1, c2, c3) = (col(k), col(k + 1), col(k + 2), col(k + 3));
+            let (a0, a1, a2, a3) = (c0[0], c1[0], c2[0], c3[0]);
+            let out = &mut colj[j..n];
+            for i in 0..m {
+                out[i] -= a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
+            }
+            k += 4;
+        }
+        for k in k..j {
+            let c = col(k);
+            if c[0] != 0.0 {
+                axpy(-c[0], c, &mut colj[j..n]);
             }
         }
         let mut d = colj[j];
@@ -379,67 +485,27 @@ fn chol_floor(a: &mut DMatrix<f64>, floor: f64) -> usize {
     floored
 }
 
-/// f (n x n, lower triangle) += M M^T for the column-major n x m `mt` (so entry (i, j) adds the dot of
-/// rows i and j of mt), in 4 x 4 register blocks.
-fn syrk_lower_add(mt: &[f64], n: usize, m: usize, f: &mut [f64]) {
-    let mut jb = 0;
-    while jb < n {
-        let jw = (n - jb).min(4);
-        let mut ib = jb;
-        while ib < n {
-            let iw = (n - ib).min(4);
-            if iw == 4 && jw == 4 {
-                let mut acc = [[0.0f64; 4]; 4];
-                for r in 0..m {
-                    let col = &mt[r * n..(r + 1) * n];
-                    let a: &[f64; 4] = col[ib..ib + 4].try_into().expect("4 rows");
-                    let b: &[f64; 4] = col[jb..jb + 4].try_into().expect("4 rows");
-                    for jj in 0..4 {
-                        for ii in 0..4 {
-                            acc[jj][ii] += a[ii] * b[jj];
-                        }
-                    }
-                }
-                for jj in 0..4 {
-                    for ii in 0..4 {
-                        if ib + ii >= jb + jj {
-                            f[(jb + jj) * n + ib + ii] += acc[jj][ii];
-                        }
-                    }
-                }
-            } else {
-                for jj in 0..jw {
-                    for ii in 0..iw {
-                        let (i, j) = (ib + ii, jb + jj);
-                        if i >= j {
-                            let mut sum = 0.0;
-                            for r in 0..m {
-                                sum += mt[r * n + i] * mt[r * n + j];
-                            }
-                            f[j * n + i] += sum;
-                        }
-                    }
-                }
-            }
-            ib += 4;
-        }
-        jb += 4;
-    }
-}
-
-/// out = P v with P = L L^T, L the lower n x n block of `fac` at (o, o).
-fn chol_block_mul(fac: &DMatrix<f64>, o: usize, v: &[f64], w: &mut [f64], out: &mut [f64]) {
+/// P = L L^T (full, symmetric) for the lower n x n block L of `fac` at (o, o); the upper triangle of
+/// `fac` is never read.
+fn cost_to_go(fac: &DMatrix<f64>, o: usize, p: &mut DMatrix<f64>) {
+    let n = p.nrows();
     let ld = fac.nrows();
-    let f = fac.as_slice();
-    let n = v.len();
-    for i in 0..n {
-        let col = &f[(o + i) * ld + o..(o + i) * ld + o + n];
-        w[i] = dot(&col[i..], &v[i..]);
+    let l = fac.as_slice();
+    let pm = p.as_mut_slice();
+    pm.fill(0.0);
+    for c in 0..n {
+        let lc = &l[(o + c) * ld + o..(o + c) * ld + o + n];
+        for j in c..n {
+            let ljc = lc[j];
+            if ljc != 0.0 {
+                axpy(ljc, &lc[j..n], &mut pm[j * n + j..(j + 1) * n]);
+            }
+        }
     }
-    out.fill(0.0);
-    for i in 0..n {
-        let col = &f[(o + i) * ld + o..(o + i) * ld + o + n];
-        axpy(w[i], &col[i..], &mut out[i..]);
+    for j in 0..n {
+        for i in j + 1..n {
+            pm[i * n + j] = pm[j * n + i];
+        }
     }
 }
 
@@ -450,16 +516,16 @@ fn amax(v: &DVector<f64>) -> f64 {
 /// Largest step in (0, alpha] keeping z + a dz >= 0 (steps of sides that do not exist are zero).
 /// Branch free, so that it vectorises.
 fn max_step(z: &DVector<f64>, dz: &DVector<f64>, alpha: f64) -> f64 {
+    let ratio = |z: f64, dz: f64| if dz < 0.0 { -z / dz } else { f64::INFINITY };
     let mut acc = [alpha; 4];
-    let (z, dz) = (z.as_slice(), dz.as_slice());
-    let n = z.len().min(dz.len());
-    for i in 0..n {
-        let r = if dz[i] < 0.0 {
-            -z[i] / dz[i]
-        } else {
-            f64::INFINITY
-        };
-        acc[i % 4] = acc[i % 4].min(r);
+    let (mut zc, mut dc) = (z.as_slice().chunks_exact(4), dz.as_slice().chunks_exact(4));
+    for (z4, d4) in (&mut zc).zip(&mut dc) {
+        for i in 0..4 {
+            acc[i] = acc[i].min(ratio(z4[i], d4[i]));
+        }
+    }
+    for (&zi, &di) in zc.remainder().iter().zip(dc.remainder()) {
+        acc[0] = acc[0].min(ratio(zi, di));
     }
     acc[0].min(acc[1]).min(acc[2]).min(acc[3])
 }
@@ -777,15 +843,10 @@ fn load_bounds(ws: &mut Workspace, qp: &OcpQp) {
     let mut m = 0;
     for (k, kn) in ws.knots.iter_mut().enumerate() {
         if k < n {
-            let nu = kn.nu;
-            for r in 0..nx {
-                for j in 0..nu {
-                    kn.bat[(j, r)] = qp.b[k][(r, j)];
-                }
-                for j in 0..nx {
-                    kn.bat[(nu + j, r)] = qp.a[k][(r, j)];
-                }
-            }
+            kn.ba.load(&qp.b[k], &qp.a[k]);
+            kn.s_zero = qp.s_mat[k].iter().all(|&v| v == 0.0);
+            let r = &qp.r_mat[k];
+            kn.r_diagonal = (0..kn.nu).all(|j| (0..kn.nu).all(|i| i == j || r[(i, j)] == 0.0));
         }
         let nu = kn.nu;
         for i in 0..nx {
@@ -976,14 +1037,23 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
         kn.grad_x.copy_from(&qp.q_vec[k]);
         kn.grad_x.gemv(1.0, &qp.q_mat[k], &kn.x, 1.0);
         if k < n {
-            kn.grad_x.gemv_tr(1.0, &qp.s_mat[k], &kn.u, 1.0);
             kn.grad_u.copy_from(&qp.r_vec[k]);
-            kn.grad_u.gemv(1.0, &qp.r_mat[k], &kn.u, 1.0);
-            kn.grad_u.gemv(1.0, &qp.s_mat[k], &kn.x, 1.0);
+            if kn.r_diagonal {
+                let r = &qp.r_mat[k];
+                for i in 0..kn.nu {
+                    kn.grad_u[i] += r[(i, i)] * kn.u[i];
+                }
+            } else {
+                kn.grad_u.gemv(1.0, &qp.r_mat[k], &kn.u, 1.0);
+            }
+            if !kn.s_zero {
+                kn.grad_x.gemv_tr(1.0, &qp.s_mat[k], &kn.u, 1.0);
+                kn.grad_u.gemv(1.0, &qp.s_mat[k], &kn.x, 1.0);
+            }
             let next = &tail[0];
             kn.rdyn.copy_from(&qp.c[k]);
-            kn.rdyn.gemv(1.0, &qp.a[k], &kn.x, 1.0);
-            kn.rdyn.gemv(1.0, &qp.b[k], &kn.u, 1.0);
+            kn.ba
+                .mul_add(kn.u.as_slice(), kn.x.as_slice(), kn.rdyn.as_mut_slice());
             kn.rdyn -= &next.x;
             r_eq = r_eq.max(amax(&kn.rdyn));
         }
@@ -1005,21 +1075,23 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
                 .gemv_tr(1.0, &qp.c_mat[k], &kn.tmp_v.rows(nx + nu, kn.ng), 1.0);
         }
         if k < n {
-            kn.tmp_x.gemv_tr(1.0, &qp.a[k], &kn.pi, 1.0);
-        }
-        if k >= 1 {
-            kn.tmp_x -= &head[k - 1].pi;
-            r_stat = r_stat.max(amax(&kn.tmp_x));
-        }
-        if k < n {
             kn.tmp_u.copy_from(&kn.grad_u);
             kn.tmp_u += kn.tmp_v.rows(nx, nu);
             if kn.ng > 0 {
                 kn.tmp_u
                     .gemv_tr(1.0, &qp.d_mat[k], &kn.tmp_v.rows(nx + nu, kn.ng), 1.0);
             }
-            kn.tmp_u.gemv_tr(1.0, &qp.b[k], &kn.pi, 1.0);
+            // tmp_u += B^T pi, tmp_x += A^T pi
+            kn.ba.tr_mul_add(
+                kn.pi.as_slice(),
+                kn.tmp_u.as_mut_slice(),
+                kn.tmp_x.as_mut_slice(),
+            );
             r_stat = r_stat.max(amax(&kn.tmp_u));
+        }
+        if k >= 1 {
+            kn.tmp_x -= &head[k - 1].pi;
+            r_stat = r_stat.max(amax(&kn.tmp_x));
         }
     }
     let mu = if ws.m > 0 { comp / ws.m as f64 } else { 0.0 };
@@ -1094,7 +1166,8 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
             }
         }
     }
-    // backward recursion in square-root form: M = L_{k+1}^T [B A], F F^T = [Rbar Sbar; Sbar^T Qbar] + M^T M
+    // backward recursion: P_{k+1} = L L^T from the factor of knot k+1, then
+    // F F^T = [Rbar Sbar; Sbar^T Qbar] + [B A]^T P_{k+1} [B A], with [B A] used by its non-zeros
     let mut floored = 0;
     {
         let kn = &mut ws.knots[n];
@@ -1104,21 +1177,20 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
     for k in (0..n).rev() {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
-        let next = &tail[0];
+        let next = &mut tail[0];
         let nu = kn.nu;
         let nz = nu + nx;
-        let (lf, ld, o) = (next.fac.as_slice(), next.fac.nrows(), next.nu);
+        cost_to_go(&next.fac, next.nu, &mut next.p_mat);
         {
-            // M^T = [B A]^T L (nz x nx): column c is sum_{r >= c} L[r, c] * (row r of [B A]), and the
-            // rows of [B A] are the contiguous columns of bat
-            let bat = kn.bat.as_slice();
-            let mt = kn.mbuf.as_mut_slice();
-            mt.fill(0.0);
-            for c in 0..nx {
-                let lcol = &lf[(o + c) * ld + o..(o + c) * ld + o + nx];
-                let out = &mut mt[c * nz..(c + 1) * nz];
-                for r in c..nx {
-                    axpy(lcol[r], &bat[r * nz..(r + 1) * nz], out);
+            // W = P [B A] (nx x nz), column j = sum over the non-zeros (r, v) of column j of v P[:, r]
+            let p = next.p_mat.as_slice();
+            let w = kn.wbuf.as_mut_slice();
+            w.fill(0.0);
+            for j in 0..nz {
+                let out = &mut w[j * nx..(j + 1) * nx];
+                let (rows, vals) = kn.ba.col(j);
+                for (&r, &v) in rows.iter().zip(vals) {
+                    axpy(v, &p[r * nx..(r + 1) * nx], out);
                 }
             }
         }
@@ -1142,7 +1214,20 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
                     col[j..nz].copy_from_slice(&hq[jx * nx + jx..(jx + 1) * nx]);
                 }
             }
-            syrk_lower_add(kn.mbuf.as_slice(), nz, nx, f);
+            // lower triangle += [B A]^T W
+            let w = kn.wbuf.as_slice();
+            for j in 0..nz {
+                let wj = &w[j * nx..(j + 1) * nx];
+                let col = &mut f[j * nz..(j + 1) * nz];
+                for (i, c) in col.iter_mut().enumerate().skip(j) {
+                    let (rows, vals) = kn.ba.col(i);
+                    let mut sum = 0.0;
+                    for (&r, &v) in rows.iter().zip(vals) {
+                        sum += v * wj[r];
+                    }
+                    *c += sum;
+                }
+            }
         }
         floored += chol_floor(&mut kn.fac, floor);
     }
@@ -1186,7 +1271,7 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
             }
         }
     }
-    solve_lq(ws, qp, true);
+    solve_lq(ws, true);
     if refine > 0 {
         for kn in ws.knots.iter_mut() {
             kn.g0_x.copy_from(&kn.g_x);
@@ -1216,7 +1301,7 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
                 kn.g_x -= &head[k - 1].pi_new;
             }
         }
-        solve_lq(ws, qp, false);
+        solve_lq(ws, false);
         for kn in ws.knots.iter_mut() {
             kn.dx += &kn.ref_dx;
             kn.du += &kn.ref_du;
@@ -1265,7 +1350,7 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
 /// Solve the LQ subproblem min sum 1/2 w^T Hbar w + g^T w s.t. dx_{k+1} = A dx + B du + e_k, dx_0 = 0,
 /// with the factorisation in the workspace; e_k = rdyn_k if `with_dynamics_residual`, else 0.
 /// Writes dx, du and the multipliers pi_new (= P_{k+1} dx_{k+1} + p_{k+1}).
-fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
+fn solve_lq(ws: &mut Workspace, with_dynamics_residual: bool) {
     let (n, nx) = (ws.dims.n, ws.dims.nx);
     // backward: t = p_{k+1} + P_{k+1} e, hu = g_u + B^T t, hx = g_x + A^T t, y = Luu^-1 hu,
     // p_k = hx - Lxu y
@@ -1278,21 +1363,20 @@ fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
         let kn = &mut head[k];
         let next = &tail[0];
         if with_dynamics_residual {
-            chol_block_mul(
-                &next.fac,
-                next.nu,
-                kn.rdyn.as_slice(),
-                kn.tmp_x2.as_mut_slice(),
-                kn.tmp_x.as_mut_slice(),
-            );
-            kn.tmp_x += &next.p_vec;
+            kn.tmp_x.copy_from(&next.p_vec);
+            kn.tmp_x.gemv(1.0, &next.p_mat, &kn.rdyn, 1.0);
         } else {
             kn.tmp_x.copy_from(&next.p_vec);
         }
         let nu = kn.nu;
         let nz = nu + nx;
         kn.y_ff.copy_from(&kn.g_u);
-        kn.y_ff.gemv_tr(1.0, &qp.b[k], &kn.tmp_x, 1.0);
+        kn.p_vec.copy_from(&kn.g_x);
+        kn.ba.tr_mul_add(
+            kn.tmp_x.as_slice(),
+            kn.y_ff.as_mut_slice(),
+            kn.p_vec.as_mut_slice(),
+        );
         let f = kn.fac.as_slice();
         let y = kn.y_ff.as_mut_slice();
         for j in 0..nu {
@@ -1301,8 +1385,6 @@ fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
             axpy(-yj, &f[j * nz + j + 1..j * nz + nu], &mut y[j + 1..nu]);
         }
         if k >= 1 {
-            kn.p_vec.copy_from(&kn.g_x);
-            kn.p_vec.gemv_tr(1.0, &qp.a[k], &kn.tmp_x, 1.0);
             let p = kn.p_vec.as_mut_slice();
             for j in 0..nu {
                 axpy(-y[j], &f[j * nz + nu..(j + 1) * nz], p);
@@ -1337,16 +1419,10 @@ fn solve_lq(ws: &mut Workspace, qp: &OcpQp, with_dynamics_residual: bool) {
         } else {
             next.dx.fill(0.0);
         }
-        next.dx.gemv(1.0, &qp.a[k], &kn.dx, 1.0);
-        next.dx.gemv(1.0, &qp.b[k], &kn.du, 1.0);
-        chol_block_mul(
-            &next.fac,
-            next.nu,
-            next.dx.as_slice(),
-            kn.tmp_x2.as_mut_slice(),
-            kn.pi_new.as_mut_slice(),
-        );
-        kn.pi_new += &next.p_vec;
+        kn.ba
+            .mul_add(kn.du.as_slice(), kn.dx.as_slice(), next.dx.as_mut_slice());
+        kn.pi_new.copy_from(&next.p_vec);
+        kn.pi_new.gemv(1.0, &next.p_mat, &next.dx, 1.0);
     }
 }
 

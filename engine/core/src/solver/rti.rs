@@ -60,6 +60,10 @@ impl RtiSolver {
     pub fn qp(&self) -> &OcpQp {
         &self.qp
     }
+    /// The QP solution of the last `feedback` (a step from the linearisation point).
+    pub fn step(&self) -> &OcpQpSolution {
+        &self.step
+    }
     pub fn timings(&self) -> RtiTimings {
         self.timings
     }
