@@ -42,7 +42,9 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             let m = &out.metrics;
             let key = if *ctl == "wbmpc" { "wbmpc" } else { "ik_wbc" };
             entry[key] = json!({"min": m.manipulability.min, "mean": m.manipulability.mean, "final": m.manipulability.r#final, "final_ee_error_m": m.ee_position_error_m.r#final, "success": m.success,
-                "base_path": out.samples.iter().step_by(10).map(|t| [t.x[0], t.x[1]]).collect::<Vec<_>>()});
+                "base_path": out.samples.iter().step_by(10).map(|t| [t.x[0], t.x[1]]).collect::<Vec<_>>(),
+                "start_m": out.samples.first().map_or(f64::NAN, |t| t.manipulability),
+                "final_target_bearing_deg": out.samples.last().map_or(f64::NAN, |t| target_bearing_deg(&t.x))});
             means[ci] = m.manipulability.mean;
             writeln!(
                 report,
@@ -86,7 +88,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         }
     }
     if any_lost {
-        report.push_str("\nThis does not reproduce the paper's Table I. Not yet explained; candidates, none verified: the weight mapping (the baseline climbs the manipulability gradient at every tick with the same w_m, and without that term the MPC beats it from every start), and the MPC moving the arm toward the target while the base still turns, which lowers m(q) early.\n");
+        explain_loss(&mut report, &rows)?;
     }
     report.push_str("\nBase paths are in metrics.json (`starts[i].wbmpc.base_path`, every 0.1 s) and in each run folder.\n");
     match super::figures::manipulability_paths(dir, &rows) {
@@ -102,4 +104,35 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     )?;
     print!("{report}");
     Ok(ok)
+}
+
+/// Bearing of the EE target (the origin) in the base frame at state x, degrees (0 = ahead, 180 = behind).
+fn target_bearing_deg(x: &[f64]) -> f64 {
+    let (dx, dy) = (-x[0], -x[1]);
+    let (c, sn) = (x[2].cos(), x[2].sin());
+    (-sn * dx + c * dy).atan2(c * dx + sn * dy).to_degrees()
+}
+
+/// What the runs show when WBMPC is below the baseline somewhere (measured values from `rows`).
+fn explain_loss(report: &mut String, rows: &[serde_json::Value]) -> Result<()> {
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    report.push_str("\nThis does not reproduce the paper's Table I. What the runs show:\n\n| start | controller | m at t = 0 | min | final | target bearing in the base frame at the end [deg] |\n|---|---|---|---|---|---|\n");
+    for r in rows {
+        for (key, name) in [("wbmpc", "wbmpc"), ("ik_wbc", "ik-wbc")] {
+            let c = &r[key];
+            writeln!(
+                report,
+                "| {} | {name} | {:.4} | {:.4} | {:.4} | {:.0} |",
+                r["start"],
+                f(&c["start_m"]),
+                f(&c["min"]),
+                f(&c["final"]),
+                f(&c["final_target_bearing_deg"])
+            )?;
+        }
+    }
+    report.push_str("\n- **min**: both controllers start in the same ready pose, and the baseline's minimum is (nearly) that start value: its per-tick gradient ascent only raises m. The MPC moves the arm toward the target from the first tick and dips a few percent below the start, so it cannot win the min column from this start pose. (The paper's minima differ between the controllers, so its start or its metric must differ.)\n");
+    report.push_str("- **final / mean**: the baseline ends facing the target (bearing near 0). Measured on 2026-12-12: in the kinematic simulator it then reaches the same final m from every start (0.233; the MPC ends there too where it faces the target, so it is presumably the best the null space offers at this EE pose); in pybullet from (4, 0) it ends lower (joint 7 on its damper stop after the base turned round, see `IkWbcSettings`). Where the MPC's bearing above is far from 0, it settled in another local optimum with the target beside or behind the base, which a 2 s horizon with a non-holonomic base does not leave (presumably because turning the base round with the EE held passes through configurations of lower m). The baseline presumably gets there through Haviland's base-orientation term (k_eps = 0.5, turning the base toward the EE; the MPC has no such term, as in the paper) or its myopic path carrying the base past the target; neither is verified by switching it off.\n");
+    report.push_str("- **the weight mapping is not what separates them**: per unit of w_m the two terms ask for the same trade-off. The MPC's knot cost w_m / m balances a task error e where 2 w Q J^T e = (w_m / m^2) grad m; the baseline's term c_m d/dt(w_m / m) against w Q ||J u + k e||^2 balances at u = 0 where 2 w Q k J^T e = c_m (w_m / m^2) grad m: the same offset with c_m = k = 1 (the defaults). In the null space both ascend at a rate set by the shared R: the baseline at u = c_m (w_m / m^2) grad m / (2 R), the MPC, for a constant rate over its N dt = 2 s horizon, at (w_m / m^2) grad m N dt / (4 R), the same. Sweeping w_m (0, 0.003, 0.01, 0.03, `wbmpc run reach --manipulability-weight`, kinematic, 20 s) moves both controllers together and does not change which starts the MPC loses. Only near the target does the baseline treat the term differently: its task stiffening (x up to 100 within 5 cm, Haviland's slack cost) keeps the term from pulling the EE off target, while the MPC keeps a mm-level steady EE offset.\n");
+    Ok(())
 }
