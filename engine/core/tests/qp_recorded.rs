@@ -168,9 +168,10 @@ fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64) {
     let mut r = tight_riccati();
     let mut sr = OcpQpSolution::zeros(&qp.dims);
     let mut str_ = r.solve(qp, &mut sr);
-    if stc.is_usable() && str_ == QpStatus::NumericalError {
-        // Known weakness: at tol 1e-10 the Riccati IPM can break down (mu NaN) on a QP that it solves
-        // at 1e-9, instead of returning reduced accuracy. Counted by the caller; must stay rare.
+    if stc.is_usable() && str_ != QpStatus::Solved {
+        // Known weakness: at tol 1e-10 the Riccati IPM can stop short of the tolerance on a QP that it
+        // solves at 1e-9 (its Newton step turns non-finite once barrier terms reach ~1e20; it then
+        // returns the last iterate as reduced accuracy). Counted by the caller; must stay rare.
         BREAKDOWNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         r = RiccatiBackend::new(RiccatiSettings {
             tol: 1e-9,
@@ -261,11 +262,16 @@ fn riccati_closed_loop_tracks_like_clarabel() {
         ),
         200,
     );
-    eprintln!(
-        "final EE errors [m]: clarabel A {:.3e} B {:.3e}; riccati warm A {:.3e} B {:.3e}; riccati cold A {:.3e} B {:.3e}",
-        c.final_error_a, c.final_error_b, r.final_error_a, r.final_error_b, cold.final_error_a, cold.final_error_b
+    // the controller's tolerance (what `--qp riccati` runs)
+    let rti = closed_loop(
+        Box::new(RiccatiBackend::new(RiccatiSettings::rti()).unwrap()),
+        200,
     );
-    for l in [&r, &cold] {
+    eprintln!(
+        "final EE errors [m]: clarabel A {:.3e} B {:.3e}; riccati warm A {:.3e} B {:.3e}; riccati cold A {:.3e} B {:.3e}; riccati rti A {:.3e} B {:.3e}",
+        c.final_error_a, c.final_error_b, r.final_error_a, r.final_error_b, cold.final_error_a, cold.final_error_b, rti.final_error_a, rti.final_error_b
+    );
+    for l in [&r, &cold, &rti] {
         assert!((c.final_error_a - l.final_error_a).abs() < 1e-4);
         assert!(l.final_error_a < 1e-3 && l.final_error_b < 3e-2);
         let used = l
@@ -417,4 +423,32 @@ fn recorded_qp_set_matches_clarabel() {
         infeasible += usize::from(st == QpStatus::PrimalInfeasible);
     }
     assert!(infeasible >= 1, "the set must hold an infeasible QP");
+}
+
+/// A QP of the door run (`wbmpc run behaviours/door.rhai --sim pybullet --world door --qp riccati
+/// --dump-qp DIR`, stage `open` at t = 12.17 s) on which the Riccati interior point broke down: at a
+/// strongly active row lam / t reached 1e20 and the Newton step became NaN one iteration before
+/// convergence. A non-finite step is never taken now; the last iterate is classified (here reduced
+/// accuracy) and must be close to Clarabel's solution.
+#[test]
+fn door_qp_with_a_strongly_active_row_is_solved_near_clarabel() {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/door_qps/open_stage_strongly_active.json");
+    let d = QpDump::load(&f).unwrap();
+    let mut c = tight_clarabel();
+    let mut sc = OcpQpSolution::zeros(&d.qp.dims);
+    assert_eq!(c.solve(&d.qp, &mut sc), QpStatus::Solved);
+    for settings in [RiccatiSettings::rti(), RiccatiSettings::default()] {
+        let mut r = RiccatiBackend::new(settings).unwrap();
+        let mut sr = OcpQpSolution::zeros(&d.qp.dims);
+        let st = r.solve(&d.qp, &mut sr);
+        assert!(st.is_usable(), "{st:?} ({:?})", r.info());
+        let diff = max_primal_diff(&sc, &sr);
+        let du0 = (&sc.u[0] - &sr.u[0]).amax();
+        eprintln!(
+            "door QP: {st:?} in {} iterations, primal diff {diff:.2e}, u0 diff {du0:.2e}",
+            sr.iterations
+        );
+        assert!(diff < 1e-4 && du0 < 1e-6, "primal {diff:e}, u0 {du0:e}");
+    }
 }

@@ -182,7 +182,7 @@ pub fn execute(
             w.shapes_2d_into(&wj, &mut field.shapes);
         }
         let mut finished = None;
-        for ev in source.update(&obs) {
+        for ev in source.update(obs) {
             match ev {
                 SourceEvent::StageStarted { name, t } => {
                     if let Some(last) = stages.last_mut() {
@@ -225,7 +225,7 @@ pub fn execute(
             end_reason = "finished".into();
             break;
         }
-        if let Err(e) = source.sample(&obs, dt, params) {
+        if let Err(e) = source.sample(obs, dt, params) {
             diagnostics.push(format!("t = {t:.2} s: {e}"));
         }
         let report = ctl.tick(&meas.x, params, &field);

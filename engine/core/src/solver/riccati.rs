@@ -6,11 +6,14 @@
 //! t >= 0 and a multiplier lam >= 0. Eliminating slacks and multipliers from the Newton system leaves an
 //! equality-constrained LQ problem with the barrier terms lam/t added to the stage Hessians; its
 //! Riccati factorisation is computed once per iteration and reused by the predictor and the corrector.
-//! The recursion is in square-root form: per knot one Cholesky of the (nu + nx) block
+//! Per knot the recursion forms P_{k+1} [B A] and [B A]^T P_{k+1} [B A] from the non-zeros of [B A]
+//! (found once per solve: for the mobile manipulator A = I plus the heading column and B = the wheel
+//! columns plus dt I, 25 of 190 entries), then takes one Cholesky of the (nu + nx) block
 //! [Huu Hux; Hxu Hxx] of the Q-function (u first), whose bottom-right block is chol(P_k) of the
-//! cost-to-go. Pivots are floored (`reg_floor`), so a singular block cannot stop the recursion; one
-//! step of iterative refinement on the corrector keeps the residuals falling once the barrier terms
-//! are large. All buffers live in a workspace built once per `OcpDims`: no allocation per solve.
+//! cost-to-go. Pivots are floored (`reg_floor`), so a singular block cannot stop the recursion;
+//! iterative refinement on the corrector (`refine_steps`) keeps the residuals falling at tight
+//! tolerances. All buffers live in a workspace built once per `OcpDims`: no allocation per solve.
+//! `RiccatiSettings::rti()` is the controller's tolerance, `Default` the full accuracy.
 //!
 //! Statuses: `Solved` at `tol` / `tol_comp`; `ReducedAccuracy` at the iteration limit or a stall
 //! within `reduced_tol`; `PrimalInfeasible` from a Farkas certificate built from the growing
@@ -711,6 +714,12 @@ impl RiccatiBackend {
                 }
             }
             solve_newton(ws, qp, 0);
+            // a step that is not finite (barrier terms of ~1e20 at strongly active bounds can break the
+            // recursion) is never taken: the last iterate is classified below
+            if !step_is_finite(ws) {
+                status = QpStatus::NumericalError;
+                break;
+            }
             let alpha_aff = step_length(ws, 1.0);
             let mu_aff = if ws.m > 0 {
                 let mut sum = 0.0;
@@ -765,7 +774,7 @@ impl RiccatiBackend {
             solve_newton(ws, qp, refine);
             let alpha =
                 (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary)).min(1.0);
-            if !alpha.is_finite() {
+            if !alpha.is_finite() || !step_is_finite(ws) {
                 status = QpStatus::NumericalError;
                 break;
             }
@@ -807,6 +816,17 @@ impl RiccatiBackend {
         }
         status
     }
+}
+
+/// Whether the Newton step in the workspace is finite everywhere.
+fn step_is_finite(ws: &Workspace) -> bool {
+    ws.knots.iter().all(|kn| {
+        [
+            &kn.dx, &kn.du, &kn.pi_new, &kn.dt_l, &kn.dt_u, &kn.dlam_l, &kn.dlam_u,
+        ]
+        .iter()
+        .all(|v| v.iter().all(|x| x.is_finite()))
+    })
 }
 
 /// Largest lam * t over the sides that exist.
