@@ -101,7 +101,6 @@ fn tight_clarabel() -> ClarabelBackend {
     .unwrap()
 }
 /// Tight enough that agreement to 1e-6 is a property of the solutions, not of the stopping rule.
-static BREAKDOWNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
 fn tight_riccati() -> RiccatiBackend {
     RiccatiBackend::new(RiccatiSettings {
@@ -161,7 +160,8 @@ fn violation(qp: &OcpQp, s: &OcpQpSolution) -> f64 {
 /// solution to 1e-6, or (on QPs that are flat in some direction, where no interior point pins the
 /// solution to 1e-6) the same objective to 1e-9 relative with both points feasible to 1e-8.
 /// Returns the primal difference (NaN when not solved).
-fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64) {
+fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64, bool) {
+    let mut broke_down = false;
     let mut c = tight_clarabel();
     let mut sc = OcpQpSolution::zeros(&qp.dims);
     let stc = c.solve(qp, &mut sc);
@@ -172,7 +172,11 @@ fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64) {
         // Known weakness: at tol 1e-10 the Riccati IPM can stop short of the tolerance on a QP that it
         // solves at 1e-9 (its Newton step turns non-finite once barrier terms reach ~1e20; it then
         // returns the last iterate as reduced accuracy). Counted by the caller; must stay rare.
-        BREAKDOWNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        broke_down = true;
+        eprintln!(
+            "{what}: tight riccati {str_:?} ({:?}), re-solved at 1e-9",
+            r.info()
+        );
         r = RiccatiBackend::new(RiccatiSettings {
             tol: 1e-9,
             tol_comp: 1e-12,
@@ -190,7 +194,7 @@ fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64) {
         r.info()
     );
     if !stc.is_usable() {
-        return (str_, f64::NAN);
+        return (str_, f64::NAN, broke_down);
     }
     let diff = max_primal_diff(&sc, &sr);
     if diff > 1e-6 {
@@ -201,7 +205,7 @@ fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64) {
             "{what}: primal difference {diff:e}, objectives {fc:e} / {fr:e}"
         );
     }
-    (str_, diff)
+    (str_, diff, broke_down)
 }
 
 #[test]
@@ -213,8 +217,10 @@ fn closed_loop_qps_match_clarabel() {
     assert!(r.qps.len() >= 200);
     let mut within = 0;
     let mut worst = 0.0f64;
+    let mut breakdowns = 0;
     for (i, d) in r.qps.iter().enumerate() {
-        let (st, diff) = cross_check(&d.qp, &format!("closed-loop qp {i}"));
+        let (st, diff, broke_down) = cross_check(&d.qp, &format!("closed-loop qp {i}"));
+        breakdowns += usize::from(broke_down);
         assert_eq!(st, QpStatus::Solved, "closed-loop qp {i}");
         worst = worst.max(diff);
         within += usize::from(diff <= 1e-6);
@@ -223,7 +229,6 @@ fn closed_loop_qps_match_clarabel() {
         "{within} of {} closed-loop QPs agree to 1e-6, worst {worst:e}",
         r.qps.len()
     );
-    let breakdowns = BREAKDOWNS.load(std::sync::atomic::Ordering::Relaxed);
     assert!(
         breakdowns * 100 <= r.qps.len(),
         "{breakdowns} Riccati breakdowns at tol 1e-10"
@@ -403,7 +408,7 @@ fn recorded_qp_set_matches_clarabel() {
     for f in &files {
         let d = QpDump::load(f).unwrap();
         let what = f.file_name().unwrap().to_string_lossy().to_string();
-        let (st, _) = cross_check(&d.qp, &what);
+        let (st, _, _) = cross_check(&d.qp, &what);
         assert_eq!(
             Some(st.class()),
             d.status.map(|s| s.class()),

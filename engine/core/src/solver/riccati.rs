@@ -820,13 +820,16 @@ impl RiccatiBackend {
 
 /// Whether the Newton step in the workspace is finite everywhere.
 fn step_is_finite(ws: &Workspace) -> bool {
-    ws.knots.iter().all(|kn| {
-        [
+    // a sum is finite only if every term is (an overflow to infinity is refused too)
+    let mut sum = 0.0;
+    for kn in &ws.knots {
+        for v in [
             &kn.dx, &kn.du, &kn.pi_new, &kn.dt_l, &kn.dt_u, &kn.dlam_l, &kn.dlam_u,
-        ]
-        .iter()
-        .all(|v| v.iter().all(|x| x.is_finite()))
-    })
+        ] {
+            sum += v.as_slice().iter().sum::<f64>();
+        }
+    }
+    sum.is_finite()
 }
 
 /// Largest lam * t over the sides that exist.
@@ -1234,18 +1237,16 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
                     col[j..nz].copy_from_slice(&hq[jx * nx + jx..(jx + 1) * nx]);
                 }
             }
-            // lower triangle += [B A]^T W
+            // lower triangle += [B A]^T W: row i gets sum over the non-zeros (r, v) of column i of
+            // [B A] of v W[r, j], j <= i (W column-major, stride nx; F column-major, stride nz)
             let w = kn.wbuf.as_slice();
-            for j in 0..nz {
-                let wj = &w[j * nx..(j + 1) * nx];
-                let col = &mut f[j * nz..(j + 1) * nz];
-                for (i, c) in col.iter_mut().enumerate().skip(j) {
-                    let (rows, vals) = kn.ba.col(i);
-                    let mut sum = 0.0;
-                    for (&r, &v) in rows.iter().zip(vals) {
-                        sum += v * wj[r];
+            for i in 0..nz {
+                let (rows, vals) = kn.ba.col(i);
+                for (&r, &v) in rows.iter().zip(vals) {
+                    let (wr, fi) = (&w[r..], &mut f[i..]);
+                    for j in 0..=i {
+                        fi[j * nz] += v * wr[j * nx];
                     }
-                    *c += sum;
                 }
             }
         }
