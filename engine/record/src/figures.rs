@@ -26,7 +26,7 @@ pub struct Outline {
 }
 
 /// A scalar field on a regular grid over [x0, x1] x [y0, y1] (`values[j * nx + i]`, cell centres), shaded from
-/// dark at 0 (or below) to white at `saturate` and above: a distance field near its obstacles.
+/// dark at 0 (or below) to white at `saturate` and above, in 8 bands: a distance field near its obstacles.
 #[derive(Clone, Debug, Default)]
 pub struct Field {
     pub x: (f64, f64),
@@ -203,7 +203,8 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
                     let s = (v / f.saturate).clamp(0.0, 1.0);
                     (s < 1.0 && v.is_finite()).then(|| {
                         let (i, j) = ((k % f.nx) as f64, (k / f.nx) as f64);
-                        let shade = (170.0 + 85.0 * s) as u8;
+                        // 8 bands (iso-distance steps of saturate / 8): readable, and a small PNG
+                        let shade = (170.0 + 85.0 * (s * 8.0).floor() / 8.0) as u8;
                         let x0 = f.x.0 + i * dx;
                         let y0 = f.y.0 + j * dy;
                         Rectangle::new(
