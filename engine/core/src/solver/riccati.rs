@@ -98,7 +98,8 @@ impl Default for RiccatiSettings {
 impl RiccatiSettings {
     /// The tolerance an RTI controller needs, with an early exit there: residuals 1e-8 (relative, as
     /// Clarabel's default), mean complementarity 1e-9, no iterative refinement, warm starts abandoned
-    /// after 5 iterations. One RTI step is a Gauss-Newton step of the NLP, so solving its QP to 1e-9
+    /// after 5 iterations and then not tried for 10 solves (on the reference closed loop's 199 QPs:
+    /// 916 iterations in all and 6 solves of 13 or more, against 931 and 10 with a cooldown of 4). One RTI step is a Gauss-Newton step of the NLP, so solving its QP to 1e-9
     /// buys nothing; measured on the reference closed loop this takes the steady-state solve from 8 to
     /// 3 iterations (`wbmpc bench --qp riccati` vs `--qp riccati-full`). `Default` is the full accuracy
     /// used for the cross-check against Clarabel.
@@ -108,6 +109,7 @@ impl RiccatiSettings {
             tol_comp: 1e-9,
             refine_steps: 0,
             warm_start_max_iter: 5,
+            warm_start_cooldown: 10,
             ..Default::default()
         }
     }
