@@ -1,0 +1,111 @@
+//! How sensitive the reference scenario's closed loop is to the QP solver's last digits.
+//!
+//! Runs the reference closed loop (RTI on the exact model, RK4 plant with 10 substeps, 200 ticks) with
+//! backends and settings whose QP solutions agree to ~1e-6, and prints the final EE position errors of
+//! phase A and B and the final base heading. Phase A ends in the same place for all of them; phase B
+//! (a 1.3 m jump of the target across an obstacle) ends in different places, some of them a ~2 cm
+//! limit cycle of the Gauss-Newton SQP against the joint limits: which one is decided by solver
+//! differences of 1e-8, not by which solver is better.
+//!
+//! Run: `cargo run --release -p wbmpc-core --example closed_loop_sensitivity`
+use std::path::Path;
+use std::sync::Arc;
+use wbmpc_core::model::{Rk4Workspace, RobotModel};
+use wbmpc_core::ocp::Ocp;
+use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::solver::{
+    ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings, RtiSolver,
+};
+
+/// Final EE errors of phase A and B [m] and the final heading [rad].
+fn closed_loop(model: &Arc<RobotModel>, backend: Box<dyn QpBackend>) -> (f64, f64, f64) {
+    let sc = ReferenceScenario::new(model.clone(), 20);
+    let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).expect("ocp");
+    let mut params = ocp.new_params();
+    let mut rti = RtiSolver::new(ocp, backend);
+    let mut ws = Rk4Workspace::new(model);
+    let mut x = sc.x0.clone();
+    rti.reset(&x);
+    let (mut err_a, mut err_b) = (f64::NAN, f64::NAN);
+    for tick in 0..sc.ticks {
+        if tick > 0 {
+            rti.shift(1.0);
+        }
+        sc.params_at(tick, &mut params);
+        let status = if tick == 0 {
+            rti.converge(&x, &params, &sc.field, 50, 1e-4)
+                .expect("params")
+                .1
+        } else {
+            rti.prepare(&params, &sc.field).expect("params");
+            rti.feedback(&x).expect("state")
+        };
+        if !status.is_usable() {
+            eprintln!("  tick {tick}: {status:?}, keeping the previous plan");
+        }
+        let u = rti.trajectory().u[0].clone();
+        x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
+        let err = (model.world_from_ee(x.as_slice()).translation.vector
+            - sc.target(tick).translation.vector)
+            .norm();
+        if tick + 1 == sc.ticks / 2 {
+            err_a = err;
+        }
+        if tick + 1 == sc.ticks {
+            err_b = err;
+        }
+    }
+    (err_a, err_b, x[2])
+}
+
+fn main() {
+    let robots = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+    let model = Arc::new(RobotModel::resolve("panda-diffdrive", &robots).expect("robot"));
+    let clarabel = |s: ClarabelSettings| -> Box<dyn QpBackend> {
+        Box::new(ClarabelBackend::new(s).expect("settings"))
+    };
+    let riccati = |s: RiccatiSettings| -> Box<dyn QpBackend> {
+        Box::new(RiccatiBackend::new(s).expect("settings"))
+    };
+    let runs: Vec<(&str, Box<dyn QpBackend>)> = vec![
+        (
+            "clarabel (default, tol 1e-8)",
+            clarabel(ClarabelSettings::default()),
+        ),
+        (
+            "clarabel tol 1e-10",
+            clarabel(ClarabelSettings {
+                tol_gap: 1e-10,
+                tol_feas: 1e-10,
+                ..Default::default()
+            }),
+        ),
+        (
+            "clarabel with iterative refinement",
+            clarabel(ClarabelSettings {
+                iterative_refinement: true,
+                ..Default::default()
+            }),
+        ),
+        (
+            "riccati rti (--qp riccati)",
+            riccati(RiccatiSettings::rti()),
+        ),
+        (
+            "riccati full (--qp riccati-full)",
+            riccati(RiccatiSettings::default()),
+        ),
+        (
+            "riccati full, cold starts",
+            riccati(RiccatiSettings {
+                warm_start: false,
+                ..Default::default()
+            }),
+        ),
+    ];
+    println!("reference closed loop, final EE position error [m] and heading [rad]:");
+    for (name, backend) in runs {
+        let (a, b, theta) = closed_loop(&model, backend);
+        println!("  {name:<36} A {a:.3e}  B {b:.3e}  theta {theta:+.2}");
+    }
+}
