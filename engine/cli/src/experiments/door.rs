@@ -147,23 +147,18 @@ fn perturbed_world(
         .get_mut("door")
         .and_then(|d| d.as_table_mut())
         .ok_or_else(|| anyhow::anyhow!("{}: no [door]", src.display()))?;
-    let hinge = door
-        .get("hinge_xy_m")
-        .and_then(|v| v.as_array())
-        .ok_or_else(|| anyhow::anyhow!("{}: no door.hinge_xy_m", src.display()))?;
-    let (x, y) = (
-        hinge[0].as_float().unwrap_or(0.0),
-        hinge[1].as_float().unwrap_or(0.0),
-    );
+    // the values to perturb from the validated world (integers, short arrays etc. are its errors)
+    let shipped = wbmpc_core::world::World::load(&src)?;
+    let d = shipped
+        .door
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("{}: no [door]", src.display()))?;
+    let (x, y) = (d.hinge_xy_m.x, d.hinge_xy_m.y);
     door.insert(
         "hinge_xy_m".into(),
         toml::Value::Array(vec![(x + dx).into(), (y + dy).into()]),
     );
-    let yaw = door
-        .get("closed_yaw_rad")
-        .and_then(|v| v.as_float())
-        .unwrap_or(0.0);
-    door.insert("closed_yaw_rad".into(), (yaw + dyaw).into());
+    door.insert("closed_yaw_rad".into(), (d.closed_yaw_rad + dyaw).into());
     door.insert("initial_angle_rad".into(), ajar.into());
     std::fs::create_dir_all(dir)?;
     let out = dir.join(format!("door_run{i}.toml"));
