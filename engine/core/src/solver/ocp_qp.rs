@@ -372,7 +372,12 @@ impl OcpQp {
             v: impl IntoIterator<Item = (&'a [f64], usize)>,
             ok: impl Fn(f64) -> bool,
         ) -> Result<(), QpDataError> {
+            let allows_infinity = ok(f64::INFINITY) || ok(f64::NEG_INFINITY);
             for (k, (s, rows)) in v.into_iter().enumerate() {
+                // fast path where every entry must be finite: x * 0 is 0 for finite x, NaN otherwise
+                if !allows_infinity && s.iter().map(|&x| x * 0.0).sum::<f64>() == 0.0 {
+                    continue;
+                }
                 if let Some((index, &value)) = s.iter().enumerate().find(|(_, &x)| !ok(x)) {
                     let (row, col) = (index % rows.max(1), index / rows.max(1));
                     return Err(QpDataError::NotFinite {
