@@ -74,8 +74,9 @@ fn check_reports_the_dry_run_timeline() {
     assert_eq!(
         report.stages[0].tasks,
         vec![
-            ("ee_pose".to_string(), 100.0),
-            ("base_position".to_string(), 1.0)
+            ("ee_pose".to_string(), 1.0),
+            ("base_position".to_string(), 1.0),
+            ("wheel_velocity".to_string(), 0.05)
         ]
     );
     assert_eq!(report.stages[1].ends, "after 8 s");
@@ -107,7 +108,7 @@ fn transition_switches_priority_from_the_ee_to_the_base_at_7_s_with_no_manipulab
             .unwrap(),
     );
     let names: Vec<&str> = plan.tasks().iter().map(|t| t.name.as_str()).collect();
-    assert_eq!(names, ["ee_pose", "base_position"]);
+    assert_eq!(names, ["ee_pose", "base_position", "wheel_velocity"]);
     assert_eq!(plan.tasks()[0].q_diag, vec![10.0; 6]);
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
@@ -118,15 +119,15 @@ fn transition_switches_priority_from_the_ee_to_the_base_at_7_s_with_no_manipulab
     runner.sample(6.0, 0.1, &obs, &mut params).unwrap();
     let ee = params.weights.row(TaskId(0));
     let base = params.weights.row(TaskId(1));
-    // knots up to 7.0 s (k <= 10): EE 100, base 1; after: EE 1, base 100
-    assert!(
-        ee[..=10].iter().all(|&w| w == 100.0) && ee[11..].iter().all(|&w| w == 1.0),
-        "{ee:?}"
-    );
+    let wheels = params.weights.row(TaskId(2));
+    // knots up to 7.0 s (k <= 10): base 1; after: base 100 (the EE at 1 and the light wheel-speed
+    // cost at 0.05 in both stages)
+    assert!(ee.iter().all(|&w| w == 1.0), "{ee:?}");
     assert!(
         base[..=10].iter().all(|&w| w == 1.0) && base[11..].iter().all(|&w| w == 100.0),
         "{base:?}"
     );
+    assert!(wheels.iter().all(|&w| w == 0.05), "{wheels:?}");
     assert!(params.manipulability_weight.iter().all(|&w| w == 0.0));
     // the base is commanded backward at 0.1 m/s throughout (one line over both stages)
     for k in [0usize, 10, 20] {
