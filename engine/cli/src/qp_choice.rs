@@ -17,6 +17,16 @@ pub enum QpChoice {
     RiccatiFull,
 }
 
+/// The default backend, chosen by the benchmark: on the reference scenario (`wbmpc bench`) the Riccati
+/// interior point's whole tick is 3-5x faster than Clarabel's (median 0.37-0.72 ms against 1.5-2.4 ms,
+/// run side by side) with the same phase-A tracking, and in the pybullet door run its median solve
+/// is 0.8 ms against Clarabel's 2.3-2.6 ms.
+impl Default for QpChoice {
+    fn default() -> Self {
+        QpChoice::Riccati
+    }
+}
+
 impl QpChoice {
     pub fn build(self) -> Result<Box<dyn QpBackend>> {
         Ok(match self {

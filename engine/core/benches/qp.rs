@@ -86,7 +86,8 @@ fn copy_solution(from: &OcpQpSolution, to: &mut OcpQpSolution) {
 }
 
 /// Warm start as in RTI: the previous tick's solution for a slightly moved QP, at the default
-/// tolerances and at a controller's tolerance (1e-6 residuals, 1e-8 complementarity).
+/// tolerances, at `RiccatiSettings::rti()` (what `--qp riccati` runs) and at a looser controller's
+/// tolerance (1e-6 residuals, 1e-8 complementarity).
 fn warm_start(c: &mut Criterion) {
     let base = qp_set(20);
     let next: Vec<_> = base
@@ -120,6 +121,7 @@ fn warm_start(c: &mut Criterion) {
                 ..Default::default()
             },
         ),
+        ("riccati_rti", RiccatiSettings::rti()),
         (
             "riccati_warm_tol1e-6",
             RiccatiSettings {

@@ -23,7 +23,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 20)]
     pub horizon: usize,
     /// QP backend
-    #[arg(long, value_enum, default_value_t = QpChoice::Clarabel)]
+    #[arg(long, value_enum, default_value_t = QpChoice::default())]
     pub qp: QpChoice,
     /// robot name or file
     #[arg(long, default_value = "panda-diffdrive")]

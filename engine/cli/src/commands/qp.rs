@@ -13,7 +13,7 @@ pub enum QpCommand {
         #[arg(required = true)]
         files: Vec<PathBuf>,
         /// backend to solve with
-        #[arg(long, value_enum, default_value_t = QpChoice::Clarabel)]
+        #[arg(long, value_enum, default_value_t = QpChoice::default())]
         qp: QpChoice,
     },
 }

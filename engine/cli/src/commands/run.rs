@@ -49,7 +49,7 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = ControllerChoice::Wbmpc)]
     pub controller: ControllerChoice,
     /// QP backend of the MPC
-    #[arg(long, value_enum, default_value_t = QpChoice::Clarabel)]
+    #[arg(long, value_enum, default_value_t = QpChoice::default())]
     pub qp: QpChoice,
     /// run folder (default runs/<behaviour>-<unix time>)
     #[arg(long)]
