@@ -22,9 +22,16 @@ want="$(sha256sum "$REQ" | cut -d' ' -f1)"
 if [ -x "$PY" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     echo "$PY"; exit 0
 fi
+# one creator at a time (e.g. pytest and cargo test started together on a fresh machine): wait for the
+# lock, then check again whether another process finished the venv meanwhile
+mkdir -p "$(dirname "$VENV")"
+exec 9>"$VENV.lock"
+if command -v flock >/dev/null 2>&1; then flock 9; fi
+if [ -x "$PY" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+    echo "$PY"; exit 0
+fi
 if [ ! -x "$PY" ]; then
     say "creating venv $VENV with $WBMPC_PYTHON"
-    mkdir -p "$(dirname "$VENV")"
     "$WBMPC_PYTHON" -m venv "$VENV" || { say "failed to create a venv: install the venv module (e.g. 'apt-get install python3.11-venv')"; exit 3; }
 fi
 say "installing $(tr '\n' ' ' < "$REQ")(pybullet is ~100 MB; once)"

@@ -74,3 +74,22 @@ fn model_rejects_bad_input_with_one_line() {
     assert!(String::from_utf8_lossy(&out.stderr)
         .contains("joint 'panda_joint4' = 0.5 rad is outside its limits"));
 }
+
+/// `wbmpc doc | head -1`: a reader that closes stdout early ends the command quietly (exit 0, no panic
+/// message), as for any Unix filter. The read end is closed before the command starts writing (its
+/// output fits in a pipe buffer, so a reader that read one line first would not close it in time).
+#[test]
+fn a_closed_stdout_ends_the_output_quietly() {
+    use std::process::Stdio;
+    let mut child = wbmpc()
+        .arg("doc")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -37,7 +37,27 @@ enum Command {
 const EXIT_BAD_INPUT: u8 = 2;
 const EXIT_JOB_FAILED: u8 = 1;
 
+/// `wbmpc doc | head`: a reader that closes stdout ends the output; it is not a crash. SIGPIPE stays
+/// ignored (Rust's default), so a simulator child that dies is still reported through its pipe's error;
+/// only the panic of `println!` on a closed stdout is turned into a quiet exit.
+fn exit_quietly_when_stdout_closes() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let msg = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        default(info);
+    }));
+}
+
 fn main() -> ExitCode {
+    exit_quietly_when_stdout_closes();
     let cli = Cli::parse();
     // logs on stderr, level from RUST_LOG (default: warnings and errors, and script `print`)
     tracing_subscriber::fmt()
