@@ -457,3 +457,32 @@ fn door_qp_with_a_strongly_active_row_is_solved_near_clarabel() {
         assert!(diff < 1e-4 && du0 < 1e-6, "primal {diff:e}, u0 {du0:e}");
     }
 }
+
+/// QPs of the pybullet door run, one per stage (grasp, open, block, exit: collision rows against the
+/// walls, the frame and the moving leaf), cross-checked like the recorded set. The breakdown QP of the
+/// test above is held to its own, looser bound: the Riccati interior point reaches only reduced
+/// accuracy there (primal within 2e-5 of Clarabel, objective within 1e-8). Recorded by `wbmpc run behaviours/door.rhai --sim pybullet --world door --dump-qp DIR
+/// --dump-qp-every 500` (tick 500 = 5 s) and copied to tests/data/door_qps.
+#[test]
+fn door_run_qps_match_clarabel() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/door_qps");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .expect("tests/data/door_qps exists")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .filter(|p| !p.ends_with("open_stage_strongly_active.json"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 4, "{} door QPs", files.len());
+    for f in &files {
+        let d = QpDump::load(f).unwrap();
+        let what = f.file_name().unwrap().to_string_lossy().to_string();
+        assert!(
+            d.qp.dims.ng.iter().sum::<usize>() > 0,
+            "{what}: no collision rows"
+        );
+        let (st, diff, _) = cross_check(&d.qp, &what);
+        assert!(st.is_usable(), "{what}: {st:?}");
+        eprintln!("{what}: {st:?}, primal difference to Clarabel {diff:.2e}");
+    }
+}
