@@ -100,6 +100,34 @@ fn assert_door_success(m: &Value, text: &str) {
     );
 }
 
+/// Run the door behaviour in pybullet on a copy of the door world edited by `edit` (the world named
+/// `name`), with `extra` arguments; returns the metrics and the command's output.
+fn run_door_in_edited_world(
+    name: &str,
+    edit: impl Fn(&str) -> String,
+    extra: &[&str],
+) -> (Value, String) {
+    let text = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
+    let edited = edit(&text).replace("name = \"door\"", &format!("name = \"{name}\""));
+    assert_ne!(edited, text);
+    let dir = out_dir(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let world = dir.join(format!("{name}.toml"));
+    std::fs::write(&world, edited).unwrap();
+    let mut args = vec![
+        "run",
+        "behaviours/door.rhai",
+        "--sim",
+        "pybullet",
+        "--world",
+        world.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (m, out) = run(&args, &dir);
+    assert_eq!(m["world"], name);
+    (m, out)
+}
+
 #[test]
 fn door_opened_traversed_and_closed_in_pybullet() {
     let dir = out_dir("pybullet");
@@ -125,32 +153,17 @@ fn door_opened_traversed_and_closed_in_pybullet() {
 /// wall and 3 cm toward the robot, turned by 2 degrees, from a perturbed start.
 #[test]
 fn door_moved_in_the_world_file_still_works() {
-    let text = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
-    let moved = text
-        .replace("hinge_xy_m = [1.5, -0.49]", "hinge_xy_m = [1.47, -0.44]")
-        .replace(
-            "closed_yaw_rad = 1.5707963267948966",
-            "closed_yaw_rad = 1.6056",
-        )
-        .replace("name = \"door\"", "name = \"door-moved\"");
-    assert_ne!(moved, text);
-    let dir = out_dir("moved");
-    std::fs::create_dir_all(&dir).unwrap();
-    let world = dir.join("door-moved.toml");
-    std::fs::write(&world, moved).unwrap();
-    let (m, text) = run(
-        &[
-            "run",
-            "behaviours/door.rhai",
-            "--sim",
-            "pybullet",
-            "--world",
-            world.to_str().unwrap(),
-            "--start=0.02,-0.03,0.03",
-        ],
-        &dir,
+    let (m, text) = run_door_in_edited_world(
+        "door-moved",
+        |t| {
+            t.replace("hinge_xy_m = [1.5, -0.49]", "hinge_xy_m = [1.47, -0.44]")
+                .replace(
+                    "closed_yaw_rad = 1.5707963267948966",
+                    "closed_yaw_rad = 1.6056",
+                )
+        },
+        &["--start=0.02,-0.03,0.03"],
     );
-    assert_eq!(m["world"], "door-moved");
     assert_door_success(&m, &text);
 }
 
@@ -330,31 +343,16 @@ b
 /// keypoints on the closed door, still grasps, opens and goes through.
 #[test]
 fn door_starting_ajar_still_works() {
-    let text = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
-    let ajar = text
-        .replace(
-            "initial_angle_rad = 0.0",
-            &format!("initial_angle_rad = {}", 5f64.to_radians()),
-        )
-        .replace("name = \"door\"", "name = \"door-ajar\"");
-    assert_ne!(ajar, text);
-    let dir = out_dir("ajar");
-    std::fs::create_dir_all(&dir).unwrap();
-    let world = dir.join("door-ajar.toml");
-    std::fs::write(&world, ajar).unwrap();
-    let (m, text) = run(
-        &[
-            "run",
-            "behaviours/door.rhai",
-            "--sim",
-            "pybullet",
-            "--world",
-            world.to_str().unwrap(),
-            "--no-record",
-        ],
-        &dir,
+    let (m, text) = run_door_in_edited_world(
+        "door-ajar",
+        |t| {
+            t.replace(
+                "initial_angle_rad = 0.0",
+                &format!("initial_angle_rad = {}", 5f64.to_radians()),
+            )
+        },
+        &["--no-record"],
     );
-    assert_eq!(m["world"], "door-ajar");
     let first = m["door"]["timeline"][0]["door_angle_rad"].as_f64().unwrap();
     assert!(
         (first - 5f64.to_radians()).abs() < 0.01,

@@ -61,6 +61,19 @@ pub struct DoorRun {
     pub base_path: Vec<(f64, f64)>,
 }
 
+/// One solid curve per run, labelled and coloured by run.
+fn run_curves(runs: &[DoorRun], points: impl Fn(&DoorRun) -> &Vec<(f64, f64)>) -> Vec<Curve> {
+    runs.iter()
+        .enumerate()
+        .map(|(i, r)| Curve {
+            name: r.label.clone(),
+            color: i,
+            dashed: false,
+            points: points(r).clone(),
+        })
+        .collect()
+}
+
 /// The door experiment in one figure: left the door angle of every run over time, right every base path over
 /// the collision field of `world` (shaded within 0.5 m of the walls, the door frame and the closed leaf; the
 /// closed leaf filled, the leaf's outline also drawn at the angles in `leaf_angles_deg`).
@@ -74,16 +87,7 @@ pub fn door_runs(
         title: "door angle, every run".into(),
         x_desc: "t (s)".into(),
         y_desc: "door angle (deg)".into(),
-        curves: runs
-            .iter()
-            .enumerate()
-            .map(|(i, r)| Curve {
-                name: r.label.clone(),
-                color: i,
-                dashed: false,
-                points: r.angle_deg.clone(),
-            })
-            .collect(),
+        curves: run_curves(runs, |r| &r.angle_deg),
         ..Default::default()
     };
     // the view: every path and the door, with a margin
@@ -169,16 +173,7 @@ pub fn door_runs(
         ),
         x_desc: "x (m)".into(),
         y_desc: "y (m)".into(),
-        curves: runs
-            .iter()
-            .enumerate()
-            .map(|(i, r)| Curve {
-                name: r.label.clone(),
-                color: i,
-                dashed: false,
-                points: r.base_path.clone(),
-            })
-            .collect(),
+        curves: run_curves(runs, |r| &r.base_path),
         outlines,
         field: Some(Field {
             x: xr,
