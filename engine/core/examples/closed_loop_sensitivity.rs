@@ -2,10 +2,11 @@
 //!
 //! Runs the reference closed loop (RTI on the exact model, RK4 plant with 10 substeps, 200 ticks) with
 //! backends and settings whose QP solutions agree to ~1e-6, and prints the final EE position errors of
-//! phase A and B and the final base heading. Phase A ends in the same place for all of them; phase B
-//! (a 1.3 m jump of the target across an obstacle) ends in different places, some of them a ~2 cm
-//! limit cycle of the Gauss-Newton SQP against the joint limits: which one is decided by solver
-//! differences of 1e-8, not by which solver is better.
+//! phase A and B and the final base heading, for two Levenberg-Marquardt dampings of the Gauss-Newton
+//! Hessian. With 1e-2 (the default until session 2) phase B (a 1.3 m jump of the target across an
+//! obstacle) ends in different places, some of them a ~2 cm limit cycle of the SQP against the joint
+//! limits, decided by solver differences of 1e-8; with the default (2e-2) every backend ends it in the
+//! same place.
 //!
 //! Run: `cargo run --release -p wbmpc-core --example closed_loop_sensitivity`
 use std::path::Path;
@@ -18,8 +19,13 @@ use wbmpc_core::solver::{
 };
 
 /// Final EE errors of phase A and B [m] and the final heading [rad].
-fn closed_loop(model: &Arc<RobotModel>, backend: Box<dyn QpBackend>) -> (f64, f64, f64) {
-    let sc = ReferenceScenario::new(model.clone(), 20);
+fn closed_loop(
+    model: &Arc<RobotModel>,
+    lm_damping: f64,
+    backend: Box<dyn QpBackend>,
+) -> (f64, f64, f64) {
+    let mut sc = ReferenceScenario::new(model.clone(), 20);
+    sc.settings.lm_damping = lm_damping;
     let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).expect("ocp");
     let mut params = ocp.new_params();
     let mut rti = RtiSolver::new(ocp, backend);
@@ -67,45 +73,52 @@ fn main() {
     let riccati = |s: RiccatiSettings| -> Box<dyn QpBackend> {
         Box::new(RiccatiBackend::new(s).expect("settings"))
     };
-    let runs: Vec<(&str, Box<dyn QpBackend>)> = vec![
-        (
-            "clarabel (default, tol 1e-8)",
-            clarabel(ClarabelSettings::default()),
-        ),
-        (
-            "clarabel tol 1e-10",
-            clarabel(ClarabelSettings {
-                tol_gap: 1e-10,
-                tol_feas: 1e-10,
-                ..Default::default()
-            }),
-        ),
-        (
-            "clarabel with iterative refinement",
-            clarabel(ClarabelSettings {
-                iterative_refinement: true,
-                ..Default::default()
-            }),
-        ),
-        (
-            "riccati rti (--qp riccati)",
-            riccati(RiccatiSettings::rti()),
-        ),
-        (
-            "riccati full (--qp riccati-full)",
-            riccati(RiccatiSettings::default()),
-        ),
-        (
-            "riccati full, cold starts",
-            riccati(RiccatiSettings {
-                warm_start: false,
-                ..Default::default()
-            }),
-        ),
-    ];
-    println!("reference closed loop, final EE position error [m] and heading [rad]:");
-    for (name, backend) in runs {
-        let (a, b, theta) = closed_loop(&model, backend);
-        println!("  {name:<36} A {a:.3e}  B {b:.3e}  theta {theta:+.2}");
+    let runs = || -> Vec<(&str, Box<dyn QpBackend>)> {
+        vec![
+            (
+                "clarabel (default, tol 1e-8)",
+                clarabel(ClarabelSettings::default()),
+            ),
+            (
+                "clarabel tol 1e-10",
+                clarabel(ClarabelSettings {
+                    tol_gap: 1e-10,
+                    tol_feas: 1e-10,
+                    ..Default::default()
+                }),
+            ),
+            (
+                "clarabel with iterative refinement",
+                clarabel(ClarabelSettings {
+                    iterative_refinement: true,
+                    ..Default::default()
+                }),
+            ),
+            (
+                "riccati rti (--qp riccati)",
+                riccati(RiccatiSettings::rti()),
+            ),
+            (
+                "riccati full (--qp riccati-full)",
+                riccati(RiccatiSettings::default()),
+            ),
+            (
+                "riccati full, cold starts",
+                riccati(RiccatiSettings {
+                    warm_start: false,
+                    ..Default::default()
+                }),
+            ),
+        ]
+    };
+    let default = ReferenceScenario::new(model.clone(), 20)
+        .settings
+        .lm_damping;
+    for lm in [1e-2, default] {
+        println!("reference closed loop, LM damping {lm:e}: final EE position error [m] and heading [rad]");
+        for (name, backend) in runs() {
+            let (a, b, theta) = closed_loop(&model, lm, backend);
+            println!("  {name:<36} A {a:.3e}  B {b:.3e}  theta {theta:+.2}");
+        }
     }
 }
