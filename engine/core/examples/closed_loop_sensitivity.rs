@@ -3,10 +3,12 @@
 //! Runs the reference closed loop (RTI on the exact model, RK4 plant with 10 substeps, 200 ticks) with
 //! backends and settings whose QP solutions agree to ~1e-6, and prints the final EE position errors of
 //! phase A and B and the final base heading, for two Levenberg-Marquardt dampings of the Gauss-Newton
-//! Hessian. With 1e-2 (the default until session 2) phase B (a 1.3 m jump of the target across an
-//! obstacle) ends in different places, some of them a ~2 cm limit cycle of the SQP against the joint
-//! limits, decided by solver differences of 1e-8; with the default (2e-2) every backend ends it in the
-//! same place.
+//! Hessian. With the default 1e-2, phase A ends in the same place for all of them; phase B (a 1.3 m
+//! jump of the target across an obstacle) ends in different places, some of them a ~2 cm limit cycle
+//! of the SQP against the joint limits: which one is decided by solver differences of 1e-8, not by
+//! which solver is better. With 2e-2 every backend ends phase B in the same place, but the damping is
+//! not the default: it slows the RTI's response, and in the pybullet door run (`wbmpc experiment door`)
+//! 4 of 5 perturbed runs then fail (a wheel touches the leaf while blocking), against 5 of 5 at 1e-2.
 //!
 //! Run: `cargo run --release -p wbmpc-core --example closed_loop_sensitivity`
 use std::path::Path;
@@ -114,7 +116,7 @@ fn main() {
     let default = ReferenceScenario::new(model.clone(), 20)
         .settings
         .lm_damping;
-    for lm in [1e-2, default] {
+    for lm in [default, 2e-2] {
         println!("reference closed loop, LM damping {lm:e}: final EE position error [m] and heading [rad]");
         for (name, backend) in runs() {
             let (a, b, theta) = closed_loop(&model, lm, backend);

@@ -18,10 +18,9 @@ pub struct OcpSettings {
     pub n: usize,
     /// shooting interval, s; default 0.1
     pub dt: f64,
-    /// Levenberg-Marquardt term added to the Gauss-Newton Hessian; default 2e-2. 1e-6 limit-cycles on
-    /// eq. 7; at 1e-2 the reference scenario's phase B ends in different places (some a 2 cm limit cycle)
-    /// for QP solutions that differ by 1e-8; from 1.5e-2 to 3e-2 every QP backend ends it in the same
-    /// place (`cargo run --release -p wbmpc-core --example closed_loop_sensitivity`)
+    /// Levenberg-Marquardt term added to the Gauss-Newton Hessian; default 1e-2 (1e-6 limit-cycles on
+    /// eq. 7; 2e-2 makes the reference scenario's phase B end in the same place for every QP backend but
+    /// fails 4 of 5 perturbed pybullet door runs: see the `closed_loop_sensitivity` example)
     pub lm_damping: f64,
     /// epsilon inside the root of m(q) = sqrt(det(Jt Jt^T) + eps); default 1e-6
     pub manipulability_eps: f64,
@@ -42,7 +41,7 @@ impl OcpSettings {
         OcpSettings {
             n: 20,
             dt: 0.1,
-            lm_damping: 2e-2,
+            lm_damping: 1e-2,
             manipulability_eps: 1e-6,
             control_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
