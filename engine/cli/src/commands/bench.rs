@@ -1,6 +1,8 @@
 //! `wbmpc bench`: the reference scenario of the solver issue, closed loop on the kinematic simulator,
 //! timing every tick and its parts. Compare with `../shared/peers/casadi_rti` (`bash run.sh rti --jit --json`)
 //! in the same session: these machines are shared, so only ratios measured together mean anything.
+//! The statistics are over the RTI ticks 1..N; tick 0, the initial SQP to convergence, is reported on
+//! its own (`first_tick_ms`).
 use crate::commands::model::load_robot;
 use crate::qp_choice::QpChoice;
 use crate::stats::{summarize, Summary};
@@ -136,14 +138,20 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         anyhow::bail!("--ticks must be even and >= 2 (got {})", args.ticks);
     }
     let r = run_reference(&args.robot, args.horizon, args.ticks, args.qp)?;
+    // tick 0 is the initial SQP to convergence (as in the peers), not an RTI tick: reported apart
+    let first_tick_ms = r.tick_ms[0];
     let (tick, prep, qp) = (
-        summarize(&r.tick_ms),
-        summarize(&r.prepare_ms),
-        summarize(&r.qp_ms),
+        summarize(&r.tick_ms[1..]),
+        summarize(&r.prepare_ms[1..]),
+        summarize(&r.qp_ms[1..]),
     );
-    let its: Vec<f64> = r.iterations.iter().map(|&i| i as f64).collect();
+    let its: Vec<f64> = r.iterations[1..].iter().map(|&i| i as f64).collect();
     let it = summarize(&its);
     println!("wbmpc bench: reference scenario (panda-diffdrive, N = {}, dt = 0.1 s, {} ticks, qp = {:?}, kinematic plant)", args.horizon, args.ticks, args.qp);
+    println!(
+        "  first tick (initial SQP to convergence): {first_tick_ms:.3} ms; RTI ticks 1-{}:",
+        args.ticks - 1
+    );
     println!("                 median      p95      p99      max   [ms]");
     for (name, s) in [("tick", &tick), ("prepare", &prep), ("qp", &qp)] {
         println!(
@@ -179,6 +187,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             "qp": args.qp,
             "horizon": args.horizon,
             "ticks": args.ticks,
+            "first_tick_ms": first_tick_ms,
             "tick_ms": ms(&tick),
             "prepare_ms": ms(&prep),
             "qp_ms": ms(&qp),
