@@ -242,11 +242,11 @@ fn closed_loop_qps_match_clarabel() {
 }
 
 /// The closed loop driven by the Riccati backend. Phase A (target A, ticks 0-99) ends within 0.1 mm of
-/// the Clarabel-driven loop. Phase B is path-sensitive: the loop is chaotic enough there that QP
-/// solutions differing by 1e-6 lead to different paths, some of which end in a ~2 cm limit cycle of
-/// the Gauss-Newton RTI on the trace orientation error (Clarabel's path happens to converge; the
-/// Riccati backend cold-started converges too, warm-started or at tight tolerances it cycles). So phase
-/// B must match only for the cold-started Riccati loop, and stay in that band for the warm one.
+/// the Clarabel-driven loop. Phase B is path-sensitive: QP solutions differing by 1e-8 lead to
+/// different paths, some of which end in a ~2 cm limit cycle of the Gauss-Newton RTI against the joint
+/// limits, whichever backend solves the QPs (Clarabel at tol 1e-10 does too: the
+/// `closed_loop_sensitivity` example). Which path a setting takes is not a property of the solver, so
+/// phase B is held only to that band.
 #[test]
 fn riccati_closed_loop_tracks_like_clarabel() {
     let c = closed_loop(
@@ -286,7 +286,6 @@ fn riccati_closed_loop_tracks_like_clarabel() {
             .count();
         assert!(used >= 195, "riccati solved only {used} of 200 ticks");
     }
-    assert!((c.final_error_b - cold.final_error_b).abs() < 1e-4);
 }
 
 fn set_dir() -> PathBuf {
