@@ -100,8 +100,8 @@ fn tight_clarabel() -> ClarabelBackend {
     })
     .unwrap()
 }
-/// Tight enough that agreement to 1e-6 is a property of the solutions, not of the stopping rule.
 
+/// Tight enough that agreement to 1e-6 is a property of the solutions, not of the stopping rule.
 fn tight_riccati() -> RiccatiBackend {
     RiccatiBackend::new(RiccatiSettings {
         tol: 1e-10,
