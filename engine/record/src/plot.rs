@@ -167,6 +167,24 @@ const BANDS: [RGBColor; 4] = [
     RGBColor(245, 235, 247),
 ];
 
+/// The angle in (-pi, pi].
+fn wrap_angle(a: f64) -> f64 {
+    let tau = std::f64::consts::TAU;
+    a - tau * ((a + std::f64::consts::PI) / tau).ceil() + tau
+}
+
+/// Add to each point the value of `base` at the same time (both sorted by time); points without one
+/// are dropped.
+fn add_at_same_times(points: &mut Vec<(f64, f64)>, base: &[(f64, f64)]) {
+    points.retain_mut(|p| match base.binary_search_by(|b| b.0.total_cmp(&p.0)) {
+        Ok(i) => {
+            p.1 += base[i].1;
+            true
+        }
+        Err(_) => false,
+    });
+}
+
 /// Remove the 2 pi jumps of a wrapped angle series.
 fn unwrap_angles(points: &mut [(f64, f64)]) {
     let tau = std::f64::consts::TAU;
@@ -361,16 +379,25 @@ impl Figure {
                             dashed: true,
                             points: series(&|t| {
                                 let n = t.predicted_x.len() / nx;
-                                (n > 0).then(|| t.predicted_x[(n - 1) * nx + a])
+                                let end = (n > 0).then(|| t.predicted_x[(n - 1) * nx + a])?;
+                                // the predicted heading is continuous but on its own 2 pi branch:
+                                // keep it as the offset from the measured heading of its tick
+                                Some(if a == 2 {
+                                    wrap_angle(end - t.x.get(2)?)
+                                } else {
+                                    end
+                                })
                             }),
                         },
                     ];
                     let mut lines = lines;
                     if a == 2 {
-                        // headings come wrapped to (-pi, pi]; plot them continuous
-                        for l in &mut lines {
-                            unwrap_angles(&mut l.points);
-                        }
+                        // measured headings come wrapped to (-pi, pi]; plot them continuous, and the
+                        // prediction on the measured heading's branch
+                        unwrap_angles(&mut lines[0].points);
+                        unwrap_angles(&mut lines[1].points);
+                        let measured = lines[0].points.clone();
+                        add_at_same_times(&mut lines[2].points, &measured);
                     }
                     time_plot(
                         area,
@@ -500,6 +527,37 @@ fn histogram<DB: DrawingBackend>(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn predicted_headings_are_drawn_on_the_measured_branch() {
+        let tau = std::f64::consts::TAU;
+        // measured heading wrapped around pi; the prediction 0.1 rad ahead but two turns away
+        let mut measured: Vec<(f64, f64)> = [3.0, 3.1, -3.1, -3.0]
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (i as f64, *v))
+            .collect();
+        let mut predicted: Vec<(f64, f64)> = measured
+            .iter()
+            .map(|&(t, v)| (t, super::wrap_angle(v + 0.1 + 2.0 * tau - v)))
+            .collect();
+        super::unwrap_angles(&mut measured);
+        super::add_at_same_times(&mut predicted, &measured);
+        for (p, m) in predicted.iter().zip(&measured) {
+            assert!(
+                (p.1 - m.1 - 0.1).abs() < 1e-9,
+                "{predicted:?} vs {measured:?}"
+            );
+        }
+        for a in [-4.0, -3.2, 0.0, 3.1, 3.2, 10.0] {
+            let w = super::wrap_angle(a);
+            assert!(
+                w > -std::f64::consts::PI && w <= std::f64::consts::PI,
+                "{a} -> {w}"
+            );
+            assert!(((a - w) / tau - ((a - w) / tau).round()).abs() < 1e-12);
+        }
+    }
+
     #[test]
     fn unwrapped_headings_are_continuous() {
         let mut p: Vec<(f64, f64)> = [3.0, 3.1, -3.1, -3.0, 3.1, 0.0]
