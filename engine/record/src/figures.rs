@@ -172,10 +172,12 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
     let (mut xr, mut yr) = p.view.unwrap_or_else(|| {
         let pts = || p.curves.iter().flat_map(|c| c.points.iter());
         let marks = p.markers.iter().map(|m| m.1);
-        (
-            range(pts().map(|q| q.0).chain(marks.clone().map(|m| m.0))),
-            range(pts().map(|q| q.1).chain(marks.map(|m| m.1))),
-        )
+        let mut xr = range(pts().map(|q| q.0).chain(marks.clone().map(|m| m.0)));
+        // marker labels are written to the right of their point: room for them at the right edge
+        if let Some(right) = p.markers.iter().map(|m| m.1 .0).reduce(f64::max) {
+            xr.1 = xr.1.max(right + 0.12 * (xr.1 - xr.0));
+        }
+        (xr, range(pts().map(|q| q.1).chain(marks.map(|m| m.1))))
     });
     if p.equal_aspect {
         (xr, yr) = equal_aspect_view(area.dim_in_pixel(), xr, yr);
