@@ -43,3 +43,15 @@ pub fn wbmpc() -> Command {
     c.current_dir(root());
     c
 }
+
+/// Run wbmpc with `args`, assert that it succeeded (showing its output if not), return its stdout.
+pub fn wbmpc_ok<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> String {
+    let out = wbmpc().args(args).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}

@@ -1,8 +1,9 @@
 //! Run records: the MCAP file of a short kinematic run read back by an independent reader (the Python
 //! `mcap` package), `wbmpc plot` / `wbmpc replay` on it, a consumer held back so the recorder must drop
 //! ticks (counted, never waited for), the --record / --no-record / --video options, and a pybullet GIF.
-use crate::common::{panda, root, venv_python, wbmpc};
+use crate::common::{panda, root, venv_python, wbmpc, wbmpc_ok};
 use serde_json::Value;
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -173,19 +174,13 @@ fn assert_png(path: &Path) {
 fn plot_renders_every_figure_from_a_run_folder_as_png_and_svg() {
     let dir = recorded_run();
     let png_dir = dir.join("figs-png");
-    let out = wbmpc()
-        .arg("plot")
-        .arg(dir)
-        .arg("--out")
-        .arg(&png_dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let listed: Vec<&str> = std::str::from_utf8(&out.stdout).unwrap().lines().collect();
+    let stdout = wbmpc_ok([
+        OsStr::new("plot"),
+        dir.as_os_str(),
+        "--out".as_ref(),
+        png_dir.as_os_str(),
+    ]);
+    let listed: Vec<&str> = stdout.lines().collect();
     assert_eq!(listed.len(), 6);
     for name in [
         "ee_tracking",
@@ -198,18 +193,15 @@ fn plot_renders_every_figure_from_a_run_folder_as_png_and_svg() {
         assert_png(&png_dir.join(format!("{name}.png")));
     }
     let svg_dir = dir.join("figs-svg");
-    let out = wbmpc()
-        .arg("plot")
-        .arg(dir.join("run.mcap"))
-        .args(["--format", "svg", "--out"])
-        .arg(&svg_dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mcap = dir.join("run.mcap");
+    wbmpc_ok([
+        OsStr::new("plot"),
+        mcap.as_os_str(),
+        "--format".as_ref(),
+        "svg".as_ref(),
+        "--out".as_ref(),
+        svg_dir.as_os_str(),
+    ]);
     let svg = std::fs::read_to_string(svg_dir.join("ee_tracking.svg")).unwrap();
     // 3 axes x (EE + reference) lines of 50 points each
     assert!(
@@ -229,19 +221,13 @@ fn plot_renders_every_figure_from_a_run_folder_as_png_and_svg() {
 fn replay_prints_the_timeline_statuses_and_metrics_and_rerenders_plots() {
     let dir = recorded_run();
     let plots = dir.join("replay-plots");
-    let out = wbmpc()
-        .arg("replay")
-        .arg(dir.join("run.mcap"))
-        .arg("--plots")
-        .arg(&plots)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mcap = dir.join("run.mcap");
+    let stdout = wbmpc_ok([
+        OsStr::new("replay"),
+        mcap.as_os_str(),
+        "--plots".as_ref(),
+        plots.as_os_str(),
+    ]);
     assert!(stdout.contains("50 ticks"), "{stdout}");
     assert!(
         stdout.contains("stage timeline:") && stdout.contains("reach"),
@@ -485,19 +471,13 @@ fn pybullet_run_with_video_writes_a_gif() {
     assert_eq!(s["topics"]["/camera/chase"]["count"], 11);
     // replay re-renders the video from the recording alone
     let again = dir.join("again.gif");
-    let out = wbmpc()
-        .arg("replay")
-        .arg(dir.join("run.mcap"))
-        .arg("--gif")
-        .arg(&again)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mcap = dir.join("run.mcap");
+    let stdout = wbmpc_ok([
+        OsStr::new("replay"),
+        mcap.as_os_str(),
+        "--gif".as_ref(),
+        again.as_os_str(),
+    ]);
     assert!(
         stdout.contains("(11 frames from the recording)"),
         "{stdout}"

@@ -3,7 +3,7 @@
 //! Run: `cargo bench -p wbmpc-core --bench qp -- --warm-up-time 1 --measurement-time 3`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
-use wbmpc_core::solver::qp_dump::{synthetic_qp, SyntheticSpec};
+use wbmpc_core::solver::qp_dump::{synthetic_next_tick, synthetic_qp, SyntheticSpec};
 use wbmpc_core::solver::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, RiccatiBackend,
     RiccatiSettings,
@@ -43,27 +43,6 @@ fn reference_size(c: &mut Criterion) {
     g.finish();
 }
 
-/// The next RTI tick's QP: gradients and x0 moved a little (the linearisation point moves).
-fn next_tick(qp: &OcpQp, seed: u64, eps: f64) -> OcpQp {
-    let mut q = qp.clone();
-    let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut r = || {
-        st ^= st << 13;
-        st ^= st >> 7;
-        st ^= st << 17;
-        (st >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
-    for v in q.q_vec.iter_mut().chain(q.r_vec.iter_mut()) {
-        for x in v.iter_mut() {
-            *x += eps * 3.0 * r();
-        }
-    }
-    for x in q.x0.iter_mut() {
-        *x += eps * 0.2 * r();
-    }
-    q
-}
-
 fn copy_solution(from: &OcpQpSolution, to: &mut OcpQpSolution) {
     for (a, b) in [
         (&from.x, &mut to.x),
@@ -93,7 +72,7 @@ fn warm_start(c: &mut Criterion) {
     let next: Vec<_> = base
         .iter()
         .enumerate()
-        .map(|(i, q)| next_tick(q, i as u64, 0.02))
+        .map(|(i, q)| synthetic_next_tick(q, i as u64, 0.02))
         .collect();
     let mut prev: Vec<_> = base.iter().map(|q| OcpQpSolution::zeros(&q.dims)).collect();
     let mut cold = RiccatiBackend::new(RiccatiSettings {

@@ -3,31 +3,11 @@
 //! means). Run: `cargo bench -p wbmpc-core --bench qp_min`
 use std::hint::black_box;
 use std::time::Instant;
-use wbmpc_core::solver::qp_dump::{synthetic_qp, SyntheticSpec};
+use wbmpc_core::solver::qp_dump::{synthetic_next_tick, synthetic_qp, SyntheticSpec};
 use wbmpc_core::solver::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, RiccatiBackend,
     RiccatiSettings,
 };
-
-fn next_tick(qp: &OcpQp, seed: u64, eps: f64) -> OcpQp {
-    let mut q = qp.clone();
-    let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut r = || {
-        st ^= st << 13;
-        st ^= st >> 7;
-        st ^= st << 17;
-        (st >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
-    for v in q.q_vec.iter_mut().chain(q.r_vec.iter_mut()) {
-        for x in v.iter_mut() {
-            *x += eps * 3.0 * r();
-        }
-    }
-    for x in q.x0.iter_mut() {
-        *x += eps * 0.2 * r();
-    }
-    q
-}
 
 /// Time `solve(k)` for k cycling over `count` problems: batches of `count` solves, 40 batches.
 fn time(name: &str, count: usize, mut solve: impl FnMut(usize)) {
@@ -58,7 +38,7 @@ fn main() {
     let next: Vec<_> = base
         .iter()
         .enumerate()
-        .map(|(i, q)| next_tick(q, i as u64, 0.02))
+        .map(|(i, q)| synthetic_next_tick(q, i as u64, 0.02))
         .collect();
     let mut prev: Vec<_> = base.iter().map(|q| OcpQpSolution::zeros(&q.dims)).collect();
     let mut cold = RiccatiBackend::new(RiccatiSettings {

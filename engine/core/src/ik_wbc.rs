@@ -20,6 +20,7 @@ use crate::model::{CollisionCircle, KinematicsData, RobotModel};
 use crate::ocp::residuals::{evaluate, reference_matches, KnotKinematics, ResidualBlock};
 use crate::ocp::{DistanceField, HorizonParams, OcpError, TaskKind, TaskSpec};
 use crate::solver::clarabel_backend::map_status;
+use crate::solver::controller::brake;
 use crate::solver::{ControlMode, QpStatus, RtiTimings, TickReport};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SupportedConeT};
@@ -840,17 +841,7 @@ impl IkWbcController {
 
     /// Bring every control toward zero within the deceleration limits; predict from the measured state.
     fn decelerate(&mut self, x: &DVector<f64>) {
-        let mut moving = false;
-        for i in 0..self.u.len() {
-            let dv = self.settings.stop_decel[i] * self.settings.tick_s;
-            let v = self.u[i];
-            self.u[i] = if v.abs() <= dv {
-                0.0
-            } else {
-                v - dv * v.signum()
-            };
-            moving |= self.u[i] != 0.0;
-        }
+        let moving = brake(&mut self.u, &self.settings.stop_decel, self.settings.tick_s);
         if x.len() == self.x_ref.len() && x.iter().all(|v| v.is_finite()) {
             self.predict(x);
         }

@@ -2,7 +2,9 @@
 //! warm-start behaviour. Both solvers run at tight tolerances here, so that "the same solution to
 //! 1e-6" measures agreement and not the stopping rule (at the default tolerances Clarabel itself moves
 //! by up to 4e-6 on these QPs).
-use wbmpc_core::solver::qp_dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
+use wbmpc_core::solver::qp_dump::{
+    max_primal_diff, synthetic_next_tick, synthetic_qp, SyntheticSpec,
+};
 use wbmpc_core::solver::{
     ClarabelBackend, ClarabelSettings, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus,
     RiccatiBackend, RiccatiSettings,
@@ -171,27 +173,6 @@ fn nan_gives_numerical_error_and_the_backend_recovers() {
     );
 }
 
-/// Perturb gradients and x0 like the next RTI tick would.
-fn next_tick(qp: &OcpQp, seed: u64, eps: f64) -> OcpQp {
-    let mut q = qp.clone();
-    let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut r = || {
-        st ^= st << 13;
-        st ^= st >> 7;
-        st ^= st << 17;
-        (st >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
-    for v in q.q_vec.iter_mut().chain(q.r_vec.iter_mut()) {
-        for x in v.iter_mut() {
-            *x += eps * 3.0 * r();
-        }
-    }
-    for x in q.x0.iter_mut() {
-        *x += eps * 0.2 * r();
-    }
-    q
-}
-
 #[test]
 fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
     let spec = SyntheticSpec::reference(20);
@@ -201,7 +182,7 @@ fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
         let mut r = riccati();
         let (st, prev) = cold(&qp, &mut r);
         assert_eq!(st, QpStatus::Solved);
-        let qp2 = next_tick(&qp, seed, 0.02);
+        let qp2 = synthetic_next_tick(&qp, seed, 0.02);
         let (st_c, sol_c) = cold(&qp2, &mut r);
         its_cold += r.info().iterations;
         // the previous solution of a slightly moved QP: primal and dual warm start; at these tight
@@ -229,7 +210,7 @@ fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
 fn default_warm_start_keeps_the_solution_and_cools_down_after_a_failure() {
     let spec = SyntheticSpec::reference(20);
     let qp = synthetic_qp(&spec, 310);
-    let qp2 = next_tick(&qp, 3, 0.02);
+    let qp2 = synthetic_next_tick(&qp, 3, 0.02);
     let mut r = RiccatiBackend::new(RiccatiSettings::default()).unwrap();
     let mut sol = OcpQpSolution::zeros(&qp.dims);
     assert_eq!(r.solve(&qp, &mut sol), QpStatus::Solved);

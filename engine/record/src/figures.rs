@@ -1,7 +1,7 @@
 //! Experiment-level figures: several runs in one figure (the standard per-run figures are in `plot`). A figure
 //! is one or more panels side by side; a panel draws curves (a time series or a floor path), optionally over a
 //! distance field (shaded where it is near an obstacle) and obstacle outlines, with named markers.
-use crate::plot::{e, ensure_font, range, write_png, PlotFormat, FONT, PALETTE};
+use crate::plot::{draw_legend, e, ensure_font, range, write_png, PlotFormat, FONT, PALETTE};
 use crate::RecordError;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -269,14 +269,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
         }))
         .map_err(e)?;
     if p.curves.iter().any(|c| !c.name.is_empty()) {
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 12))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(e)?;
+        draw_legend(&mut chart)?;
     }
     Ok(())
 }

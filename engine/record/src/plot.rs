@@ -3,6 +3,7 @@
 //! manipulability and a solve-time histogram. PNG (encoded with the png crate) or SVG.
 use crate::data::{RunData, StageSpan};
 use crate::RecordError;
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -299,6 +300,13 @@ fn time_plot<DB: DrawingBackend>(
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
         }
     }
+    draw_legend(&mut chart)
+}
+
+/// The legend of the labelled series, in the upper right corner (every figure's style).
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+) -> Result<(), String> {
     chart
         .configure_series_labels()
         .label_font((FONT, 12))
@@ -306,8 +314,7 @@ fn time_plot<DB: DrawingBackend>(
         .border_style(RGBColor(180, 180, 180))
         .position(SeriesLabelPosition::UpperRight)
         .draw()
-        .map_err(e)?;
-    Ok(())
+        .map_err(e)
 }
 
 impl Figure {

@@ -96,19 +96,14 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     for (status, mode, n) in d.status_counts() {
         say!("  {status:<24} {mode:<10} {n:>7}");
     }
-    let mut solve: Vec<f64> = d
+    // the same statistics as the run's metrics.json
+    let solve: Vec<f64> = d
         .ticks
         .iter()
         .map(|t| t.solve_ms)
         .filter(|v| v.is_finite())
         .collect();
-    solve.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        solve
-            .get(((solve.len().max(1) - 1) as f64 * p).round() as usize)
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
+    let solve = crate::stats::summarize(&solve);
     let err: Vec<f64> = d
         .ticks
         .iter()
@@ -124,9 +119,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     say!("summary (from the recorded ticks):");
     say!(
         "  solve ms median {:.3} p95 {:.3} max {:.3}; EE error final {} m, max {} m",
-        q(0.5),
-        q(0.95),
-        solve.last().copied().unwrap_or(f64::NAN),
+        solve.median,
+        solve.p95,
+        solve.max,
         err.last().map_or("-".into(), |e| format!("{e:.4}")),
         err.iter()
             .copied()

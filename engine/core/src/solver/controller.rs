@@ -200,17 +200,7 @@ impl MpcController {
 
     /// Bring every control toward zero within the deceleration limits; hold the arm where it is.
     fn decelerate(&mut self, x_meas: &DVector<f64>) {
-        let mut moving = false;
-        for i in 0..self.u.len() {
-            let dv = self.settings.stop_decel[i] * self.settings.tick_s;
-            let v = self.u[i];
-            self.u[i] = if v.abs() <= dv {
-                0.0
-            } else {
-                v - dv * v.signum()
-            };
-            moving |= self.u[i] != 0.0;
-        }
+        let moving = brake(&mut self.u, &self.settings.stop_decel, self.settings.tick_s);
         if x_meas.iter().all(|v| v.is_finite()) {
             self.x_ref.copy_from(x_meas);
         }
@@ -220,4 +210,21 @@ impl MpcController {
             ControlMode::Stopped
         };
     }
+}
+
+/// One tick of a safe stop: every control moves toward zero by at most its deceleration limit
+/// (`stop_decel[i]`, per second) times `tick_s`; `stop_decel` has one entry per control. Returns
+/// whether any control is still moving.
+pub fn brake(u: &mut DVector<f64>, stop_decel: &[f64], tick_s: f64) -> bool {
+    let mut moving = false;
+    for (i, v) in u.iter_mut().enumerate() {
+        let dv = stop_decel[i] * tick_s;
+        *v = if v.abs() <= dv {
+            0.0
+        } else {
+            *v - dv * v.signum()
+        };
+        moving |= *v != 0.0;
+    }
+    moving
 }

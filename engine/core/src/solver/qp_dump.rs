@@ -527,3 +527,25 @@ pub fn synthetic_qp(spec: &SyntheticSpec, seed: u64) -> OcpQp {
     }
     qp
 }
+
+/// The next RTI tick's QP after `qp`: gradients and x0 moved by about `eps` (seeded), as when the
+/// linearisation point moves; for warm-start tests and benchmarks.
+pub fn synthetic_next_tick(qp: &OcpQp, seed: u64, eps: f64) -> OcpQp {
+    let mut q = qp.clone();
+    let mut st = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut r = || {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        (st >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    for v in q.q_vec.iter_mut().chain(q.r_vec.iter_mut()) {
+        for x in v.iter_mut() {
+            *x += eps * 3.0 * r();
+        }
+    }
+    for x in q.x0.iter_mut() {
+        *x += eps * 0.2 * r();
+    }
+    q
+}

@@ -628,11 +628,8 @@ impl RiccatiBackend {
         Ok(status)
     }
 
+    /// One interior-point solve from `start`; the solution buffer is written only when usable.
     fn run(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution, start: Start) -> QpStatus {
-        self.run_body(qp, sol, start)
-    }
-
-    fn run_body(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution, start: Start) -> QpStatus {
         let t0 = Instant::now();
         let s = self.settings.clone();
         let ws = self.ws.as_mut().expect("workspace built");
@@ -902,20 +899,39 @@ fn load_bounds(ws: &mut Workspace, qp: &OcpQp) {
     ws.m = m;
 }
 
-/// v = [x; u; C x + D u] at knot k.
-fn eval_v(kn: &mut Knot, qp: &OcpQp, k: usize, nx: usize) {
-    let nu = kn.nu;
-    kn.v.rows_mut(0, nx).copy_from(&kn.x);
+/// out = [x; u; C x + D u], the value-vector layout (`tmp_g`: scratch of the size of C's rows).
+fn stack_value_vector(
+    out: &mut DVector<f64>,
+    x: &DVector<f64>,
+    u: &DVector<f64>,
+    c: &DMatrix<f64>,
+    d: &DMatrix<f64>,
+    tmp_g: &mut DVector<f64>,
+) {
+    let (nx, nu, ng) = (x.len(), u.len(), tmp_g.len());
+    out.rows_mut(0, nx).copy_from(x);
     if nu > 0 {
-        kn.v.rows_mut(nx, nu).copy_from(&kn.u);
+        out.rows_mut(nx, nu).copy_from(u);
     }
-    if kn.ng > 0 {
-        kn.tmp_g.gemv(1.0, &qp.c_mat[k], &kn.x, 0.0);
+    if ng > 0 {
+        tmp_g.gemv(1.0, c, x, 0.0);
         if nu > 0 {
-            kn.tmp_g.gemv(1.0, &qp.d_mat[k], &kn.u, 1.0);
+            tmp_g.gemv(1.0, d, u, 1.0);
         }
-        kn.v.rows_mut(nx + nu, kn.ng).copy_from(&kn.tmp_g);
+        out.rows_mut(nx + nu, ng).copy_from(tmp_g);
     }
+}
+
+/// v = [x; u; C x + D u] at knot k.
+fn eval_v(kn: &mut Knot, qp: &OcpQp, k: usize) {
+    stack_value_vector(
+        &mut kn.v,
+        &kn.x,
+        &kn.u,
+        &qp.c_mat[k],
+        &qp.d_mat[k],
+        &mut kn.tmp_g,
+    );
 }
 
 /// Set slacks from the current v: t = max(distance to the bound, floor); sides that do not exist get 1.
@@ -975,7 +991,7 @@ fn rollout(ws: &mut Workspace, qp: &OcpQp) {
             next.x.gemv(1.0, &qp.a[k], &kn.x, 1.0);
             next.x.gemv(1.0, &qp.b[k], &kn.u, 1.0);
         }
-        eval_v(kn, qp, k, nx);
+        eval_v(kn, qp, k);
     }
 }
 
@@ -1003,7 +1019,7 @@ fn warm_start(
             }
             kn.pi.copy_from(&sol.pi[k]);
         }
-        eval_v(kn, qp, k, nx);
+        eval_v(kn, qp, k);
         slacks_from_v(kn, floor);
         let nu = kn.nu;
         for i in 0..kn.v.len() {
@@ -1030,7 +1046,7 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
     for k in 0..=n {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
-        eval_v(kn, qp, k, nx);
+        eval_v(kn, qp, k);
         {
             let nv = kn.v.len();
             let v = &kn.v.as_slice()[..nv];
@@ -1333,19 +1349,14 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
     }
     // steps of slacks and multipliers
     for (k, kn) in ws.knots.iter_mut().enumerate() {
-        let nu = kn.nu;
-        // dv = [dx; du; C dx + D du]
-        kn.dv.rows_mut(0, nx).copy_from(&kn.dx);
-        if nu > 0 {
-            kn.dv.rows_mut(nx, nu).copy_from(&kn.du);
-        }
-        if kn.ng > 0 {
-            kn.tmp_g.gemv(1.0, &qp.c_mat[k], &kn.dx, 0.0);
-            if nu > 0 {
-                kn.tmp_g.gemv(1.0, &qp.d_mat[k], &kn.du, 1.0);
-            }
-            kn.dv.rows_mut(nx + nu, kn.ng).copy_from(&kn.tmp_g);
-        }
+        stack_value_vector(
+            &mut kn.dv,
+            &kn.dx,
+            &kn.du,
+            &qp.c_mat[k],
+            &qp.d_mat[k],
+            &mut kn.tmp_g,
+        );
         let nv = kn.v.len();
         let dv = &kn.dv.as_slice()[..nv];
         let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
