@@ -69,6 +69,10 @@ pub struct RunArgs {
     /// built-in reach: seconds per leg
     #[arg(long, default_value_t = 8.0)]
     pub reach_s: f64,
+    /// built-in reach: speed of the EE reference along the straight line from the start EE position to
+    /// the target (and back), m/s; 0 = the reference is a step to the target
+    #[arg(long, default_value_t = 0.0)]
+    pub reach_speed: f64,
     /// stop after this much simulated time, s
     #[arg(long, default_value_t = 60.0)]
     pub max_duration_s: f64,
@@ -181,10 +185,14 @@ pub fn make_source(
                 args.manipulability_weight
             );
         }
+        if !(args.reach_speed.is_finite() && args.reach_speed >= 0.0) {
+            bail!("--reach-speed {} must be finite and >= 0", args.reach_speed);
+        }
         return Ok(Box::new(ReachTarget::new(
             parse_xyz(&args.target)?,
             args.and_back,
             args.reach_s,
+            args.reach_speed,
             args.manipulability_weight,
         )));
     }

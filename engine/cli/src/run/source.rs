@@ -61,13 +61,16 @@ pub trait ParamSource {
     }
 }
 
-/// Built-in behaviour: reach an EE position target (orientation of the start pose), hold it for
-/// `hold_s`, then optionally return to the start EE pose. Q = 10 I4, manipulability weight as given.
+/// Built-in behaviour: reach an EE position target (orientation of the start pose), hold it until
+/// `reach_s`, then optionally return to the start EE pose. Q = 10 I4, manipulability weight as given.
+/// With `speed_mps` > 0 the EE position reference moves along the straight line from the start EE
+/// position to the target (and back) at that speed and then holds; with 0 it is a step to the target.
 pub struct ReachTarget {
     manipulability_weight: f64,
     target: [f64; 3],
     back: bool,
     reach_s: f64,
+    speed_mps: f64,
     start: Option<Isometry3<f64>>,
     current: Option<Isometry3<f64>>,
     stage: &'static str,
@@ -75,29 +78,61 @@ pub struct ReachTarget {
 }
 
 impl ReachTarget {
-    pub fn new(target: [f64; 3], back: bool, reach_s: f64, manipulability_weight: f64) -> Self {
+    /// `speed_mps`: speed of the EE reference along its line, m/s (0 = a step to the target)
+    pub fn new(
+        target: [f64; 3],
+        back: bool,
+        reach_s: f64,
+        speed_mps: f64,
+        manipulability_weight: f64,
+    ) -> Self {
         ReachTarget {
             manipulability_weight,
             target,
             back,
             reach_s,
+            speed_mps,
             start: None,
             current: None,
             stage: "reach",
             finished: false,
         }
     }
-    fn pose_at(&self, t: f64) -> Isometry3<f64> {
+    /// Where the leg running at `t` goes (the target, or the start EE pose on the way back).
+    fn goal_at(&self, t: f64) -> Isometry3<f64> {
         let start = self.start.expect("started");
-        let there = Isometry3::from_parts(
-            Translation3::new(self.target[0], self.target[1], self.target[2]),
-            start.rotation,
-        );
         if self.back && t >= self.reach_s {
             start
         } else {
-            there
+            Isometry3::from_parts(
+                Translation3::new(self.target[0], self.target[1], self.target[2]),
+                start.rotation,
+            )
         }
+    }
+    /// The EE reference at `t`: the goal itself (a step), or the point `speed_mps` (t - t_leg) along
+    /// the straight line from where the leg began.
+    fn pose_at(&self, t: f64) -> Isometry3<f64> {
+        let goal = self.goal_at(t);
+        if self.speed_mps <= 0.0 {
+            return goal;
+        }
+        let (from, t0) = if self.back && t >= self.reach_s {
+            (self.pose_at(self.reach_s - 1e-9), self.reach_s)
+        } else {
+            (self.start.expect("started"), 0.0)
+        };
+        let d = goal.translation.vector - from.translation.vector;
+        let len = d.norm();
+        let a = if len <= 1e-9 {
+            1.0
+        } else {
+            (self.speed_mps * (t - t0) / len).clamp(0.0, 1.0)
+        };
+        Isometry3::from_parts(
+            Translation3::from(from.translation.vector + a * d),
+            goal.rotation,
+        )
     }
 }
 
@@ -142,7 +177,7 @@ impl ParamSource for ReachTarget {
         if !self.finished && obs.t >= end - 1e-9 {
             self.finished = true;
             let err = (obs.world_from_ee.translation.vector
-                - self.pose_at(obs.t).translation.vector)
+                - self.goal_at(obs.t).translation.vector)
                 .norm();
             ev.push(SourceEvent::Finished {
                 success: err <= 0.02,
@@ -175,5 +210,41 @@ impl ParamSource for ReachTarget {
     }
     fn ee_reference(&self) -> Option<Isometry3<f64>> {
         self.current
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    fn started(back: bool, speed: f64) -> ReachTarget {
+        let mut r = ReachTarget::new([1.0, 0.0, 0.6], back, 10.0, speed, 0.01);
+        r.start = Some(Isometry3::from_parts(
+            Translation3::new(-1.0, 0.0, 0.6),
+            UnitQuaternion::from_euler_angles(3.0, 0.1, 0.2),
+        ));
+        r
+    }
+
+    #[test]
+    fn reference_moves_along_the_line_at_the_speed_then_holds() {
+        let r = started(true, 0.5);
+        let start = r.start.unwrap();
+        let x = |t: f64| r.pose_at(t).translation.vector.x;
+        assert!((x(0.0) + 1.0).abs() < 1e-12);
+        assert!((x(2.0) - 0.0).abs() < 1e-12, "{}", x(2.0));
+        assert!((x(4.0) - 1.0).abs() < 1e-12);
+        assert!((x(9.0) - 1.0).abs() < 1e-12, "holds at the target");
+        assert!((x(12.0) - 0.0).abs() < 1e-9, "back leg from the target");
+        assert!((x(20.0) + 1.0).abs() < 1e-9, "back at the start");
+        assert!(r.pose_at(3.0).rotation.angle_to(&start.rotation) < 1e-12);
+        assert!((r.goal_at(1.0).translation.vector.x - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn speed_zero_is_a_step_to_the_target() {
+        let r = started(false, 0.0);
+        assert!((r.pose_at(0.0).translation.vector.x - 1.0).abs() < 1e-12);
     }
 }
