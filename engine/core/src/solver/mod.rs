@@ -5,6 +5,7 @@ pub use ocp_qp::{
 pub mod clarabel_backend;
 pub use clarabel_backend::{ClarabelBackend, ClarabelSettings, QpSettingsError};
 pub mod controller;
+mod dense;
 pub mod qp_dump;
 pub mod rti;
 pub use controller::{ControlMode, ControllerSettings, MpcController, TickReport};

@@ -8,11 +8,13 @@
 //! Riccati factorisation is computed once per iteration and reused by the predictor and the corrector.
 //! Per knot the recursion forms P_{k+1} [B A] and [B A]^T P_{k+1} [B A] from the non-zeros of [B A]
 //! (found once per solve: for the mobile manipulator A = I plus the heading column and B = the wheel
-//! columns plus dt I, 25 of 190 entries), then takes one Cholesky of the (nu + nx) block
-//! [Huu Hux; Hxu Hxx] of the Q-function (u first), whose bottom-right block is chol(P_k) of the
-//! cost-to-go. Pivots are floored (`reg_floor`), so a singular block cannot stop the recursion;
-//! iterative refinement on the corrector (`refine_steps`) keeps the residuals falling at tight
-//! tolerances. All buffers live in a workspace built once per `OcpDims`: no allocation per solve.
+//! columns plus dt I, 25 of 190 entries), then takes a partial Cholesky of the (nu + nx) block
+//! [Huu Hux; Hxu Hxx] of the Q-function (u first): its u columns give chol(Huu) and L_xu, and its
+//! trailing block is left as the Schur complement Hxx - L_xu L_xu^T, which is P_k of the cost-to-go
+//! (the classical Riccati recursion; P_N = Qbar_N). Pivots are floored (`reg_floor`), so a singular
+//! block cannot stop the recursion; iterative refinement on the corrector (`refine_steps`) keeps the
+//! residuals falling at tight tolerances. The hot loops are the slice kernels of `dense.rs`. All
+//! buffers live in a workspace built once per `OcpDims`: no allocation per solve.
 //! `RiccatiSettings::rti()` is the controller's tolerance, `Default` the full accuracy.
 //!
 //! Statuses: `Solved` at `tol` / `tol_comp`; `ReducedAccuracy` at the iteration limit or a stall
@@ -26,6 +28,9 @@
 //! `Solved` within `warm_start_max_iter` iterations is repeated cold, and the next
 //! `warm_start_cooldown` solves start cold: interior points warm-start poorly while the active set
 //! changes (measured on the reference closed loop: 4 iterations in steady state, against 7-11 cold).
+use super::dense::{
+    self, add, axpy, chol_partial_floor, dot, mtv_add, mv_add, symmetric_from_lower,
+};
 use super::ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpStatus};
 use super::QpSettingsError;
 use nalgebra::{DMatrix, DVector};
@@ -67,6 +72,11 @@ pub struct RiccatiSettings {
     /// after an abandoned warm start, this many solves start cold before warm starts are tried again
     /// (default 4): when the active set is changing, warm starts keep failing for a while
     pub warm_start_cooldown: usize,
+    /// a warm-started solve is abandoned (and repeated cold) as soon as one of its steps is shorter
+    /// than this fraction of the Newton step (default 0.3): a warm start that helps takes steps near
+    /// 1 from the first iteration; one that does not crawls at 0-0.3 (measured on the reference
+    /// closed loop), and waiting out `warm_start_max_iter` iterations for it is wasted time
+    pub warm_start_min_step: f64,
     /// smallest slack of a warm start, which keeps it away from the boundary (default 1e-2)
     pub warm_start_floor: f64,
     /// smallest complementarity lam * t of a warm start: multipliers are raised to at least this over
@@ -88,6 +98,7 @@ impl Default for RiccatiSettings {
             warm_start_primal: false,
             warm_start_max_iter: 8,
             warm_start_cooldown: 4,
+            warm_start_min_step: 0.3,
             refine_steps: 1,
             warm_start_floor: 1e-2,
             warm_start_mu: 1e-4,
@@ -98,11 +109,14 @@ impl Default for RiccatiSettings {
 impl RiccatiSettings {
     /// The tolerance an RTI controller needs, with an early exit there: residuals 1e-8 (relative, as
     /// Clarabel's default), mean complementarity 1e-9, no iterative refinement, warm starts abandoned
-    /// after 5 iterations and then not tried for 10 solves (on the reference closed loop's 199 QPs:
-    /// 916 iterations in all and 6 solves of 13 or more, against 931 and 10 with a cooldown of 4). One RTI step is a Gauss-Newton step of the NLP, so solving its QP to 1e-9
-    /// buys nothing; measured on the reference closed loop this takes the steady-state solve from 8 to
-    /// 3 iterations (`wbmpc bench --qp riccati` vs `--qp riccati-full`). `Default` is the full accuracy
-    /// used for the cross-check against Clarabel.
+    /// after 5 iterations (or at the first step shorter than `warm_start_min_step`) and then not tried
+    /// for 10 solves. One RTI step is a Gauss-Newton step of the NLP, so solving its QP to 1e-9 buys
+    /// nothing; measured on the reference closed loop this takes the steady-state solve from 8 to 3
+    /// iterations (`wbmpc bench --qp riccati` vs `--qp riccati-full`). On its 199 RTI QPs: 829
+    /// iterations in all and the two largest solves 14 and 13 iterations, against 835 and 17, 15
+    /// without the step test (a failed warm start used to cost its full 5 iterations before the cold
+    /// retry) and 931 with a cooldown of 4. `Default` is the full accuracy used for the cross-check
+    /// against Clarabel.
     pub fn rti() -> Self {
         RiccatiSettings {
             tol: 1e-8,
@@ -213,9 +227,11 @@ struct Knot {
     hbar_r: DMatrix<f64>,
     g_x: DVector<f64>,
     g_u: DVector<f64>,
-    /// Cholesky factor (lower) of [Huu Hux; Hxu Hxx] of the Q-function, u first: its top-left block is
-    /// chol(Huu), the bottom-right block is chol(P_k) of the cost-to-go (at k = N: chol(Qbar_N)).
+    /// [Huu Hux; Hxu Hxx] of the Q-function (lower triangle, u first) after the partial Cholesky: the
+    /// u columns hold chol(Huu) and L_xu, the bottom-right block the Schur complement P_k (k < N)
     fac: DMatrix<f64>,
+    /// 1 / the diagonal of chol(Huu) in `fac`
+    fac_inv_diag: DVector<f64>,
     /// P_{k+1} [B A] (nx x nz) of the backward recursion
     wbuf: DMatrix<f64>,
     /// the non-zeros of [B A] by column, found once per solve (k < N)
@@ -223,7 +239,8 @@ struct Knot {
     /// S_k = 0 and R_k diagonal, found once per solve
     s_zero: bool,
     r_diagonal: bool,
-    /// the cost-to-go Hessian P_k = L L^T (full, symmetric), formed from `fac` (k >= 1)
+    /// the cost-to-go Hessian P_k (full, symmetric), from the trailing block of `fac` (1 <= k < N) or
+    /// Qbar_N (k = N)
     p_mat: DMatrix<f64>,
     p_vec: DVector<f64>,
     /// Luu^-1 hu of the backward pass
@@ -291,6 +308,7 @@ impl Knot {
             g_x: z(nx),
             g_u: z(nu),
             fac: m(nu + nx, nu + nx),
+            fac_inv_diag: z(nu),
             wbuf: m(nx, nu + nx),
             ba: SparseCols::with_capacity(nu + nx, nx * (nu + nx)),
             s_zero: false,
@@ -372,25 +390,45 @@ impl SparseCols {
 
     /// out += [B A] [u; x]
     fn mul_add(&self, u: &[f64], x: &[f64], out: &mut [f64]) {
-        for (j, &wj) in u.iter().chain(x).enumerate() {
-            if wj != 0.0 {
-                let (rows, vals) = self.col(j);
-                for (&r, &v) in rows.iter().zip(vals) {
-                    out[r] += v * wj;
-                }
+        let nu = u.len();
+        for (j, &wj) in u.iter().enumerate() {
+            self.col_axpy(j, wj, out);
+        }
+        for (j, &wj) in x.iter().enumerate() {
+            self.col_axpy(nu + j, wj, out);
+        }
+    }
+
+    /// out += w [B A][:, j]
+    #[inline]
+    fn col_axpy(&self, j: usize, w: f64, out: &mut [f64]) {
+        if w != 0.0 {
+            let (rows, vals) = self.col(j);
+            for (&r, &v) in rows.iter().zip(vals) {
+                out[r] += v * w;
             }
         }
     }
 
+    /// [B A][:, j]^T v
+    #[inline]
+    fn col_dot(&self, j: usize, v: &[f64]) -> f64 {
+        let (rows, vals) = self.col(j);
+        let mut s = 0.0;
+        for (&r, &val) in rows.iter().zip(vals) {
+            s += val * v[r];
+        }
+        s
+    }
+
     /// out_u += B^T v, out_x += A^T v
     fn tr_mul_add(&self, v: &[f64], out_u: &mut [f64], out_x: &mut [f64]) {
-        for (j, o) in out_u.iter_mut().chain(out_x.iter_mut()).enumerate() {
-            let (rows, vals) = self.col(j);
-            let mut s = 0.0;
-            for (&r, &val) in rows.iter().zip(vals) {
-                s += val * v[r];
-            }
-            *o += s;
+        let nu = out_u.len();
+        for (j, o) in out_u.iter_mut().enumerate() {
+            *o += self.col_dot(j, v);
+        }
+        for (j, o) in out_x.iter_mut().enumerate() {
+            *o += self.col_dot(nu + j, v);
         }
     }
 }
@@ -418,104 +456,14 @@ impl Workspace {
     }
 }
 
-/// Dot product with four accumulators (the blocks are short; this lets the compiler vectorise).
+/// dst = src (same length)
 #[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 4];
-    let mut ca = a.chunks_exact(4);
-    let mut cb = b.chunks_exact(4);
-    for (x, y) in (&mut ca).zip(&mut cb) {
-        acc[0] += x[0] * y[0];
-        acc[1] += x[1] * y[1];
-        acc[2] += x[2] * y[2];
-        acc[3] += x[3] * y[3];
-    }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
-        s += x * y;
-    }
-    s
-}
-
-/// y += alpha x
-#[inline]
-fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += alpha * xi;
-    }
-}
-
-/// In-place Cholesky of the lower triangle of the column-major n x n `a` (upper triangle ignored),
-/// with pivots floored at `floor` (which also catches NaN); returns how many were floored.
-fn chol_floor(a: &mut DMatrix<f64>, floor: f64) -> usize {
-    let n = a.nrows();
-    let data = a.as_mut_slice();
-    let mut floored = 0;
-    for j in 0..n {
-        let (left, right) = data.split_at_mut(j * n);
-        let colj = &mut right[..n];
-        // column j -= sum_k L[j, k] L[j.., k], four columns k per pass over column j
-        let m = n - j;
-        let col = |k: usize| &left[k * n + j..k * n + n];
-        let mut k = 0;
-        while k + 4 <= j {
-            let (c0, c1, c2, c3) = (col(k), col(k + 1), col(k + 2), col(k + 3));
-            let (a0, a1, a2, a3) = (c0[0], c1[0], c2[0], c3[0]);
-            let out = &mut colj[j..n];
-            for i in 0..m {
-                out[i] -= a0 * c0[i] + a1 * c1[i] + a2 * c2[i] + a3 * c3[i];
-            }
-            k += 4;
-        }
-        for k in k..j {
-            let c = col(k);
-            if c[0] != 0.0 {
-                axpy(-c[0], c, &mut colj[j..n]);
-            }
-        }
-        let mut d = colj[j];
-        if d.is_nan() || d <= floor {
-            d = floor;
-            floored += 1;
-        }
-        let l = d.sqrt();
-        colj[j] = l;
-        let inv = 1.0 / l;
-        for v in colj[j + 1..n].iter_mut() {
-            *v *= inv;
-        }
-    }
-    floored
-}
-
-/// P = L L^T (full, symmetric) for the lower n x n block L of `fac` at (o, o); the upper triangle of
-/// `fac` is never read.
-fn cost_to_go(fac: &DMatrix<f64>, o: usize, p: &mut DMatrix<f64>) {
-    let n = p.nrows();
-    let ld = fac.nrows();
-    let l = fac.as_slice();
-    let pm = p.as_mut_slice();
-    pm.fill(0.0);
-    for c in 0..n {
-        let lc = &l[(o + c) * ld + o..(o + c) * ld + o + n];
-        for j in c..n {
-            let ljc = lc[j];
-            if ljc != 0.0 {
-                axpy(ljc, &lc[j..n], &mut pm[j * n + j..(j + 1) * n]);
-            }
-        }
-    }
-    for j in 0..n {
-        for i in j + 1..n {
-            pm[i * n + j] = pm[j * n + i];
-        }
-    }
+fn copy(dst: &mut DVector<f64>, src: &DVector<f64>) {
+    dst.as_mut_slice().copy_from_slice(src.as_slice());
 }
 
 fn amax(v: &DVector<f64>) -> f64 {
-    v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+    dense::amax(v.as_slice())
 }
 
 /// Largest step in (0, alpha] keeping z + a dz >= 0 (steps of sides that do not exist are zero).
@@ -778,6 +726,9 @@ impl RiccatiBackend {
                 break;
             }
             take_step(ws, alpha);
+            if matches!(start, Start::Warm) && alpha < s.warm_start_min_step {
+                break;
+            }
             if alpha < 1e-8 {
                 stalls += 1;
                 if stalls >= 3 {
@@ -899,39 +850,58 @@ fn load_bounds(ws: &mut Workspace, qp: &OcpQp) {
     ws.m = m;
 }
 
-/// out = [x; u; C x + D u], the value-vector layout (`tmp_g`: scratch of the size of C's rows).
+/// out = [x; u; C x + D u], the value-vector layout.
 fn stack_value_vector(
     out: &mut DVector<f64>,
     x: &DVector<f64>,
     u: &DVector<f64>,
     c: &DMatrix<f64>,
     d: &DMatrix<f64>,
-    tmp_g: &mut DVector<f64>,
 ) {
-    let (nx, nu, ng) = (x.len(), u.len(), tmp_g.len());
-    out.rows_mut(0, nx).copy_from(x);
-    if nu > 0 {
-        out.rows_mut(nx, nu).copy_from(u);
-    }
+    let (nx, nu, ng) = (x.len(), u.len(), c.nrows());
+    let o = out.as_mut_slice();
+    o[..nx].copy_from_slice(x.as_slice());
+    o[nx..nx + nu].copy_from_slice(u.as_slice());
     if ng > 0 {
-        tmp_g.gemv(1.0, c, x, 0.0);
+        let g = &mut o[nx + nu..nx + nu + ng];
+        g.fill(0.0);
+        mv_add(c.as_slice(), ng, x.as_slice(), g);
         if nu > 0 {
-            tmp_g.gemv(1.0, d, u, 1.0);
+            mv_add(d.as_slice(), ng, u.as_slice(), g);
         }
-        out.rows_mut(nx + nu, ng).copy_from(tmp_g);
+    }
+}
+
+/// Map a value-vector quantity y = [y_x; y_u; y_g] back to the variables: out_x += y_x + C^T y_g and,
+/// if `with_u`, out_u = base_u + y_u + D^T y_g.
+fn map_to_xu(
+    y: &[f64],
+    c: &DMatrix<f64>,
+    d: &DMatrix<f64>,
+    out_x: &mut [f64],
+    out_u: &mut [f64],
+    with_u: bool,
+    base_u: &[f64],
+) {
+    let (nx, ng) = (out_x.len(), c.nrows());
+    add(&y[..nx], out_x);
+    let nu = if with_u { out_u.len() } else { 0 };
+    let yg = &y[nx + nu..nx + nu + ng];
+    if ng > 0 {
+        mtv_add(1.0, c.as_slice(), yg, out_x);
+    }
+    if with_u {
+        out_u.copy_from_slice(base_u);
+        add(&y[nx..nx + nu], out_u);
+        if ng > 0 {
+            mtv_add(1.0, d.as_slice(), yg, out_u);
+        }
     }
 }
 
 /// v = [x; u; C x + D u] at knot k.
 fn eval_v(kn: &mut Knot, qp: &OcpQp, k: usize) {
-    stack_value_vector(
-        &mut kn.v,
-        &kn.x,
-        &kn.u,
-        &qp.c_mat[k],
-        &qp.d_mat[k],
-        &mut kn.tmp_g,
-    );
+    stack_value_vector(&mut kn.v, &kn.x, &kn.u, &qp.c_mat[k], &qp.d_mat[k]);
 }
 
 /// Set slacks from the current v: t = max(distance to the bound, floor); sides that do not exist get 1.
@@ -1075,27 +1045,40 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
             }
         }
         // cost gradient H w + h
-        kn.grad_x.copy_from(&qp.q_vec[k]);
-        kn.grad_x.gemv(1.0, &qp.q_mat[k], &kn.x, 1.0);
+        copy(&mut kn.grad_x, &qp.q_vec[k]);
+        mv_add(
+            qp.q_mat[k].as_slice(),
+            nx,
+            kn.x.as_slice(),
+            kn.grad_x.as_mut_slice(),
+        );
         if k < n {
-            kn.grad_u.copy_from(&qp.r_vec[k]);
+            let nu = kn.nu;
+            copy(&mut kn.grad_u, &qp.r_vec[k]);
             if kn.r_diagonal {
-                let r = &qp.r_mat[k];
-                for i in 0..kn.nu {
-                    kn.grad_u[i] += r[(i, i)] * kn.u[i];
+                let r = qp.r_mat[k].as_slice();
+                let (g, u) = (kn.grad_u.as_mut_slice(), kn.u.as_slice());
+                for i in 0..nu {
+                    g[i] += r[i * nu + i] * u[i];
                 }
             } else {
-                kn.grad_u.gemv(1.0, &qp.r_mat[k], &kn.u, 1.0);
+                mv_add(
+                    qp.r_mat[k].as_slice(),
+                    nu,
+                    kn.u.as_slice(),
+                    kn.grad_u.as_mut_slice(),
+                );
             }
             if !kn.s_zero {
-                kn.grad_x.gemv_tr(1.0, &qp.s_mat[k], &kn.u, 1.0);
-                kn.grad_u.gemv(1.0, &qp.s_mat[k], &kn.x, 1.0);
+                let sm = qp.s_mat[k].as_slice();
+                mtv_add(1.0, sm, kn.u.as_slice(), kn.grad_x.as_mut_slice());
+                mv_add(sm, nu, kn.x.as_slice(), kn.grad_u.as_mut_slice());
             }
             let next = &tail[0];
-            kn.rdyn.copy_from(&qp.c[k]);
+            copy(&mut kn.rdyn, &qp.c[k]);
             kn.ba
                 .mul_add(kn.u.as_slice(), kn.x.as_slice(), kn.rdyn.as_mut_slice());
-            kn.rdyn -= &next.x;
+            axpy(-1.0, next.x.as_slice(), kn.rdyn.as_mut_slice());
             r_eq = r_eq.max(amax(&kn.rdyn));
         }
     }
@@ -1104,24 +1087,26 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
     for k in 0..=n {
         let (head, tail) = ws.knots.split_at_mut(k);
         let kn = &mut tail[0];
-        let nu = kn.nu;
-        for i in 0..kn.v.len() {
-            kn.tmp_v[i] = kn.lam_u[i] - kn.lam_l[i];
+        {
+            let nv = kn.v.len();
+            let (lu, ll) = (&kn.lam_u.as_slice()[..nv], &kn.lam_l.as_slice()[..nv]);
+            let d = &mut kn.tmp_v.as_mut_slice()[..nv];
+            for i in 0..nv {
+                d[i] = lu[i] - ll[i];
+            }
         }
         // x part
-        kn.tmp_x.copy_from(&kn.grad_x);
-        kn.tmp_x += kn.tmp_v.rows(0, nx);
-        if kn.ng > 0 {
-            kn.tmp_x
-                .gemv_tr(1.0, &qp.c_mat[k], &kn.tmp_v.rows(nx + nu, kn.ng), 1.0);
-        }
+        copy(&mut kn.tmp_x, &kn.grad_x);
+        map_to_xu(
+            kn.tmp_v.as_slice(),
+            &qp.c_mat[k],
+            &qp.d_mat[k],
+            kn.tmp_x.as_mut_slice(),
+            kn.tmp_u.as_mut_slice(),
+            k < n,
+            kn.grad_u.as_slice(),
+        );
         if k < n {
-            kn.tmp_u.copy_from(&kn.grad_u);
-            kn.tmp_u += kn.tmp_v.rows(nx, nu);
-            if kn.ng > 0 {
-                kn.tmp_u
-                    .gemv_tr(1.0, &qp.d_mat[k], &kn.tmp_v.rows(nx + nu, kn.ng), 1.0);
-            }
             // tmp_u += B^T pi, tmp_x += A^T pi
             kn.ba.tr_mul_add(
                 kn.pi.as_slice(),
@@ -1131,7 +1116,7 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
             r_stat = r_stat.max(amax(&kn.tmp_u));
         }
         if k >= 1 {
-            kn.tmp_x -= &head[k - 1].pi;
+            axpy(-1.0, head[k - 1].pi.as_slice(), kn.tmp_x.as_mut_slice());
             r_stat = r_stat.max(amax(&kn.tmp_x));
         }
     }
@@ -1207,21 +1192,20 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
             }
         }
     }
-    // backward recursion: P_{k+1} = L L^T from the factor of knot k+1, then
-    // F F^T = [Rbar Sbar; Sbar^T Qbar] + [B A]^T P_{k+1} [B A], with [B A] used by its non-zeros
+    // backward recursion: F = [Rbar Sbar; Sbar^T Qbar] + [B A]^T P_{k+1} [B A], with [B A] used by its
+    // non-zeros; a partial Cholesky of the u columns of F leaves P_k (its Schur complement) in the
+    // trailing block. P_N = Qbar_N.
     let mut floored = 0;
     {
         let kn = &mut ws.knots[n];
-        kn.fac.copy_from(&kn.hbar_q);
-        floored += chol_floor(&mut kn.fac, floor);
+        kn.p_mat.copy_from(&kn.hbar_q);
     }
     for k in (0..n).rev() {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
-        let next = &mut tail[0];
+        let next = &tail[0];
         let nu = kn.nu;
         let nz = nu + nx;
-        cost_to_go(&next.fac, next.nu, &mut next.p_mat);
         {
             // W = P [B A] (nx x nz), column j = sum over the non-zeros (r, v) of column j of v P[:, r]
             let p = next.p_mat.as_slice();
@@ -1241,6 +1225,7 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
                 kn.hbar_s.as_slice(),
                 kn.hbar_r.as_slice(),
             );
+            let w = kn.wbuf.as_slice();
             let f = kn.fac.as_mut_slice();
             for j in 0..nz {
                 let col = &mut f[j * nz..(j + 1) * nz];
@@ -1257,7 +1242,6 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
             }
             // lower triangle += [B A]^T W: row i gets sum over the non-zeros (r, v) of column i of
             // [B A] of v W[r, j], j <= i (W column-major, stride nx; F column-major, stride nz)
-            let w = kn.wbuf.as_slice();
             for i in 0..nz {
                 let (rows, vals) = kn.ba.col(i);
                 for (&r, &v) in rows.iter().zip(vals) {
@@ -1268,7 +1252,18 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
                 }
             }
         }
-        floored += chol_floor(&mut kn.fac, floor);
+        // at k = 0 the x rows are not needed beyond L_xu (x_0 is fixed)
+        floored += chol_partial_floor(
+            kn.fac.as_mut_slice(),
+            nz,
+            nu,
+            floor,
+            k >= 1,
+            kn.fac_inv_diag.as_mut_slice(),
+        );
+        if k >= 1 {
+            symmetric_from_lower(kn.fac.as_slice(), nz, nu, kn.p_mat.as_mut_slice());
+        }
     }
     floored
 }
@@ -1276,7 +1271,7 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
 /// Newton step for the complementarity right-hand side in rc_l / rc_u, using the last factorisation,
 /// with `refine` steps of iterative refinement on the LQ system. Fills dx, du, pi_new, dv, dt, dlam.
 fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
-    let (n, nx) = (ws.dims.n, ws.dims.nx);
+    let n = ws.dims.n;
     // gradients of the LQ subproblem: grad + map(G), G = lam_u - lam_l + (lam_u rp_u - rc_u)/t_u
     //                                                     - (lam_l rp_l - rc_l)/t_l
     for (k, kn) in ws.knots.iter_mut().enumerate() {
@@ -1295,20 +1290,16 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
                 gv[i] = gu - gl;
             }
         }
-        kn.g_x.copy_from(&kn.grad_x);
-        kn.g_x += kn.tmp_v.rows(0, nx);
-        if kn.ng > 0 {
-            kn.g_x
-                .gemv_tr(1.0, &qp.c_mat[k], &kn.tmp_v.rows(nx + nu, kn.ng), 1.0);
-        }
-        if nu > 0 {
-            kn.g_u.copy_from(&kn.grad_u);
-            kn.g_u += kn.tmp_v.rows(nx, nu);
-            if kn.ng > 0 {
-                kn.g_u
-                    .gemv_tr(1.0, &qp.d_mat[k], &kn.tmp_v.rows(nx + nu, kn.ng), 1.0);
-            }
-        }
+        copy(&mut kn.g_x, &kn.grad_x);
+        map_to_xu(
+            kn.tmp_v.as_slice(),
+            &qp.c_mat[k],
+            &qp.d_mat[k],
+            kn.g_x.as_mut_slice(),
+            kn.g_u.as_mut_slice(),
+            nu > 0,
+            kn.grad_u.as_slice(),
+        );
     }
     solve_lq(ws, true);
     if refine > 0 {
@@ -1349,14 +1340,7 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
     }
     // steps of slacks and multipliers
     for (k, kn) in ws.knots.iter_mut().enumerate() {
-        stack_value_vector(
-            &mut kn.dv,
-            &kn.dx,
-            &kn.du,
-            &qp.c_mat[k],
-            &qp.d_mat[k],
-            &mut kn.tmp_g,
-        );
+        stack_value_vector(&mut kn.dv, &kn.dx, &kn.du, &qp.c_mat[k], &qp.d_mat[k]);
         let nv = kn.v.len();
         let dv = &kn.dv.as_slice()[..nv];
         let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
@@ -1390,31 +1374,35 @@ fn solve_lq(ws: &mut Workspace, with_dynamics_residual: bool) {
     // p_k = hx - Lxu y
     {
         let kn = &mut ws.knots[n];
-        kn.p_vec.copy_from(&kn.g_x);
+        copy(&mut kn.p_vec, &kn.g_x);
     }
     for k in (0..n).rev() {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
         let kn = &mut head[k];
         let next = &tail[0];
+        copy(&mut kn.tmp_x, &next.p_vec);
         if with_dynamics_residual {
-            kn.tmp_x.copy_from(&next.p_vec);
-            kn.tmp_x.gemv(1.0, &next.p_mat, &kn.rdyn, 1.0);
-        } else {
-            kn.tmp_x.copy_from(&next.p_vec);
+            mv_add(
+                next.p_mat.as_slice(),
+                nx,
+                kn.rdyn.as_slice(),
+                kn.tmp_x.as_mut_slice(),
+            );
         }
         let nu = kn.nu;
         let nz = nu + nx;
-        kn.y_ff.copy_from(&kn.g_u);
-        kn.p_vec.copy_from(&kn.g_x);
+        copy(&mut kn.y_ff, &kn.g_u);
+        copy(&mut kn.p_vec, &kn.g_x);
         kn.ba.tr_mul_add(
             kn.tmp_x.as_slice(),
             kn.y_ff.as_mut_slice(),
             kn.p_vec.as_mut_slice(),
         );
         let f = kn.fac.as_slice();
+        let inv = kn.fac_inv_diag.as_slice();
         let y = kn.y_ff.as_mut_slice();
         for j in 0..nu {
-            y[j] /= f[j * nz + j];
+            y[j] *= inv[j];
             let yj = y[j];
             axpy(-yj, &f[j * nz + j + 1..j * nz + nu], &mut y[j + 1..nu]);
         }
@@ -1434,14 +1422,16 @@ fn solve_lq(ws: &mut Workspace, with_dynamics_residual: bool) {
         let nz = nu + nx;
         {
             let f = kn.fac.as_slice();
+            let inv = kn.fac_inv_diag.as_slice();
             let dx = kn.dx.as_slice();
+            let y = kn.y_ff.as_slice();
             let z = kn.du.as_mut_slice();
             for j in 0..nu {
-                z[j] = kn.y_ff[j] + dot(&f[j * nz + nu..(j + 1) * nz], dx);
+                z[j] = y[j] + dot(&f[j * nz + nu..(j + 1) * nz], dx);
             }
             for j in (0..nu).rev() {
                 let s = z[j] - dot(&f[j * nz + j + 1..j * nz + nu], &z[j + 1..nu]);
-                z[j] = s / f[j * nz + j];
+                z[j] = s * inv[j];
             }
             for v in z.iter_mut() {
                 *v = -*v;
@@ -1449,14 +1439,19 @@ fn solve_lq(ws: &mut Workspace, with_dynamics_residual: bool) {
         }
         let next = &mut tail[0];
         if with_dynamics_residual {
-            next.dx.copy_from(&kn.rdyn);
+            copy(&mut next.dx, &kn.rdyn);
         } else {
             next.dx.fill(0.0);
         }
         kn.ba
             .mul_add(kn.du.as_slice(), kn.dx.as_slice(), next.dx.as_mut_slice());
-        kn.pi_new.copy_from(&next.p_vec);
-        kn.pi_new.gemv(1.0, &next.p_mat, &next.dx, 1.0);
+        copy(&mut kn.pi_new, &next.p_vec);
+        mv_add(
+            next.p_mat.as_slice(),
+            nx,
+            next.dx.as_slice(),
+            kn.pi_new.as_mut_slice(),
+        );
     }
 }
 
