@@ -213,6 +213,9 @@ struct Knot {
     lam_u: DVector<f64>,
     t_l: DVector<f64>,
     t_u: DVector<f64>,
+    /// 1 / t_l and 1 / t_u, formed once per iteration by `factorise` (the Newton solves multiply by them)
+    inv_t_l: DVector<f64>,
+    inv_t_u: DVector<f64>,
     // residuals
     v: DVector<f64>,
     rp_l: DVector<f64>,
@@ -296,6 +299,8 @@ impl Knot {
             lam_u: z(nv),
             t_l: DVector::from_element(nv, 1.0),
             t_u: DVector::from_element(nv, 1.0),
+            inv_t_l: DVector::from_element(nv, 1.0),
+            inv_t_u: DVector::from_element(nv, 1.0),
             v: z(nv),
             rp_l: z(nv),
             rp_u: z(nv),
@@ -467,20 +472,15 @@ fn amax(v: &DVector<f64>) -> f64 {
 }
 
 /// Largest step in (0, alpha] keeping z + a dz >= 0 (steps of sides that do not exist are zero).
-/// Branch free, so that it vectorises.
+/// The ratio is divided out only where the current step would cross zero, which is rare.
 fn max_step(z: &DVector<f64>, dz: &DVector<f64>, alpha: f64) -> f64 {
-    let ratio = |z: f64, dz: f64| if dz < 0.0 { -z / dz } else { f64::INFINITY };
-    let mut acc = [alpha; 4];
-    let (mut zc, mut dc) = (z.as_slice().chunks_exact(4), dz.as_slice().chunks_exact(4));
-    for (z4, d4) in (&mut zc).zip(&mut dc) {
-        for i in 0..4 {
-            acc[i] = acc[i].min(ratio(z4[i], d4[i]));
+    let mut a = alpha;
+    for (&zi, &di) in z.as_slice().iter().zip(dz.as_slice()) {
+        if zi + a * di < 0.0 {
+            a = -zi / di;
         }
     }
-    for (&zi, &di) in zc.remainder().iter().zip(dc.remainder()) {
-        acc[0] = acc[0].min(ratio(zi, di));
-    }
-    acc[0].min(acc[1]).min(acc[2]).min(acc[3])
+    a
 }
 
 /// The Riccati interior point behind `QpBackend`.
@@ -1130,15 +1130,21 @@ fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
     let (n, nx) = (ws.dims.n, ws.dims.nx);
     for (k, kn) in ws.knots.iter_mut().enumerate() {
         let nu = kn.nu;
-        // diag of the barrier in v-space, into tmp_v
+        // diag of the barrier in v-space, into tmp_v; the inverse slacks for the Newton solves
         {
             let nv = kn.v.len();
             let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
             let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
             let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+            let (itl, itu) = (
+                &mut kn.inv_t_l.as_mut_slice()[..nv],
+                &mut kn.inv_t_u.as_mut_slice()[..nv],
+            );
             let d = &mut kn.tmp_v.as_mut_slice()[..nv];
             for i in 0..nv {
-                d[i] = hl[i] * ll[i] / tl[i] + hu[i] * lu[i] / tu[i];
+                itl[i] = 1.0 / tl[i];
+                itu[i] = 1.0 / tu[i];
+                d[i] = hl[i] * ll[i] * itl[i] + hu[i] * lu[i] * itu[i];
             }
         }
         kn.hbar_q.copy_from(&qp.q_mat[k]);
@@ -1280,13 +1286,13 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
             let nv = kn.v.len();
             let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
             let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
-            let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+            let (itl, itu) = (&kn.inv_t_l.as_slice()[..nv], &kn.inv_t_u.as_slice()[..nv]);
             let (rpl, rpu) = (&kn.rp_l.as_slice()[..nv], &kn.rp_u.as_slice()[..nv]);
             let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
             let gv = &mut kn.tmp_v.as_mut_slice()[..nv];
             for i in 0..nv {
-                let gu = hu[i] * (lu[i] + (lu[i] * rpu[i] - rcu[i]) / tu[i]);
-                let gl = hl[i] * (ll[i] + (ll[i] * rpl[i] - rcl[i]) / tl[i]);
+                let gu = hu[i] * (lu[i] + (lu[i] * rpu[i] - rcu[i]) * itu[i]);
+                let gl = hl[i] * (ll[i] + (ll[i] * rpl[i] - rcl[i]) * itl[i]);
                 gv[i] = gu - gl;
             }
         }
@@ -1345,7 +1351,7 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
         let dv = &kn.dv.as_slice()[..nv];
         let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
         let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
-        let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+        let (itl, itu) = (&kn.inv_t_l.as_slice()[..nv], &kn.inv_t_u.as_slice()[..nv]);
         let (rpl, rpu) = (&kn.rp_l.as_slice()[..nv], &kn.rp_u.as_slice()[..nv]);
         let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
         let (dtl, dtu) = (
@@ -1359,8 +1365,8 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
         for i in 0..nv {
             dtl[i] = hl[i] * (-rpl[i] + dv[i]);
             dtu[i] = hu[i] * (-rpu[i] - dv[i]);
-            dll[i] = hl[i] * (-rcl[i] - ll[i] * dtl[i]) / tl[i];
-            dlu[i] = hu[i] * (-rcu[i] - lu[i] * dtu[i]) / tu[i];
+            dll[i] = hl[i] * (-rcl[i] - ll[i] * dtl[i]) * itl[i];
+            dlu[i] = hu[i] * (-rcu[i] - lu[i] * dtu[i]) * itu[i];
         }
     }
 }
