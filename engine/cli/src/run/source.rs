@@ -72,6 +72,8 @@ pub struct ReachTarget {
     reach_s: f64,
     speed_mps: f64,
     start: Option<Isometry3<f64>>,
+    /// time of the first tick (where the reach leg's reference begins)
+    t_start: f64,
     current: Option<Isometry3<f64>>,
     stage: &'static str,
     finished: bool,
@@ -93,6 +95,7 @@ impl ReachTarget {
             reach_s,
             speed_mps,
             start: None,
+            t_start: 0.0,
             current: None,
             stage: "reach",
             finished: false,
@@ -120,7 +123,7 @@ impl ReachTarget {
         let (from, t0) = if self.back && t >= self.reach_s {
             (self.pose_at(self.reach_s - 1e-9), self.reach_s)
         } else {
-            (self.start.expect("started"), 0.0)
+            (self.start.expect("started"), self.t_start)
         };
         let d = goal.translation.vector - from.translation.vector;
         let len = d.norm();
@@ -157,6 +160,7 @@ impl ParamSource for ReachTarget {
         let mut ev = Vec::new();
         if self.start.is_none() {
             self.start = Some(obs.world_from_ee);
+            self.t_start = obs.t;
             ev.push(SourceEvent::StageStarted {
                 name: "reach".into(),
                 t: obs.t,
