@@ -43,34 +43,97 @@ pub fn add(x: &[f64], y: &mut [f64]) {
     }
 }
 
-/// Largest absolute entry (0 for an empty slice; NaN entries are skipped by `max`, so callers that
-/// must see NaN check finiteness separately).
+/// Largest absolute entry (0 for an empty slice; NaN entries are skipped, so callers that must see
+/// NaN check finiteness separately).
 #[inline]
 pub fn amax(v: &[f64]) -> f64 {
-    v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
-}
-
-/// out += M x, M column-major with `rows` rows and x.len() columns; zero entries of x are skipped.
-#[inline]
-pub fn mv_add(m: &[f64], rows: usize, x: &[f64], out: &mut [f64]) {
-    let out = &mut out[..rows];
-    for (col, &xj) in m.chunks_exact(rows).zip(x) {
-        if xj != 0.0 {
-            axpy(xj, col, out);
+    // four independent lanes: a single running max is a dependency chain through every entry
+    let mut acc = [0.0f64; 4];
+    let mut chunks = v.chunks_exact(4);
+    for c in &mut chunks {
+        for i in 0..4 {
+            let a = c[i].abs();
+            if a > acc[i] {
+                acc[i] = a;
+            }
         }
     }
+    for &x in chunks.remainder() {
+        let a = x.abs();
+        if a > acc[0] {
+            acc[0] = a;
+        }
+    }
+    acc[0].max(acc[1]).max(acc[2].max(acc[3]))
+}
+
+/// out += alpha A x, A column-major with leading dimension `ld` (column j is a[j * ld..j * ld + rows]),
+/// x.len() columns; four columns per pass over out (one load and store of out per four columns).
+#[inline]
+pub fn gemv(alpha: f64, a: &[f64], ld: usize, rows: usize, x: &[f64], out: &mut [f64]) {
+    let out = &mut out[..rows];
+    let cols = x.len();
+    let col = |j: usize| &a[j * ld..j * ld + rows];
+    let mut j = 0;
+    while j + 4 <= cols {
+        let (c0, c1, c2, c3) = (col(j), col(j + 1), col(j + 2), col(j + 3));
+        let (x0, x1, x2, x3) = (
+            alpha * x[j],
+            alpha * x[j + 1],
+            alpha * x[j + 2],
+            alpha * x[j + 3],
+        );
+        for i in 0..rows {
+            out[i] += x0 * c0[i] + x1 * c1[i] + x2 * c2[i] + x3 * c3[i];
+        }
+        j += 4;
+    }
+    for j in j..cols {
+        axpy(alpha * x[j], col(j), out);
+    }
+}
+
+/// out[j] += alpha A[:, j]^T x for j < out.len(), A column-major with leading dimension `ld` and
+/// x.len() rows; four columns per pass over x.
+#[inline]
+pub fn gemv_t(alpha: f64, a: &[f64], ld: usize, x: &[f64], out: &mut [f64]) {
+    let rows = x.len();
+    let cols = out.len();
+    let col = |j: usize| &a[j * ld..j * ld + rows];
+    let mut j = 0;
+    while j + 4 <= cols {
+        let (c0, c1, c2, c3) = (col(j), col(j + 1), col(j + 2), col(j + 3));
+        let mut s = [0.0f64; 4];
+        for i in 0..rows {
+            let xi = x[i];
+            s[0] += c0[i] * xi;
+            s[1] += c1[i] * xi;
+            s[2] += c2[i] * xi;
+            s[3] += c3[i] * xi;
+        }
+        for (o, si) in out[j..j + 4].iter_mut().zip(s) {
+            *o += alpha * si;
+        }
+        j += 4;
+    }
+    for j in j..cols {
+        out[j] += alpha * dot(col(j), x);
+    }
+}
+
+/// out += M x, M column-major with `rows` rows and x.len() columns.
+#[inline]
+pub fn mv_add(m: &[f64], rows: usize, x: &[f64], out: &mut [f64]) {
+    gemv(1.0, m, rows, rows, x, out);
 }
 
 /// out += alpha M^T x, M column-major with `rows` = x.len() rows and out.len() columns.
 #[inline]
 pub fn mtv_add(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
-    let rows = x.len();
-    if rows == 0 {
+    if x.is_empty() {
         return;
     }
-    for (o, col) in out.iter_mut().zip(m.chunks_exact(rows)) {
-        *o += alpha * dot(col, x);
-    }
+    gemv_t(alpha, m, x.len(), x, out);
 }
 
 /// Partial Cholesky (left-looking) of the lower triangle of the column-major n x n `a` (upper
@@ -178,7 +241,34 @@ mod tests {
             let want_t = 0.5 * m.transpose() * &y - DVector::from_element(c, 1.0);
             assert!((out_t - want_t).amax() < 1e-14);
             assert!((dot(x.as_slice(), x.as_slice()) - x.dot(&x)).abs() < 1e-14);
+            assert_eq!(amax(x.as_slice()), x.amax());
         }
+        assert_eq!(amax(&[]), 0.0);
+        assert_eq!(amax(&[1.0, f64::NAN, -3.0]), 3.0);
+        // a block of a larger matrix: rows 2..7 of columns 0..6 of a 9 x 6 matrix
+        let big = seeded(9, 6, 5);
+        let block = big.view((2, 0), (5, 6)).into_owned();
+        let x = seeded(6, 1, 6).column(0).into_owned();
+        let y = seeded(5, 1, 8).column(0).into_owned();
+        let mut out = DVector::zeros(5);
+        gemv(
+            -2.0,
+            &big.as_slice()[2..],
+            9,
+            5,
+            x.as_slice(),
+            out.as_mut_slice(),
+        );
+        assert!((out + 2.0 * &block * &x).amax() < 1e-14);
+        let mut out_t = DVector::zeros(6);
+        gemv_t(
+            3.0,
+            &big.as_slice()[2..],
+            9,
+            y.as_slice(),
+            out_t.as_mut_slice(),
+        );
+        assert!((out_t - 3.0 * block.transpose() * &y).amax() < 1e-14);
     }
 
     #[test]

@@ -29,7 +29,7 @@
 //! `warm_start_cooldown` solves start cold: interior points warm-start poorly while the active set
 //! changes (measured on the reference closed loop: 4 iterations in steady state, against 7-11 cold).
 use super::dense::{
-    self, add, axpy, chol_partial_floor, dot, mtv_add, mv_add, symmetric_from_lower,
+    self, add, axpy, chol_partial_floor, dot, gemv, gemv_t, mtv_add, mv_add, symmetric_from_lower,
 };
 use super::ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpStatus};
 use super::QpSettingsError;
@@ -1040,9 +1040,9 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
                 } else {
                     0.0
                 };
-                r_ineq = r_ineq.max(rl[i].abs()).max(ru[i].abs());
                 comp += hl[i] * ll[i] * tl[i] + hu[i] * lu[i] * tu[i];
             }
+            r_ineq = r_ineq.max(dense::amax(rl)).max(dense::amax(ru));
         }
         // cost gradient H w + h
         copy(&mut kn.grad_x, &qp.q_vec[k]);
@@ -1413,10 +1413,8 @@ fn solve_lq(ws: &mut Workspace, with_dynamics_residual: bool) {
             axpy(-yj, &f[j * nz + j + 1..j * nz + nu], &mut y[j + 1..nu]);
         }
         if k >= 1 {
-            let p = kn.p_vec.as_mut_slice();
-            for j in 0..nu {
-                axpy(-y[j], &f[j * nz + nu..(j + 1) * nz], p);
-            }
+            // p -= L_xu y
+            gemv(-1.0, &f[nu..], nz, nx, y, kn.p_vec.as_mut_slice());
         }
     }
     // forward: du = -Luu^-T (y + Lxu^T dx), dx_{k+1} = e + A dx + B du, pi = p_{k+1} + P_{k+1} dx_{k+1}
@@ -1432,9 +1430,9 @@ fn solve_lq(ws: &mut Workspace, with_dynamics_residual: bool) {
             let dx = kn.dx.as_slice();
             let y = kn.y_ff.as_slice();
             let z = kn.du.as_mut_slice();
-            for j in 0..nu {
-                z[j] = y[j] + dot(&f[j * nz + nu..(j + 1) * nz], dx);
-            }
+            // z = y + L_xu^T dx
+            z.copy_from_slice(y);
+            gemv_t(1.0, &f[nu..], nz, dx, z);
             for j in (0..nu).rev() {
                 let s = z[j] - dot(&f[j * nz + j + 1..j * nz + nu], &z[j + 1..nu]);
                 z[j] = s * inv[j];
