@@ -88,8 +88,8 @@ pub fn gemv(alpha: f64, a: &[f64], ld: usize, rows: usize, x: &[f64], out: &mut 
         }
         j += 4;
     }
-    for j in j..cols {
-        axpy(alpha * x[j], col(j), out);
+    for (jj, &xj) in x.iter().enumerate().skip(j) {
+        axpy(alpha * xj, col(jj), out);
     }
 }
 
@@ -116,8 +116,8 @@ pub fn gemv_t(alpha: f64, a: &[f64], ld: usize, x: &[f64], out: &mut [f64]) {
         }
         j += 4;
     }
-    for j in j..cols {
-        out[j] += alpha * dot(col(j), x);
+    for (jj, o) in out.iter_mut().enumerate().skip(j) {
+        *o += alpha * dot(col(jj), x);
     }
 }
 
