@@ -270,6 +270,44 @@ fn a_warm_start_from_a_different_problem_falls_back_safely() {
     assert!(max_primal_diff(&sol, &sol_ref) < 1e-6);
 }
 
+/// A warm start from another problem's solution either takes long steps at once or is abandoned at
+/// its first short step (`warm_start_min_step`) instead of spending its whole budget; the answer is
+/// the cold start's either way.
+#[test]
+fn a_warm_start_that_crawls_is_abandoned_at_its_first_short_step() {
+    let spec = SyntheticSpec::reference(20);
+    let warm = |min_step: f64| {
+        RiccatiBackend::new(RiccatiSettings {
+            warm_start: true,
+            warm_start_max_iter: 6,
+            warm_start_min_step: min_step,
+            ..tight()
+        })
+        .unwrap()
+    };
+    let mut saved = 0;
+    for seed in 0..12u64 {
+        let qp = synthetic_qp(&spec, 600 + seed);
+        let (_, sol_other) = cold(&synthetic_qp(&spec, 700 + seed), &mut riccati());
+        let (st_ref, sol_ref) = cold(&qp, &mut riccati());
+        let (mut patient, mut quick) = (warm(0.0), warm(0.3));
+        let (mut s_patient, mut s_quick) = (sol_other.clone(), sol_other.clone());
+        assert_eq!(patient.solve(&qp, &mut s_patient), st_ref);
+        assert_eq!(quick.solve(&qp, &mut s_quick), st_ref);
+        let (p, q) = (patient.info(), quick.info());
+        assert!(
+            q.warm_iterations <= p.warm_iterations,
+            "seed {seed}: {q:?} vs {p:?}"
+        );
+        if q.cold_retry && q.warm_iterations < p.warm_iterations {
+            saved += p.warm_iterations - q.warm_iterations;
+        }
+        assert!(max_primal_diff(&s_quick, &sol_ref) < 1e-6, "seed {seed}");
+        assert!(max_primal_diff(&s_patient, &sol_ref) < 1e-6, "seed {seed}");
+    }
+    assert!(saved > 0, "no warm start was abandoned early");
+}
+
 #[test]
 fn iteration_limit_and_early_exit() {
     let qp = synthetic_qp(&SyntheticSpec::reference(20), 500);
@@ -311,6 +349,11 @@ fn settings_and_shapes_are_validated() {
     .is_err());
     assert!(RiccatiBackend::new(RiccatiSettings {
         fraction_to_boundary: 1.0,
+        ..Default::default()
+    })
+    .is_err());
+    assert!(RiccatiBackend::new(RiccatiSettings {
+        warm_start_min_step: f64::NAN,
         ..Default::default()
     })
     .is_err());

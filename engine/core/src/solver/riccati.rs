@@ -164,6 +164,13 @@ impl RiccatiSettings {
                 "must be in (0.5, 1)",
             );
         }
+        if !(self.warm_start_min_step >= 0.0 && self.warm_start_min_step < 1.0) {
+            return bad(
+                "warm_start_min_step",
+                self.warm_start_min_step,
+                "must be in [0, 1)",
+            );
+        }
         if !(self.warm_start_floor.is_finite() && self.warm_start_floor > 0.0) {
             return bad(
                 "warm_start_floor",
@@ -186,6 +193,8 @@ pub struct RiccatiInfo {
     pub warm_started: bool,
     /// whether a failed warm-started solve was repeated from a cold start
     pub cold_retry: bool,
+    /// iterations of the warm-started attempt (included in `iterations`; 0 for a cold solve)
+    pub warm_iterations: usize,
     /// final residuals: stationarity, equalities, inequalities, mean complementarity
     pub res_stat: f64,
     pub res_eq: f64,
@@ -563,6 +572,9 @@ impl RiccatiBackend {
         }
         let mut status = self.run(qp, sol, if warm { Start::Warm } else { Start::Cold });
         self.info.warm_started = warm;
+        if warm {
+            self.info.warm_iterations = self.info.iterations;
+        }
         // a warm start that does not reach full accuracy within its budget is abandoned
         if warm && status != QpStatus::Solved && status != QpStatus::MaxTime {
             let its = self.info.iterations;
