@@ -1,16 +1,25 @@
 //! The Riccati backend allocates nothing per solve once its workspace exists for the dims
-//! (counted by a global allocator wrapper; this file is its own test binary, one test only).
+//! (counted by a global allocator wrapper; this file is its own test binary, one test only). Only
+//! the test's own thread is counted: the test harness's threads may allocate meanwhile (seen once
+//! on a loaded machine: 4 allocations that no solve made, each solve measured alone made none).
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use wbmpc_core::solver::qp_dump::{synthetic_qp, SyntheticSpec};
 use wbmpc_core::solver::{OcpQpSolution, QpBackend, QpStatus, RiccatiBackend, RiccatiSettings};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// set on the test's thread only (a const-initialised Cell: reading it never allocates)
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        if COUNTED.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
         // SAFETY: forwarded unchanged to the system allocator
         unsafe { System.alloc(layout) }
     }
@@ -25,6 +34,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn riccati_solves_allocate_nothing_after_the_first() {
+    COUNTED.with(|c| c.set(true));
     let spec = SyntheticSpec::reference(20);
     let qps: Vec<_> = (0..4).map(|s| synthetic_qp(&spec, 700 + s)).collect();
     let mut r = RiccatiBackend::new(RiccatiSettings::default()).unwrap();
