@@ -67,7 +67,7 @@ fn manipulability_experiment_runs_both_controllers_from_every_start() {
 /// Table I direction, kinematic sim, the three starts, 20 s each (`--quick` does not shorten this
 /// experiment; ~5 s): WBMPC's min, mean and final manipulability at least the baseline's, with the EE
 /// reference moving to the target at 0.3 m/s. Measured 2026-12-12: min ties at the start value 0.0805,
-/// mean +0.8 / +0.8 / +11.7 %, final +0.3 / +0.3 / +0.2 % (pybullet: mean +11.3 %, final +43.2 % at
+/// mean +0.8 / +0.8 / +11.7 %, final +0.3 / +0.3 / +0.2 % (pybullet: mean +11.4 %, final +43-44 % at
 /// (4, 0)). With a step reference (`--reach-speed 0`) it fails at (1, -2) and (4, 0) (see report.md).
 #[test]
 fn manipulability_wbmpc_at_least_the_baseline() {
