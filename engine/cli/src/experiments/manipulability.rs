@@ -86,13 +86,12 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         rows.push(entry);
     }
     writeln!(report, "\nWBMPC at least as good as the baseline on min, mean and final manipulability at every start: **{}**. Smallest gain in mean manipulability: {:.1} % (paper: 36 % in the worst case at (4, 0)).\n", if ok { "yes" } else { "no" }, 100.0 * worst_gain)?;
-    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     let pct = |a: f64, b: f64| 100.0 * (a / b - 1.0);
     report.push_str("| start | gain in min | gain in mean | gain in final |\n|---|---|---|---|\n");
     for r in &rows {
         let g: Vec<String> = ["min", "mean", "final"]
             .iter()
-            .map(|k| format!("{:+.1} %", pct(f(&r["wbmpc"][*k]), f(&r["ik_wbc"][*k]))))
+            .map(|k| format!("{:+.1} %", pct(num(&r["wbmpc"][*k]), num(&r["ik_wbc"][*k]))))
             .collect();
         writeln!(report, "| {} | {} |", r["start"], g.join(" | "))?;
     }
@@ -110,8 +109,8 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             )?;
         }
         for (key, name) in [("wbmpc", "WBMPC"), ("ik_wbc", "the baseline")] {
-            if f(&r[key]["final_ee_error_m"]) > 0.01 {
-                writeln!(report, "\n- From {}: {name} did not reach the target (final EE error {:.3} m), so its manipulability is not comparable there.", r["start"], f(&r[key]["final_ee_error_m"]))?;
+            if num(&r[key]["final_ee_error_m"]) > 0.01 {
+                writeln!(report, "\n- From {}: {name} did not reach the target (final EE error {:.3} m), so its manipulability is not comparable there.", r["start"], num(&r[key]["final_ee_error_m"]))?;
             }
         }
     }
@@ -133,6 +132,11 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     Ok(ok)
 }
 
+/// A number of the metrics JSON, NaN where it is missing.
+fn num(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
 /// Bearing of the EE target (the origin) in the base frame at state x, degrees (0 = ahead, 180 = behind).
 fn target_bearing_deg(x: &[f64]) -> f64 {
     let (dx, dy) = (-x[0], -x[1]);
@@ -147,28 +151,27 @@ const WRIST_NEAR_RAD: f64 = 0.1;
 
 /// Where each run ended: heading, target bearing and joint 7 (measured values from `rows`).
 fn end_states(report: &mut String, rows: &[serde_json::Value]) -> Result<()> {
-    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     report.push_str("\nWhere the runs ended:\n\n| start | controller | m at t = 0 | final heading [deg] | target bearing in the base frame [deg] | final joint 7 [rad] |\n|---|---|---|---|---|---|\n");
     let mut at_stop = Vec::new();
     for r in rows {
         for (key, name) in [("wbmpc", "wbmpc"), ("ik_wbc", "ik-wbc")] {
             let c = &r[key];
-            let state = |i: usize| f(&c["final_state"][i]);
+            let state = |i: usize| num(&c["final_state"][i]);
             let q7 = state(9);
             writeln!(
                 report,
                 "| {} | {name} | {:.4} | {:.0} | {:.0} | {:.2} |",
                 r["start"],
-                f(&c["start_m"]),
+                num(&c["start_m"]),
                 state(2).to_degrees(),
-                f(&c["final_target_bearing_deg"]),
+                num(&c["final_target_bearing_deg"]),
                 q7
             )?;
             if WRIST_LIMIT_RAD - q7.abs() < WRIST_NEAR_RAD {
                 at_stop.push(format!(
                     "{name} from {} (m = {:.4})",
                     r["start"],
-                    f(&c["final"])
+                    num(&c["final"])
                 ));
             }
         }

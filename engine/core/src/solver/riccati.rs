@@ -884,28 +884,16 @@ fn stack_value_vector(
     }
 }
 
-/// Map a value-vector quantity y = [y_x; y_u; y_g] back to the variables: out_x += y_x + C^T y_g and,
-/// if `with_u`, out_u = base_u + y_u + D^T y_g.
-fn map_to_xu(
-    y: &[f64],
-    c: &DMatrix<f64>,
-    d: &DMatrix<f64>,
-    out_x: &mut [f64],
-    out_u: &mut [f64],
-    with_u: bool,
-    base_u: &[f64],
-) {
-    let (nx, ng) = (out_x.len(), c.nrows());
+/// Map a value-vector quantity y = [y_x; y_u; y_g] back to the variables: out_x += y_x + C^T y_g,
+/// out_u += y_u + D^T y_g (out_u is empty at the last knot, which has no u).
+fn map_to_xu(y: &[f64], c: &DMatrix<f64>, d: &DMatrix<f64>, out_x: &mut [f64], out_u: &mut [f64]) {
+    let (nx, nu, ng) = (out_x.len(), out_u.len(), c.nrows());
     add(&y[..nx], out_x);
-    let nu = if with_u { out_u.len() } else { 0 };
-    let yg = &y[nx + nu..nx + nu + ng];
+    add(&y[nx..nx + nu], out_u);
     if ng > 0 {
+        let yg = &y[nx + nu..nx + nu + ng];
         mtv_add(1.0, c.as_slice(), yg, out_x);
-    }
-    if with_u {
-        out_u.copy_from_slice(base_u);
-        add(&y[nx..nx + nu], out_u);
-        if ng > 0 {
+        if nu > 0 {
             mtv_add(1.0, d.as_slice(), yg, out_u);
         }
     }
@@ -1107,16 +1095,14 @@ fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
                 d[i] = lu[i] - ll[i];
             }
         }
-        // x part
         copy(&mut kn.tmp_x, &kn.grad_x);
+        copy(&mut kn.tmp_u, &kn.grad_u);
         map_to_xu(
             kn.tmp_v.as_slice(),
             &qp.c_mat[k],
             &qp.d_mat[k],
             kn.tmp_x.as_mut_slice(),
             kn.tmp_u.as_mut_slice(),
-            k < n,
-            kn.grad_u.as_slice(),
         );
         if k < n {
             // tmp_u += B^T pi, tmp_x += A^T pi
@@ -1293,7 +1279,6 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
     // gradients of the LQ subproblem: grad + map(G), G = lam_u - lam_l + (lam_u rp_u - rc_u)/t_u
     //                                                     - (lam_l rp_l - rc_l)/t_l
     for (k, kn) in ws.knots.iter_mut().enumerate() {
-        let nu = kn.nu;
         {
             let nv = kn.v.len();
             let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
@@ -1309,14 +1294,13 @@ fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
             }
         }
         copy(&mut kn.g_x, &kn.grad_x);
+        copy(&mut kn.g_u, &kn.grad_u);
         map_to_xu(
             kn.tmp_v.as_slice(),
             &qp.c_mat[k],
             &qp.d_mat[k],
             kn.g_x.as_mut_slice(),
             kn.g_u.as_mut_slice(),
-            nu > 0,
-            kn.grad_u.as_slice(),
         );
     }
     solve_lq(ws, true);
