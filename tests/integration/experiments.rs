@@ -94,9 +94,9 @@ fn disturbance_ee_error_within_five_centimetres() {
 }
 
 /// Fig. 6 direction: the predictive transition lowers the max base speed (kinematic, the full 15 s
-/// behaviour: ~3 s). Measured: 0.235 vs 0.471 m/s kinematic (-50 %), 0.239 vs 0.436 m/s pybullet
-/// (-45 %); the paper's -53 % target is reported in report.md, here the direction with a margin that
-/// the earlier behaviour (1.0 vs 0.28 m/s) failed.
+/// behaviour: ~3 s). Measured: 0.233 vs 0.471 m/s kinematic (-51 %), 0.237 vs 0.436 m/s pybullet
+/// (-46 %); the paper's -53 % target is reported in report.md, here the direction with a margin that
+/// the earlier behaviour (1.0 vs 0.28 m/s) failed. And the MPC's arm commands do not chatter.
 #[test]
 fn transition_lowers_the_base_speed() {
     let m = experiment("transition", "kinematic");
@@ -105,4 +105,8 @@ fn transition_lowers_the_base_speed() {
         m["base_speed_max_mps"]["ik_wbc"].as_f64().unwrap(),
     );
     assert!(w <= 0.7 * b, "wbmpc {w} m/s vs ik-wbc {b} m/s");
+    // the arm stretched toward an EE target out of reach: with a fixed Levenberg-Marquardt term the plan
+    // flipped between two branches every tick from 5 s on (986 of 1500 ticks); adapted, 6
+    let chatter = m["arm_command_chatter_ticks"]["wbmpc"].as_u64().unwrap();
+    assert!(chatter <= 30, "{chatter} ticks of arm command chatter");
 }

@@ -39,6 +39,7 @@ impl ReferenceScenario {
         let mut settings = OcpSettings::for_robot(&model);
         settings.n = n;
         settings.control_rate_cost = vec![0.0; model.nu()]; // the peers have no control-rate cost
+        settings.lm_damping_max = settings.lm_damping; // the peers' regularisation is fixed
         settings.collision_circles = vec![CollisionCircle {
             link: model.frame_id(model.base_link()).expect("base link"),
             link_name: model.base_link().to_string(),

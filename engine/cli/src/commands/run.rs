@@ -51,6 +51,10 @@ pub struct RunArgs {
     /// QP backend of the MPC
     #[arg(long, value_enum, default_value_t = QpChoice::default())]
     pub qp: QpChoice,
+    /// --controller ik-wbc: task gain k, 1/s (desired task rate = k * task error); default: the
+    /// baseline's own (IkWbcSettings::task_gain)
+    #[arg(long, value_name = "PER_S")]
+    pub ik_gain: Option<f64>,
     /// run folder (default runs/<behaviour>-<unix time>)
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -253,6 +257,9 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         ControllerChoice::IkWbc => {
             let mut ik = wbmpc_core::ik_wbc::IkWbcSettings::for_robot(&model);
             ik.tick_s = tick_s;
+            if let Some(k) = args.ik_gain {
+                ik.task_gain = k;
+            }
             Box::new(wbmpc_core::ik_wbc::IkWbcController::new(
                 model.clone(),
                 ocp.tasks().to_vec(),

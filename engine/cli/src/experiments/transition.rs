@@ -59,6 +59,7 @@ struct Pair {
     lag_preview: [f64; 2],
     lag_switch: [f64; 2],
     ee_final: [f64; 2],
+    chatter: [usize; 2],
     series: Vec<serde_json::Value>,
 }
 
@@ -74,6 +75,7 @@ fn run_pair(dir: &Path, prefix: &str, file: &str, sim: SimChoice) -> Result<Pair
         lag_preview: [0.0; 2],
         lag_switch: [0.0; 2],
         ee_final: [0.0; 2],
+        chatter: [0; 2],
         series: Vec::new(),
     };
     for (i, ctl) in ["wbmpc", "ik-wbc"].iter().enumerate() {
@@ -92,21 +94,23 @@ fn run_pair(dir: &Path, prefix: &str, file: &str, sim: SimChoice) -> Result<Pair
         p.lag_preview[i] = base_lag(&out.samples, SWITCH_S - PREVIEW_S);
         p.lag_switch[i] = base_lag(&out.samples, SWITCH_S);
         p.ee_final[i] = out.metrics.ee_position_error_m.r#final;
+        p.chatter[i] = out.metrics.arm_command_chatter_ticks;
         p.series.push(json!({"controller": ctl, "base_speed": out.samples.iter().step_by(5).map(|t| [t.t, t.base_speed_mps]).collect::<Vec<_>>()}));
     }
     Ok(p)
 }
 
 fn table(report: &mut String, p: &Pair) -> Result<()> {
-    report.push_str("| controller | max base speed [m/s] | base lag at 5 s [m] | base lag at 7 s [m] | final EE error [m] |\n|---|---|---|---|---|\n");
+    report.push_str("| controller | max base speed [m/s] | base lag at 5 s [m] | base lag at 7 s [m] | final EE error [m] | arm command chatter [ticks] |\n|---|---|---|---|---|---|\n");
     for (i, ctl) in ["wbmpc", "ik-wbc"].iter().enumerate() {
         writeln!(
             report,
-            "| {ctl} | {:.3} | {} | {} | {:.3} |",
+            "| {ctl} | {:.3} | {} | {} | {:.3} | {} |",
             p.speed[i],
             metres(p.lag_preview[i]),
             metres(p.lag_switch[i]),
-            p.ee_final[i]
+            p.ee_final[i],
+            p.chatter[i]
         )?;
     }
     writeln!(
@@ -151,7 +155,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     report.push_str("\nWithout a wheel-speed cost (the earlier version of this behaviour: EE 100 / base 10, then EE 1 / base 100) the MPC does not spread the catch-up at all: its control cost on the wheels (R = 1e-3) is tiny next to the base weight, so closing the gap at the wheel-speed limit right at the switch is its optimum (measured then: 1.0 vs 0.28 m/s kinematic, 0.65 vs 0.31 m/s pybullet). For a pure lag, with one wheel cost shared by both controllers, the MPC's feedback gain (1/sqrt(rho), rho = wheel cost / base weight per unit of speed) is about twice the baseline's (k/(1 + rho)) or more, for any shared wheel cost (a single-integrator estimate; with the 2 s horizon the MPC's gain is tanh(T / sqrt(rho)) / sqrt(rho), still 1.88x or more): a lower peak has to come from starting early, i.e. from the preview.\n");
     write_outputs(
         dir,
-        &json!({"experiment": "transition", "sim": sim_word(sim), "base_speed_max_mps": {"wbmpc": main.speed[0], "ik_wbc": main.speed[1]}, "reduction": main.reduction(), "base_lag_at_switch_m": {"wbmpc": main.lag_switch[0], "ik_wbc": main.lag_switch[1]}, "runs": main.series, "preview_only": control_json}),
+        &json!({"experiment": "transition", "sim": sim_word(sim), "base_speed_max_mps": {"wbmpc": main.speed[0], "ik_wbc": main.speed[1]}, "reduction": main.reduction(), "base_lag_at_switch_m": {"wbmpc": main.lag_switch[0], "ik_wbc": main.lag_switch[1]}, "arm_command_chatter_ticks": {"wbmpc": main.chatter[0], "ik_wbc": main.chatter[1]}, "runs": main.series, "preview_only": control_json}),
         &report,
     )?;
     print!("{report}");

@@ -290,7 +290,8 @@ pub fn execute(
             manipulability: m,
             base_speed_mps: base_speed,
             clearance_m: clearance,
-            solve_ms: (report.timings.prepare_s + report.timings.qp_s) * 1e3,
+            solve_ms: (report.timings.prepare_s + report.timings.qp_s + report.timings.damping_s)
+                * 1e3,
             qp_iterations: report.timings.qp_iterations,
             status: report.qp_status.map_or_else(
                 || format!("{:?}", report.mode).to_lowercase(),
@@ -469,6 +470,7 @@ fn summarize_run(
             .map(|t| t.clearance_m)
             .fold(f64::INFINITY, f64::min),
         joint_limit_violation_max: jl.max(0.0),
+        arm_command_chatter_ticks: arm_command_chatter_ticks(s, model.base().n_controls()),
         realtime_factor: if wall_s > 0.0 {
             duration_s / wall_s
         } else {
@@ -480,6 +482,22 @@ fn summarize_run(
         door: None,
     }
 }
+
+/// Ticks at which some arm joint's commanded velocity turned sharply: |u[t+1] - 2 u[t] + u[t-1]| above
+/// `CHATTER_RADPS` (`u` from index `n_base_u` on). Smooth motion at 100 Hz stays far below it; a
+/// command stepping once (a stage switch, a safe stop) counts twice; a plan flipping between two
+/// branches counts every tick.
+pub fn arm_command_chatter_ticks(s: &[TickSample], n_base_u: usize) -> usize {
+    s.windows(3)
+        .filter(|w| {
+            (n_base_u..w[1].u.len())
+                .any(|j| (w[2].u[j] - 2.0 * w[1].u[j] + w[0].u[j]).abs() > CHATTER_RADPS)
+        })
+        .count()
+}
+
+/// see `arm_command_chatter_ticks`, rad/s
+pub const CHATTER_RADPS: f64 = 0.5;
 
 /// (x, y) reference at knot 0 of the first base-position task with a positive weight there.
 fn base_reference(params: &HorizonParams) -> Option<[f64; 2]> {

@@ -22,6 +22,14 @@ pub struct OcpSettings {
     /// eq. 7; 2e-2 makes the reference scenario's phase B end in the same place for every QP backend but
     /// fails 4 of 5 perturbed pybullet door runs: see the `closed_loop_sensitivity` example)
     pub lm_damping: f64,
+    /// ceiling of the adaptive Levenberg-Marquardt term; default 10. After each RTI step the damping is
+    /// raised (x4, up to this) when the Gauss-Newton model mispredicted the cost of the plan it stepped to
+    /// by more than 3/4 of the change it predicted, and lowered again (x0.8, down to `lm_damping`) once it
+    /// predicts to within 1/4 (see `Ocp::adapt_lm_damping`). Near an arm singularity (the arm stretched
+    /// toward a target out of reach) the model misses the curvature of the task cost and the fixed
+    /// damping let the plan flip between two branches every tick (+-2 rad/s on joint 4 in
+    /// behaviours/transition.rhai). Equal to `lm_damping`: fixed damping.
+    pub lm_damping_max: f64,
     /// epsilon inside the root of m(q) = sqrt(det(Jt Jt^T) + eps); default 1e-6
     pub manipulability_eps: f64,
     /// diagonal of R (one entry per control); default 1e-3 for base controls, 1e-2 for joints
@@ -42,6 +50,7 @@ impl OcpSettings {
             n: 20,
             dt: 0.1,
             lm_damping: 1e-2,
+            lm_damping_max: 10.0,
             manipulability_eps: 1e-6,
             control_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
@@ -215,6 +224,10 @@ pub struct Ocp {
     min_clearance: f64,
     /// the control applied in the last tick, for the control-rate cost (None: first tick)
     u_prev: Option<DVector<f64>>,
+    /// the Levenberg-Marquardt term of the next linearisation (adapted within the settings' range)
+    lm_damping: f64,
+    /// the nonlinear cost of the trajectory at the last linearisation
+    linearized_cost: f64,
 }
 
 impl Ocp {
@@ -240,6 +253,13 @@ impl Ocp {
             return Err(OcpError::Settings(
                 "lm_damping and manipulability_eps must be finite and >= 0".into(),
             ));
+        }
+        if !(settings.lm_damping_max.is_finite() && settings.lm_damping_max >= settings.lm_damping)
+        {
+            return Err(OcpError::Settings(format!(
+                "lm_damping_max = {} must be finite and >= lm_damping = {}",
+                settings.lm_damping_max, settings.lm_damping
+            )));
         }
         if settings.control_rate_cost.len() != nu
             || settings
@@ -287,6 +307,8 @@ impl Ocp {
             task_costs: vec![0.0; tasks.len()],
             min_clearance: f64::INFINITY,
             u_prev: None,
+            lm_damping: settings.lm_damping,
+            linearized_cost: 0.0,
             task_names: tasks.iter().map(|t| t.name.clone()).collect(),
             model,
             tasks,
@@ -464,17 +486,12 @@ impl Ocp {
     ) {
         let (n, nx, nu) = (self.dims.n, self.dims.nx, self.dims.nu);
         let na = self.model.n_arm();
-        let nb = self.model.base().n_controls();
-        let lm2 = 2.0 * self.settings.lm_damping;
+        let lm2 = 2.0 * self.lm_damping;
+        let mut cost = 0.0;
         self.task_costs.fill(0.0);
         self.min_clearance = f64::INFINITY;
         for k in 0..=n {
             let x = traj.x[k].as_slice();
-            let u = if k < n {
-                Some(traj.u[k].as_slice())
-            } else {
-                None
-            };
             let qk = &mut qp.q_mat[k];
             qk.fill(0.0);
             qp.q_vec[k].fill(0.0);
@@ -499,23 +516,16 @@ impl Ocp {
                         }
                     }
                 }
+                cost += self.control_cost(k, &traj.u[k]);
             }
-            let world_from_ee = self.model.ee_jacobian(x, &mut self.kin, &mut self.ee_jac);
             // tasks
+            self.evaluate_tasks(k, traj, params);
             for (i, task) in self.tasks.iter().enumerate() {
                 let w = params.weights.get(TaskId(i), k);
                 if w == 0.0 {
                     continue;
                 }
-                let kin = KnotKinematics {
-                    x,
-                    u,
-                    world_from_ee: &world_from_ee,
-                    ee_jacobian: &self.ee_jac,
-                    n_base_u: nb,
-                };
-                let block = &mut self.blocks[i];
-                evaluate(&task.kind, &params.refs[i][k], &kin, block);
+                let block = &self.blocks[i];
                 for (c, &qc) in task.q_diag.iter().enumerate() {
                     let s = w * qc;
                     if s == 0.0 {
@@ -543,6 +553,7 @@ impl Ocp {
                     &mut self.manip_grad,
                 );
                 if m > 0.0 {
+                    cost += wm / m;
                     let rho = (wm / m).sqrt();
                     let scale = -0.5 * rho / m; // d rho / d q = -0.5 sqrt(w) m^-3/2 dm/dq
                     for a in 0..na {
@@ -611,5 +622,107 @@ impl Ocp {
                 }
             }
         }
+        self.linearized_cost = cost + self.task_costs.iter().sum::<f64>();
+    }
+
+    /// Residuals and Jacobians of every task weighted at knot k into `self.blocks` (the others are left
+    /// as they were).
+    fn evaluate_tasks(&mut self, k: usize, traj: &Trajectory, params: &HorizonParams) {
+        let x = traj.x[k].as_slice();
+        let u = traj.u.get(k).map(|u| u.as_slice());
+        let world_from_ee = self.model.ee_jacobian(x, &mut self.kin, &mut self.ee_jac);
+        let kin = KnotKinematics {
+            x,
+            u,
+            world_from_ee: &world_from_ee,
+            ee_jacobian: &self.ee_jac,
+            n_base_u: self.model.base().n_controls(),
+        };
+        for (i, task) in self.tasks.iter().enumerate() {
+            if params.weights.get(TaskId(i), k) != 0.0 {
+                evaluate(&task.kind, &params.refs[i][k], &kin, &mut self.blocks[i]);
+            }
+        }
+    }
+
+    /// Control cost r u^2 at knot k, plus the control-rate cost at knot 0.
+    fn control_cost(&self, k: usize, u: &DVector<f64>) -> f64 {
+        let mut c: f64 = (0..u.len())
+            .map(|i| self.settings.control_cost[i] * u[i] * u[i])
+            .sum();
+        if let (0, Some(u_prev)) = (k, &self.u_prev) {
+            c += (0..u.len())
+                .map(|i| self.settings.control_rate_cost[i] * (u[i] - u_prev[i]).powi(2))
+                .sum::<f64>();
+        }
+        c
+    }
+
+    /// The nonlinear cost of `traj`: every task's w e^T Q e, the control and control-rate costs and the
+    /// manipulability term, summed over the knots (what `linearize` models to second order).
+    pub fn cost(&mut self, traj: &Trajectory, params: &HorizonParams) -> f64 {
+        let n = self.dims.n;
+        let mut cost = 0.0;
+        for k in 0..=n {
+            let x = traj.x[k].as_slice();
+            if k < n {
+                cost += self.control_cost(k, &traj.u[k]);
+            }
+            self.evaluate_tasks(k, traj, params);
+            for (i, task) in self.tasks.iter().enumerate() {
+                let w = params.weights.get(TaskId(i), k);
+                let e = &self.blocks[i].e;
+                if w != 0.0 {
+                    cost += w * task
+                        .q_diag
+                        .iter()
+                        .zip(e.iter())
+                        .map(|(q, e)| q * e * e)
+                        .sum::<f64>();
+                }
+            }
+            let wm = params.manipulability_weight[k];
+            if wm > 0.0 {
+                let m = self.model.manipulability(
+                    &x[3..],
+                    self.settings.manipulability_eps,
+                    &mut self.kin,
+                );
+                if m > 0.0 {
+                    cost += wm / m;
+                }
+            }
+        }
+        cost
+    }
+
+    /// The nonlinear cost at the last linearisation point.
+    pub fn linearized_cost(&self) -> f64 {
+        self.linearized_cost
+    }
+
+    /// The Levenberg-Marquardt term the next linearisation adds.
+    pub fn lm_damping(&self) -> f64 {
+        self.lm_damping
+    }
+
+    /// Adapt the Levenberg-Marquardt term to how well the last QP's Gauss-Newton model predicted the
+    /// cost of the step it took: `model_error` = |cost after the step - model's cost| / |model's change|.
+    /// Above 3/4 the damping is raised x4, below 1/4 lowered x0.8, within [lm_damping, lm_damping_max].
+    /// Rising fast and falling slowly keeps a limit cycle from restarting as soon as it stops. Returns
+    /// the new value.
+    pub fn adapt_lm_damping(&mut self, model_error: f64) -> f64 {
+        let (lo, hi) = (self.settings.lm_damping, self.settings.lm_damping_max);
+        if model_error > 0.75 || model_error.is_nan() {
+            self.lm_damping = (4.0 * self.lm_damping).min(hi);
+        } else if model_error < 0.25 {
+            self.lm_damping = (0.8 * self.lm_damping).max(lo);
+        }
+        self.lm_damping
+    }
+
+    /// Back to the settings' damping (a fresh start).
+    pub fn reset_lm_damping(&mut self) {
+        self.lm_damping = self.settings.lm_damping;
     }
 }

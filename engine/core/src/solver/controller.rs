@@ -138,9 +138,14 @@ impl MpcController {
                 .converge(x_meas, params, field, self.settings.init_iterations, 1e-4)
                 .map(|(_, s)| s)
         } else {
-            self.rti
+            let result = self
+                .rti
                 .prepare(params, field)
-                .and_then(|()| self.rti.feedback(x_meas))
+                .and_then(|()| self.rti.feedback(x_meas));
+            if result.as_ref().is_ok_and(|s| s.is_usable()) {
+                self.rti.adapt_damping(params);
+            }
+            result
         };
         self.first = false;
         match result {

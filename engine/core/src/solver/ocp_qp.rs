@@ -98,7 +98,32 @@ impl QpSparsity {
     }
 }
 
+/// v^T M v without a temporary.
+fn quadratic_form(m: &DMatrix<f64>, v: &DVector<f64>) -> f64 {
+    m.column_iter()
+        .zip(v.iter())
+        .map(|(col, vj)| vj * col.dot(v))
+        .sum()
+}
+
 impl OcpQp {
+    /// The QP's objective at `sol`: the sum over knots of 1/2 x^T Q x + x^T S^T u + 1/2 u^T R u + q^T x
+    /// + r^T u (the constant is not part of the QP). Allocation free.
+    pub fn objective(&self, sol: &OcpQpSolution) -> f64 {
+        let mut f = 0.0;
+        for (k, x) in sol.x.iter().enumerate() {
+            f += 0.5 * quadratic_form(&self.q_mat[k], x) + self.q_vec[k].dot(x);
+        }
+        for (k, u) in sol.u.iter().enumerate() {
+            f += 0.5 * quadratic_form(&self.r_mat[k], u) + self.r_vec[k].dot(u);
+            let (s, x) = (&self.s_mat[k], &sol.x[k]);
+            for i in 0..s.nrows() {
+                f += u[i] * s.row(i).tr_dot(x);
+            }
+        }
+        f
+    }
+
     /// The first entry that breaks `sparsity` (a structural zero holding a non-zero value), as
     /// (block, knot, row, col); allocation free.
     pub fn structural_violation(&self) -> Option<(Block, usize, usize, usize)> {

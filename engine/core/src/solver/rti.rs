@@ -1,6 +1,7 @@
 //! Real-time iteration SQP (paper III.F): one Gauss-Newton QP per control tick, split into `prepare`
 //! (linearise around the shifted previous solution, before the new state arrives) and `feedback`
-//! (insert the measured x0, solve the QP, take the full step).
+//! (insert the measured x0, solve the QP, take the full step), then `adapt_damping` (compare the cost
+//! of the new plan with the QP's prediction and adapt the Levenberg-Marquardt term).
 use super::ocp_qp::{OcpQp, OcpQpSolution, QpBackend, QpStatus};
 use crate::ocp::{DistanceField, HorizonParams, Ocp, OcpError, Trajectory};
 use nalgebra::DVector;
@@ -11,7 +12,11 @@ use std::time::Instant;
 pub struct RtiTimings {
     pub prepare_s: f64,
     pub qp_s: f64,
+    /// `adapt_damping`: the cost of the new plan (0 with fixed damping)
+    pub damping_s: f64,
     pub qp_iterations: usize,
+    /// the Levenberg-Marquardt term of the next linearisation
+    pub lm_damping: f64,
 }
 
 pub struct RtiSolver {
@@ -22,6 +27,8 @@ pub struct RtiSolver {
     traj: Trajectory,
     initialized: bool,
     prepared: bool,
+    /// the last `feedback` took its step (what `adapt_damping` judges)
+    stepped: bool,
     timings: RtiTimings,
 }
 
@@ -39,6 +46,7 @@ impl RtiSolver {
             backend,
             initialized: false,
             prepared: false,
+            stepped: false,
             timings: RtiTimings::default(),
         }
     }
@@ -77,6 +85,8 @@ impl RtiSolver {
         self.traj = Trajectory::constant(x0, d.n, d.nu);
         self.initialized = true;
         self.prepared = false;
+        self.stepped = false;
+        self.ocp.reset_lm_damping();
     }
 
     /// Replace the trajectory (e.g. a held plan) used as the next linearisation point.
@@ -123,6 +133,7 @@ impl RtiSolver {
         }
         assert!(self.prepared, "RtiSolver::feedback called without prepare");
         self.prepared = false;
+        self.stepped = false;
         self.qp.x0.copy_from(x_meas);
         self.qp.x0 -= &self.traj.x[0];
         // theta is unbounded: keep the step small when the measured heading wrapped around
@@ -138,12 +149,43 @@ impl RtiSolver {
             for (u, du) in self.traj.u.iter_mut().zip(&self.step.u) {
                 *u += du;
             }
+            self.stepped = true;
             Ok(status)
         } else if status.is_usable() {
             Ok(QpStatus::NumericalError)
         } else {
             Ok(status)
         }
+    }
+
+    /// After a `feedback` that took its step, with the same `params` as its `prepare`: evaluate the
+    /// cost of the new plan, compare it with the cost the QP's Gauss-Newton model predicted (its
+    /// objective without the Levenberg-Marquardt term) and adapt that term for the next linearisation
+    /// (`Ocp::adapt_lm_damping`). A no-op with fixed damping (`lm_damping_max == lm_damping`).
+    pub fn adapt_damping(&mut self, params: &HorizonParams) {
+        self.timings.damping_s = 0.0;
+        let s = self.ocp.settings();
+        if !self.stepped || s.lm_damping_max <= s.lm_damping {
+            self.timings.lm_damping = self.ocp.lm_damping();
+            return;
+        }
+        let start = Instant::now();
+        let before = self.ocp.linearized_cost();
+        let lm = self.ocp.lm_damping();
+        let step_sq: f64 = self
+            .step
+            .x
+            .iter()
+            .chain(self.step.u.iter())
+            .map(|v| v.norm_squared())
+            .sum();
+        let predicted = before + self.qp.objective(&self.step) - lm * step_sq;
+        let after = self.ocp.cost(&self.traj, params);
+        let change = (predicted - before).abs().max(1e-9 * (1.0 + before.abs()));
+        self.timings.lm_damping = self
+            .ocp
+            .adapt_lm_damping((after - predicted).abs() / change);
+        self.timings.damping_s = start.elapsed().as_secs_f64();
     }
 
     /// Full SQP at a fixed measured state: repeat prepare + feedback until the step is below `tol`
@@ -164,6 +206,7 @@ impl RtiSolver {
             if !status.is_usable() {
                 return Ok((it, status));
             }
+            self.adapt_damping(params);
             let step = self
                 .step
                 .x
