@@ -163,3 +163,36 @@ fn ik_wbc_refuses_bad_weights_and_states_naming_them() {
     // holding still at the start pose: the command is (close to) zero
     assert!(ctl.command().0.amax() < 1e-3, "{}", ctl.command().0);
 }
+
+/// `--ik-gain` sets the baseline's task gain k: a higher gain closes the same step faster (the EE error
+/// after 2 s is smaller); a negative gain, or the flag on the MPC, is refused with one message.
+#[test]
+fn ik_gain_sets_the_task_gain_and_bad_uses_are_refused() {
+    let short = ["--target", "0.8,0.3,0.7", "--max-duration-s", "2"];
+    let slow = run_reach("gain05", &[&short[..], &["--ik-gain", "0.5"]].concat());
+    let fast = run_reach("gain2", &[&short[..], &["--ik-gain", "2"]].concat());
+    let (es, ef) = (
+        slow["ee_position_error_m"]["final"].as_f64().unwrap(),
+        fast["ee_position_error_m"]["final"].as_f64().unwrap(),
+    );
+    assert!(ef < 0.7 * es, "k = 2: {ef} m after 2 s, k = 0.5: {es} m");
+    for (args, want) in [
+        (
+            vec!["--controller", "ik-wbc", "--ik-gain", "-1"],
+            "task_gain",
+        ),
+        (vec!["--controller", "wbmpc", "--ik-gain", "1"], "--ik-gain"),
+    ] {
+        let out = wbmpc()
+            .args(["run", "reach", "--no-record", "--max-duration-s", "0.1"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} ran");
+        assert!(
+            err.contains(want) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+}

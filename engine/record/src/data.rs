@@ -38,6 +38,8 @@ pub struct Tick {
     pub clearance_m: f64,
     pub solve_ms: f64,
     pub qp_iterations: usize,
+    /// the MPC's Levenberg-Marquardt term for the next tick (adaptive; 0 without one)
+    pub lm_damping: f64,
     /// QP status (lower case)
     pub status: String,
     /// controller mode (tracking, holding, stopping, stopped)

@@ -167,6 +167,8 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                         t.mode = v["mode"].as_str().unwrap_or_default().to_string();
                         t.qp_iterations = v["qp_iterations"].as_u64().unwrap_or(0) as usize;
                         t.solve_ms = num(&v["solve_ms"]);
+                        // recordings before the adaptive damping have none
+                        t.lm_damping = v["lm_damping"].as_f64().unwrap_or(f64::NAN);
                         t.predicted_x = v["predicted_x"]
                             .as_array()
                             .map(|a| a.iter().flat_map(nums).collect())

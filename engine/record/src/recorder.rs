@@ -550,7 +550,7 @@ impl Logger {
         let solution = json!({
             "timestamp": ts, "tick": k, "t": s.t,
             "status": s.status, "mode": s.mode,
-            "qp_iterations": s.qp_iterations, "solve_ms": s.solve_ms,
+            "qp_iterations": s.qp_iterations, "solve_ms": s.solve_ms, "lm_damping": s.lm_damping,
             "knot_dt_s": self.info.knot_dt_s,
             "predicted_x": predicted, "predicted_ee": predicted_ee,
         });

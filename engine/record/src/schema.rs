@@ -215,6 +215,7 @@ fn mpc_solution() -> Value {
             "mode": {"type": "string", "description": "tracking, holding, stopping, stopped"},
             "qp_iterations": {"type": "integer", "minimum": 0},
             "solve_ms": {"type": "number"},
+            "lm_damping": {"type": "number", "minimum": 0, "description": "Levenberg-Marquardt term of the next linearisation (adaptive)"},
             "knot_dt_s": {"type": "number"},
             "predicted_x": {"type": "array", "items": numbers("x_k"), "description": "predicted states x_0..x_N"},
             "predicted_ee": {"type": "array", "items": numbers("[x, y, z]"), "description": "EE positions of the predicted states, world frame"}

@@ -97,6 +97,7 @@ pub fn fill_tick(t: &mut Tick, s: &TickSample) {
     t.clearance_m = s.clearance_m;
     t.solve_ms = s.solve_ms;
     t.qp_iterations = s.qp_iterations;
+    t.lm_damping = s.lm_damping;
     t.status.clone_from(&s.status);
     t.mode.clear();
     let _ = write!(t.mode, "{:?}", s.mode);
@@ -134,6 +135,7 @@ pub fn tick_from_sample(s: &TickSample) -> Tick {
         clearance_m: s.clearance_m,
         solve_ms: s.solve_ms,
         qp_iterations: s.qp_iterations,
+        lm_damping: s.lm_damping,
         status: s.status.clone(),
         mode: format!("{:?}", s.mode).to_lowercase(),
         stage: s.stage.clone(),

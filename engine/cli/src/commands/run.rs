@@ -53,7 +53,7 @@ pub struct RunArgs {
     pub qp: QpChoice,
     /// --controller ik-wbc: task gain k, 1/s (desired task rate = k * task error); default: the
     /// baseline's own (IkWbcSettings::task_gain)
-    #[arg(long, value_name = "PER_S")]
+    #[arg(long, value_name = "PER_S", allow_hyphen_values = true)]
     pub ik_gain: Option<f64>,
     /// run folder (default runs/<behaviour>-<unix time>)
     #[arg(long)]
@@ -249,6 +249,9 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     let tick_s = 0.01;
     let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
     cs.tick_s = tick_s;
+    if args.ik_gain.is_some() && args.controller != ControllerChoice::IkWbc {
+        bail!("--ik-gain is the IK-WBC baseline's task gain: use it with --controller ik-wbc");
+    }
     let mut ctl: Box<dyn crate::run::controller::WholeBodyController> = match args.controller {
         ControllerChoice::Wbmpc => Box::new(MpcController::new(
             RtiSolver::new(ocp, args.qp.build()?),

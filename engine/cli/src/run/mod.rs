@@ -33,6 +33,8 @@ pub struct TickSample {
     pub clearance_m: f64,
     pub solve_ms: f64,
     pub qp_iterations: usize,
+    /// the MPC's Levenberg-Marquardt term for the next tick (0 for controllers without one)
+    pub lm_damping: f64,
     pub status: String,
     pub mode: ControlMode,
     pub stage: String,
@@ -293,6 +295,7 @@ pub fn execute(
             solve_ms: (report.timings.prepare_s + report.timings.qp_s + report.timings.damping_s)
                 * 1e3,
             qp_iterations: report.timings.qp_iterations,
+            lm_damping: report.timings.lm_damping,
             status: report.qp_status.map_or_else(
                 || format!("{:?}", report.mode).to_lowercase(),
                 |s| format!("{s:?}").to_lowercase(),

@@ -22,13 +22,16 @@ pub struct OcpSettings {
     /// eq. 7; 2e-2 makes the reference scenario's phase B end in the same place for every QP backend but
     /// fails 4 of 5 perturbed pybullet door runs: see the `closed_loop_sensitivity` example)
     pub lm_damping: f64,
-    /// ceiling of the adaptive Levenberg-Marquardt term; default 10. After each RTI step the damping is
+    /// ceiling of the adaptive Levenberg-Marquardt term; default 1. After each RTI step the damping is
     /// raised (x4, up to this) when the Gauss-Newton model mispredicted the cost of the plan it stepped to
     /// by more than 3/4 of the change it predicted, and lowered again (x0.8, down to `lm_damping`) once it
     /// predicts to within 1/4 (see `Ocp::adapt_lm_damping`). Near an arm singularity (the arm stretched
     /// toward a target out of reach) the model misses the curvature of the task cost and the fixed
     /// damping let the plan flip between two branches every tick (+-2 rad/s on joint 4 in
-    /// behaviours/transition.rhai). Equal to `lm_damping`: fixed damping.
+    /// behaviours/transition.rhai); there the damping peaks at 0.93. A ceiling of 2 or 10 made one of the
+    /// five perturbed pybullet door runs hit 4 primal-infeasible QPs (a plan that follows its references
+    /// more slowly, linearised collision rows that no step satisfies); 1 none. Equal to `lm_damping`:
+    /// fixed damping.
     pub lm_damping_max: f64,
     /// epsilon inside the root of m(q) = sqrt(det(Jt Jt^T) + eps); default 1e-6
     pub manipulability_eps: f64,
@@ -50,7 +53,7 @@ impl OcpSettings {
             n: 20,
             dt: 0.1,
             lm_damping: 1e-2,
-            lm_damping_max: 10.0,
+            lm_damping_max: 1.0,
             manipulability_eps: 1e-6,
             control_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
