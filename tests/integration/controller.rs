@@ -250,3 +250,59 @@ fn ctl_params(model: &wbmpc_core::model::RobotModel) -> wbmpc_core::ocp::Horizon
     .unwrap();
     ocp.new_params()
 }
+
+/// Offset-free tracking: a plant whose joint 2 moves 0.15 rad/s slower than commanded (a force holding
+/// it back) under an EE hold. The estimate finds the offset and the EE stays put; without it the MPC
+/// settles where its restoring command balances the drift. Parameters that do not ask for it
+/// (`reject_disturbances` false) leave the estimate at zero.
+#[test]
+fn a_joint_velocity_deficit_is_estimated_and_compensated() {
+    let model = panda();
+    let run = |tau: f64| {
+        let ocp = Ocp::new(model.clone(), ee_task(), OcpSettings::for_robot(&model)).unwrap();
+        let mut params = ocp.new_params();
+        let mut x = model.default_state();
+        let hold = model.world_from_ee(x.as_slice());
+        params.refs[0].fill(wbmpc_core::ocp::TaskReference::Pose(hold));
+        params.weights.fill_row(TaskId(0), 1.0);
+        params.reject_disturbances = true;
+        let mut cs = ControllerSettings::for_controls(2, model.nu());
+        cs.disturbance_time_constant_s = tau;
+        let backend = ClarabelBackend::new(ClarabelSettings::default()).unwrap();
+        let mut ctl = MpcController::new(RtiSolver::new(ocp, Box::new(backend)), cs);
+        let mut ws = wbmpc_core::model::Rk4Workspace::new(&model);
+        for _ in 0..300 {
+            assert_eq!(
+                ctl.tick(&x, &params, &EmptyField).mode,
+                ControlMode::Tracking
+            );
+            let mut u = ctl.command().0.clone();
+            u[3] -= 0.15; // joint 2 (after the two wheels)
+            x = model.integrate(x.as_slice(), u.as_slice(), 0.01, 1, &mut ws);
+        }
+        let p = model.world_from_ee(x.as_slice()).translation.vector;
+        let offset = ctl.velocity_offset()[1];
+        // a NaN measurement is refused by the solve and leaves the estimate finite
+        let mut bad = x.clone();
+        bad[4] = f64::NAN;
+        assert_ne!(
+            ctl.tick(&bad, &params, &EmptyField).mode,
+            ControlMode::Tracking
+        );
+        assert!(ctl.velocity_offset().iter().all(|v| v.is_finite()));
+        params.reject_disturbances = false;
+        ctl.tick(&x, &params, &EmptyField);
+        assert!(ctl.velocity_offset().iter().all(|v| *v == 0.0));
+        ((p - hold.translation.vector).norm(), offset)
+    };
+    let (with, offset) = run(0.1);
+    let (without, _) = run(0.0);
+    assert!(
+        (offset + 0.15).abs() < 0.01,
+        "estimated offset {offset} rad/s"
+    );
+    assert!(
+        with < 0.2 * without && with < 1e-3,
+        "EE error with the estimate {with} m, without {without} m"
+    );
+}

@@ -419,6 +419,7 @@ pub(crate) const STAGE_KEYS: &[&str] = &[
     "on_end",
     "manipulability",
     "allow_contact",
+    "reject_disturbances",
 ];
 
 fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map) -> Res<StageDef> {
@@ -594,6 +595,18 @@ fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map
         .map(|d| events_of(d, "on_end").map_err(|e| key_err("on_end", e)))
         .transpose()?
         .unwrap_or_default();
+    let reject_disturbances = match get("reject_disturbances") {
+        None => false,
+        Some(d) => d.as_bool().map_err(|_| {
+            key_err(
+                "reject_disturbances",
+                rt(format!(
+                    "reject_disturbances must be true or false, got {}",
+                    type_of(d)
+                )),
+            )
+        })?,
+    };
     Ok(StageDef {
         name: name.to_string(),
         start,
@@ -606,6 +619,7 @@ fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map
         on_end,
         manipulability,
         allow_contact,
+        reject_disturbances,
         origin,
         key_origins,
     })
@@ -1332,7 +1346,7 @@ pub const API_DOCS: &[ApiDoc] = api! {
     "when(condition, timeout) -> StartWhen" => "for `start:`: the previous stage goes on until the condition holds (at most timeout s)", "start: when(joint_above(\"door/hinge\", 1.0), 10.0)";
     "open_gripper() / close_gripper() -> Event" => "gripper events for on_start / on_end", "on_end: close_gripper()";
     "behaviour(name) -> Behaviour" => "a new behaviour; the script must end with it", "let b = behaviour(\"reach\"); b.stage(\"go\", #{ duration: 5, tasks: [ee_pose(target)] }); b";
-    "stage(behaviour, name, #{...})" => "append a stage; keys: start (s or when(...)), duration, end_when + timeout, on_timeout (\"next\"|\"abort\"), tasks, on_start, on_end, manipulability, allow_contact ([obstacle names] the collision constraints leave out: contact is the point)", "b.stage(\"hold\", #{ duration: 7.0, tasks: [ee_pose(hold()).weight(100)] });";
+    "stage(behaviour, name, #{...})" => "append a stage; keys: start (s or when(...)), duration, end_when + timeout, on_timeout (\"next\"|\"abort\"), tasks, on_start, on_end, manipulability, allow_contact ([obstacle names] the collision constraints leave out: contact is the point), reject_disturbances (true: the MPC estimates and compensates forces that hold the arm's joints back; not where the arm pushes against a constraint on purpose)", "b.stage(\"hold\", #{ duration: 7.0, tasks: [ee_pose(hold()).weight(100)] });";
     "manipulability(behaviour, w)" => "default weight of the manipulability term in every stage (default 0.01; 0 = off)", "b.manipulability(0.0);";
     "name(behaviour) -> string / stage_count(behaviour) -> int" => "the behaviour's name and number of stages", "print(b.stage_count());";
 };

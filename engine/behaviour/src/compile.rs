@@ -764,6 +764,7 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
             on_end: st.on_end.clone(),
             manipulability_weight: st.manipulability.unwrap_or(def.manipulability),
             allow_contact: st.allow_contact.clone(),
+            reject_disturbances: st.reject_disturbances,
             origin: st.origin.clone(),
         });
     }

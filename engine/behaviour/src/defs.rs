@@ -119,6 +119,8 @@ pub struct StageDef {
     pub manipulability: Option<f64>,
     /// world obstacles the collision constraints leave out in this stage
     pub allow_contact: Vec<String>,
+    /// the MPC estimates and compensates the arm joints' velocity offsets in this stage
+    pub reject_disturbances: bool,
     pub origin: Origin,
     /// where each key of the stage map was written, for messages about that key
     pub key_origins: Vec<(String, Origin)>,

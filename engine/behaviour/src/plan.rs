@@ -79,6 +79,8 @@ pub struct Stage {
     pub manipulability_weight: f64,
     /// world obstacles the collision constraints leave out here (contact is the point)
     pub allow_contact: Vec<String>,
+    /// the MPC estimates and compensates the arm joints' velocity offsets here (HorizonParams)
+    pub reject_disturbances: bool,
     /// where the stage was declared
     pub origin: Origin,
 }

@@ -605,6 +605,9 @@ impl PlanRunner {
             let plan = &active.plan;
             let stage = &plan.stages()[up.stage];
             params.manipulability_weight[k] = stage.manipulability_weight;
+            if k == 0 {
+                params.reject_disturbances = stage.reject_disturbances;
+            }
             for (li, spec) in self.layout.iter().enumerate() {
                 let entry = active.from_layout[li].and_then(|pi| stage.task(TaskId(pi)));
                 let slot = &mut params.refs[li][k];

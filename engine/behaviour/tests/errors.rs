@@ -256,6 +256,15 @@ fn unknown_obstacle_in_allow_contact() {
 }
 
 #[test]
+fn reject_disturbances_must_be_a_bool() {
+    check(
+        "reject.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [ee_pose(hold())],\n    reject_disturbances: 1 });\nb\n",
+        ":3:5: stage 'a': reject_disturbances must be true or false, got int",
+    );
+}
+
+#[test]
 fn a_script_must_return_its_behaviour() {
     check("noreturn.rhai", "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [ee_pose(hold())] });\n", ": the script must end with its behaviour (e.g. `b` on the last line); it returned () (nothing)");
 }

@@ -291,6 +291,31 @@ fn allowed_contacts_follow_the_current_stage() {
     assert_eq!(runner.allowed_contacts(), ["door/leaf".to_string()]);
 }
 
+/// `reject_disturbances` reaches the parameters of the ticks in its stage (knot 0), not of the others.
+#[test]
+fn disturbance_rejection_follows_the_current_stage() {
+    let plan = Arc::new(compile_ok(
+        "reject.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"grasp\", #{ duration: 1, tasks: [ee_pose(hold())] });\nb.stage(\"hold\", #{ duration: 1, tasks: [ee_pose(hold())], reject_disturbances: true });\nb\n",
+    ));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut params = runner.new_params(21);
+    let mut obs = observation(0.0, &robot);
+    let mut seen = Vec::new();
+    for t in [0.0, 0.95, 1.05, 1.9] {
+        obs.t = t;
+        runner.update(&obs);
+        runner.sample(t, 0.1, &obs, &mut params).unwrap();
+        seen.push(params.reject_disturbances);
+    }
+    assert_eq!(
+        seen,
+        [false, false, true, true],
+        "the switch entering the horizon at 0.95 s does not turn it on early"
+    );
+}
+
 #[test]
 fn a_swap_at_the_boundary_samples_exactly_like_the_plan_it_brings() {
     // the edited plan only renames the second stage: after the boundary every W and reference must

@@ -63,6 +63,7 @@ pub fn run_reference(
     let rti = RtiSolver::new(ocp, qp.build()?);
     let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
     cs.tick_s = sc.tick_s;
+    cs.disturbance_time_constant_s = 0.0; // the peers estimate no disturbance (and the plant is exact)
     let mut ctl = MpcController::new(rti, cs);
     let mut sim = KinematicSim::new(model.clone(), 10);
     let mut x = sim.reset(&sc.x0)?.x;

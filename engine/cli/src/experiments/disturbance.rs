@@ -1,10 +1,14 @@
 //! Fig. 5: the EE holds a fixed pose with no base reference (behaviours/hold_under_push.rhai) while
 //! external pushes hit the base and the arm in pybullet; the measure is the max EE position error
 //! (the paper: within 0.05 m).
+//!
+//! The behaviour's stage asks the MPC to reject disturbances (`reject_disturbances: true`: it estimates
+//! the arm joints' velocity offsets and compensates them). A control run of the same file without it
+//! shows what the estimate does; `--quick` skips it.
 use super::{run_one, write_outputs};
 use crate::commands::run::SimChoice;
 use crate::paths;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::Path;
@@ -17,20 +21,47 @@ pub const PUSHES: [(f64, &str, [f64; 3], f64); 4] = [
     (15.0, "base_link", [-100.0, -100.0, 0.0], 0.5),
 ];
 
+const REJECT_KEY: &str = "reject_disturbances: true";
+
+/// The max EE position error of a run, and of each push until the next (or the end).
+fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, &str, [f64; 3], f64)]) -> Vec<f64> {
+    pushes
+        .iter()
+        .enumerate()
+        .map(|(i, (t, _, _, _))| {
+            let until = pushes.get(i + 1).map_or(f64::INFINITY, |p| p.0);
+            samples
+                .iter()
+                .filter(|s| s.t >= *t && s.t < until)
+                .filter_map(|s| {
+                    s.ee_reference.map(|r| {
+                        (0..3)
+                            .map(|a| (s.ee_position[a] - r[a]).powi(2))
+                            .sum::<f64>()
+                            .sqrt()
+                    })
+                })
+                .fold(0.0, f64::max)
+        })
+        .collect()
+}
+
+fn words(file: &str, pushes: &[(f64, &str, [f64; 3], f64)]) -> Vec<String> {
+    let mut words = vec![file.to_string(), "--sim".into(), "pybullet".into()];
+    for (t, link, f, d) in pushes {
+        words.push(format!("--push={t},{link},{},{},{},{d}", f[0], f[1], f[2]));
+    }
+    words
+}
+
 pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     if sim != SimChoice::Pybullet {
         bail!("the disturbance experiment needs physics: run it with --sim pybullet");
     }
-    let file = paths::project_root()?
-        .join("behaviours/hold_under_push.rhai")
-        .display()
-        .to_string();
-    let pushes: &[(f64, &str, [f64; 3], f64)] = if quick { &PUSHES[..2] } else { &PUSHES };
-    let mut words = vec![file, "--sim".into(), "pybullet".into()];
-    for (t, link, f, d) in pushes {
-        words.push(format!("--push={t},{link},{},{},{},{d}", f[0], f[1], f[2]));
-    }
-    let out = run_one(dir, "wbmpc", words)?;
+    let path = paths::project_root()?.join("behaviours/hold_under_push.rhai");
+    let file = path.display().to_string();
+    let pushes: &[(f64, &str, [f64; 3], f64)] = &PUSHES;
+    let out = run_one(dir, "wbmpc", words(&file, pushes))?;
     let m = &out.metrics;
     let err = m.ee_position_error_m.max;
     let base_shift = out
@@ -42,7 +73,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         .fold(0.0, f64::max);
     let ok = err <= 0.05;
     let mut report = String::from("# Disturbance rejection (paper Fig. 5)\n\n");
-    writeln!(report, "`behaviours/hold_under_push.rhai` (EE pose fixed, no base reference) in pybullet with these pushes:\n")?;
+    writeln!(report, "`behaviours/hold_under_push.rhai` (EE pose fixed, no base reference, the stage with `{REJECT_KEY}`) in pybullet with these pushes:\n")?;
     report.push_str("| t [s] | link | force [N] | duration [s] |\n|---|---|---|---|\n");
     for (t, link, f, d) in pushes {
         writeln!(
@@ -52,30 +83,42 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         )?;
     }
     writeln!(report, "\nMax EE position error: **{err:.4} m** (target <= 0.05 m); final {:.4} m. The base moved up to {base_shift:.3} m from its start to absorb the pushes.", m.ee_position_error_m.r#final)?;
-    // the error each push causes: max from its start to the next push (or the end)
-    report.push_str(
-        "\n| push at [s] | link | max EE error until the next push [m] |\n|---|---|---|\n",
-    );
-    let mut per_push = Vec::new();
-    for (i, (t, link, _, _)) in pushes.iter().enumerate() {
-        let until = pushes.get(i + 1).map_or(f64::INFINITY, |p| p.0);
-        let e = out
-            .samples
-            .iter()
-            .filter(|s| s.t >= *t && s.t < until)
-            .filter_map(|s| {
-                s.ee_reference.map(|r| {
-                    (0..3)
-                        .map(|a| (s.ee_position[a] - r[a]).powi(2))
-                        .sum::<f64>()
-                        .sqrt()
-                })
-            })
-            .fold(0.0, f64::max);
-        per_push.push(e);
-        writeln!(report, "| {t} | {link} | {e:.4} |")?;
+    let per_push = errors(&out.samples, pushes);
+    let mut control_json = serde_json::Value::Null;
+    let mut control_per_push = Vec::new();
+    if !quick {
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {file}"))?;
+        if !text.contains(REJECT_KEY) {
+            bail!("{file} has no '{REJECT_KEY}' to switch off for the control run");
+        }
+        std::fs::create_dir_all(dir)?;
+        let variant = dir.join("hold_under_push_no_estimate.rhai");
+        std::fs::write(
+            &variant,
+            text.replace(REJECT_KEY, "reject_disturbances: false"),
+        )?;
+        let control = run_one(
+            dir,
+            "no_estimate",
+            words(&variant.display().to_string(), pushes),
+        )?;
+        control_per_push = errors(&control.samples, pushes);
+        control_json = json!({"ee_position_error_max_m": control.metrics.ee_position_error_m.max, "ee_position_error_max_per_push_m": control_per_push});
     }
-    report.push_str("\nThe pushes on the base are absorbed by the base and arm moving together (the EE error stays at its hold level); the push on the hand deflects the arm against pybullet's joint controllers directly, and that push alone sets the max. Measured with the hold weight at 1 / 10 / 100 (`arm::hold_pose(w)` in the behaviour): 0.0533 / 0.0503 / 0.0499 m, so the MPC's weight hardly matters there: the deflection is set by the arm's compliance under 30 N for 0.4 s (pybullet's joint controllers, `sim/`), which a stiffer EE task in the MPC's velocity commands does not change much.\n");
+    report.push_str("\n| push at [s] | link | max EE error until the next push [m] |");
+    if !quick {
+        report.push_str(" without the estimate [m] |\n|---|---|---|---|\n");
+    } else {
+        report.push_str("\n|---|---|---|\n");
+    }
+    for (i, (t, link, _, _)) in pushes.iter().enumerate() {
+        write!(report, "| {t} | {link} | {:.4} |", per_push[i])?;
+        if let Some(c) = control_per_push.get(i) {
+            write!(report, " {c:.4} |")?;
+        }
+        report.push('\n');
+    }
+    report.push_str("\nThe pushes on the base are absorbed by the base and arm moving together (the EE error stays at its hold level). The push on the hand holds the arm's joints back against pybullet's joint controllers, which follow the MPC's velocity commands through their damping (`sim/`): without the estimate the MPC, whose model has the joints move as commanded, settles where its restoring command balances the push, and the hold weight hardly matters there (1 / 10 / 100 gave 0.0533 / 0.0503 / 0.0499 m, measured before the estimate existed). With `reject_disturbances` it sees the joints move slower than commanded, estimates the offset (time constant 0.1 s, `ControllerSettings::disturbance_time_constant_s`) and commands that much more until the arm is back. The estimate stays off where the arm pushes against a constraint on purpose: on in every stage of the door behaviour it winds up against the grasped handle and the door failed 5 of 5.\n");
     let ee: Vec<_> = out.samples.iter().step_by(5).map(|t| json!({"t": t.t, "ee": t.ee_position, "ref": t.ee_reference, "base": [t.x[0], t.x[1]]})).collect();
     let pushes_json: Vec<_> = pushes
         .iter()
@@ -83,7 +126,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         .collect();
     write_outputs(
         dir,
-        &json!({"experiment": "disturbance", "sim": "pybullet", "ee_position_error_max_m": err, "pushes": pushes_json, "base_displacement_max_m": base_shift, "ee_position_error_max_per_push_m": per_push, "trace": ee}),
+        &json!({"experiment": "disturbance", "sim": "pybullet", "ee_position_error_max_m": err, "pushes": pushes_json, "base_displacement_max_m": base_shift, "ee_position_error_max_per_push_m": per_push, "without_estimate": control_json, "trace": ee}),
         &report,
     )?;
     print!("{report}");

@@ -11,6 +11,10 @@ pub struct HorizonParams {
     pub refs: Vec<Vec<TaskReference>>,
     /// weight of the manipulability term 1/m(q) per knot (0 = off)
     pub manipulability_weight: Vec<f64>,
+    /// this tick (knot 0): the MPC estimates and compensates velocity offsets of the arm joints
+    /// (`ControllerSettings::disturbance_time_constant_s`); off where the arm pushes against a
+    /// constraint on purpose (a grasped handle, a leaf), where an estimate would only wind up
+    pub reject_disturbances: bool,
 }
 
 impl HorizonParams {
@@ -27,6 +31,7 @@ impl HorizonParams {
                 .map(|t| vec![placeholder(t); n_knots])
                 .collect(),
             manipulability_weight: vec![0.0; n_knots],
+            reject_disturbances: false,
         }
     }
     pub fn n_knots(&self) -> usize {

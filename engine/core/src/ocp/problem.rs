@@ -231,6 +231,9 @@ pub struct Ocp {
     lm_damping: f64,
     /// the nonlinear cost of the trajectory at the last linearisation
     linearized_cost: f64,
+    /// estimated velocity offset of the arm joints (measured minus commanded), rad/s: the dynamics
+    /// become q_dot = u + offset (zero: the nominal model)
+    arm_velocity_offset: DVector<f64>,
 }
 
 impl Ocp {
@@ -312,6 +315,7 @@ impl Ocp {
             u_prev: None,
             lm_damping: settings.lm_damping,
             linearized_cost: 0.0,
+            arm_velocity_offset: DVector::zeros(na),
             task_names: tasks.iter().map(|t| t.name.clone()).collect(),
             model,
             tasks,
@@ -579,6 +583,9 @@ impl Ocp {
                     Some((a, b)),
                     &mut self.rk4,
                 );
+                for j in 0..na {
+                    self.x_next[3 + j] += self.arm_velocity_offset[j] * self.settings.dt;
+                }
                 qp.c[k].copy_from(&self.x_next);
                 qp.c[k] -= &traj.x[k + 1];
                 // bounds on u
@@ -722,6 +729,15 @@ impl Ocp {
             self.lm_damping = (0.8 * self.lm_damping).max(lo);
         }
         self.lm_damping
+    }
+
+    /// The arm joints' velocity offset the predictions add to the commanded joint velocities (a
+    /// disturbance estimate, see `MpcController`); one entry per joint, rad/s.
+    pub fn set_arm_velocity_offset(&mut self, offset: &[f64]) {
+        self.arm_velocity_offset.copy_from_slice(offset);
+    }
+    pub fn arm_velocity_offset(&self) -> &DVector<f64> {
+        &self.arm_velocity_offset
     }
 
     /// Back to the settings' damping (a fresh start).

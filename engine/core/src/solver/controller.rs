@@ -17,6 +17,17 @@ pub struct ControllerSettings {
     pub stop_decel: Vec<f64>,
     /// SQP iterations at the first tick (a converged start, like the peers' tick-0 NLP solve); default 50
     pub init_iterations: usize,
+    /// time constant of the arm's velocity-offset estimate, s (0 = off); default 0.1. It runs in the
+    /// ticks whose parameters ask for it (`HorizonParams::reject_disturbances`, a behaviour stage's
+    /// `reject_disturbances: true`) and is zero otherwise. Each tick the joint velocities seen between
+    /// two measurements are compared with the commanded ones plus the estimate, and the estimate moves
+    /// toward them by tick_s / this; the predictions then add it to the commanded joint velocities
+    /// (offset-free MPC: a force that holds a joint back is met with a larger command until the joint
+    /// moves as planned). With an exact plant it stays zero. Against a constraint (a grasped door
+    /// handle) it winds up to its bound: on in every stage, the pybullet door failed 5 of 5.
+    pub disturbance_time_constant_s: f64,
+    /// bound of that estimate as a fraction of each joint's velocity limit; default 0.5
+    pub disturbance_max_fraction: f64,
 }
 
 impl ControllerSettings {
@@ -28,6 +39,8 @@ impl ControllerSettings {
                 .map(|i| if i < n_base { 20.0 } else { 5.0 })
                 .collect(),
             init_iterations: 50,
+            disturbance_time_constant_s: 0.1,
+            disturbance_max_fraction: 0.5,
         }
     }
 }
@@ -65,6 +78,10 @@ pub struct MpcController {
     failed_ticks: usize,
     mode: ControlMode,
     first: bool,
+    /// the state measured last tick (for the velocity-offset estimate)
+    x_prev: DVector<f64>,
+    /// the arm joints' velocity-offset estimate, rad/s
+    offset: DVector<f64>,
 }
 
 impl MpcController {
@@ -78,6 +95,8 @@ impl MpcController {
             failed_ticks: 0,
             mode: ControlMode::Tracking,
             first: true,
+            x_prev: DVector::zeros(d.nx),
+            offset: DVector::zeros(d.nx - 3),
         }
     }
     pub fn rti(&self) -> &RtiSolver {
@@ -88,6 +107,10 @@ impl MpcController {
     }
     pub fn mode(&self) -> ControlMode {
         self.mode
+    }
+    /// The arm joints' velocity-offset estimate (measured minus commanded joint velocity), rad/s.
+    pub fn velocity_offset(&self) -> &DVector<f64> {
+        &self.offset
     }
     /// The command of the last tick: control u_0 and the state predicted one tick ahead.
     pub fn command(&self) -> (&DVector<f64>, &DVector<f64>) {
@@ -102,6 +125,10 @@ impl MpcController {
         self.failed_ticks = 0;
         self.mode = ControlMode::Tracking;
         self.first = true;
+        self.offset.fill(0.0);
+        self.rti
+            .ocp_mut()
+            .set_arm_velocity_offset(self.offset.as_slice());
     }
 
     /// One control tick at measured state `x_meas` with this tick's parameters.
@@ -124,7 +151,16 @@ impl MpcController {
         if !self.first {
             let fraction = self.settings.tick_s / self.rti.ocp().settings().dt;
             self.rti.shift(fraction);
+            if self.mode == ControlMode::Tracking && params.reject_disturbances {
+                self.estimate_offset(x_meas);
+            } else if self.offset.iter().any(|v| *v != 0.0) {
+                self.offset.fill(0.0);
+                self.rti
+                    .ocp_mut()
+                    .set_arm_velocity_offset(self.offset.as_slice());
+            }
         }
+        self.x_prev.copy_from(x_meas);
         if !self.rti.is_initialized() {
             if let Err(e) = self.rti.ocp().validate_state(x_meas) {
                 return self.fail(x_meas, None, Some(e));
@@ -164,6 +200,31 @@ impl MpcController {
             }
             Ok(status) => self.fail(x_meas, Some(status), None),
         }
+    }
+
+    /// Move the arm's velocity-offset estimate toward the joint velocities measured over the last tick
+    /// minus the command applied in it (ControllerSettings::disturbance_time_constant_s).
+    fn estimate_offset(&mut self, x_meas: &DVector<f64>) {
+        let tau = self.settings.disturbance_time_constant_s;
+        if tau <= 0.0 {
+            return;
+        }
+        let tick = self.settings.tick_s;
+        let gain = (tick / tau).min(1.0);
+        let nb = self.u.len() - self.offset.len();
+        let u_max = self.rti.ocp().u_max();
+        for j in 0..self.offset.len() {
+            let seen = (x_meas[3 + j] - self.x_prev[3 + j]) / tick;
+            if !seen.is_finite() {
+                continue; // a bad measurement is refused by the solve; it must not stick in here
+            }
+            let innovation = seen - self.u[nb + j] - self.offset[j];
+            let bound = self.settings.disturbance_max_fraction * u_max[nb + j];
+            self.offset[j] = (self.offset[j] + gain * innovation).clamp(-bound, bound);
+        }
+        self.rti
+            .ocp_mut()
+            .set_arm_velocity_offset(self.offset.as_slice());
     }
 
     fn take_command_from_plan(&mut self) {
