@@ -290,6 +290,19 @@ fn a_joint_velocity_deficit_is_estimated_and_compensated() {
             ControlMode::Tracking
         );
         assert!(ctl.velocity_offset().iter().all(|v| v.is_finite()));
+        // the failed tick held the plan; the estimate survives it
+        ctl.tick(&x, &params, &EmptyField);
+        assert!(
+            (ctl.velocity_offset()[1] - offset).abs() < 0.02,
+            "after a held tick: {} rad/s",
+            ctl.velocity_offset()[1]
+        );
+        // a state of the wrong length is refused, not a panic
+        let short = DVector::zeros(3);
+        assert_ne!(
+            ctl.tick(&short, &params, &EmptyField).mode,
+            ControlMode::Tracking
+        );
         params.reject_disturbances = false;
         ctl.tick(&x, &params, &EmptyField);
         assert!(ctl.velocity_offset().iter().all(|v| *v == 0.0));

@@ -111,7 +111,7 @@ fn transition_lowers_the_base_speed() {
     );
     assert!(w <= 0.7 * b, "wbmpc {w} m/s vs ik-wbc {b} m/s");
     // the arm stretched toward an EE target out of reach: with a fixed Levenberg-Marquardt term the plan
-    // flipped between two branches every tick from 5 s on (986 of 1500 ticks); adapted, 6
+    // flipped between two branches every tick from 5 s on (986 of 1501 ticks); adapted, 6
     let chatter = m["arm_command_chatter_ticks"]["wbmpc"].as_u64().unwrap();
     assert!(chatter <= 30, "{chatter} ticks of arm command chatter");
 }

@@ -28,6 +28,7 @@ fn closed_loop(
 ) -> (f64, f64, f64) {
     let mut sc = ReferenceScenario::new(model.clone(), 20);
     sc.settings.lm_damping = lm_damping;
+    sc.settings.lm_damping_max = lm_damping; // fixed, as in the reference scenario
     let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).expect("ocp");
     let mut params = ocp.new_params();
     let mut rti = RtiSolver::new(ocp, backend);

@@ -60,8 +60,9 @@ fn cost_matches_the_cost_the_linearisation_saw() {
     assert!(a > 0.0 && (a - b).abs() <= 1e-12 * a, "{a} vs {b}");
 }
 
-/// The QP objective (without the damping term) is the Gauss-Newton model of the cost: exact to first
-/// order, so its error falls with the square of the step (a wrong gradient would make it linear).
+/// The QP objective (without the damping term) is the Gauss-Newton model of the cost: its gradient is
+/// exact, so its error falls with the square of the step (a wrong gradient would make it linear; the
+/// second-order terms are Gauss-Newton's and not checked here).
 #[test]
 fn the_qp_models_the_cost_to_first_order() {
     let (mut ocp, params, traj, qp) = linearised();
@@ -142,5 +143,12 @@ fn a_damping_ceiling_below_the_floor_is_refused() {
         other => panic!("expected a settings error, got {:?}", other.map(|_| ())),
     }
     settings.lm_damping_max = f64::INFINITY;
-    assert!(Ocp::new(model, sc.tasks.clone(), settings).is_err());
+    assert!(Ocp::new(model.clone(), sc.tasks.clone(), settings.clone()).is_err());
+    // adaptive from zero would stay at zero
+    settings.lm_damping = 0.0;
+    settings.lm_damping_max = 1.0;
+    match Ocp::new(model, sc.tasks.clone(), settings) {
+        Err(OcpError::Settings(m)) => assert!(m.contains("lm_damping > 0"), "{m}"),
+        other => panic!("expected a settings error, got {:?}", other.map(|_| ())),
+    }
 }

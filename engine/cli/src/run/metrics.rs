@@ -58,9 +58,9 @@ pub struct RunMetrics {
     pub base_speed_max_mps: f64,
     pub collision_clearance_min_m: f64,
     pub joint_limit_violation_max: f64,
-    /// ticks at which an arm joint's commanded velocity turned by more than 0.5 rad/s against the
-    /// straight line through its neighbours (`run::arm_command_chatter_ticks`): a few at stage switches,
-    /// one per tick when the plan flips between two branches
+    /// ticks at which some arm joint's commanded velocity has a second difference
+    /// |u[t+1] - 2 u[t] + u[t-1]| above 0.5 rad/s (`run::arm_command_chatter_ticks`): a few at stage
+    /// switches, one per tick when the plan flips between two branches
     pub arm_command_chatter_ticks: usize,
     pub realtime_factor: f64,
     pub plan_versions: Vec<String>,

@@ -33,7 +33,8 @@ pub struct TickSample {
     pub clearance_m: f64,
     pub solve_ms: f64,
     pub qp_iterations: usize,
-    /// the MPC's Levenberg-Marquardt term for the next tick (0 for controllers without one)
+    /// the MPC's Levenberg-Marquardt term for the next tick (0 for controllers without one, and in
+    /// ticks that did not solve: a safe stop)
     pub lm_damping: f64,
     pub status: String,
     pub mode: ControlMode,

@@ -267,6 +267,12 @@ impl Ocp {
                 settings.lm_damping_max, settings.lm_damping
             )));
         }
+        if settings.lm_damping_max > settings.lm_damping && settings.lm_damping == 0.0 {
+            return Err(OcpError::Settings(format!(
+                "adaptive damping (lm_damping_max = {} > lm_damping) needs lm_damping > 0: it scales from there",
+                settings.lm_damping_max
+            )));
+        }
         if settings.control_rate_cost.len() != nu
             || settings
                 .control_rate_cost
@@ -693,10 +699,12 @@ impl Ocp {
             }
             let wm = params.manipulability_weight[k];
             if wm > 0.0 {
-                let m = self.model.manipulability(
+                // the gradient's path: allocation free (`manipulability` builds a dynamic J J^T)
+                let m = self.model.manipulability_gradient(
                     &x[3..],
                     self.settings.manipulability_eps,
                     &mut self.kin,
+                    &mut self.manip_grad,
                 );
                 if m > 0.0 {
                     cost += wm / m;

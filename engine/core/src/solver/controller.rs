@@ -23,8 +23,10 @@ pub struct ControllerSettings {
     /// two measurements are compared with the commanded ones plus the estimate, and the estimate moves
     /// toward them by tick_s / this; the predictions then add it to the commanded joint velocities
     /// (offset-free MPC: a force that holds a joint back is met with a larger command until the joint
-    /// moves as planned). With an exact plant it stays zero. Against a constraint (a grasped door
-    /// handle) it winds up to its bound: on in every stage, the pybullet door failed 5 of 5.
+    /// moves as planned). With an exact plant it stays zero while the joints move as commanded; where
+    /// something stops a joint (a grasped door handle, a joint limit) it winds up to its bound: on in
+    /// every stage, the pybullet door failed 5 of 5. A tick that bridged a failed solve with the held
+    /// plan still counts (its command was applied); a safe stop ends the estimate until `reset`.
     pub disturbance_time_constant_s: f64,
     /// bound of that estimate as a fraction of each joint's velocity limit; default 0.5
     pub disturbance_max_fraction: f64,
@@ -148,19 +150,26 @@ impl MpcController {
                 failed_ticks: self.failed_ticks,
             };
         }
+        // a state of the wrong length is refused below (validate_state); it must not reach the estimate
+        let shape_ok = x_meas.len() == self.x_prev.len();
         if !self.first {
             let fraction = self.settings.tick_s / self.rti.ocp().settings().dt;
             self.rti.shift(fraction);
-            if self.mode == ControlMode::Tracking && params.reject_disturbances {
+            if !params.reject_disturbances {
+                if self.offset.iter().any(|v| *v != 0.0) {
+                    self.offset.fill(0.0);
+                    self.rti
+                        .ocp_mut()
+                        .set_arm_velocity_offset(self.offset.as_slice());
+                }
+            } else if shape_ok {
+                // the last tick applied a plan's command (tracking or holding): estimate from it
                 self.estimate_offset(x_meas);
-            } else if self.offset.iter().any(|v| *v != 0.0) {
-                self.offset.fill(0.0);
-                self.rti
-                    .ocp_mut()
-                    .set_arm_velocity_offset(self.offset.as_slice());
             }
         }
-        self.x_prev.copy_from(x_meas);
+        if shape_ok {
+            self.x_prev.copy_from(x_meas);
+        }
         if !self.rti.is_initialized() {
             if let Err(e) = self.rti.ocp().validate_state(x_meas) {
                 return self.fail(x_meas, None, Some(e));
@@ -206,8 +215,8 @@ impl MpcController {
     /// minus the command applied in it (ControllerSettings::disturbance_time_constant_s).
     fn estimate_offset(&mut self, x_meas: &DVector<f64>) {
         let tau = self.settings.disturbance_time_constant_s;
-        if tau <= 0.0 {
-            return;
+        if tau.is_nan() || tau <= 0.0 {
+            return; // off (0), or not a number
         }
         let tick = self.settings.tick_s;
         let gain = (tick / tau).min(1.0);
@@ -220,6 +229,9 @@ impl MpcController {
             }
             let innovation = seen - self.u[nb + j] - self.offset[j];
             let bound = self.settings.disturbance_max_fraction * u_max[nb + j];
+            if bound.is_nan() || bound <= 0.0 {
+                continue; // a fraction of 0 (or not a number) keeps the estimate off
+            }
             self.offset[j] = (self.offset[j] + gain * innovation).clamp(-bound, bound);
         }
         self.rti

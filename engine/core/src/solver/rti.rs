@@ -134,6 +134,7 @@ impl RtiSolver {
         assert!(self.prepared, "RtiSolver::feedback called without prepare");
         self.prepared = false;
         self.stepped = false;
+        self.timings.damping_s = 0.0;
         self.qp.x0.copy_from(x_meas);
         self.qp.x0 -= &self.traj.x[0];
         // theta is unbounded: keep the step small when the measured heading wrapped around
@@ -188,7 +189,10 @@ impl RtiSolver {
         self.timings.damping_s = start.elapsed().as_secs_f64();
     }
 
-    /// Full SQP at a fixed measured state: repeat prepare + feedback until the step is below `tol`
+    /// Full SQP at a fixed measured state, adapting the damping as the RTI does (a Levenberg-Marquardt
+    /// SQP; its steps also shrink while the damping is high, which `tol` does not tell apart: measured,
+    /// without the adaptation here the step reach from (4, 0) in `tests/integration/controller.rs` ends
+    /// 14 mm off instead of 0.2 mm): repeat prepare + feedback until the step is below `tol`
     /// (max-norm) or `max_iter` iterations. Used to initialise the first tick (the peers start from a
     /// converged NLP solution too); returns the iterations taken and the last status.
     pub fn converge(
