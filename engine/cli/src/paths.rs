@@ -10,7 +10,10 @@ pub fn project_root() -> Result<PathBuf> {
         if is_root(&p) {
             return Ok(p);
         }
-        bail!("WBMPC_HOME={} does not contain sim/robots", p.display());
+        bail!(
+            "WBMPC_HOME={} does not contain sim/robots and stdlib/",
+            p.display()
+        );
     }
     let mut starts = Vec::new();
     if let Ok(cwd) = std::env::current_dir() {
@@ -26,11 +29,13 @@ pub fn project_root() -> Result<PathBuf> {
             }
         }
     }
-    bail!("cannot find the wbmpc project folder (with sim/robots): run from inside it or set WBMPC_HOME")
+    bail!("cannot find the wbmpc project folder (with sim/robots and stdlib/): run from inside it or set WBMPC_HOME")
 }
 
+/// A folder with `sim/robots` and `stdlib/` (a stray copy of `sim/` alone, e.g. in /tmp, is not one:
+/// behaviours run from there would lose the stdlib).
 fn is_root(p: &Path) -> bool {
-    p.join("sim/robots").is_dir()
+    p.join("sim/robots").is_dir() && p.join("stdlib").is_dir()
 }
 
 pub fn robots_dir(root: &Path) -> PathBuf {
@@ -39,4 +44,19 @@ pub fn robots_dir(root: &Path) -> PathBuf {
 
 pub fn worlds_dir(root: &Path) -> PathBuf {
     root.join("sim/worlds")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_root;
+
+    #[test]
+    fn a_folder_with_sim_robots_but_no_stdlib_is_not_the_project() {
+        let d = std::env::temp_dir().join(format!("wbmpc-root-{}", std::process::id()));
+        std::fs::create_dir_all(d.join("sim/robots")).unwrap();
+        assert!(!is_root(&d));
+        std::fs::create_dir_all(d.join("stdlib")).unwrap();
+        assert!(is_root(&d));
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }
