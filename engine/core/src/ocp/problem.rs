@@ -559,12 +559,7 @@ impl Ocp {
             // manipulability: residual rho = sqrt(w / m), cost w / m
             let wm = params.manipulability_weight[k];
             if wm > 0.0 {
-                let m = self.model.manipulability_gradient(
-                    &x[3..],
-                    self.settings.manipulability_eps,
-                    &mut self.kin,
-                    &mut self.manip_grad,
-                );
+                let m = self.manipulability_at(&x[3..]);
                 if m > 0.0 {
                     cost += wm / m;
                     let rho = (wm / m).sqrt();
@@ -661,6 +656,17 @@ impl Ocp {
         }
     }
 
+    /// m(q) of the arm posture `q`, its gradient into `self.manip_grad` (allocation free, unlike
+    /// `RobotModel::manipulability`, which builds a dynamic J J^T).
+    fn manipulability_at(&mut self, q: &[f64]) -> f64 {
+        self.model.manipulability_gradient(
+            q,
+            self.settings.manipulability_eps,
+            &mut self.kin,
+            &mut self.manip_grad,
+        )
+    }
+
     /// Control cost r u^2 at knot k, plus the control-rate cost at knot 0.
     fn control_cost(&self, k: usize, u: &DVector<f64>) -> f64 {
         let mut c: f64 = (0..u.len())
@@ -699,13 +705,7 @@ impl Ocp {
             }
             let wm = params.manipulability_weight[k];
             if wm > 0.0 {
-                // the gradient's path: allocation free (`manipulability` builds a dynamic J J^T)
-                let m = self.model.manipulability_gradient(
-                    &x[3..],
-                    self.settings.manipulability_eps,
-                    &mut self.kin,
-                    &mut self.manip_grad,
-                );
+                let m = self.manipulability_at(&x[3..]);
                 if m > 0.0 {
                     cost += wm / m;
                 }

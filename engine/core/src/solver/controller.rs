@@ -127,10 +127,7 @@ impl MpcController {
         self.failed_ticks = 0;
         self.mode = ControlMode::Tracking;
         self.first = true;
-        self.offset.fill(0.0);
-        self.rti
-            .ocp_mut()
-            .set_arm_velocity_offset(self.offset.as_slice());
+        self.clear_offset();
     }
 
     /// One control tick at measured state `x_meas` with this tick's parameters.
@@ -157,10 +154,7 @@ impl MpcController {
             self.rti.shift(fraction);
             if !params.reject_disturbances {
                 if self.offset.iter().any(|v| *v != 0.0) {
-                    self.offset.fill(0.0);
-                    self.rti
-                        .ocp_mut()
-                        .set_arm_velocity_offset(self.offset.as_slice());
+                    self.clear_offset();
                 }
             } else if shape_ok {
                 // the last tick applied a plan's command (tracking or holding): estimate from it
@@ -234,6 +228,14 @@ impl MpcController {
             }
             self.offset[j] = (self.offset[j] + gain * innovation).clamp(-bound, bound);
         }
+        self.rti
+            .ocp_mut()
+            .set_arm_velocity_offset(self.offset.as_slice());
+    }
+
+    /// Zero the velocity-offset estimate and the predictions' copy of it.
+    fn clear_offset(&mut self) {
+        self.offset.fill(0.0);
         self.rti
             .ocp_mut()
             .set_arm_velocity_offset(self.offset.as_slice());
