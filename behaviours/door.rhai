@@ -13,6 +13,17 @@
 //   retract  the arm returns to its ready posture; ends when the door is closed and the base is through
 // exit, close and retract are the paper's one Exit stage. Unlike Table II, grasp and open also give the base a
 // task (a standing point, then zero wheel speeds): left free, the base wanders into the leaf's swing.
+// Every stage but retract also keeps the arm's joints near the ready posture at a low weight (arm::centre).
+// Without it the arm drifted along its self-motion while it turned the handle: joint 1 sat within 0.07 rad
+// of its lower limit from the open stage on, and in exit the base had to turn to give the arm its reach,
+// wheels at their +-10 rad/s limit in 364 of 800 ticks (28-36 s) and the base swinging +-0.2 m about the
+// doorway line. With it the base backs through the doorway with the arm in front of it and the wheels never
+// saturate in exit; joint 1 keeps 1.13 rad from its limits, and joint-ticks within 0.1 rad of a limit fall
+// from 2572 to 595 (joint 6 still comes within 0.03 rad of its upper limit in exit; pybullet, unperturbed).
+// The base now turns round at the start of block instead (about 1 s at the wheel limit).
+// Measured window (wbmpc experiment door, 5 perturbed runs each): CENTRE_W 0.01 to 0.05 succeed 5 of 5;
+// 0.003 fails 5 of 5 (failed solves at the start of block, safe stop at 14.7 s), 0.1 fails 5 of 5 (the door
+// never opens, safe stop).
 // Every keypoint comes from the world's door frames, so moving or turning the door in the world file moves them.
 import "door_tools" as door;
 import "arm" as arm;
@@ -33,6 +44,7 @@ const SHUT = deg(20.0);        // the EE lets go of the closing door here
 const FAR = 0.75;              // where the EE first pushes the leaf, m from the hinge axis
 const NEAR = 0.35;             // where it holds the leaf last, m from the hinge axis
 const HEIGHT = 0.95;           // EE height on the leaf, m
+const CENTRE_W = 0.02;         // weight of arm::centre (EE tasks: 100)
 
 let s = door::open_sign(HINGE, HANDLE);
 let stand = door::polar(HINGE, HANDLE, s * deg(44.0), 1.30);   // where the base stands to grasp and open
@@ -46,24 +58,27 @@ let entry = door::through(DOORWAY, HINGE, HANDLE, -0.3, 0.04);
 let in_doorway = door::through(DOORWAY, HINGE, HANDLE, 0.25, 0.0);
 let beyond = door::through(DOORWAY, HINGE, HANDLE, 0.85, 0.0);
 
+let centre = arm::centre(CENTRE_W);
+
 let b = behaviour("door");
 b.stage("grasp", #{
     duration: 8.0,
-    tasks: [arm::reach_via_approach(HANDLE, 0.12, 7.0, 100.0), base_position(line_to(stand, 6.0)).weight(10.0)],
+    tasks: [centre, arm::reach_via_approach(HANDLE, 0.12, 7.0, 100.0), base_position(line_to(stand, 6.0)).weight(10.0)],
     on_end: close_gripper(),
 });
 b.stage("open", #{
     duration: 6.0,
-    tasks: [ee_pose(hold().wait(0.5).arc_about(HINGE, s * OPEN, 5.0)).weight(100.0), wheel_velocity(0.0).weight(100.0)],
+    tasks: [centre, ee_pose(hold().wait(0.5).arc_about(HINGE, s * OPEN, 5.0)).weight(100.0), wheel_velocity(0.0).weight(100.0)],
 });
 b.stage("block", #{
     duration: 6.0,
-    tasks: [ee_pose(previous()).weight(100.0), base_position(line_to(block, 4.0)).weight(50.0)],
+    tasks: [centre, ee_pose(previous()).weight(100.0), base_position(line_to(block, 4.0)).weight(50.0)],
 });
 b.stage("release", #{
     duration: 8.0,
     on_start: open_gripper(),
     tasks: [
+        centre,
         ee_pose(hold().wait(0.3).line_to(approach(at_rest, 0.12), 1.2).line_to(edge, 1.5).line_to(push_pre, 1.5)
             .line_to(push, 1.0).arc_about(HINGE, s * (HELD - REST), 2.5)).weight(100.0),
         wheel_velocity(0.0).weight(100.0),
@@ -73,6 +88,7 @@ b.stage("release", #{
 b.stage("exit", #{
     duration: 7.0,
     tasks: [
+        centre,
         ee_pose(hold().line_to(held_near, 6.0)).weight(100.0),
         base_position(line_to(entry, 3.0).line_to(in_doorway, 3.5)).weight(50.0),
     ],
@@ -80,6 +96,7 @@ b.stage("exit", #{
 b.stage("close", #{
     duration: 4.0,
     tasks: [
+        centre,
         ee_pose(hold(held_near).arc_about(HINGE, s * (SHUT - HELD), 4.0)).weight(100.0),
         base_position(line_to(beyond, 5.0)).weight(50.0),
     ],

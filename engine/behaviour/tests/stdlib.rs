@@ -110,6 +110,40 @@ b
     }
 }
 
+/// `arm::centre` is a second posture task (named, so it can sit beside `arm::retract`) towards the ready
+/// pose, with the weight it is given, in its stage only.
+#[test]
+fn centre_is_a_named_posture_task_towards_ready() {
+    let plan = compile_ok(
+        "centre.rhai",
+        r#"
+import "arm" as arm;
+let b = behaviour("centre");
+b.stage("hold", #{ duration: 1, tasks: [arm::hold_pose(100.0), arm::centre(0.02)] });
+b.stage("retract", #{ duration: 3, tasks: [arm::retract(7.0)] });
+b
+"#,
+    );
+    let robot = robot();
+    let (plan, params) = sample_at(plan, 0.0, 21);
+    let names: Vec<_> = plan.tasks().iter().map(|t| t.name.as_str()).collect();
+    assert_eq!(names, ["ee_pose", "joint_centre", "posture"]);
+    assert_eq!(plan.tasks()[1].kind, TaskKind::Posture);
+    let (centre, retract) = (TaskId(1), TaskId(2));
+    for k in 0..21 {
+        // the hold stage ends at 1 s: knots k > 10 are the retract stage's
+        let (want_centre, want_retract) = if k <= 10 { (0.02, 0.0) } else { (0.0, 7.0) };
+        assert_eq!(params.weights.get(centre, k), want_centre, "knot {k}");
+        assert_eq!(params.weights.get(retract, k), want_retract, "knot {k}");
+        if k <= 10 {
+            match &params.refs[centre.0][k] {
+                TaskReference::Posture(q) => assert_eq!(q, &robot.ready_pose),
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+}
+
 #[test]
 fn reach_via_approach_goes_through_the_pre_grasp_pose() {
     let plan = compile_ok(
