@@ -419,7 +419,7 @@ impl BehaviourEngine {
         let name = path.display().to_string();
         // script `print` goes to the log (target "script", shown by default; RUST_LOG=script=off hides it)
         engine.on_print(move |s| tracing::info!(target: "script", "[{name}] {s}"));
-        let mut roots = Vec::new();
+        let (mut roots, mut missing_roots) = (Vec::new(), Vec::new());
         let own = path
             .parent()
             .map(|p| {
@@ -431,13 +431,14 @@ impl BehaviourEngine {
             })
             .unwrap_or(Path::new("."));
         for root in std::iter::once(own.to_path_buf()).chain(self.ctx.search_path.iter().cloned()) {
-            if let Ok(real) = root.canonicalize() {
-                if !roots.contains(&real) {
-                    roots.push(real);
-                }
+            match root.canonicalize() {
+                Ok(real) if !roots.contains(&real) => roots.push(real),
+                Ok(_) => {}
+                Err(_) if !missing_roots.contains(&root) => missing_roots.push(root),
+                Err(_) => {}
             }
         }
-        engine.set_module_resolver(ConfinedResolver::new(session.clone(), roots));
+        engine.set_module_resolver(ConfinedResolver::new(session.clone(), roots, missing_roots));
         api::register(&mut engine, session.clone());
         engine
     }

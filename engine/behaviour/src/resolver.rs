@@ -29,15 +29,22 @@ pub(crate) struct ConfinedResolver {
     pub(crate) session: Arc<Session>,
     /// canonical roots, in search order
     pub(crate) roots: Vec<PathBuf>,
+    /// search folders that do not exist (named in the "cannot find library" error: a missing stdlib shows)
+    missing_roots: Vec<PathBuf>,
     cache: Mutex<BTreeMap<String, (AST, SharedModule)>>,
     stack: Mutex<Vec<String>>,
 }
 
 impl ConfinedResolver {
-    pub(crate) fn new(session: Arc<Session>, roots: Vec<PathBuf>) -> Self {
+    pub(crate) fn new(
+        session: Arc<Session>,
+        roots: Vec<PathBuf>,
+        missing_roots: Vec<PathBuf>,
+    ) -> Self {
         ConfinedResolver {
             session,
             roots,
+            missing_roots,
             cache: Mutex::new(BTreeMap::new()),
             stack: Mutex::new(Vec::new()),
         }
@@ -130,10 +137,23 @@ impl ConfinedResolver {
                 return Ok((real, manifest));
             }
         }
-        let searched: Vec<String> = self.roots.iter().map(|r| r.display().to_string()).collect();
+        let list = |dirs: &[PathBuf]| {
+            dirs.iter()
+                .map(|r| r.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let missing = if self.missing_roots.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; these search folders do not exist: {}",
+                list(&self.missing_roots)
+            )
+        };
         Err(err(format!(
-            "cannot find library \"{name}\" (searched {})",
-            searched.join(", ")
+            "cannot find library \"{name}\" (searched {}{missing})",
+            list(&self.roots)
         )))
     }
 

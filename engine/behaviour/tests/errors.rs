@@ -120,6 +120,32 @@ fn missing_import() {
     );
 }
 
+/// A search folder that does not exist (a missing stdlib, a mistyped --lib-path) is named in the error, so the
+/// user sees why the library was not found.
+#[test]
+fn missing_import_names_the_search_folders_that_do_not_exist() {
+    let dir = temp_dir("missing_root");
+    let p = write(
+        &dir,
+        "b.rhai",
+        "import \"arm\" as arm;\nlet b = behaviour(\"x\");\nb\n",
+    );
+    let gone = dir.join("no_such_stdlib");
+    let err = BehaviourEngine::new(ctx_with(vec![gone.clone()]))
+        .compile_file(&p)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        err,
+        format!(
+            "{}:1:1: cannot find library \"arm\" (searched {}; these search folders do not exist: {})",
+            p.display(),
+            dir.canonicalize().unwrap().display(),
+            gone.display()
+        )
+    );
+}
+
 #[test]
 fn escaping_imports() {
     check(
