@@ -28,7 +28,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     let mut figure_runs = Vec::new();
     let mut report = String::from("# Door opening and traversing (paper Fig. 7-8, Table II)\n\n");
     writeln!(report, "`behaviours/door.rhai` on the `door` world, `{}` simulator, {n} runs; robot start perturbed by up to +-3 cm and +-3 degrees, door hinge by up to +-2 cm and +-2 degrees, and the door's initial opening angle by 0 to {MAX_AJAR_DEG} degrees ajar (its closer shuts it within about 4 s, before the EE reaches the handle; the behaviour takes its keypoints on the closed door) (seed {SEED}; run 0 is unperturbed).\n", sim_word(sim))?;
-    report.push_str("| run | perturbation: robot start (x, y, theta); door hinge; door start angle | door success | duration [s] | stages (start s) |\n|---|---|---|---|---|\n");
+    report.push_str("| run | perturbation: robot start (x, y, theta); door hinge; door start angle | door success | duration [s] | solve median / p95 [ms] | wheel at its limit [ticks] | stages (start s) |\n|---|---|---|---|---|---|---|\n");
     for i in 0..n {
         let (dx, dy, dth) = if i == 0 {
             (0.0, 0.0, 0.0)
@@ -74,11 +74,14 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             .collect();
         writeln!(
             report,
-            "| {i} | ({dx:.3}, {dy:.3}, {:.1} deg); hinge ({hx:+.3}, {hy:+.3}) m, {:+.1} deg; {:.1} deg | {door_ok} | {:.1} | {} |",
+            "| {i} | ({dx:.3}, {dy:.3}, {:.1} deg); hinge ({hx:+.3}, {hy:+.3}) m, {:+.1} deg; {:.1} deg | {door_ok} | {:.1} | {:.2} / {:.2} | {} | {} |",
             dth.to_degrees(),
             hyaw.to_degrees(),
             ajar.to_degrees(),
             m.duration_s,
+            m.solve_ms.median,
+            m.solve_ms.p95,
+            m.base_limit_ticks,
             stages.join(", ")
         )?;
         let mut mj = serde_json::to_value(m)?;

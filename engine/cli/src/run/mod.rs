@@ -475,6 +475,10 @@ fn summarize_run(
             .fold(f64::INFINITY, f64::min),
         joint_limit_violation_max: jl.max(0.0),
         arm_command_chatter_ticks: arm_command_chatter_ticks(s, model.base().n_controls()),
+        base_limit_ticks: base_limit_ticks(
+            s.iter().map(|t| t.u.as_slice()),
+            model.base_control_max(),
+        ),
         realtime_factor: if wall_s > 0.0 {
             duration_s / wall_s
         } else {
@@ -503,6 +507,24 @@ pub fn arm_command_chatter_ticks(s: &[TickSample], n_base_u: usize) -> usize {
 /// see `arm_command_chatter_ticks`, rad/s
 pub const CHATTER_RADPS: f64 = 0.5;
 
+/// Ticks at which some base control (a wheel speed of a diff-drive base; vx, vy, omega of an omni base)
+/// is commanded within 1 % of its limit `max` (`RobotModel::base_control_max`): the base driven as hard as
+/// it can, e.g. spinning on the spot or fighting the arm for reach.
+/// `commands`: the commanded controls u of each tick, base first.
+pub fn base_limit_ticks<'a>(commands: impl IntoIterator<Item = &'a [f64]>, max: &[f64]) -> usize {
+    commands
+        .into_iter()
+        .filter(|u| {
+            max.iter()
+                .zip(u.iter())
+                .any(|(m, u)| u.abs() >= (1.0 - BASE_LIMIT_FRACTION) * m)
+        })
+        .count()
+}
+
+/// see `base_limit_ticks`
+pub const BASE_LIMIT_FRACTION: f64 = 0.01;
+
 /// (x, y) reference at knot 0 of the first base-position task with a positive weight there.
 fn base_reference(params: &HorizonParams) -> Option<[f64; 2]> {
     params
@@ -521,4 +543,23 @@ fn base_reference(params: &HorizonParams) -> Option<[f64; 2]> {
             }
             _ => None,
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base_limit_ticks_counts_ticks_with_a_base_control_at_its_limit() {
+        let max = [10.0, 10.0];
+        let ticks: [&[f64]; 5] = [
+            &[0.0, 0.0, 2.175],    // an arm joint at its limit is not counted
+            &[9.95, 3.0, 0.0],     // within 1 %
+            &[-3.0, -10.0, 0.0],   // at the limit, backwards
+            &[9.8, -9.8, 0.0],     // 2 % below
+            &[f64::NAN, 0.0, 0.0], // no command is not a limit
+        ];
+        assert_eq!(base_limit_ticks(ticks, &max), 2);
+        assert_eq!(base_limit_ticks(ticks, &[20.0, 20.0]), 0);
+    }
 }
