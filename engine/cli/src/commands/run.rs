@@ -15,6 +15,9 @@ use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
 use wbmpc_core::world::World;
 use wbmpc_sim::{KinematicSim, SimBackend};
 
+/// `wbmpc run` prints a progress line every this many seconds of simulated time (and at each stage start)
+const PROGRESS_EVERY_S: f64 = 10.0;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum SimChoice {
     /// the engine's own kinematic model, integrated exactly (no physics, no Python)
@@ -321,7 +324,22 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         // the GIF, and the same frames as PNG on the recording's /camera/chase
         sink.start(&out_dir.join("run.gif"), recording.image_sink())?;
     }
-    let mut on_tick = |s: &crate::run::TickSample| recording.on_tick(s);
+    // progress on stderr: each stage as it starts, and every 10 s of simulated time
+    let (mut last_stage, mut next_progress_s) = (None::<String>, PROGRESS_EVERY_S);
+    let mut on_tick = |s: &crate::run::TickSample| {
+        if last_stage.as_deref() != Some(s.stage.as_str()) {
+            if !s.stage.is_empty() {
+                eprintln!("[run] t = {:6.2} s: stage '{}'", s.t, s.stage);
+            }
+            last_stage = Some(s.stage.clone());
+        } else if s.t >= next_progress_s {
+            eprintln!("[run] t = {:6.2} s", s.t);
+        }
+        while s.t >= next_progress_s {
+            next_progress_s += PROGRESS_EVERY_S;
+        }
+        recording.on_tick(s)
+    };
     let setup = RunSetup {
         model: &model,
         world: Some(&world),
