@@ -41,8 +41,7 @@ fn retract(weight) {
 /// Keep the arm's joints near its ready posture, at a weight low enough to leave the EE task almost
 /// untouched (a posture task named `joint_centre`, Q = 10 I). With an EE task alone the 7-DoF arm
 /// drifts along its self-motion toward joint limits; this resolves the redundancy towards the ready
-/// posture, away from the limits. A retracting stage does not need it (`arm::retract` pulls to the
-/// same posture, harder).
+/// posture. A retracting stage does not need it (`arm::retract` pulls to the same posture, harder).
 /// e.g. `arm::centre(0.02)`
 fn centre(weight) {
     posture("ready").named("joint_centre").weight(weight)

@@ -148,7 +148,7 @@ fn door_opened_traversed_and_closed_in_pybullet() {
     let timeline = m["door"]["timeline"].as_array().unwrap();
     assert!(timeline.len() > 100, "one entry every 0.25 s");
     // the base is not driven at its wheel limit for long: 104-189 ticks in the 5 runs of `experiment door`
-    // (mostly the turn at the start of block); 421 before the behaviour kept the arm's joints centred, when
+    // (mostly the turn at the start of block); 421 before the behaviour kept the arm near its ready posture (arm::centre), when
     // the arm's reach in exit was bought by turning the base back and forth
     let limit = m["base_limit_ticks"].as_u64().unwrap();
     assert!(

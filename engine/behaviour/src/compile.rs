@@ -432,10 +432,18 @@ impl BehaviourEngine {
             .unwrap_or(Path::new("."));
         for root in std::iter::once(own.to_path_buf()).chain(self.ctx.search_path.iter().cloned()) {
             match root.canonicalize() {
-                Ok(real) if !roots.contains(&real) => roots.push(real),
-                Ok(_) => {}
-                Err(_) if !missing_roots.contains(&root) => missing_roots.push(root),
-                Err(_) => {}
+                Ok(real) if real.is_dir() => {
+                    if !roots.contains(&real) {
+                        roots.push(real);
+                    }
+                }
+                // missing, not a folder, or not readable: named in a "cannot find library" error
+                _ => {
+                    let shown = std::path::absolute(&root).unwrap_or(root);
+                    if !missing_roots.contains(&shown) {
+                        missing_roots.push(shown);
+                    }
+                }
             }
         }
         engine.set_module_resolver(ConfinedResolver::new(session.clone(), roots, missing_roots));

@@ -29,7 +29,8 @@ pub(crate) struct ConfinedResolver {
     pub(crate) session: Arc<Session>,
     /// canonical roots, in search order
     pub(crate) roots: Vec<PathBuf>,
-    /// search folders that do not exist (named in the "cannot find library" error: a missing stdlib shows)
+    /// search folders that do not exist or are not folders (named in the "cannot find library" error, so
+    /// that a missing stdlib or a mistyped --lib-path shows)
     missing_roots: Vec<PathBuf>,
     cache: Mutex<BTreeMap<String, (AST, SharedModule)>>,
     stack: Mutex<Vec<String>>,
@@ -143,17 +144,19 @@ impl ConfinedResolver {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        let missing = if self.missing_roots.is_empty() {
-            String::new()
-        } else {
-            format!(
-                "; these search folders do not exist: {}",
+        let mut parts = Vec::new();
+        if !self.roots.is_empty() {
+            parts.push(format!("searched {}", list(&self.roots)));
+        }
+        if !self.missing_roots.is_empty() {
+            parts.push(format!(
+                "these search folders do not exist or are not folders: {}",
                 list(&self.missing_roots)
-            )
-        };
+            ));
+        }
         Err(err(format!(
-            "cannot find library \"{name}\" (searched {}{missing})",
-            list(&self.roots)
+            "cannot find library \"{name}\" ({})",
+            parts.join("; ")
         )))
     }
 

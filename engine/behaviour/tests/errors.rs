@@ -131,17 +131,19 @@ fn missing_import_names_the_search_folders_that_do_not_exist() {
         "import \"arm\" as arm;\nlet b = behaviour(\"x\");\nb\n",
     );
     let gone = dir.join("no_such_stdlib");
-    let err = BehaviourEngine::new(ctx_with(vec![gone.clone()]))
+    let file = write(&dir, "not_a_folder", "");
+    let err = BehaviourEngine::new(ctx_with(vec![gone.clone(), file.clone(), gone.clone()]))
         .compile_file(&p)
         .unwrap_err()
         .to_string();
     assert_eq!(
         err,
         format!(
-            "{}:1:1: cannot find library \"arm\" (searched {}; these search folders do not exist: {})",
+            "{}:1:1: cannot find library \"arm\" (searched {}; these search folders do not exist or are not folders: {}, {})",
             p.display(),
             dir.canonicalize().unwrap().display(),
-            gone.display()
+            gone.display(),
+            file.display()
         )
     );
 }

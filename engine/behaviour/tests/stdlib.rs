@@ -110,8 +110,8 @@ b
     }
 }
 
-/// `arm::centre` is a second posture task (named, so it can sit beside `arm::retract`) towards the ready
-/// pose, with the weight it is given, in its stage only.
+/// `arm::centre` is a posture task of its own (named `joint_centre`, so it is not merged with
+/// `arm::retract`'s posture task) towards the ready pose, with the weight it is given, in its stage only.
 #[test]
 fn centre_is_a_named_posture_task_towards_ready() {
     let plan = compile_ok(

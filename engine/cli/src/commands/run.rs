@@ -332,11 +332,12 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
                 eprintln!("[run] t = {:6.2} s: stage '{}'", s.t, s.stage);
             }
             last_stage = Some(s.stage.clone());
-        } else if s.t >= next_progress_s {
+        } else if s.t + 1e-9 >= next_progress_s {
             eprintln!("[run] t = {:6.2} s", s.t);
         }
-        while s.t >= next_progress_s {
-            next_progress_s += PROGRESS_EVERY_S;
+        if s.t.is_finite() && s.t + 1e-9 >= next_progress_s {
+            next_progress_s =
+                ((s.t + 1e-9) / PROGRESS_EVERY_S).floor() * PROGRESS_EVERY_S + PROGRESS_EVERY_S;
         }
         recording.on_tick(s)
     };

@@ -58,7 +58,8 @@ pub fn run_args(words: &[String]) -> Result<RunArgs> {
         .args)
 }
 
-/// Run one experiment run into `dir/runs/<label>`; prints one progress line.
+/// Run one experiment run into `dir/runs/<label>`; prints its command and its result (and the run prints
+/// its own progress lines).
 pub fn run_one(dir: &Path, label: &str, mut words: Vec<String>) -> Result<RunOutcome> {
     let out = dir.join("runs").join(label);
     words.push("--out".into());

@@ -62,8 +62,8 @@ pub struct RunMetrics {
     /// |u[t+1] - 2 u[t] + u[t-1]| above 0.5 rad/s (`run::arm_command_chatter_ticks`): a few at stage
     /// switches, one per tick when the plan flips between two branches
     pub arm_command_chatter_ticks: usize,
-    /// ticks at which some base control (a wheel speed) is commanded within 1 % of its limit
-    /// (`run::base_limit_ticks`)
+    /// ticks at which some base control (a wheel speed of a diff-drive base; vx, vy, omega of an omni
+    /// base) is commanded within 1 % of its limit (`run::base_limit_ticks`)
     pub base_limit_ticks: usize,
     pub realtime_factor: f64,
     pub plan_versions: Vec<String>,
