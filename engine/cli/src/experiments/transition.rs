@@ -46,6 +46,37 @@ fn base_lag(samples: &[TickSample], at: f64) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
+/// Min, mean and max base speed over [from, to) s.
+fn speed_over(samples: &[TickSample], from: f64, to: f64) -> [f64; 3] {
+    let v: Vec<f64> = samples
+        .iter()
+        .filter(|t| t.t >= from && t.t < to)
+        .map(|t| t.base_speed_mps)
+        .collect();
+    if v.is_empty() {
+        return [f64::NAN; 3];
+    }
+    [
+        v.iter().cloned().fold(f64::INFINITY, f64::min),
+        v.iter().sum::<f64>() / v.len() as f64,
+        v.iter().cloned().fold(0.0, f64::max),
+    ]
+}
+
+/// Speed of the base reference between `from` and `to` s (NaN without a weighted base task then).
+fn reference_speed(samples: &[TickSample], from: f64, to: f64) -> f64 {
+    let at = |when: f64| {
+        samples
+            .iter()
+            .filter(|t| t.t >= when - 1e-9 && t.t <= when + 0.1)
+            .find_map(|t| t.base_reference)
+    };
+    match (at(from), at(to)) {
+        (Some(a), Some(b)) => ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt() / (to - from),
+        _ => f64::NAN,
+    }
+}
+
 fn metres(v: f64) -> String {
     if v.is_finite() {
         format!("{v:.3}")
@@ -60,6 +91,10 @@ struct Pair {
     lag_switch: [f64; 2],
     ee_final: [f64; 2],
     chatter: [usize; 2],
+    /// min, mean, max base speed while the switch is in the MPC's horizon, after its first 0.2 s
+    preview_speed: [[f64; 3]; 2],
+    /// speed of the base line over the preview
+    line_speed: f64,
     series: Vec<serde_json::Value>,
 }
 
@@ -76,6 +111,8 @@ fn run_pair(dir: &Path, prefix: &str, file: &str, sim: SimChoice) -> Result<Pair
         lag_switch: [0.0; 2],
         ee_final: [0.0; 2],
         chatter: [0; 2],
+        preview_speed: [[f64::NAN; 3]; 2],
+        line_speed: f64::NAN,
         series: Vec::new(),
     };
     for (i, ctl) in ["wbmpc", "ik-wbc"].iter().enumerate() {
@@ -95,6 +132,10 @@ fn run_pair(dir: &Path, prefix: &str, file: &str, sim: SimChoice) -> Result<Pair
         p.lag_switch[i] = base_lag(&out.samples, SWITCH_S);
         p.ee_final[i] = out.metrics.ee_position_error_m.r#final;
         p.chatter[i] = out.metrics.arm_command_chatter_ticks;
+        p.preview_speed[i] = speed_over(&out.samples, SWITCH_S - PREVIEW_S + 0.2, SWITCH_S);
+        if i == 0 {
+            p.line_speed = reference_speed(&out.samples, SWITCH_S - PREVIEW_S, SWITCH_S);
+        }
         p.series.push(json!({"controller": ctl, "base_speed": out.samples.iter().step_by(5).map(|t| [t.t, t.base_speed_mps]).collect::<Vec<_>>()}));
     }
     Ok(p)
@@ -152,12 +193,14 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     if !ok {
         report.push_str("\nThe 50 % target is not reached in this run (see the table).\n");
     }
+    let [lo, mean, hi] = main.preview_speed[0];
+    writeln!(report, "\nMeasured in this run: the MPC's base speed from {:.1} to {SWITCH_S:.1} s (the switch in its horizon) is {lo:.3} / {mean:.3} / {hi:.3} m/s (min / mean / max), a plateau. It catches up at a nearly constant speed, which gives the lowest peak for the lag it has when the switch enters its horizon: {} m at {:.0} s over {PREVIEW_S:.0} s, less the {} m it leaves for after the switch, plus the line's own {:.3} m/s, is {:.3} m/s. A lower peak needs a smaller lag when the switch enters the horizon (the weights before the switch) or a longer preview (the horizon); the baseline's peak is set by its lag at the switch ({} m) and its gain.", SWITCH_S - PREVIEW_S + 0.2, metres(main.lag_preview[0]), SWITCH_S - PREVIEW_S, metres(main.lag_switch[0]), main.line_speed, (main.lag_preview[0] - main.lag_switch[0]) / PREVIEW_S + main.line_speed, metres(main.lag_switch[1]))?;
     report.push_str("\nThe MPC's max sits on a 10 Hz sawtooth of its commanded base speed (measured in pybullet: 0.212 to 0.237 m/s in the last 0.1 s before the switch). The switch moves one knot closer every 0.1 s (the paper's rule: the new weights for knots k > (t_s - t) / dt), and each such step raises the optimal catch-up speed before the tick-by-tick re-planning relaxes it again.\n");
     report.push_str("\nArm command chatter counts the ticks at which an arm joint's commanded velocity turned by more than 0.5 rad/s (`arm_command_chatter_ticks` of each run's metrics.json). Once the base backs away from the held EE, the arm stretches toward a pose it cannot reach, where the Gauss-Newton model misses the curvature of the EE cost. With a fixed Levenberg-Marquardt term (1e-2, before commit dace089) the MPC's plan flipped between a stretched and a folded elbow every tick from 5 s on (986 of 1501 ticks kinematic, +-2 rad/s on joint 4), and in pybullet the base speed carried that chatter into the max (0.240 m/s then). The adaptive term (`OcpSettings::lm_damping_max`) raises the damping while the model mispredicts its own steps and leaves a few ticks.\n");
     report.push_str("\nWithout a wheel-speed cost (the earlier version of this behaviour: EE 100 / base 10, then EE 1 / base 100) the MPC does not spread the catch-up at all: its control cost on the wheels (R = 1e-3) is tiny next to the base weight, so closing the gap at the wheel-speed limit right at the switch is its optimum (measured then: 1.0 vs 0.28 m/s kinematic, 0.65 vs 0.31 m/s pybullet). For a pure lag, with one wheel cost shared by both controllers, the MPC's feedback gain (1/sqrt(rho), rho = wheel cost / base weight per unit of speed) is about twice the baseline's (k/(1 + rho)) or more, for any shared wheel cost (a single-integrator estimate; with the 2 s horizon the MPC's gain is tanh(T / sqrt(rho)) / sqrt(rho), still 1.88x or more): a lower peak has to come from starting early, i.e. from the preview.\n");
     write_outputs(
         dir,
-        &json!({"experiment": "transition", "sim": sim_word(sim), "base_speed_max_mps": {"wbmpc": main.speed[0], "ik_wbc": main.speed[1]}, "reduction": main.reduction(), "base_lag_at_switch_m": {"wbmpc": main.lag_switch[0], "ik_wbc": main.lag_switch[1]}, "arm_command_chatter_ticks": {"wbmpc": main.chatter[0], "ik_wbc": main.chatter[1]}, "runs": main.series, "preview_only": control_json}),
+        &json!({"experiment": "transition", "sim": sim_word(sim), "base_speed_max_mps": {"wbmpc": main.speed[0], "ik_wbc": main.speed[1]}, "reduction": main.reduction(), "base_lag_at_switch_m": {"wbmpc": main.lag_switch[0], "ik_wbc": main.lag_switch[1]}, "arm_command_chatter_ticks": {"wbmpc": main.chatter[0], "ik_wbc": main.chatter[1]}, "preview_speed_mps": {"wbmpc": main.preview_speed[0], "ik_wbc": main.preview_speed[1], "from_s": SWITCH_S - PREVIEW_S + 0.2, "to_s": SWITCH_S, "order": "min, mean, max"}, "base_line_speed_mps": main.line_speed, "runs": main.series, "preview_only": control_json}),
         &report,
     )?;
     print!("{report}");
