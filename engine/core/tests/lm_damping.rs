@@ -1,24 +1,13 @@
 //! The adaptive Levenberg-Marquardt term of the RTI: the QP's Gauss-Newton model of the cost (which the
 //! adaptation compares with the cost of the new plan), the adaptation rule, and its settings.
+mod common;
+use common::panda;
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::path::Path;
-use std::sync::Arc;
-use wbmpc_core::model::RobotModel;
 use wbmpc_core::ocp::{Ocp, OcpError, Trajectory};
 use wbmpc_core::reference_scenario::ReferenceScenario;
 use wbmpc_core::solver::{OcpQp, OcpQpSolution};
-
-fn panda() -> Arc<RobotModel> {
-    Arc::new(
-        RobotModel::resolve(
-            "panda-diffdrive",
-            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots"),
-        )
-        .unwrap(),
-    )
-}
 
 fn random_vec(n: usize, scale: f64, rng: &mut ChaCha8Rng) -> DVector<f64> {
     DVector::from_fn(n, |_, _| scale * rng.gen_range(-1.0..1.0))

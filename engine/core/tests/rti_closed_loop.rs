@@ -1,22 +1,12 @@
 //! Closed-loop tests of the RTI controller on the reference scenario with the exact model as plant.
-use std::path::Path;
-use std::sync::Arc;
-use wbmpc_core::model::{Rk4Workspace, RobotModel};
+mod common;
+use common::panda;
+use wbmpc_core::model::Rk4Workspace;
 use wbmpc_core::ocp::Ocp;
 use wbmpc_core::reference_scenario::ReferenceScenario;
 use wbmpc_core::solver::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus, RtiSolver,
 };
-
-fn panda() -> Arc<RobotModel> {
-    Arc::new(
-        RobotModel::resolve(
-            "panda-diffdrive",
-            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots"),
-        )
-        .unwrap(),
-    )
-}
 
 /// Wraps a backend and checks every solution it returns against the QP's constraints.
 struct Checked(ClarabelBackend, std::sync::Arc<std::sync::Mutex<f64>>);

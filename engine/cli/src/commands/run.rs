@@ -325,17 +325,17 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         sink.start(&out_dir.join("run.gif"), recording.image_sink())?;
     }
     // progress on stderr: each stage as it starts, and every 10 s of simulated time
-    let (mut last_stage, mut next_progress_s) = (None::<String>, PROGRESS_EVERY_S);
+    // (a source without stages reports "": nothing to print for it)
+    let (mut last_stage, mut next_progress_s) = (String::new(), PROGRESS_EVERY_S);
     let mut on_tick = |s: &crate::run::TickSample| {
-        if last_stage.as_deref() != Some(s.stage.as_str()) {
-            if !s.stage.is_empty() {
-                eprintln!("[run] t = {:6.2} s: stage '{}'", s.t, s.stage);
-            }
-            last_stage = Some(s.stage.clone());
-        } else if s.t + 1e-9 >= next_progress_s {
+        let at_mark = s.t + 1e-9 >= next_progress_s;
+        if s.stage != last_stage {
+            eprintln!("[run] t = {:6.2} s: stage '{}'", s.t, s.stage);
+            last_stage.clone_from(&s.stage);
+        } else if at_mark {
             eprintln!("[run] t = {:6.2} s", s.t);
         }
-        if s.t.is_finite() && s.t + 1e-9 >= next_progress_s {
+        if at_mark && s.t.is_finite() {
             next_progress_s =
                 ((s.t + 1e-9) / PROGRESS_EVERY_S).floor() * PROGRESS_EVERY_S + PROGRESS_EVERY_S;
         }

@@ -33,17 +33,20 @@ pub fn transition_speed(samples: &[TickSample]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Distance of the base from its reference at the first tick at or after `at` that has one, within
-/// 0.1 s (NaN when no base-position task is weighted then).
-fn base_lag(samples: &[TickSample], at: f64) -> f64 {
+/// The first tick at or after `at`, within 0.1 s, that has a base reference, with that reference
+/// (None when no base-position task is weighted then).
+fn base_reference_near(samples: &[TickSample], at: f64) -> Option<(&TickSample, [f64; 2])> {
     samples
         .iter()
         .filter(|t| t.t >= at - 1e-9 && t.t <= at + 0.1)
-        .find_map(|t| {
-            t.base_reference
-                .map(|r| ((r[0] - t.x[0]).powi(2) + (r[1] - t.x[1]).powi(2)).sqrt())
-        })
-        .unwrap_or(f64::NAN)
+        .find_map(|t| t.base_reference.map(|r| (t, r)))
+}
+
+/// Distance of the base from its reference at `at` (`base_reference_near`; NaN without one).
+fn base_lag(samples: &[TickSample], at: f64) -> f64 {
+    base_reference_near(samples, at).map_or(f64::NAN, |(t, r)| {
+        ((r[0] - t.x[0]).powi(2) + (r[1] - t.x[1]).powi(2)).sqrt()
+    })
 }
 
 /// Min, mean and max base speed over [from, to) s.
@@ -65,14 +68,13 @@ fn speed_over(samples: &[TickSample], from: f64, to: f64) -> [f64; 3] {
 
 /// Speed of the base reference between `from` and `to` s (NaN without a weighted base task then).
 fn reference_speed(samples: &[TickSample], from: f64, to: f64) -> f64 {
-    let at = |when: f64| {
-        samples
-            .iter()
-            .filter(|t| t.t >= when - 1e-9 && t.t <= when + 0.1)
-            .find_map(|t| t.base_reference)
-    };
-    match (at(from), at(to)) {
-        (Some(a), Some(b)) => ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt() / (to - from),
+    match (
+        base_reference_near(samples, from),
+        base_reference_near(samples, to),
+    ) {
+        (Some((_, a)), Some((_, b))) => {
+            ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt() / (to - from)
+        }
         _ => f64::NAN,
     }
 }
