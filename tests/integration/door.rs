@@ -211,7 +211,7 @@ fn door_metrics_fail_a_run_that_stays_in_front() {
 #[test]
 fn gripper_and_base_links_of_the_panda() {
     let model = panda();
-    let mut gripper = wbmpc::run::door::gripper_links(&model);
+    let mut gripper = wbmpc_runtime::door::gripper_links(&model);
     gripper.sort();
     assert_eq!(
         gripper,
@@ -222,7 +222,7 @@ fn gripper_and_base_links_of_the_panda() {
             "panda_rightfinger"
         ]
     );
-    let base = wbmpc::run::door::base_links(&model);
+    let base = wbmpc_runtime::door::base_links(&model);
     assert!(
         base.iter().any(|l| l == "base_link") && base.iter().any(|l| l == "left_wheel_link"),
         "{base:?}"
@@ -266,7 +266,7 @@ b
         let world_path = dir.join(format!("door-{opens}.toml"));
         std::fs::write(&world_path, &text).unwrap();
         let world = World::load(&world_path).unwrap();
-        let ctx = wbmpc::run::behaviour_source::script_context(&model, &world, &[], &root());
+        let ctx = wbmpc::paths::script_context(&model, &world, &[], &root());
         let plan = BehaviourEngine::new(ctx)
             .compile_source(&dir.join("check.rhai"), script)
             .unwrap_or_else(|e| panic!("{e}"));

@@ -3,12 +3,12 @@
 //! collision circles off the obstacles, and refuses bad weights and states by name.
 use crate::common::{panda, wbmpc};
 use nalgebra::DVector;
-use wbmpc::run::controller::WholeBodyController;
 use wbmpc_core::ik_wbc::{IkWbcController, IkWbcSettings};
 use wbmpc_core::ocp::{
     EmptyField, HorizonParams, OrientationError, TaskId, TaskKind, TaskReference, TaskSpec,
 };
 use wbmpc_core::solver::ControlMode;
+use wbmpc_runtime::Controller;
 
 fn run_reach(tag: &str, extra: &[&str]) -> serde_json::Value {
     let dir = std::env::temp_dir().join(format!("wbmpc-ikwbc-{}-{tag}", std::process::id()));
@@ -120,7 +120,7 @@ fn ik_wbc_refuses_bad_weights_and_states_naming_them() {
             q_diag: vec![1.0; 2],
         },
     ];
-    let mut ctl: Box<dyn WholeBodyController> = Box::new(
+    let mut ctl: Box<dyn Controller> = Box::new(
         IkWbcController::new(
             model.clone(),
             tasks.clone(),
@@ -138,14 +138,14 @@ fn ik_wbc_refuses_bad_weights_and_states_naming_them() {
     params.refs[0][0] = TaskReference::Pose(model.world_from_ee(x.as_slice()));
     params.weights.fill_row(TaskId(0), 1.0);
     params.weights.set(TaskId(1), 12, -0.5);
-    let r = ctl.tick(&x, &params, &EmptyField);
+    let r = ctl.feedback(&x, &params, &EmptyField);
     assert_eq!(r.mode, ControlMode::Holding);
     assert_eq!(
         r.fault.as_deref(),
         Some("weight of task 'base' at knot 12 is -0.5: weights must be finite and >= 0")
     );
     params.weights.set(TaskId(1), 12, f64::NAN);
-    let r = ctl.tick(&x, &params, &EmptyField);
+    let r = ctl.feedback(&x, &params, &EmptyField);
     assert_eq!(
         r.fault.as_deref(),
         Some("weight of task 'base' at knot 12 is NaN: weights must be finite and >= 0")
@@ -153,12 +153,12 @@ fn ik_wbc_refuses_bad_weights_and_states_naming_them() {
     params.weights.set(TaskId(1), 12, 0.0);
     let mut bad_x = x.clone();
     bad_x[6] = f64::NAN;
-    let r = ctl.tick(&bad_x, &params, &EmptyField);
+    let r = ctl.feedback(&bad_x, &params, &EmptyField);
     assert_eq!(
         r.fault.as_deref(),
         Some("measured state entry 6 (panda_joint4) is NaN: not finite")
     );
-    let r = ctl.tick(&x, &params, &EmptyField);
+    let r = ctl.feedback(&x, &params, &EmptyField);
     assert_eq!((r.mode, r.fault), (ControlMode::Tracking, None));
     // holding still at the start pose: the command is (close to) zero
     assert!(ctl.command().0.amax() < 1e-3, "{}", ctl.command().0);

@@ -509,12 +509,11 @@ fn replay_gif_of_a_run_without_video_says_how_to_get_one() {
 #[test]
 fn figures_from_an_in_memory_run_match_those_from_its_recording() {
     let dir = tmp("memory");
-    let words: Vec<String> = ["reach", "--reach-s", "0.3", "--out"]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([dir.display().to_string()])
-        .collect();
-    let args = wbmpc::experiments::run_args(&words).unwrap();
+    let args = wbmpc::commands::run::RunArgs {
+        reach_s: 0.3,
+        out: Some(dir.clone()),
+        ..Default::default()
+    };
     let (outcome, out_dir) = wbmpc::commands::run::run_with(&args).unwrap();
     let from_file = wbmpc_record::read_mcap(&out_dir.join("run.mcap")).unwrap();
     let files = wbmpc::commands::plot::plot_outcome(

@@ -10,6 +10,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use wbmpc_core::ocp::{TaskReference, TaskSpec};
+use wbmpc_core::Measurement;
 
 /// One stage as the dry run saw it.
 #[derive(Clone, Debug, PartialEq)]
@@ -91,14 +92,8 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
     let mut runner = PlanRunner::new(plan.clone());
     runner.assume_conditions_hold(true);
     let mut params = runner.new_params(KNOTS);
-    let mut obs = Observation {
-        t: 0.0,
-        x: ctx.robot.start_x.clone(),
-        world_from_ee: ctx.robot.world_from_ee_start,
-        world_joints: ctx.world.initial_joints(),
-        grasped: false,
-        contacts: vec![],
-    };
+    let mut measured = Measurement::new(0.0, ctx.robot.start_x.clone());
+    measured.world_joints = ctx.world.initial_joints();
     let total: f64 = plan
         .stages()
         .iter()
@@ -116,7 +111,8 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
     let step = TICK.max((total + 2.0) / 50_000.0);
     let ticks = ((total + 2.0) / step).ceil() as usize;
     for tick in 0..ticks {
-        obs.t = tick as f64 * step;
+        measured.t = tick as f64 * step;
+        let obs = Observation::new(&measured, ctx.robot.world_from_ee_start);
         for e in runner.update(&obs) {
             match e {
                 StageEvent::StageStarted { index, t, .. } => starts[index] = t,

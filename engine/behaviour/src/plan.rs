@@ -128,12 +128,8 @@ pub enum OnTimeout {
     Abort,
 }
 
-/// Gripper commands fired at stage boundaries.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum GripperCommand {
-    Open,
-    Close,
-}
+/// Gripper commands fired at stage boundaries (`Open` or `Close`): the robot's own command type.
+pub use wbmpc_core::GripperCommand;
 
 /// A task active in a stage: its weight over the stage and its reference.
 #[derive(Clone, Debug)]

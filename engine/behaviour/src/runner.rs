@@ -7,20 +7,30 @@ use crate::plan::{Condition, EndRule, GripperCommand, OnTimeout, Plan, Reference
 use nalgebra::{DVector, Isometry3, Vector2};
 use std::sync::Arc;
 use wbmpc_core::ocp::{HorizonParams, TaskId, TaskKind, TaskReference, TaskSpec};
+use wbmpc_core::Measurement;
 
-/// The measured state the runner sees each tick.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Observation {
-    /// run time, s (the MPC's clock; it keeps running across plan swaps)
-    pub t: f64,
-    /// whole-body state (x, y, theta, q...)
-    pub x: DVector<f64>,
+/// What the runner sees each tick: the robot's measurement and the EE pose derived from it (the
+/// host has the robot model; the runner does not). A view: nothing is copied.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    pub measurement: &'a Measurement,
     pub world_from_ee: Isometry3<f64>,
-    /// world joint positions by name, e.g. ("door/hinge", 0.3)
-    pub world_joints: Vec<(String, f64)>,
-    pub grasped: bool,
-    /// pairs of bodies in contact
-    pub contacts: Vec<(String, String)>,
+}
+
+impl<'a> Observation<'a> {
+    pub fn new(measurement: &'a Measurement, world_from_ee: Isometry3<f64>) -> Self {
+        Observation {
+            measurement,
+            world_from_ee,
+        }
+    }
+}
+
+impl std::ops::Deref for Observation<'_> {
+    type Target = Measurement;
+    fn deref(&self) -> &Measurement {
+        self.measurement
+    }
 }
 
 /// What happened in one `update`.
@@ -765,10 +775,10 @@ fn eval(
         Condition::BaseNear { point, tolerance_m } => (base_of(obs) - point).norm() < *tolerance_m,
         Condition::BaseBeyond { point, normal } => (base_of(obs) - point).dot(normal) > 0.0,
         Condition::Grasped(want) => obs.grasped == *want,
-        Condition::Contact(a, b) => obs
-            .contacts
-            .iter()
-            .any(|(x, y)| (x == a && y == b) || (x == b && y == a)),
+        Condition::Contact(a, b) => obs.contacts.iter().any(|c| {
+            let (x, y) = (&c.robot_link, &c.other);
+            (x == a && y == b) || (x == b && y == a)
+        }),
         Condition::Elapsed(s) => elapsed >= *s,
         Condition::All(cs) => {
             for c in cs {

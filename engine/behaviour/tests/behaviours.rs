@@ -113,10 +113,10 @@ fn transition_switches_priority_from_the_ee_to_the_base_at_7_s_with_no_manipulab
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(21);
-    runner.update(&observation(0.0, &robot));
+    runner.update(&observation(0.0, &robot).view());
     let obs = observation(6.0, &robot);
-    runner.update(&obs);
-    runner.sample(6.0, 0.1, &obs, &mut params).unwrap();
+    runner.update(&obs.view());
+    runner.sample(6.0, 0.1, &obs.view(), &mut params).unwrap();
     let ee = params.weights.row(TaskId(0));
     let base = params.weights.row(TaskId(1));
     let wheels = params.weights.row(TaskId(2));
@@ -153,13 +153,13 @@ fn hold_under_push_holds_the_start_pose_with_no_base_reference() {
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(21);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     // pushed: the EE moved 3 cm; the reference stays the pose measured at the start
     obs.t = 3.0;
     obs.world_from_ee.translation.vector.y += 0.03;
     obs.x[0] += 0.1;
-    runner.update(&obs);
-    runner.sample(3.0, 0.1, &obs, &mut params).unwrap();
+    runner.update(&obs.view());
+    runner.sample(3.0, 0.1, &obs.view(), &mut params).unwrap();
     for k in 0..21 {
         match &params.refs[0][k] {
             TaskReference::Pose(p) => assert_eq!(*p, robot.world_from_ee_start),
@@ -178,10 +178,10 @@ fn reach_goes_to_target_a_with_the_start_orientation() {
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(21);
-    runner.update(&observation(0.0, &robot));
+    runner.update(&observation(0.0, &robot).view());
     let obs = observation(2.0, &robot);
-    runner.update(&obs);
-    runner.sample(2.0, 0.1, &obs, &mut params).unwrap();
+    runner.update(&obs.view());
+    runner.sample(2.0, 0.1, &obs.view(), &mut params).unwrap();
     // the 3 s line ends at 3.0 s = knot 10; from 4 s the hold stage holds it
     match &params.refs[0][10] {
         TaskReference::Pose(p) => {
@@ -237,10 +237,10 @@ fn door_keypoints_are_those_of_the_closed_door_when_it_starts_ajar() {
     let mut compared = 0;
     for i in 0..90 {
         let obs = observation(i as f64 * 0.5, &robot);
-        a.update(&obs);
-        b.update(&obs);
-        a.sample(obs.t, 0.1, &obs, &mut pa).unwrap();
-        b.sample(obs.t, 0.1, &obs, &mut pb).unwrap();
+        a.update(&obs.view());
+        b.update(&obs.view());
+        a.sample(obs.t, 0.1, &obs.view(), &mut pa).unwrap();
+        b.sample(obs.t, 0.1, &obs.view(), &mut pb).unwrap();
         for (ra, rb) in pa.refs.iter().flatten().zip(pb.refs.iter().flatten()) {
             let d = match (ra, rb) {
                 (TaskReference::Pose(x), TaskReference::Pose(y)) => {

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use wbmpc_behaviour::*;
 use wbmpc_core::model::RobotModel;
+use wbmpc_core::Measurement;
 
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -90,14 +91,38 @@ pub fn compile_ok(name: &str, text: &str) -> Plan {
     engine().compile_file(&p).unwrap_or_else(|e| panic!("{e}"))
 }
 
-pub fn observation(t: f64, r: &RobotInfo) -> Observation {
-    Observation {
-        t,
-        x: r.start_x.clone(),
+/// A measurement and EE pose a test can change field by field (`obs.t = 1.0`, `obs.world_from_ee = ..`);
+/// `view()` is what the runner takes.
+pub struct Obs {
+    pub m: Measurement,
+    pub world_from_ee: Isometry3<f64>,
+}
+
+impl Obs {
+    pub fn view(&self) -> Observation<'_> {
+        Observation::new(&self.m, self.world_from_ee)
+    }
+}
+
+impl std::ops::Deref for Obs {
+    type Target = Measurement;
+    fn deref(&self) -> &Measurement {
+        &self.m
+    }
+}
+
+impl std::ops::DerefMut for Obs {
+    fn deref_mut(&mut self) -> &mut Measurement {
+        &mut self.m
+    }
+}
+
+pub fn observation(t: f64, r: &RobotInfo) -> Obs {
+    let mut m = Measurement::new(t, r.start_x.clone());
+    m.world_joints = vec![("door/hinge".into(), 0.0)];
+    Obs {
+        m,
         world_from_ee: r.world_from_ee_start,
-        world_joints: vec![("door/hinge".into(), 0.0)],
-        grasped: false,
-        contacts: vec![],
     }
 }
 

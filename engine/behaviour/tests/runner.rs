@@ -20,7 +20,7 @@ fn conditions_timeouts_and_gripper_events() {
     let mut runner = PlanRunner::new(plan);
     let mut obs = observation(0.0, &robot);
     assert_eq!(
-        runner.update(&obs),
+        runner.update(&obs.view()),
         vec![StageEvent::StageStarted {
             stage: "grasp".into(),
             index: 0,
@@ -29,13 +29,13 @@ fn conditions_timeouts_and_gripper_events() {
     );
     // far from the handle: nothing happens
     obs.t = 1.0;
-    assert!(runner.update(&obs).is_empty());
+    assert!(runner.update(&obs.view()).is_empty());
     // the EE reaches the handle: grasp ends, the gripper closes, open starts
     obs.t = 2.0;
     obs.world_from_ee = door_world().frames["door/handle"];
     obs.world_from_ee.translation.vector.x += 0.01;
     assert_eq!(
-        runner.update(&obs),
+        runner.update(&obs.view()),
         vec![
             StageEvent::StageEnded {
                 stage: "grasp".into(),
@@ -55,10 +55,10 @@ fn conditions_timeouts_and_gripper_events() {
     // the door never opens: after 5 s the stage times out and (on_timeout: "next") release starts
     obs.t = 6.9;
     obs.world_joints = vec![("door/hinge".into(), 0.4)];
-    assert!(runner.update(&obs).is_empty());
+    assert!(runner.update(&obs.view()).is_empty());
     obs.t = 7.05;
     assert_eq!(
-        runner.update(&obs),
+        runner.update(&obs.view()),
         vec![
             StageEvent::TimedOut {
                 stage: "open".into(),
@@ -81,7 +81,7 @@ fn conditions_timeouts_and_gripper_events() {
     );
     obs.t = 8.1;
     assert_eq!(
-        runner.update(&obs),
+        runner.update(&obs.view()),
         vec![
             StageEvent::StageEnded {
                 stage: "release".into(),
@@ -105,7 +105,7 @@ fn a_timeout_aborts_by_default_and_a_missing_world_joint_is_reported_once() {
     let mut obs = observation(0.0, &robot);
     obs.world_joints.clear();
     assert_eq!(
-        runner.update(&obs),
+        runner.update(&obs.view()),
         vec![
             StageEvent::StageStarted {
                 stage: "open".into(),
@@ -119,12 +119,12 @@ fn a_timeout_aborts_by_default_and_a_missing_world_joint_is_reported_once() {
         ]
     );
     obs.t = 0.5;
-    assert!(runner.update(&obs).is_empty(), "reported once");
+    assert!(runner.update(&obs.view()).is_empty(), "reported once");
     obs.t = 1.0;
-    assert!(runner.update(&obs).is_empty());
+    assert!(runner.update(&obs.view()).is_empty());
     obs.t = 2.5;
     assert_eq!(
-        runner.update(&obs),
+        runner.update(&obs.view()),
         vec![
             StageEvent::TimedOut {
                 stage: "open".into(),
@@ -149,12 +149,15 @@ fn start_when_keeps_the_previous_stage_running_until_the_condition() {
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     obs.grasped = true;
     obs.t = 0.9;
-    assert!(runner.update(&obs).is_empty(), "not before a's duration");
+    assert!(
+        runner.update(&obs.view()).is_empty(),
+        "not before a's duration"
+    );
     obs.t = 1.2;
-    let ev = runner.update(&obs);
+    let ev = runner.update(&obs.view());
     assert_eq!(
         ev[1],
         StageEvent::StageStarted {
@@ -185,11 +188,11 @@ fn swap_at_the_stage_boundary_previews_and_then_runs_the_new_plan() {
     let mut runner = PlanRunner::new(v1);
     let mut params = runner.new_params(21);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     obs.t = 0.5;
     runner.swap(v2.clone(), SwapMode::AtStageBoundary).unwrap();
     assert!(runner.has_pending_swap());
-    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    runner.sample(obs.t, 0.1, &obs.view(), &mut params).unwrap();
     // the current stage keeps the old weights; after its end the horizon previews v2's "two"
     let ee = params.weights.row(TaskId(0));
     assert!(ee[..=15].iter().all(|&w| w == 100.0), "{ee:?}");
@@ -199,7 +202,7 @@ fn swap_at_the_stage_boundary_previews_and_then_runs_the_new_plan() {
         "v2 has no base task"
     );
     obs.t = 2.01;
-    let ev = runner.update(&obs);
+    let ev = runner.update(&obs.view());
     assert_eq!(
         ev,
         vec![
@@ -219,7 +222,7 @@ fn swap_at_the_stage_boundary_previews_and_then_runs_the_new_plan() {
         ]
     );
     assert_eq!(runner.plan().version(), v2.version());
-    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    runner.sample(obs.t, 0.1, &obs.view(), &mut params).unwrap();
     assert!(params
         .weights
         .row(TaskId(0))
@@ -235,9 +238,9 @@ fn swap_immediately_continues_the_stage_of_the_same_name() {
     let mut runner = PlanRunner::new(v1);
     let mut params = runner.new_params(5);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     obs.t = 0.5;
-    runner.update(&obs);
+    runner.update(&obs.view());
     runner.swap(v2.clone(), SwapMode::Immediately).unwrap();
     assert!(!runner.has_pending_swap());
     assert_eq!(
@@ -245,11 +248,11 @@ fn swap_immediately_continues_the_stage_of_the_same_name() {
         Some(0.0),
         "the stage keeps its start time"
     );
-    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    runner.sample(obs.t, 0.1, &obs.view(), &mut params).unwrap();
     assert!(params.weights.row(TaskId(0)).iter().all(|&w| w == 70.0));
     obs.t = 0.51;
     assert_eq!(
-        runner.update(&obs),
+        runner.update(&obs.view()),
         vec![StageEvent::PlanSwapped {
             version: v2.version(),
             t: 0.5
@@ -284,10 +287,10 @@ fn allowed_contacts_follow_the_current_stage() {
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     assert!(runner.allowed_contacts().is_empty());
     obs.t = 1.05;
-    runner.update(&obs);
+    runner.update(&obs.view());
     assert_eq!(runner.allowed_contacts(), ["door/leaf".to_string()]);
 }
 
@@ -305,8 +308,8 @@ fn disturbance_rejection_follows_the_current_stage() {
     let mut seen = Vec::new();
     for t in [0.0, 0.95, 1.05, 1.9] {
         obs.t = t;
-        runner.update(&obs);
-        runner.sample(t, 0.1, &obs, &mut params).unwrap();
+        runner.update(&obs.view());
+        runner.sample(t, 0.1, &obs.view(), &mut params).unwrap();
         seen.push(params.reject_disturbances);
     }
     assert_eq!(
@@ -338,10 +341,10 @@ fn a_swap_at_the_boundary_samples_exactly_like_the_plan_it_brings() {
         if i == 59 {
             swapped.swap(v2.clone(), SwapMode::AtStageBoundary).unwrap();
         }
-        plain.update(&obs);
-        swapped.update(&obs);
-        plain.sample(obs.t, 0.1, &obs, &mut pa).unwrap();
-        swapped.sample(obs.t, 0.1, &obs, &mut pb).unwrap();
+        plain.update(&obs.view());
+        swapped.update(&obs.view());
+        plain.sample(obs.t, 0.1, &obs.view(), &mut pa).unwrap();
+        swapped.sample(obs.t, 0.1, &obs.view(), &mut pb).unwrap();
         assert_eq!(pa.weights, pb.weights, "t = {}", obs.t);
         assert_eq!(pa.refs, pb.refs, "t = {}", obs.t);
         assert_eq!(pa.manipulability_weight, pb.manipulability_weight);
@@ -360,12 +363,12 @@ fn a_swap_into_a_stage_that_never_ends_happens_at_once() {
     let mut runner = PlanRunner::new(v1);
     let mut params = runner.new_params(3);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     obs.t = 4.0;
-    runner.update(&obs);
+    runner.update(&obs.view());
     runner.swap(v2.clone(), SwapMode::AtStageBoundary).unwrap();
     assert!(!runner.has_pending_swap());
-    runner.sample(4.0, 0.1, &obs, &mut params).unwrap();
+    runner.sample(4.0, 0.1, &obs.view(), &mut params).unwrap();
     assert!(params
         .weights
         .row(wbmpc_core::ocp::TaskId(0))
@@ -395,12 +398,12 @@ fn odd_measurements_never_panic() {
         obs.x.fill(*v);
         obs.world_joints = vec![("door/hinge".into(), *v)];
         obs.world_from_ee.translation.vector.x = *v;
-        let _ = runner.update(&obs);
-        runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+        let _ = runner.update(&obs.view());
+        runner.sample(obs.t, 0.1, &obs.view(), &mut params).unwrap();
     }
     // a state vector that is too short is read as zeros past its end
     obs.x = dvec(&[1.0, 2.0]);
     obs.t = 10.0;
-    let _ = runner.update(&obs);
-    runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+    let _ = runner.update(&obs.view());
+    runner.sample(obs.t, 0.1, &obs.view(), &mut params).unwrap();
 }

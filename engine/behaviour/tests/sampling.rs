@@ -39,7 +39,7 @@ fn weights_switch_at_knots_after_t_s_exactly_like_the_weight_matrix_helper() {
     let mut runner = PlanRunner::new(plan.clone());
     let mut params = runner.new_params(KNOTS);
     let start = observation(0.0, &robot);
-    runner.update(&start);
+    runner.update(&start.view());
     let ee = TaskId(0);
     let base = TaskId(1);
     assert_eq!(plan.tasks()[0].name, "ee_pose");
@@ -47,10 +47,10 @@ fn weights_switch_at_knots_after_t_s_exactly_like_the_weight_matrix_helper() {
     for &t in &[5.0, 6.0, 6.55, 6.9, 6.95, 7.0] {
         let obs = observation(t, &robot);
         assert!(
-            runner.update(&obs).is_empty(),
+            runner.update(&obs.view()).is_empty(),
             "no event before 7 s (t = {t})"
         );
-        runner.sample(t, DT, &obs, &mut params).unwrap();
+        runner.sample(t, DT, &obs.view(), &mut params).unwrap();
         let mut expected = WeightMatrix::zeros(2, KNOTS);
         expected.set_switch(ee, t, DT, 7.0, 100.0, 1.0);
         expected.set_switch(base, t, DT, 7.0, 1.0, 100.0);
@@ -68,7 +68,7 @@ fn weights_switch_at_knots_after_t_s_exactly_like_the_weight_matrix_helper() {
     }
     // at 6.55 s: knots 0..=4 (up to 6.95 s) are stage a, knots 5.. (from 7.05 s) stage b
     let obs = observation(6.55, &robot);
-    runner.sample(6.55, DT, &obs, &mut params).unwrap();
+    runner.sample(6.55, DT, &obs.view(), &mut params).unwrap();
     assert_eq!(&params.weights.row(ee)[..5], &[100.0; 5]);
     assert!(params.weights.row(ee)[5..].iter().all(|&w| w == 1.0));
     // the base line runs on stage a's clock across the switch: x = -(t + k dt) / 10
@@ -86,7 +86,7 @@ fn weights_switch_at_knots_after_t_s_exactly_like_the_weight_matrix_helper() {
     }
     // the switch itself: after 7 s the runner is in stage b and all knots have its weights
     let obs = observation(7.01, &robot);
-    let events = runner.update(&obs);
+    let events = runner.update(&obs.view());
     assert_eq!(
         events,
         vec![
@@ -101,7 +101,7 @@ fn weights_switch_at_knots_after_t_s_exactly_like_the_weight_matrix_helper() {
             }
         ]
     );
-    runner.sample(7.01, DT, &obs, &mut params).unwrap();
+    runner.sample(7.01, DT, &obs.view(), &mut params).unwrap();
     assert!(params.weights.row(ee).iter().all(|&w| w == 1.0));
     assert!(params.weights.row(base).iter().all(|&w| w == 100.0));
     let want = base0 + Vector2::new(-0.701, 0.0);
@@ -124,10 +124,10 @@ b
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(KNOTS);
-    runner.update(&observation(0.0, &robot));
+    runner.update(&observation(0.0, &robot).view());
     let obs = observation(6.5, &robot);
-    runner.update(&obs);
-    runner.sample(6.5, DT, &obs, &mut params).unwrap();
+    runner.update(&obs.view());
+    runner.sample(6.5, DT, &obs.view(), &mut params).unwrap();
     // knots 0..=5 (6.5 .. 7.0 s) in stage a, k > 5 in stage b holding the predicted (-0.7, 0)
     for k in 0..KNOTS {
         let tau = 6.5 + DT * k as f64;
@@ -150,8 +150,8 @@ b
     let mut late = observation(7.01, &robot);
     late.x[0] = -0.2;
     late.x[1] = 0.05;
-    runner.update(&late);
-    runner.sample(7.01, DT, &late, &mut params).unwrap();
+    runner.update(&late.view());
+    runner.sample(7.01, DT, &late.view(), &mut params).unwrap();
     for k in 0..KNOTS {
         assert!((base_ref(&params.refs[0][k]) - Vector2::new(-0.2, 0.05)).norm() < 1e-12);
     }
@@ -171,10 +171,10 @@ b
     let robot = robot();
     let mut runner = PlanRunner::new(plan.clone());
     let mut params = runner.new_params(KNOTS);
-    runner.update(&observation(0.0, &robot));
+    runner.update(&observation(0.0, &robot).view());
     let t = 1.25;
     let obs = observation(t, &robot);
-    runner.sample(t, DT, &obs, &mut params).unwrap();
+    runner.sample(t, DT, &obs.view(), &mut params).unwrap();
     let (ee, base, wheels) = (TaskId(0), TaskId(1), TaskId(2));
     for k in 0..KNOTS {
         let tau = t + DT * k as f64;
@@ -220,15 +220,15 @@ b
     let robot = robot();
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(KNOTS);
-    runner.update(&observation(0.0, &robot));
+    runner.update(&observation(0.0, &robot).view());
     let obs = observation(2.5, &robot);
-    assert!(runner.update(&obs).is_empty());
-    runner.sample(2.5, DT, &obs, &mut params).unwrap();
+    assert!(runner.update(&obs.view()).is_empty());
+    runner.sample(2.5, DT, &obs.view(), &mut params).unwrap();
     assert!(params.weights.row(TaskId(0)).iter().all(|&w| w == 10.0));
     assert!(params.weights.row(TaskId(1)).iter().all(|&w| w == 0.0));
     let mut held = observation(2.6, &robot);
     held.grasped = true;
-    let events = runner.update(&held);
+    let events = runner.update(&held.view());
     assert_eq!(
         events[1],
         StageEvent::StageStarted {
@@ -237,7 +237,7 @@ b
             t: 2.6
         }
     );
-    runner.sample(2.6, DT, &held, &mut params).unwrap();
+    runner.sample(2.6, DT, &held.view(), &mut params).unwrap();
     assert!(params.weights.row(TaskId(1)).iter().all(|&w| w == 100.0));
 }
 
@@ -248,12 +248,12 @@ fn sampling_does_not_allocate() {
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(KNOTS);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
-    runner.sample(0.0, DT, &obs, &mut params).unwrap();
+    runner.update(&obs.view());
+    runner.sample(0.0, DT, &obs.view(), &mut params).unwrap();
     let before = allocations();
     for i in 0..1500 {
         obs.t = i as f64 * 0.01;
-        runner.sample(obs.t, DT, &obs, &mut params).unwrap();
+        runner.sample(obs.t, DT, &obs.view(), &mut params).unwrap();
     }
     assert_eq!(allocations() - before, 0, "sample() allocated");
 }
@@ -266,7 +266,7 @@ fn wrong_shaped_params_are_an_error_not_a_panic() {
     let mut params =
         wbmpc_core::ocp::HorizonParams::new(&[], KNOTS, |_| TaskReference::Heading(0.0));
     let e = runner
-        .sample(0.0, DT, &observation(0.0, &robot), &mut params)
+        .sample(0.0, DT, &observation(0.0, &robot).view(), &mut params)
         .unwrap_err();
     assert_eq!(
         e.to_string(),
@@ -292,9 +292,9 @@ b
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(KNOTS);
     let obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     let t = 0.05;
-    runner.sample(t, DT, &obs, &mut params).unwrap();
+    runner.sample(t, DT, &obs.view(), &mut params).unwrap();
     for k in 0..KNOTS {
         let kf = k as f64;
         let want = if kf > (1.5 - t) / DT {
@@ -310,7 +310,7 @@ b
     }
     // past the last stage's end the horizon holds the last stage
     let obs = observation(1.9, &robot);
-    runner.update(&obs);
-    runner.sample(1.9, DT, &obs, &mut params).unwrap();
+    runner.update(&obs.view());
+    runner.sample(1.9, DT, &obs.view(), &mut params).unwrap();
     assert!(params.weights.row(TaskId(0)).iter().all(|&w| w == 4.0));
 }

@@ -11,10 +11,10 @@ fn sample_at(plan: Plan, t: f64, knots: usize) -> (Arc<Plan>, wbmpc_core::ocp::H
     let mut runner = PlanRunner::new(plan.clone());
     let mut params = runner.new_params(knots);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     obs.t = t;
-    runner.update(&obs);
-    runner.sample(t, 0.1, &obs, &mut params).unwrap();
+    runner.update(&obs.view());
+    runner.sample(t, 0.1, &obs.view(), &mut params).unwrap();
     (plan, params)
 }
 

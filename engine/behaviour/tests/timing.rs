@@ -31,7 +31,7 @@ fn timing_report() {
     let mut runner = PlanRunner::new(plan);
     let mut params = runner.new_params(21);
     let mut obs = observation(0.0, &robot);
-    runner.update(&obs);
+    runner.update(&obs.view());
     let ticks = 20_000;
     let mut sample_ns = Vec::with_capacity(ticks);
     let mut update_ns = Vec::with_capacity(ticks);
@@ -39,12 +39,12 @@ fn timing_report() {
         obs.t = (i % 1500) as f64 * 0.01;
         if i % 1500 == 0 {
             runner = PlanRunner::new(runner.plan().clone());
-            runner.update(&obs);
+            runner.update(&obs.view());
         }
         let a = Instant::now();
-        let _ = runner.update(&obs);
+        let _ = runner.update(&obs.view());
         let b = Instant::now();
-        runner.sample(obs.t, 0.1, &obs, &mut params).unwrap();
+        runner.sample(obs.t, 0.1, &obs.view(), &mut params).unwrap();
         let c = Instant::now();
         update_ns.push((b - a).as_nanos() as f64);
         sample_ns.push((c - b).as_nanos() as f64);

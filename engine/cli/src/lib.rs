@@ -1,8 +1,7 @@
-//! The `wbmpc` command line: subcommands, the control loop that ties plan, solver and simulator
-//! together, and the run outputs. The only crate that uses anyhow.
+//! The `wbmpc` command line: a thin host of the runtime (`wbmpc-runtime`): subcommands that parse their
+//! arguments, build a session, loop it on a simulator and write the run's outputs. The only crate that
+//! uses anyhow.
+pub mod camera;
 pub mod commands;
 pub mod experiments;
 pub mod paths;
-pub mod qp_choice;
-pub mod run;
-pub mod stats;

@@ -3,6 +3,10 @@
 //! else the folders above the executable.
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use wbmpc_behaviour::{RobotInfo, ScriptContext};
+use wbmpc_core::model::RobotModel;
+use wbmpc_core::world::World;
 
 pub fn project_root() -> Result<PathBuf> {
     if let Ok(home) = std::env::var("WBMPC_HOME") {
@@ -59,4 +63,23 @@ mod tests {
         assert!(is_root(&d));
         let _ = std::fs::remove_dir_all(&d);
     }
+}
+
+/// Script context for `model` in `world`: libraries from the behaviour's folder (added by the engine),
+/// `extra` folders (CLI flags), WBMPC_BEHAVIOUR_PATH, then the project's stdlib/.
+pub fn script_context(
+    model: &RobotModel,
+    world: &World,
+    extra: &[PathBuf],
+    root: &Path,
+) -> ScriptContext {
+    let mut search: Vec<PathBuf> = extra.to_vec();
+    search.extend(ScriptContext::default_search_path(Some(
+        root.join("stdlib"),
+    )));
+    ScriptContext::new(
+        RobotInfo::from_model(model),
+        Arc::new(world.clone()),
+        search,
+    )
 }

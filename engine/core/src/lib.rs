@@ -1,8 +1,13 @@
 //! wbmpc-core: the numerics of wbmpc. Robot model and kinematics (`model`), the optimal control problem
 //! (`ocp`) and its RTI-SQP solver (`solver`). Nothing here knows about scripts or Python.
+pub mod command;
 pub mod ik_wbc;
+pub mod measurement;
 pub mod model;
 pub mod ocp;
 pub mod reference_scenario;
 pub mod solver;
 pub mod world;
+
+pub use command::{Command, GripperCommand};
+pub use measurement::{Contact, Measurement};

@@ -1,6 +1,8 @@
-//! The data a run record holds: what the run is (`RunInfo`) and one `Tick` per control period. The CLI
-//! fills these from its control loop; the reader rebuilds them from an MCAP file; the figures use them.
+//! The data a run record holds: what the run is (`RunInfo`) and one `TickRecord` per control period (the
+//! runtime's record, as the session made it). The reader rebuilds them from an MCAP file; the figures
+//! use them.
 use serde::{Deserialize, Serialize};
+use wbmpc_runtime::TickRecord;
 
 /// What the run is. Names are resolved once here, never per tick.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -20,44 +22,6 @@ pub struct RunInfo {
     pub task_names: Vec<String>,
 }
 
-/// One control tick as recorded.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Tick {
-    /// simulation time, s
-    pub t: f64,
-    /// measured whole-body state (x, y, theta, q...)
-    pub x: Vec<f64>,
-    /// control sent this tick
-    pub u: Vec<f64>,
-    /// world_from_ee translation, m
-    pub ee_position: [f64; 3],
-    pub ee_reference: Option<[f64; 3]>,
-    pub manipulability: f64,
-    pub base_speed_mps: f64,
-    /// +inf without obstacles
-    pub clearance_m: f64,
-    pub solve_ms: f64,
-    pub qp_iterations: usize,
-    /// the MPC's Levenberg-Marquardt term for the next tick (adaptive; 0 without one)
-    pub lm_damping: f64,
-    /// QP status (lower case)
-    pub status: String,
-    /// controller mode (tracking, holding, stopping, stopped)
-    pub mode: String,
-    pub stage: String,
-    pub plan_version: String,
-    pub world_joints: Vec<(String, f64)>,
-    /// W[i, k], row-major by task (n_tasks x n_knots)
-    pub weights: Vec<f64>,
-    pub task_costs: Vec<f64>,
-    /// predicted x_0..x_N flattened (empty if the controller has none)
-    pub predicted_x: Vec<f64>,
-    /// diagnostics raised in this tick
-    pub diagnostics: Vec<String>,
-    /// base (x, y) reference at knot 0, when a base-position task is weighted
-    pub base_reference: Option<[f64; 2]>,
-}
-
 /// A stage of the run, from its first tick to the first tick of the next stage (or the end).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StageSpan {
@@ -70,7 +34,7 @@ pub struct StageSpan {
 #[derive(Clone, Debug, Default)]
 pub struct RunData {
     pub info: RunInfo,
-    pub ticks: Vec<Tick>,
+    pub ticks: Vec<TickRecord>,
     /// metrics of the run (metrics.json), when known
     pub metrics: Option<serde_json::Value>,
 }
@@ -100,19 +64,17 @@ impl RunData {
     pub fn status_counts(&self) -> Vec<(String, String, usize)> {
         let mut out: Vec<(String, String, usize)> = Vec::new();
         for t in &self.ticks {
-            match out
-                .iter_mut()
-                .find(|(s, m, _)| *s == t.status && *m == t.mode)
-            {
+            let (status, mode) = (t.status_name(), t.mode.as_str());
+            match out.iter_mut().find(|(s, m, _)| s == status && m == mode) {
                 Some(e) => e.2 += 1,
-                None => out.push((t.status.clone(), t.mode.clone(), 1)),
+                None => out.push((status.to_string(), mode.to_string(), 1)),
             }
         }
         out
     }
 
     /// W[task, knot] of one tick (None if the tick has no such entry).
-    pub fn weight(&self, tick: &Tick, task: usize, knot: usize) -> Option<f64> {
+    pub fn weight(&self, tick: &TickRecord, task: usize, knot: usize) -> Option<f64> {
         tick.weights.get(task * self.info.n_knots + knot).copied()
     }
 }

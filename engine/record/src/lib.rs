@@ -11,10 +11,11 @@ pub mod recorder;
 pub mod schema;
 pub mod video;
 
-pub use data::{RunData, RunInfo, StageSpan, Tick};
+pub use data::{RunData, RunInfo, StageSpan};
 pub use plot::{plot_run, PlotFormat};
 pub use reader::{read_mcap, Recording};
 pub use recorder::{ImageSink, RecordStats, Recorder, RecorderOptions};
+pub use wbmpc_runtime::TickRecord;
 
 use std::path::PathBuf;
 

@@ -326,7 +326,7 @@ impl Figure {
     ) -> Result<(), String> {
         root.fill(&WHITE).map_err(e)?;
         let tr = time_range(data);
-        let series = |f: &dyn Fn(&crate::Tick) -> Option<f64>| -> Vec<(f64, f64)> {
+        let series = |f: &dyn Fn(&crate::TickRecord) -> Option<f64>| -> Vec<(f64, f64)> {
             data.ticks
                 .iter()
                 .filter_map(|t| f(t).filter(|v| v.is_finite()).map(|v| (t.t, v)))

@@ -1,10 +1,12 @@
 //! Read a wbmpc MCAP recording back into `RunData` (with the mcap crate), plus what each channel holds.
-use crate::data::{RunData, RunInfo, Tick};
+use crate::data::{RunData, RunInfo};
 use crate::schema;
 use crate::RecordError;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::Path;
+use wbmpc_runtime::tick_record::parse_qp_status;
+use wbmpc_runtime::{Diagnostic, Level, TickRecord};
 
 /// One channel of a recording.
 #[derive(Clone, Debug, PartialEq)]
@@ -12,14 +14,6 @@ pub struct ChannelSummary {
     pub topic: String,
     pub schema: String,
     pub messages: u64,
-}
-
-/// A diagnostic as recorded on `/diagnostics` (foxglove.Log).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Diagnostic {
-    pub t: f64,
-    pub level: u8,
-    pub message: String,
 }
 
 /// A recording read back.
@@ -68,7 +62,7 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
     let buf = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
     let stream = mcap::MessageStream::new(&buf).map_err(|e| rerr(e.to_string()))?;
     let mut channels: Vec<ChannelSummary> = Vec::new();
-    let mut ticks: BTreeMap<u64, Tick> = BTreeMap::new();
+    let mut ticks: BTreeMap<u64, TickRecord> = BTreeMap::new();
     let mut rec = Recording::default();
     for m in stream {
         let m = m.map_err(|e| rerr(e.to_string()))?;
@@ -123,15 +117,11 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
             schema::DIAGNOSTICS => {
                 let d = Diagnostic {
                     t: m.log_time as f64 * 1e-9,
-                    level: v["level"].as_u64().unwrap_or(0) as u8,
+                    level: Level::from_foxglove(v["level"].as_u64().unwrap_or(2).min(255) as u8),
                     message: v["message"].as_str().unwrap_or_default().to_string(),
                 };
                 if let Some(k) = tick_of(&v) {
-                    ticks
-                        .entry(k)
-                        .or_default()
-                        .diagnostics
-                        .push(d.message.clone());
+                    ticks.entry(k).or_default().diagnostics.push(d.clone());
                 }
                 rec.diagnostics.push(d);
             }
@@ -163,8 +153,11 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                         t.clearance_m = v["clearance_m"].as_f64().unwrap_or(f64::INFINITY);
                     }
                     schema::MPC_SOLUTION => {
-                        t.status = v["status"].as_str().unwrap_or_default().to_string();
-                        t.mode = v["mode"].as_str().unwrap_or_default().to_string();
+                        t.qp_status = v["status"].as_str().and_then(parse_qp_status);
+                        t.mode = v["mode"]
+                            .as_str()
+                            .and_then(|m| serde_json::from_value(Value::from(m)).ok())
+                            .unwrap_or(t.mode);
                         t.qp_iterations = v["qp_iterations"].as_u64().unwrap_or(0) as usize;
                         t.solve_ms = num(&v["solve_ms"]);
                         // recordings before the adaptive damping have none

@@ -1,7 +1,7 @@
 //! The MCAP recorder: a logging thread fed by a bounded channel. The control loop only ever calls
 //! `try_send`; when the channel is full the tick is dropped and counted, never waited for. Frames for `/tf`
 //! (forward kinematics of every link) and the predicted EE path are computed here, on the logging thread.
-use crate::data::{RunInfo, Tick};
+use crate::data::RunInfo;
 use crate::schema;
 use crate::RecordError;
 use mcap::records::MessageHeader;
@@ -17,6 +17,7 @@ use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use wbmpc_core::model::{world_from_base, KinematicsData, RobotModel};
+use wbmpc_runtime::TickRecord;
 
 /// How the recorder runs.
 #[derive(Debug)]
@@ -57,7 +58,7 @@ pub struct RecordStats {
 }
 
 enum Msg {
-    Tick(Box<Tick>),
+    Tick(Box<TickRecord>),
     /// a PNG camera frame at sim time t
     Image {
         t: f64,
@@ -75,9 +76,9 @@ enum Msg {
 /// [`Recorder::finish`] after it (dropping it finishes the file too, without a summary).
 pub struct Recorder {
     tx: Option<SyncSender<Msg>>,
-    recycled: Receiver<Box<Tick>>,
+    recycled: Receiver<Box<TickRecord>>,
     /// a tick buffer kept from a refused send
-    spare: Option<Box<Tick>>,
+    spare: Option<Box<TickRecord>>,
     path: PathBuf,
     offered: u64,
     dropped: u64,
@@ -176,13 +177,13 @@ impl Recorder {
 
     /// Hand one tick to the logging thread without waiting; false if it was dropped (channel full or the
     /// thread gone).
-    pub fn record(&mut self, tick: Tick) -> bool {
+    pub fn record(&mut self, tick: TickRecord) -> bool {
         self.record_with(|t| *t = tick)
     }
 
     /// Like `record`, but `fill` writes into a tick buffer the logging thread has finished with (use
     /// `clone_from` to keep its capacity): once the buffers have grown, recording allocates nothing here.
-    pub fn record_with(&mut self, fill: impl FnOnce(&mut Tick)) -> bool {
+    pub fn record_with(&mut self, fill: impl FnOnce(&mut TickRecord)) -> bool {
         self.offered += 1;
         let mut buf = self
             .spare
@@ -319,7 +320,7 @@ impl LinkTree {
 
 struct Logger {
     writer: Writer<BufWriter<File>>,
-    recycle: SyncSender<Box<Tick>>,
+    recycle: SyncSender<Box<TickRecord>>,
     delay: Option<std::time::Duration>,
     plan_version: String,
     ids: BTreeMap<&'static str, u16>,
@@ -337,22 +338,6 @@ fn stamp(t: f64) -> Value {
     let sec = t.floor();
     let nsec = ((t - sec) * 1e9).round().min(999_999_999.0);
     json!({"sec": sec as u64, "nsec": nsec as u64})
-}
-
-/// foxglove.Log level of a run diagnostic: accepted reloads are news, faults and rejections are errors.
-fn level_of(message: &str, mode: &str) -> u8 {
-    let m = message.to_lowercase();
-    if m.contains("accepted") {
-        schema::LOG_INFO
-    } else if mode != "tracking"
-        || ["error", "rejected", "failed", "fault", "cannot"]
-            .iter()
-            .any(|w| m.contains(w))
-    {
-        schema::LOG_ERROR
-    } else {
-        schema::LOG_WARNING
-    }
 }
 
 fn nanos(t: f64) -> u64 {
@@ -495,7 +480,7 @@ impl Logger {
         self.put(schema::DIAGNOSTICS, t, &v)
     }
 
-    fn tick(&mut self, s: &Tick) -> Result<(), String> {
+    fn tick(&mut self, s: &TickRecord) -> Result<(), String> {
         let ts = stamp(s.t);
         let k = (s.t / self.info.tick_s.max(1e-9)).round() as u64;
         let nx = self.info.state_names.len();
@@ -549,7 +534,7 @@ impl Logger {
             .collect();
         let solution = json!({
             "timestamp": ts, "tick": k, "t": s.t,
-            "status": s.status, "mode": s.mode,
+            "status": s.status_name(), "mode": s.mode.as_str(),
             "qp_iterations": s.qp_iterations, "solve_ms": s.solve_ms, "lm_damping": s.lm_damping,
             "knot_dt_s": self.info.knot_dt_s,
             "predicted_x": predicted, "predicted_ee": predicted_ee,
@@ -586,13 +571,13 @@ impl Logger {
             self.plan_version.clone_from(&s.plan_version);
         }
         for d in &s.diagnostics {
-            self.log(s.t, Some(k), level_of(d, &s.mode), d)?;
+            self.log(d.t, Some(k), d.level.foxglove(), &d.message)?;
         }
         Ok(())
     }
 
     /// world -> root link (the base), every link from its parent link, the EE frame and its reference.
-    fn frames(&mut self, s: &Tick, ts: &Value) -> Value {
+    fn frames(&mut self, s: &TickRecord, ts: &Value) -> Value {
         let mut out = Vec::with_capacity(self.links.names.len() + 3);
         if s.x.len() == self.model.nx() {
             self.model.forward_kinematics(&s.x[3..], &mut self.kin);
@@ -629,26 +614,6 @@ impl Logger {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn diagnostics_get_log_levels_by_what_they_say() {
-        let info =
-            "t = 3.00 s: hot reload: plan 00ab accepted (takes over at the next stage boundary)";
-        assert_eq!(level_of(info, "tracking"), schema::LOG_INFO);
-        let rejected = "t = 3.00 s: hot reload rejected, the running plan continues: x";
-        assert_eq!(level_of(rejected, "tracking"), schema::LOG_ERROR);
-        assert_eq!(
-            level_of(
-                "t = 1.00 s: qp numericalerror, controller holding",
-                "holding"
-            ),
-            schema::LOG_ERROR
-        );
-        assert_eq!(
-            level_of("t = 9.00 s: stage 'open' timed out", "tracking"),
-            schema::LOG_WARNING
-        );
-    }
 
     #[test]
     fn timestamps_split_seconds_and_nanoseconds() {

@@ -1,16 +1,13 @@
-//! Video of a run: `CameraSim` wraps the pybullet backend and, every N steps, asks it for a chase-camera
-//! TinyRenderer frame after the step (outside the solver's timing; it slows the loop's wall time only);
-//! a `VideoSink` hands the frames to an encoder thread that writes an animated GIF.
+//! Video of a run: a `VideoSink` takes chase-camera frames (the CLI's camera backend pushes them) and
+//! hands them to an encoder thread that writes an animated GIF, and as PNG to the recording.
 use crate::recorder::ImageSink;
 use crate::RecordError;
-use nalgebra::DVector;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, SyncSender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use wbmpc_sim::{Command, MeasuredState, PybulletSim, SimBackend, SimError};
 
 /// What a finished video holds.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -129,7 +126,7 @@ struct SinkState {
     renders: u64,
 }
 
-/// Where camera frames go. Create it first, hand it to `CameraSim`, `start` it once the output path is
+/// Where camera frames go. Create it first, hand it to the camera backend, `start` it once the output path is
 /// known (before the run), `finish` it after the simulator is dropped.
 #[derive(Clone, Default)]
 pub struct VideoSink {
@@ -174,7 +171,8 @@ impl VideoSink {
         Ok(())
     }
 
-    fn push(&self, t: f64, width: u32, height: u32, rgb: Vec<u8>, render_ms: f64) {
+    /// Queue one RGB frame taken at `t` (s).
+    pub fn push(&self, t: f64, width: u32, height: u32, rgb: Vec<u8>, render_ms: f64) {
         let Ok(mut s) = self.state.lock() else { return };
         s.render_ms_sum += render_ms;
         s.renders += 1;
@@ -189,7 +187,8 @@ impl VideoSink {
         }
     }
 
-    fn camera_error(&self) {
+    /// Count a frame the camera could not take.
+    pub fn camera_error(&self) {
         if let Ok(mut s) = self.state.lock() {
             s.camera_errors += 1;
         }
@@ -223,72 +222,5 @@ impl VideoSink {
             },
             bytes: std::fs::metadata(&s.path).map(|m| m.len()).unwrap_or(0),
         })
-    }
-}
-
-/// The pybullet backend with a chase camera: a frame after reset and after every `every_steps`-th step.
-pub struct CameraSim {
-    inner: PybulletSim,
-    sink: VideoSink,
-    every_steps: usize,
-    steps: usize,
-    width: u32,
-    height: u32,
-}
-
-impl CameraSim {
-    pub fn new(
-        inner: PybulletSim,
-        sink: VideoSink,
-        every_steps: usize,
-        width: u32,
-        height: u32,
-    ) -> Self {
-        CameraSim {
-            inner,
-            sink,
-            every_steps: every_steps.max(1),
-            steps: 0,
-            width,
-            height,
-        }
-    }
-
-    fn capture(&mut self, t: f64) {
-        match self.inner.camera(self.width, self.height) {
-            Ok(f) => self.sink.push(t, f.width, f.height, f.rgb, f.render_ms),
-            Err(e) => {
-                tracing::warn!("video frame: {e}");
-                self.sink.camera_error();
-            }
-        }
-    }
-}
-
-impl SimBackend for CameraSim {
-    fn name(&self) -> &'static str {
-        self.inner.name()
-    }
-    fn reset(&mut self, x0: &DVector<f64>) -> Result<MeasuredState, SimError> {
-        let m = self.inner.reset(x0)?;
-        self.steps = 0;
-        self.capture(m.t);
-        Ok(m)
-    }
-    fn step(&mut self, cmd: &Command, dt: f64) -> Result<MeasuredState, SimError> {
-        let m = self.inner.step(cmd, dt)?;
-        self.steps += 1;
-        if self.steps % self.every_steps == 0 {
-            self.capture(m.t);
-        }
-        Ok(m)
-    }
-    fn apply_force(
-        &mut self,
-        link: &str,
-        force_n: [f64; 3],
-        duration_s: f64,
-    ) -> Result<bool, SimError> {
-        self.inner.apply_force(link, force_n, duration_s)
     }
 }

@@ -5,7 +5,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use wbmpc_record::{Recorder, RecorderOptions, RunInfo, Tick};
+use wbmpc_record::{Recorder, RecorderOptions, RunInfo, TickRecord as Tick};
 
 struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
@@ -39,8 +39,8 @@ fn sample(k: usize, src: &Tick) -> impl FnOnce(&mut Tick) + '_ {
         t.t = k as f64 * 0.01;
         t.x.clone_from(&src.x);
         t.u.clone_from(&src.u);
-        t.status.clone_from(&src.status);
-        t.mode.clone_from(&src.mode);
+        t.qp_status = src.qp_status;
+        t.mode = src.mode;
         t.stage.clone_from(&src.stage);
         t.weights.clone_from(&src.weights);
         t.task_costs.clone_from(&src.task_costs);
@@ -79,8 +79,8 @@ fn setup() -> (Arc<wbmpc_core::model::RobotModel>, RunInfo, Tick) {
     let src = Tick {
         x: x.clone(),
         u: vec![0.1; model.nu()],
-        status: "solved".into(),
-        mode: "tracking".into(),
+        qp_status: Some(wbmpc_core::solver::QpStatus::Solved),
+        mode: wbmpc_core::solver::ControlMode::Tracking,
         stage: "reach".into(),
         weights: vec![1.0; n_knots],
         task_costs: vec![0.5],

@@ -1,52 +1,11 @@
-//! The interface between the control loop and a simulated (or, one day, real) robot.
+//! `SimBackend`: the interface between the runtime's loop and a robot, simulated or real. The command and
+//! measurement types are the core's (`wbmpc_core::{Command, Measurement}`), shared by every host.
 use nalgebra::DVector;
 
-/// What the gripper should do with this command.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum GripperCommand {
-    /// keep whatever it is doing
-    #[default]
-    Hold,
-    /// close the fingers; in pybullet this grasps the handle when within tolerance
-    Close,
-    /// open the fingers and release any grasp
-    Open,
-}
+pub use wbmpc_core::{Command, Contact, GripperCommand, Measurement};
 
-/// One command per control tick (100 Hz).
-#[derive(Clone, Debug)]
-pub struct Command {
-    /// control u = (wheel_left, wheel_right, qdot_1..n) for diff-drive or (vx, vy, omega, qdot...) for omni,
-    /// SI units (rad/s, m/s)
-    pub u: DVector<f64>,
-    /// the state the MPC predicts at the end of this tick (x_1 interpolated), used by joint PD controllers
-    pub x_ref: DVector<f64>,
-    pub gripper: GripperCommand,
-}
-
-/// Contact between a robot link and something else, as reported by the simulator.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Contact {
-    pub robot_link: String,
-    /// "world_object/link", e.g. "door/leaf" or "floor"
-    pub other: String,
-    pub normal_force_n: f64,
-}
-
-/// The measured state after a tick.
-#[derive(Clone, Debug)]
-pub struct MeasuredState {
-    /// simulation time, s
-    pub t: f64,
-    /// whole-body state (x, y, theta, q_1..n)
-    pub x: DVector<f64>,
-    /// joint angles of world objects by name, e.g. "door/hinge" -> rad
-    pub world_joints: Vec<(String, f64)>,
-    /// true while the gripper holds something (pybullet grasp constraint active)
-    pub grasped: bool,
-    pub contacts: Vec<Contact>,
-}
+/// The former name of [`Measurement`] (the same type).
+pub type MeasuredState = Measurement;
 
 /// Why a backend could not step. Each carries one line a user can act on.
 #[derive(Debug, thiserror::Error)]

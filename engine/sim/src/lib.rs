@@ -4,6 +4,8 @@ pub mod backend;
 pub mod kinematic;
 pub mod pybullet;
 
-pub use backend::{Command, GripperCommand, MeasuredState, SimBackend, SimError};
+pub use backend::{
+    Command, Contact, GripperCommand, MeasuredState, Measurement, SimBackend, SimError,
+};
 pub use kinematic::KinematicSim;
 pub use pybullet::{PybulletConfig, PybulletSim};

@@ -4,29 +4,32 @@
 //! The statistics are over the RTI ticks 1..N; tick 0, the initial SQP to convergence, is reported on
 //! its own (`first_tick_ms`).
 use crate::commands::model::load_robot;
-use crate::qp_choice::QpChoice;
-use crate::stats::{summarize, Summary};
+use crate::commands::run::parse_name;
 use anyhow::Result;
+use nalgebra::Isometry3;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
-use wbmpc_core::ocp::{DistanceField, Ocp};
+use wbmpc_behaviour::Observation;
+use wbmpc_core::ocp::{HorizonParams, TaskSpec};
 use wbmpc_core::reference_scenario::{ReferenceScenario, COMBINED_RADIUS_M, OBSTACLES};
-use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
-use wbmpc_sim::{Command, GripperCommand, KinematicSim, SimBackend};
+use wbmpc_core::solver::ControllerSettings;
+use wbmpc_runtime::metrics::{summarize, Summary};
+use wbmpc_runtime::{CollisionWorld, ParamSource, QpSolver, Session, SessionSettings, SourceEvent};
+use wbmpc_sim::{KinematicSim, SimBackend};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
     /// closed-loop ticks (even; target A for the first half, B for the second)
     #[arg(long, default_value_t = 200)]
     pub ticks: usize,
-    /// horizon length N
+    /// horizon length N (knots, 1-300)
     #[arg(long, default_value_t = 20)]
     pub horizon: usize,
-    /// QP backend
-    #[arg(long, value_enum, default_value_t = QpChoice::default())]
-    pub qp: QpChoice,
+    /// QP solver: riccati (default), riccati-full or clarabel
+    #[arg(long, default_value = "riccati", value_parser = parse_name::<QpSolver>)]
+    pub qp: QpSolver,
     /// robot name or file
     #[arg(long, default_value = "panda-diffdrive")]
     pub robot: String,
@@ -39,6 +42,8 @@ pub struct BenchArgs {
 pub struct BenchResult {
     pub tick_ms: Vec<f64>,
     pub prepare_ms: Vec<f64>,
+    /// measurement to command
+    pub feedback_ms: Vec<f64>,
     pub qp_ms: Vec<f64>,
     pub iterations: Vec<usize>,
     pub status_counts: BTreeMap<String, usize>,
@@ -49,27 +54,88 @@ pub struct BenchResult {
     pub final_x: Vec<f64>,
 }
 
-/// Run the reference scenario closed loop (tick = dt = 0.1 s, plant = RK4 with 10 substeps).
+/// The reference scenario's parameters as a session's source: the tick's target over the whole horizon.
+struct ReferenceSource {
+    sc: ReferenceScenario,
+    tick: usize,
+}
+
+impl ReferenceSource {
+    fn tick_of(&self, t: f64) -> usize {
+        (t / self.sc.tick_s).round().max(0.0) as usize
+    }
+}
+
+impl ParamSource for ReferenceSource {
+    fn name(&self) -> String {
+        "reference".into()
+    }
+    fn tasks(&self) -> Vec<TaskSpec> {
+        self.sc.tasks.clone()
+    }
+    fn update(&mut self, _obs: &Observation<'_>) -> Vec<SourceEvent> {
+        Vec::new()
+    }
+    fn sample(
+        &mut self,
+        obs: &Observation<'_>,
+        _dt: f64,
+        params: &mut HorizonParams,
+    ) -> Result<(), String> {
+        self.tick = self.tick_of(obs.t);
+        self.sc.params_at(self.tick, params);
+        Ok(())
+    }
+    fn stage(&self) -> &str {
+        ""
+    }
+    fn ee_reference(&self) -> Option<Isometry3<f64>> {
+        Some(self.sc.target(self.tick))
+    }
+}
+
+/// Run the reference scenario closed loop through a session (tick = dt = 0.1 s, plant = RK4 with 10
+/// substeps): the feedback on each measurement, then the preparation of the next tick before the
+/// plant steps. `tick_ms` is the wall time of both calls, `feedback_ms` measurement to command.
 pub fn run_reference(
     robot: &str,
     horizon: usize,
     ticks: usize,
-    qp: QpChoice,
+    qp: QpSolver,
 ) -> Result<BenchResult> {
     let model = Arc::new(load_robot(robot)?);
     let sc = ReferenceScenario::new(model.clone(), horizon);
-    let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone())?;
-    let mut params = ocp.new_params();
-    let rti = RtiSolver::new(ocp, qp.build()?);
     let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
-    cs.tick_s = sc.tick_s;
     cs.disturbance_time_constant_s = 0.0; // the peers estimate no disturbance (and the plant is exact)
-    let mut ctl = MpcController::new(rti, cs);
+    let settings = SessionSettings {
+        qp,
+        horizon,
+        tick_s: sc.tick_s,
+        knot_dt_s: Some(sc.settings.dt),
+        ..SessionSettings::default()
+    };
+    let (x0, tick_s, field, ocp_settings) = (
+        sc.x0.clone(),
+        sc.tick_s,
+        sc.field.clone(),
+        sc.settings.clone(),
+    );
+    let target = |tick: usize| sc.target(tick).translation.vector;
+    let targets: Vec<_> = (0..ticks).map(target).collect();
+    let mut session = Session::with_problem(
+        model.clone(),
+        CollisionWorld::fixed(field),
+        Box::new(ReferenceSource { sc, tick: 0 }),
+        settings,
+        Some(ocp_settings),
+        Some(cs),
+    )?;
     let mut sim = KinematicSim::new(model.clone(), 10);
-    let mut x = sim.reset(&sc.x0)?.x;
+    let mut meas = sim.reset(&x0)?;
     let mut r = BenchResult {
         tick_ms: Vec::with_capacity(ticks),
         prepare_ms: Vec::with_capacity(ticks),
+        feedback_ms: Vec::with_capacity(ticks),
         qp_ms: Vec::with_capacity(ticks),
         iterations: Vec::with_capacity(ticks),
         status_counts: BTreeMap::new(),
@@ -79,35 +145,28 @@ pub fn run_reference(
         max_joint_limit_violation_rad: 0.0,
         final_x: Vec::new(),
     };
-    for tick in 0..ticks {
-        sc.params_at(tick, &mut params);
+    let mut prepare_wall_ms = 0.0;
+    for (tick, target) in targets.iter().enumerate() {
         let start = Instant::now();
-        let report = ctl.tick(&x, &params, &sc.field as &dyn DistanceField);
-        r.tick_ms.push(start.elapsed().as_secs_f64() * 1e3);
-        r.prepare_ms.push(report.timings.prepare_s * 1e3);
-        r.qp_ms.push(report.timings.qp_s * 1e3);
-        r.iterations.push(report.timings.qp_iterations);
-        let key = report.qp_status.map_or_else(
-            || format!("{:?}", report.mode).to_lowercase(),
-            |s| {
-                serde_json::to_value(s)
-                    .unwrap()
-                    .as_str()
-                    .unwrap()
-                    .to_string()
-            },
-        );
-        *r.status_counts.entry(key).or_default() += 1;
-        let (u, x_ref) = ctl.command();
-        let cmd = Command {
-            u: u.clone(),
-            x_ref: x_ref.clone(),
-            gripper: GripperCommand::Hold,
-        };
-        x = sim.step(&cmd, sc.tick_s)?.x;
-        let err = (model.world_from_ee(x.as_slice()).translation.vector
-            - sc.target(tick).translation.vector)
-            .norm();
+        let out = session.feedback(&meas)?;
+        let feedback_wall_ms = start.elapsed().as_secs_f64() * 1e3;
+        let rec = out.record;
+        r.tick_ms.push(prepare_wall_ms + feedback_wall_ms);
+        r.prepare_ms.push(rec.prepare_ms);
+        r.feedback_ms.push(rec.feedback_ms);
+        r.qp_ms.push(rec.qp_ms);
+        r.iterations.push(rec.qp_iterations);
+        *r.status_counts
+            .entry(rec.status_name().to_string())
+            .or_default() += 1;
+        let command = out.command.clone();
+        // the next tick's preparation, before its measurement
+        let start = Instant::now();
+        session.prepare(meas.t + tick_s);
+        prepare_wall_ms = start.elapsed().as_secs_f64() * 1e3;
+        meas = sim.step(&command, tick_s)?;
+        let x = &meas.x;
+        let err = (model.world_from_ee(x.as_slice()).translation.vector - target).norm();
         if tick + 1 == ticks / 2 {
             r.final_error_a = err;
         }
@@ -126,7 +185,7 @@ pub fn run_reference(
                 .max(q - joint.upper);
         }
     }
-    r.final_x = x.as_slice().to_vec();
+    r.final_x = meas.x.as_slice().to_vec();
     Ok(r)
 }
 
@@ -141,20 +200,26 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let r = run_reference(&args.robot, args.horizon, args.ticks, args.qp)?;
     // tick 0 is the initial SQP to convergence (as in the peers), not an RTI tick: reported apart
     let first_tick_ms = r.tick_ms[0];
-    let (tick, prep, qp) = (
+    let (tick, prep, feedback, qp) = (
         summarize(&r.tick_ms[1..]),
         summarize(&r.prepare_ms[1..]),
+        summarize(&r.feedback_ms[1..]),
         summarize(&r.qp_ms[1..]),
     );
     let its: Vec<f64> = r.iterations[1..].iter().map(|&i| i as f64).collect();
     let it = summarize(&its);
-    println!("wbmpc bench: reference scenario (panda-diffdrive, N = {}, dt = 0.1 s, {} ticks, qp = {:?}, kinematic plant)", args.horizon, args.ticks, args.qp);
+    println!("wbmpc bench: reference scenario (panda-diffdrive, N = {}, dt = 0.1 s, {} ticks, qp = {}, kinematic plant)", args.horizon, args.ticks, args.qp.as_str());
     println!(
         "  first tick (initial SQP to convergence): {first_tick_ms:.3} ms; RTI ticks 1-{}:",
         args.ticks - 1
     );
     println!("                 median      p95      p99      max   [ms]");
-    for (name, s) in [("tick", &tick), ("prepare", &prep), ("qp", &qp)] {
+    for (name, s) in [
+        ("tick", &tick),
+        ("prepare", &prep),
+        ("feedback", &feedback),
+        ("qp", &qp),
+    ] {
         println!(
             "  {name:<12} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
             s.median, s.p95, s.p99, s.max
@@ -191,6 +256,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             "first_tick_ms": first_tick_ms,
             "tick_ms": ms(&tick),
             "prepare_ms": ms(&prep),
+            "feedback_ms": ms(&feedback),
             "qp_ms": ms(&qp),
             "qp_iterations": {"median": it.median, "max": it.max},
             "final_position_error_m": {"A": r.final_error_a, "B": r.final_error_b},

@@ -3,7 +3,7 @@
 use crate::commands::model::load_robot;
 use crate::commands::run::resolve_world;
 use crate::paths;
-use crate::run::behaviour_source::script_context;
+use crate::paths::script_context;
 use anyhow::Result;
 use std::path::PathBuf;
 

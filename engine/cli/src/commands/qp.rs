@@ -1,9 +1,9 @@
 //! `wbmpc qp replay FILE...`: re-solve dumped QPs (from `wbmpc run --dump-qp DIR`) offline with a chosen
 //! backend and compare with what the dump recorded.
-use crate::qp_choice::QpChoice;
 use anyhow::Result;
 use std::path::PathBuf;
 use wbmpc_core::solver::qp_dump::{replay, QpDump};
+use wbmpc_runtime::QpSolver;
 
 #[derive(clap::Subcommand, Debug)]
 pub enum QpCommand {
@@ -13,8 +13,8 @@ pub enum QpCommand {
         #[arg(required = true)]
         files: Vec<PathBuf>,
         /// backend to solve with
-        #[arg(long, value_enum, default_value_t = QpChoice::default())]
-        qp: QpChoice,
+        #[arg(long, default_value = "riccati", value_parser = crate::commands::run::parse_name::<QpSolver>)]
+        qp: QpSolver,
     },
 }
 

@@ -9,11 +9,10 @@ macro_rules! say {
         let _ = writeln!(std::io::stdout(), $($t)*);
     }};
 }
-use crate::commands::plot::{fill_tick, resolve_recording, FormatChoice};
+use crate::camera::CameraSim;
+use crate::commands::plot::{resolve_recording, FormatChoice};
 use crate::commands::run::{RunArgs, SimChoice};
 use crate::paths;
-use crate::run::metrics::RunMetrics;
-use crate::run::TickSample;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
@@ -22,8 +21,9 @@ use std::sync::Arc;
 use std::time::Instant;
 use wbmpc_core::model::RobotModel;
 use wbmpc_core::world::World;
-use wbmpc_record::video::{CameraSim, VideoSink};
+use wbmpc_record::video::VideoSink;
 use wbmpc_record::{RecordStats, Recorder, RecorderOptions, RunInfo};
+use wbmpc_runtime::{RunMetrics, TickRecord};
 use wbmpc_sim::SimBackend;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -103,7 +103,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         .map(|t| t.solve_ms)
         .filter(|v| v.is_finite())
         .collect();
-    let solve = crate::stats::summarize(&solve);
+    let solve = wbmpc_runtime::metrics::summarize(&solve);
     let err: Vec<f64> = d
         .ticks
         .iter()
@@ -163,7 +163,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     if !rec.diagnostics.is_empty() {
         say!("diagnostics ({}):", rec.diagnostics.len());
         for x in rec.diagnostics.iter().take(20) {
-            say!("  {:>8.2} s  [{}] {}", x.t, level_name(x.level), x.message);
+            say!("  {:>8.2} s  [{}] {}", x.t, x.level.as_str(), x.message);
         }
     }
     if let Some(dir) = &args.plots {
@@ -197,17 +197,6 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         say!("{} ({n} frames from the recording)", path.display());
     }
     Ok(())
-}
-
-fn level_name(l: u8) -> &'static str {
-    match l {
-        1 => "debug",
-        2 => "info",
-        3 => "warning",
-        4 => "error",
-        5 => "fatal",
-        _ => "unknown",
-    }
 }
 
 // ---- recording a run (used by `wbmpc run`)
@@ -335,13 +324,13 @@ impl RunRecording {
     }
 
     /// Called by the loop after every tick: never waits.
-    pub fn on_tick(&mut self, s: &TickSample) {
+    pub fn on_tick(&mut self, s: &TickRecord) {
         self.ticks += 1;
         if s.mode != wbmpc_core::solver::ControlMode::Tracking {
             self.failures += 1;
         }
         if let Some(r) = self.recorder.as_mut() {
-            r.record_with(|t| fill_tick(t, s));
+            r.record_with(|t| t.clone_from(s));
         }
         if self.ticks % 10 == 0 && !self.progress.is_hidden() {
             let wall = self.wall.elapsed().as_secs_f64();

@@ -1,18 +1,17 @@
-//! `wbmpc run`: run a behaviour closed loop on a simulator and write `metrics.json` into the run folder.
+//! `wbmpc run`: the CLI as a thin host of the runtime. Parse the arguments, build a `Session`, loop it on
+//! a simulator (`wbmpc_runtime::run_to_end`), hand the records to the recorder, write `metrics.json`.
 use crate::commands::model::load_robot;
 use crate::paths;
-use crate::qp_choice::QpChoice;
-use crate::run::behaviour_source::{script_context, BehaviourSource};
-use crate::run::source::{ParamSource, ReachTarget};
-use crate::run::{execute, RunOutcome, RunSetup};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use wbmpc_behaviour::{BehaviourEngine, PlanWatcher, SwapMode};
 use wbmpc_core::model::RobotModel;
-use wbmpc_core::ocp::{Ocp, OcpSettings};
-use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
 use wbmpc_core::world::World;
+use wbmpc_runtime::{
+    ControllerKind, ParamSource, PlanSource, Push, QpSolver, ReachTarget, RunOptions, RunOutcome,
+    Session, SessionSettings, TickRecord,
+};
 use wbmpc_sim::{KinematicSim, SimBackend};
 
 /// `wbmpc run` prints a progress line every this many seconds of simulated time (and at each stage start)
@@ -26,15 +25,12 @@ pub enum SimChoice {
     Pybullet,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ControllerChoice {
-    /// the whole-body MPC (RTI-SQP)
-    Wbmpc,
-    /// the IK-based WBC baseline (one QP per tick, no horizon; paper IV.B after Haviland et al. 2022)
-    IkWbc,
+/// A name parsed by its type's `FromStr` (the runtime's `QpSolver`, `ControllerKind`), for clap.
+pub fn parse_name<T: std::str::FromStr<Err = String>>(s: &str) -> Result<T, String> {
+    s.parse()
 }
 
-#[derive(clap::Args, Debug, Clone)]
+#[derive(clap::Args, Debug, Clone, PartialEq)]
 pub struct RunArgs {
     /// behaviour: `reach` (built in: EE to --target) or a .rhai file
     #[arg(default_value = "reach")]
@@ -48,12 +44,12 @@ pub struct RunArgs {
     /// robot name or file
     #[arg(long, default_value = "panda-diffdrive")]
     pub robot: String,
-    /// controller
-    #[arg(long, value_enum, default_value_t = ControllerChoice::Wbmpc)]
-    pub controller: ControllerChoice,
-    /// QP backend of the MPC
-    #[arg(long, value_enum, default_value_t = QpChoice::default())]
-    pub qp: QpChoice,
+    /// controller: wbmpc (the whole-body MPC) or ik-wbc (the IK-based WBC baseline)
+    #[arg(long, default_value = "wbmpc", value_parser = parse_name::<ControllerKind>)]
+    pub controller: ControllerKind,
+    /// QP solver of the MPC: riccati (default), riccati-full or clarabel
+    #[arg(long, default_value = "riccati", value_parser = parse_name::<QpSolver>)]
+    pub qp: QpSolver,
     /// --controller ik-wbc: task gain k, 1/s (desired task rate = k * task error); default: the
     /// baseline's own (IkWbcSettings::task_gain)
     #[arg(long, value_name = "PER_S", allow_hyphen_values = true)]
@@ -91,7 +87,7 @@ pub struct RunArgs {
     pub realtime: bool,
     /// external push t_s,link,fx_n,fy_n,fz_n,duration_s (pybullet; repeatable), e.g. 5,base_link,0,60,0,0.5
     #[arg(long, allow_hyphen_values = true)]
-    pub push: Vec<crate::run::Push>,
+    pub push: Vec<Push>,
     /// dump every failed QP (and with --dump-qp-every N every N-th tick's) as JSON into this folder
     #[arg(long)]
     pub dump_qp: Option<PathBuf>,
@@ -122,6 +118,43 @@ pub struct RunArgs {
     /// --video frames per second of simulated time
     #[arg(long, default_value_t = 10.0)]
     pub video_fps: f64,
+}
+
+/// The command line's defaults (`wbmpc run` with no options), for hosts that build the arguments in
+/// code (the experiments); a test keeps them equal to clap's.
+impl Default for RunArgs {
+    fn default() -> Self {
+        RunArgs {
+            behaviour: "reach".into(),
+            sim: SimChoice::Kinematic,
+            world: "empty".into(),
+            robot: "panda-diffdrive".into(),
+            controller: ControllerKind::Wbmpc,
+            qp: QpSolver::Riccati,
+            ik_gain: None,
+            out: None,
+            target: "1.0,0.4,0.8".into(),
+            start: None,
+            and_back: false,
+            manipulability_weight: 0.01,
+            reach_s: 8.0,
+            reach_speed: 0.0,
+            max_duration_s: 60.0,
+            horizon: 20,
+            realtime: false,
+            push: Vec::new(),
+            dump_qp: None,
+            dump_qp_every: None,
+            watch: false,
+            swap_now: false,
+            lib_path: Vec::new(),
+            gui: false,
+            record: None,
+            no_record: false,
+            video: false,
+            video_fps: 10.0,
+        }
+    }
 }
 
 pub fn resolve_world(name_or_path: &str) -> Result<World> {
@@ -180,6 +213,8 @@ pub fn make_sim(
     })
 }
 
+/// The parameter source of `args.behaviour`: the built-in reach, or a compiled .rhai plan (watched for
+/// edits with --watch).
 pub fn make_source(
     args: &RunArgs,
     model: &RobotModel,
@@ -194,6 +229,9 @@ pub fn make_source(
         }
         if !(args.reach_speed.is_finite() && args.reach_speed >= 0.0) {
             bail!("--reach-speed {} must be finite and >= 0", args.reach_speed);
+        }
+        if !(args.reach_s.is_finite() && args.reach_s > 0.0) {
+            bail!("--reach-s {} must be finite and > 0", args.reach_s);
         }
         return Ok(Box::new(ReachTarget::new(
             parse_xyz(&args.target)?,
@@ -213,29 +251,54 @@ pub fn make_source(
     if !path.exists() {
         bail!("behaviour file {} does not exist", path.display());
     }
-    let ctx = script_context(model, world, &args.lib_path, &paths::project_root()?);
+    let ctx = paths::script_context(model, world, &args.lib_path, &paths::project_root()?);
     let engine = BehaviourEngine::new(ctx);
     let plan = engine
         .compile_file(path)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let watcher = if args.watch {
-        Some(PlanWatcher::start(engine, &plan).map_err(|e| anyhow::anyhow!("{e}"))?)
-    } else {
-        None
-    };
+    if !args.watch {
+        return Ok(Box::new(PlanSource::new(plan)));
+    }
+    let (watcher, events) =
+        PlanWatcher::start(engine, &plan).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mode = if args.swap_now {
         SwapMode::Immediately
     } else {
         SwapMode::AtStageBoundary
     };
-    Ok(Box::new(BehaviourSource::new(plan, watcher, mode)))
+    Ok(Box::new(PlanSource::new(plan).watch(watcher, events, mode)))
+}
+
+/// The session `args` describe, starting where the world (or --start) puts the robot.
+pub fn make_session(args: &RunArgs, model: &Arc<RobotModel>, world: &World) -> Result<Session> {
+    let source = make_source(args, model, world)?;
+    let settings = SessionSettings {
+        controller: args.controller,
+        qp: args.qp,
+        horizon: args.horizon,
+        ik_gain: args.ik_gain,
+        ..SessionSettings::default()
+    };
+    let mut session = Session::with_source(
+        model.clone(),
+        wbmpc_runtime::CollisionWorld::of_world(world),
+        source,
+        settings,
+    )?;
+    let s = &world.robot_start;
+    session.set_start_pose(s.xy_m.x, s.xy_m.y, s.yaw_rad);
+    if let Some(start) = &args.start {
+        let v = parse_xyz(start).with_context(|| "--start must be x,y,theta".to_string())?;
+        session.set_start_pose(v[0], v[1], v[2]);
+    }
+    Ok(session)
 }
 
 /// Build everything from the arguments and run; returns the outcome and the run folder.
 pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     let model = Arc::new(load_robot(&args.robot)?);
     let world = resolve_world(&args.world)?;
-    let mut source = make_source(args, &model, &world)?;
+    let mut session = make_session(args, &model, &world)?;
     let video = args
         .video
         .then(|| wbmpc_record::video::VideoSink::new(args.video_fps));
@@ -243,46 +306,6 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         Some(sink) => crate::commands::replay::video_sim(args, &model, &world, sink)?,
         None => make_sim(args, &model, &world)?,
     };
-    let mut settings = OcpSettings::for_robot(&model);
-    settings.n = args.horizon;
-    let tasks = source.tasks();
-    let task_names = tasks.iter().map(|t| t.name.clone()).collect();
-    let ocp = Ocp::new(model.clone(), tasks, settings)?;
-    let mut params = ocp.new_params();
-    let tick_s = 0.01;
-    let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
-    cs.tick_s = tick_s;
-    if args.ik_gain.is_some() && args.controller != ControllerChoice::IkWbc {
-        bail!("--ik-gain is the IK-WBC baseline's task gain: use it with --controller ik-wbc");
-    }
-    let mut ctl: Box<dyn crate::run::controller::WholeBodyController> = match args.controller {
-        ControllerChoice::Wbmpc => Box::new(MpcController::new(
-            RtiSolver::new(ocp, args.qp.build()?),
-            cs,
-        )),
-        ControllerChoice::IkWbc => {
-            let mut ik = wbmpc_core::ik_wbc::IkWbcSettings::for_robot(&model);
-            ik.tick_s = tick_s;
-            if let Some(k) = args.ik_gain {
-                ik.task_gain = k;
-            }
-            Box::new(wbmpc_core::ik_wbc::IkWbcController::new(
-                model.clone(),
-                ocp.tasks().to_vec(),
-                ik,
-            )?)
-        }
-    };
-    let mut x0 = model.default_state();
-    x0[0] = world.robot_start.xy_m.x;
-    x0[1] = world.robot_start.xy_m.y;
-    x0[2] = world.robot_start.yaw_rad;
-    if let Some(s) = &args.start {
-        let v = parse_xyz(s).with_context(|| "--start must be x,y,theta".to_string())?;
-        x0[0] = v[0];
-        x0[1] = v[1];
-        x0[2] = v[2];
-    }
     let out_dir = match &args.out {
         Some(d) => d.clone(),
         None => {
@@ -301,18 +324,7 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     };
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create run folder {}", out_dir.display()))?;
-    let record_info = wbmpc_record::RunInfo {
-        robot: model.name().to_string(),
-        behaviour: source.name(),
-        sim: sim.name().to_string(),
-        world: world.name.clone(),
-        tick_s,
-        knot_dt_s: 0.1,
-        n_knots: args.horizon + 1,
-        state_names: model.state_names(),
-        control_names: model.control_names(),
-        task_names: Vec::clone(&task_names),
-    };
+    let record_info = run_info(&session, &world, sim.name());
     let mut recording = crate::commands::replay::RunRecording::start(
         crate::commands::replay::record_path(args, &out_dir).as_deref(),
         model.clone(),
@@ -327,7 +339,7 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     // progress on stderr: each stage as it starts, and every 10 s of simulated time
     // (a source without stages reports "": nothing to print for it)
     let (mut last_stage, mut next_progress_s) = (String::new(), PROGRESS_EVERY_S);
-    let mut on_tick = |s: &crate::run::TickSample| {
+    let mut on_tick = |s: &TickRecord| {
         let at_mark = s.t + 1e-9 >= next_progress_s;
         if s.stage != last_stage {
             eprintln!("[run] t = {:6.2} s: stage '{}'", s.t, s.stage);
@@ -339,33 +351,25 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
             next_progress_s =
                 ((s.t + 1e-9) / PROGRESS_EVERY_S).floor() * PROGRESS_EVERY_S + PROGRESS_EVERY_S;
         }
+        for d in &s.diagnostics {
+            match d.level {
+                wbmpc_runtime::Level::Error => tracing::error!("{d}"),
+                wbmpc_runtime::Level::Warning => tracing::warn!("{d}"),
+                wbmpc_runtime::Level::Info => tracing::info!("{d}"),
+                wbmpc_runtime::Level::Debug => tracing::debug!("{d}"),
+            }
+        }
         recording.on_tick(s)
     };
-    let setup = RunSetup {
-        model: &model,
-        world: Some(&world),
-        world_name: world.name.clone(),
-        tick_s,
+    let options = RunOptions {
         max_duration_s: args.max_duration_s,
         // pybullet paces itself in --realtime mode
         realtime: args.realtime && args.sim == SimChoice::Kinematic,
-        on_tick: Some(&mut on_tick),
+        pushes: args.push.clone(),
         dump_qp: args.dump_qp.clone().map(|d| (d, args.dump_qp_every)),
-        pushes: {
-            let mut p = args.push.clone();
-            p.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
-            p
-        },
+        world: Some(world.clone()),
     };
-    let mut outcome = execute(
-        setup,
-        source.as_mut(),
-        sim.as_mut(),
-        ctl.as_mut(),
-        &mut params,
-        &x0,
-        task_names,
-    )?;
+    let mut outcome = wbmpc_runtime::run_to_end(&mut session, sim.as_mut(), options, &mut on_tick)?;
     drop(sim); // the camera wrapper holds the video's last frames
     let mut record = serde_json::Map::new();
     // the video first: its encoder still hands frames to the recording
@@ -389,6 +393,23 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     )
     .with_context(|| format!("cannot write {}", metrics_path.display()))?;
     Ok((outcome, out_dir))
+}
+
+/// What a recording of `session` in `world` on the `sim` backend says the run is.
+pub fn run_info(session: &Session, world: &World, sim: &str) -> wbmpc_record::RunInfo {
+    let model = session.model();
+    wbmpc_record::RunInfo {
+        robot: model.name().to_string(),
+        behaviour: session.behaviour_name(),
+        sim: sim.to_string(),
+        world: world.name.clone(),
+        tick_s: session.tick_s(),
+        knot_dt_s: session.knot_dt_s(),
+        n_knots: session.n_knots(),
+        state_names: model.state_names(),
+        control_names: model.control_names(),
+        task_names: session.task_names().to_vec(),
+    }
 }
 
 pub fn run(args: &RunArgs) -> Result<bool> {
@@ -442,4 +463,22 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     }
     println!("run folder: {}", out_dir.display());
     Ok(m.success)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        args: RunArgs,
+    }
+
+    #[test]
+    fn default_run_args_are_the_command_lines_defaults() {
+        let parsed = Wrapper::try_parse_from(["run"]).unwrap().args;
+        assert_eq!(RunArgs::default(), parsed);
+    }
 }

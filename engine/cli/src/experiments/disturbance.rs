@@ -6,12 +6,13 @@
 //! the arm joints' velocity offsets and compensates them). A control run of the same file without it
 //! shows what the estimate does; `--quick` skips it.
 use super::{run_one, write_outputs};
-use crate::commands::run::SimChoice;
+use crate::commands::run::{RunArgs, SimChoice};
 use crate::paths;
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::Path;
+use wbmpc_runtime::Push;
 
 /// (t_s, link, force N (world frame), duration s)
 pub const PUSHES: [(f64, &str, [f64; 3], f64); 4] = [
@@ -24,7 +25,10 @@ pub const PUSHES: [(f64, &str, [f64; 3], f64); 4] = [
 const REJECT_KEY: &str = "reject_disturbances: true";
 
 /// The max EE position error of a run, and of each push until the next (or the end).
-fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, &str, [f64; 3], f64)]) -> Vec<f64> {
+fn errors(
+    samples: &[wbmpc_runtime::TickRecord],
+    pushes: &[(f64, &str, [f64; 3], f64)],
+) -> Vec<f64> {
     pushes
         .iter()
         .enumerate()
@@ -46,12 +50,21 @@ fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, &str, [f64; 3], f6
         .collect()
 }
 
-fn words(file: &str, pushes: &[(f64, &str, [f64; 3], f64)]) -> Vec<String> {
-    let mut words = vec![file.to_string(), "--sim".into(), "pybullet".into()];
-    for (t, link, f, d) in pushes {
-        words.push(format!("--push={t},{link},{},{},{},{d}", f[0], f[1], f[2]));
+fn run_args(file: &str, pushes: &[(f64, &str, [f64; 3], f64)]) -> RunArgs {
+    RunArgs {
+        behaviour: file.to_string(),
+        sim: SimChoice::Pybullet,
+        push: pushes
+            .iter()
+            .map(|(t, link, f, d)| Push {
+                t_s: *t,
+                link: link.to_string(),
+                force_n: *f,
+                duration_s: *d,
+            })
+            .collect(),
+        ..RunArgs::default()
     }
-    words
 }
 
 pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
@@ -61,14 +74,14 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     let path = paths::project_root()?.join("behaviours/hold_under_push.rhai");
     let file = path.display().to_string();
     let pushes: &[(f64, &str, [f64; 3], f64)] = &PUSHES;
-    let out = run_one(dir, "wbmpc", words(&file, pushes))?;
+    let out = run_one(dir, "wbmpc", run_args(&file, pushes))?;
     let m = &out.metrics;
     let err = m.ee_position_error_m.max;
     let base_shift = out
-        .samples
+        .records
         .iter()
         .map(|t| {
-            ((t.x[0] - out.samples[0].x[0]).powi(2) + (t.x[1] - out.samples[0].x[1]).powi(2)).sqrt()
+            ((t.x[0] - out.records[0].x[0]).powi(2) + (t.x[1] - out.records[0].x[1]).powi(2)).sqrt()
         })
         .fold(0.0, f64::max);
     let ok = err <= 0.05;
@@ -83,7 +96,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         )?;
     }
     writeln!(report, "\nMax EE position error: **{err:.4} m** (target <= 0.05 m); final {:.4} m. The base moved up to {base_shift:.3} m from its start to absorb the pushes.", m.ee_position_error_m.r#final)?;
-    let per_push = errors(&out.samples, pushes);
+    let per_push = errors(&out.records, pushes);
     let mut control_json = serde_json::Value::Null;
     let mut control_per_push = Vec::new();
     if !quick {
@@ -100,9 +113,9 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         let control = run_one(
             dir,
             "no_estimate",
-            words(&variant.display().to_string(), pushes),
+            run_args(&variant.display().to_string(), pushes),
         )?;
-        control_per_push = errors(&control.samples, pushes);
+        control_per_push = errors(&control.records, pushes);
         control_json = json!({"ee_position_error_max_m": control.metrics.ee_position_error_m.max, "ee_position_error_max_per_push_m": control_per_push});
     }
     report.push_str("\n| push at [s] | link | max EE error until the next push [m] |");
@@ -119,7 +132,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         report.push('\n');
     }
     report.push_str("\nThe pushes on the base are absorbed by the base and arm moving together (the EE error stays at its hold level). The push on the hand holds the arm's joints back against pybullet's joint controllers, which follow the MPC's velocity commands through their damping (`sim/`): without the estimate the MPC, whose model has the joints move as commanded, settles where its restoring command balances the push, and the hold weight hardly matters there (1 / 10 / 100 gave 0.0533 / 0.0503 / 0.0499 m, measured before the estimate existed). With `reject_disturbances` it sees the joints move slower than commanded, estimates the offset (time constant 0.1 s, `ControllerSettings::disturbance_time_constant_s`) and commands that much more until the arm is back. The estimate stays off where the arm pushes against a constraint on purpose: on in every stage of the door behaviour it winds up against the grasped handle and the door failed 5 of 5.\n");
-    let ee: Vec<_> = out.samples.iter().step_by(5).map(|t| json!({"t": t.t, "ee": t.ee_position, "ref": t.ee_reference, "base": [t.x[0], t.x[1]]})).collect();
+    let ee: Vec<_> = out.records.iter().step_by(5).map(|t| json!({"t": t.t, "ee": t.ee_position, "ref": t.ee_reference, "base": [t.x[0], t.x[1]]})).collect();
     let pushes_json: Vec<_> = pushes
         .iter()
         .map(|(t, l, f, d)| json!({"t_s": t, "link": l, "force_n": f, "duration_s": d}))

@@ -4,7 +4,7 @@
 //! via a perturbed copy of the world file. Success is the door verdict (`metrics.door.success`), not just the
 //! behaviour finishing. `door_runs.png`: the door angle of every run and the base paths over the collision field.
 use super::{run_one, sim_word, write_outputs};
-use crate::commands::run::SimChoice;
+use crate::commands::run::{RunArgs, SimChoice};
 use crate::paths;
 use anyhow::{bail, Result};
 use rand::{Rng, SeedableRng};
@@ -54,16 +54,14 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             rng.gen_range(0f64..MAX_AJAR_DEG).to_radians()
         };
         let world = perturbed_world(&dir.join("worlds"), i, hx, hy, hyaw, ajar)?;
-        let start = format!("--start={dx:.4},{dy:.4},{dth:.4}");
-        let words = vec![
-            file.display().to_string(),
-            "--sim".into(),
-            sim_word(sim),
-            "--world".into(),
-            world.display().to_string(),
-            start,
-        ];
-        let out = run_one(dir, &format!("run{i}"), words)?;
+        let args = RunArgs {
+            behaviour: file.display().to_string(),
+            sim,
+            world: world.display().to_string(),
+            start: Some(format!("{dx:.4},{dy:.4},{dth:.4}")),
+            ..RunArgs::default()
+        };
+        let out = run_one(dir, &format!("run{i}"), args)?;
         let m = &out.metrics;
         let door_ok = m.door.as_ref().is_some_and(|d| d.success);
         successes += door_ok as usize;
@@ -87,7 +85,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         let mut mj = serde_json::to_value(m)?;
         mj["perturbation"] = json!({"robot_start": [dx, dy, dth], "hinge_xy_m": [hx, hy], "hinge_yaw_rad": hyaw, "door_initial_angle_rad": ajar});
         mj["door_angle"] = json!(out
-            .samples
+            .records
             .iter()
             .step_by(10)
             .map(|t| [
@@ -99,7 +97,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             ])
             .collect::<Vec<_>>());
         mj["base_path"] = json!(out
-            .samples
+            .records
             .iter()
             .step_by(10)
             .map(|t| [t.x[0], t.x[1]])

@@ -7,7 +7,7 @@
 //! target 2-4 m away (the behaviour's default, `--reach-speed 0`) the MPC loses to the baseline at
 //! (1, -2) and (4, 0); the report says what was measured and why.
 use super::{run_one, sim_word, write_outputs};
-use crate::commands::run::SimChoice;
+use crate::commands::run::{RunArgs, SimChoice};
 use anyhow::Result;
 use serde_json::json;
 use std::fmt::Write;
@@ -27,8 +27,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     // reference needs ~14.7 s at 0.3 m/s; at 17 s the baseline is still 2.4 cm short there (kinematic).
     // All six runs take ~5 s kinematic, ~30 s in pybullet.
     let _ = quick;
-    let reach_s = "20";
-    let speed = format!("{REACH_SPEED_MPS}");
+    let reach_s = 20.0;
     let mut rows = Vec::new();
     let mut report = String::from("# Manipulability (paper Table I / Fig. 4)\n\n");
     writeln!(report, "EE target (0, 0, 0.6) m with the start orientation, reached along the straight line from the start EE position at {REACH_SPEED_MPS} m/s (then held), the same reference for both controllers; base heading 0, {reach_s} s per run, `{}` simulator. Manipulability is the arm's translational m(q) = sqrt(det(Jt Jt^T)) (the paper's robot and scale differ, so compare the ratio, not the values).\n", sim_word(sim))?;
@@ -40,31 +39,23 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         let mut means = [0.0; 2];
         for (ci, ctl) in ["wbmpc", "ik-wbc"].iter().enumerate() {
             let label = format!("{ctl}-start_{}_{}", s[0], s[1]);
-            let words: Vec<String> = [
-                "reach",
-                "--sim",
-                &sim_word(sim),
-                "--controller",
-                ctl,
-                "--target",
-                "0,0,0.6",
-                "--reach-s",
+            let args = RunArgs {
+                sim,
+                controller: ctl.parse().map_err(anyhow::Error::msg)?,
+                target: "0,0,0.6".into(),
                 reach_s,
-                "--reach-speed",
-                &speed,
-                &format!("--start={},{},0", s[0], s[1]),
-            ]
-            .iter()
-            .map(|w| w.to_string())
-            .collect();
-            let out = run_one(dir, &label, words)?;
+                reach_speed: REACH_SPEED_MPS,
+                start: Some(format!("{},{},0", s[0], s[1])),
+                ..RunArgs::default()
+            };
+            let out = run_one(dir, &label, args)?;
             let m = &out.metrics;
             let key = if *ctl == "wbmpc" { "wbmpc" } else { "ik_wbc" };
             entry[key] = json!({"min": m.manipulability.min, "mean": m.manipulability.mean, "final": m.manipulability.r#final, "final_ee_error_m": m.ee_position_error_m.r#final, "success": m.success,
-                "base_path": out.samples.iter().step_by(10).map(|t| [t.x[0], t.x[1]]).collect::<Vec<_>>(),
-                "start_m": out.samples.first().map_or(f64::NAN, |t| t.manipulability),
-                "final_target_bearing_deg": out.samples.last().map_or(f64::NAN, |t| target_bearing_deg(&t.x)),
-                "final_state": out.samples.last().map(|t| t.x.as_slice().to_vec())});
+                "base_path": out.records.iter().step_by(10).map(|t| [t.x[0], t.x[1]]).collect::<Vec<_>>(),
+                "start_m": out.records.first().map_or(f64::NAN, |t| t.manipulability),
+                "final_target_bearing_deg": out.records.last().map_or(f64::NAN, |t| target_bearing_deg(&t.x)),
+                "final_state": out.records.last().map(|t| t.x.as_slice().to_vec())});
             means[ci] = m.manipulability.mean;
             writeln!(
                 report,

@@ -8,11 +8,10 @@ pub mod figures;
 pub mod manipulability;
 pub mod transition;
 
-use crate::commands::run::{run_with, RunArgs};
-use crate::run::RunOutcome;
+use crate::commands::run::{run_with, RunArgs, SimChoice};
 use anyhow::{Context, Result};
-use clap::Parser;
 use std::path::{Path, PathBuf};
+use wbmpc_runtime::RunOutcome;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ExperimentName {
@@ -43,31 +42,21 @@ pub struct ExperimentArgs {
     pub quick: bool,
 }
 
-#[derive(Parser)]
-struct RunArgsParser {
-    #[command(flatten)]
-    args: RunArgs,
-}
-
-/// `RunArgs` from command-line words (so every default is the CLI's own).
-pub fn run_args(words: &[String]) -> Result<RunArgs> {
-    let mut all = vec!["run".to_string()];
-    all.extend(words.iter().cloned());
-    Ok(RunArgsParser::try_parse_from(all)
-        .context("internal experiment arguments")?
-        .args)
-}
-
 /// Run one experiment run into `dir/runs/<label>`; prints its command and its result (and the run prints
 /// its own progress lines).
-pub fn run_one(dir: &Path, label: &str, mut words: Vec<String>) -> Result<RunOutcome> {
+pub fn run_one(dir: &Path, label: &str, mut args: RunArgs) -> Result<RunOutcome> {
     let out = dir.join("runs").join(label);
-    words.push("--out".into());
-    words.push(out.display().to_string());
+    args.out = Some(out.clone());
     // metrics, figures and the report are the experiment's record; an MCAP per run would be ~50 MB/min
-    words.push("--no-record".into());
-    let args = run_args(&words)?;
-    eprintln!("[experiment] {label}: wbmpc run {}", words.join(" "));
+    args.no_record = true;
+    eprintln!(
+        "[experiment] {label}: {} on {} ({} sim, world {}, start {})",
+        args.behaviour,
+        args.controller.as_str(),
+        sim_word(args.sim),
+        args.world,
+        args.start.as_deref().unwrap_or("the world's")
+    );
     let (outcome, _) = run_with(&args).with_context(|| format!("experiment run '{label}'"))?;
     let model = crate::commands::model::load_robot(&args.robot)?;
     let info = wbmpc_record::RunInfo {
@@ -97,10 +86,10 @@ pub fn run_one(dir: &Path, label: &str, mut words: Vec<String>) -> Result<RunOut
     Ok(outcome)
 }
 
-pub fn sim_word(sim: crate::commands::run::SimChoice) -> String {
+pub fn sim_word(sim: SimChoice) -> String {
     match sim {
-        crate::commands::run::SimChoice::Kinematic => "kinematic".into(),
-        crate::commands::run::SimChoice::Pybullet => "pybullet".into(),
+        SimChoice::Kinematic => "kinematic".into(),
+        SimChoice::Pybullet => "pybullet".into(),
     }
 }
 

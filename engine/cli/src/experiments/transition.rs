@@ -11,13 +11,13 @@
 //! (`.ramp(BASE_W_BEFORE, 1.0)` / `2.0` on the base task of the second stage) lowers the baseline's
 //! peak more than the MPC's: reductions 37 % / 30 % kinematic, 34 % / 27 % pybullet.
 use super::{run_one, sim_word, write_outputs};
-use crate::commands::run::SimChoice;
+use crate::commands::run::{RunArgs, SimChoice};
 use crate::paths;
-use crate::run::TickSample;
 use anyhow::{Context, Result};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::Path;
+use wbmpc_runtime::TickRecord;
 
 pub const SWITCH_S: f64 = 7.0;
 /// the MPC's horizon (N = 20 knots of 0.1 s): the switch enters it this long before SWITCH_S
@@ -25,7 +25,7 @@ const PREVIEW_S: f64 = 2.0;
 const CONTROL_LINE: &str = "const BASE_W_BEFORE = ";
 
 /// Max base speed from the moment the switch enters the MPC horizon (2 s before) to the end of the run.
-pub fn transition_speed(samples: &[TickSample]) -> f64 {
+pub fn transition_speed(samples: &[TickRecord]) -> f64 {
     samples
         .iter()
         .filter(|t| t.t >= SWITCH_S - PREVIEW_S)
@@ -35,7 +35,7 @@ pub fn transition_speed(samples: &[TickSample]) -> f64 {
 
 /// The first tick at or after `at`, within 0.1 s, that has a base reference, with that reference
 /// (None when no base-position task is weighted then).
-fn base_reference_near(samples: &[TickSample], at: f64) -> Option<(&TickSample, [f64; 2])> {
+fn base_reference_near(samples: &[TickRecord], at: f64) -> Option<(&TickRecord, [f64; 2])> {
     samples
         .iter()
         .filter(|t| t.t >= at - 1e-9 && t.t <= at + 0.1)
@@ -43,14 +43,14 @@ fn base_reference_near(samples: &[TickSample], at: f64) -> Option<(&TickSample, 
 }
 
 /// Distance of the base from its reference at `at` (`base_reference_near`; NaN without one).
-fn base_lag(samples: &[TickSample], at: f64) -> f64 {
+fn base_lag(samples: &[TickRecord], at: f64) -> f64 {
     base_reference_near(samples, at).map_or(f64::NAN, |(t, r)| {
         ((r[0] - t.x[0]).powi(2) + (r[1] - t.x[1]).powi(2)).sqrt()
     })
 }
 
 /// Min, mean and max base speed over [from, to) s.
-fn speed_over(samples: &[TickSample], from: f64, to: f64) -> [f64; 3] {
+fn speed_over(samples: &[TickRecord], from: f64, to: f64) -> [f64; 3] {
     let v: Vec<f64> = samples
         .iter()
         .filter(|t| t.t >= from && t.t < to)
@@ -67,7 +67,7 @@ fn speed_over(samples: &[TickSample], from: f64, to: f64) -> [f64; 3] {
 }
 
 /// Speed of the base reference between `from` and `to` s (NaN without a weighted base task then).
-fn reference_speed(samples: &[TickSample], from: f64, to: f64) -> f64 {
+fn reference_speed(samples: &[TickRecord], from: f64, to: f64) -> f64 {
     match (
         base_reference_near(samples, from),
         base_reference_near(samples, to),
@@ -121,24 +121,23 @@ fn run_pair(dir: &Path, prefix: &str, file: &str, sim: SimChoice) -> Result<Pair
         let out = run_one(
             dir,
             &format!("{prefix}{ctl}"),
-            vec![
-                file.to_string(),
-                "--sim".into(),
-                sim_word(sim),
-                "--controller".into(),
-                ctl.to_string(),
-            ],
+            RunArgs {
+                behaviour: file.to_string(),
+                sim,
+                controller: ctl.parse().map_err(anyhow::Error::msg)?,
+                ..RunArgs::default()
+            },
         )?;
-        p.speed[i] = transition_speed(&out.samples);
-        p.lag_preview[i] = base_lag(&out.samples, SWITCH_S - PREVIEW_S);
-        p.lag_switch[i] = base_lag(&out.samples, SWITCH_S);
+        p.speed[i] = transition_speed(&out.records);
+        p.lag_preview[i] = base_lag(&out.records, SWITCH_S - PREVIEW_S);
+        p.lag_switch[i] = base_lag(&out.records, SWITCH_S);
         p.ee_final[i] = out.metrics.ee_position_error_m.r#final;
         p.chatter[i] = out.metrics.arm_command_chatter_ticks;
-        p.preview_speed[i] = speed_over(&out.samples, SWITCH_S - PREVIEW_S + 0.2, SWITCH_S);
+        p.preview_speed[i] = speed_over(&out.records, SWITCH_S - PREVIEW_S + 0.2, SWITCH_S);
         if i == 0 {
-            p.line_speed = reference_speed(&out.samples, SWITCH_S - PREVIEW_S, SWITCH_S);
+            p.line_speed = reference_speed(&out.records, SWITCH_S - PREVIEW_S, SWITCH_S);
         }
-        p.series.push(json!({"controller": ctl, "base_speed": out.samples.iter().step_by(5).map(|t| [t.t, t.base_speed_mps]).collect::<Vec<_>>()}));
+        p.series.push(json!({"controller": ctl, "base_speed": out.records.iter().step_by(5).map(|t| [t.t, t.base_speed_mps]).collect::<Vec<_>>()}));
     }
     Ok(p)
 }

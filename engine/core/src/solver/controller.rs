@@ -47,7 +47,7 @@ impl ControllerSettings {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ControlMode {
     /// the QP solved; its first control is applied
@@ -58,6 +58,18 @@ pub enum ControlMode {
     Stopping,
     /// at rest after a safe stop
     Stopped,
+}
+
+impl ControlMode {
+    /// "tracking", "holding", "stopping" or "stopped"
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ControlMode::Tracking => "tracking",
+            ControlMode::Holding => "holding",
+            ControlMode::Stopping => "stopping",
+            ControlMode::Stopped => "stopped",
+        }
+    }
 }
 
 /// What happened in one tick.
@@ -80,6 +92,12 @@ pub struct MpcController {
     failed_ticks: usize,
     mode: ControlMode,
     first: bool,
+    /// `prepare` has shifted the plan for the coming tick (a second `prepare` only linearises again)
+    shifted: bool,
+    /// the result of this tick's `prepare`, until `feedback` uses it
+    prepared: Option<Result<(), OcpError>>,
+    /// the last `feedback` took a usable step whose damping `finish` adapts
+    adapt_pending: bool,
     /// the state measured last tick (for the velocity-offset estimate)
     x_prev: DVector<f64>,
     /// the arm joints' velocity-offset estimate, rad/s
@@ -97,6 +115,9 @@ impl MpcController {
             failed_ticks: 0,
             mode: ControlMode::Tracking,
             first: true,
+            shifted: false,
+            prepared: None,
+            adapt_pending: false,
             x_prev: DVector::zeros(d.nx),
             offset: DVector::zeros(d.nx - 3),
         }
@@ -127,11 +148,55 @@ impl MpcController {
         self.failed_ticks = 0;
         self.mode = ControlMode::Tracking;
         self.first = true;
+        self.shifted = false;
+        self.prepared = None;
+        self.adapt_pending = false;
         self.clear_offset();
     }
 
-    /// One control tick at measured state `x_meas` with this tick's parameters.
+    /// One control tick at measured state `x_meas` with this tick's parameters: `prepare`, then
+    /// `feedback` (for hosts that do not overlap the preparation with the wait for the measurement).
     pub fn tick(
+        &mut self,
+        x_meas: &DVector<f64>,
+        params: &HorizonParams,
+        field: &dyn DistanceField,
+    ) -> TickReport {
+        self.prepare(params, field);
+        let mut report = self.feedback(x_meas, params, field);
+        self.finish(params);
+        report.timings = self.rti.timings();
+        report
+    }
+
+    /// The RTI preparation, before the measurement arrives: shift the plan by one tick and linearise
+    /// around it with `params`; the QP is then ready but for its initial state. Calling it again in the
+    /// same tick (new parameters after a stage switch) linearises again without shifting twice. A
+    /// no-op before the first measurement and while stopping.
+    pub fn prepare(&mut self, params: &HorizonParams, field: &dyn DistanceField) {
+        self.prepared = None;
+        if self.first
+            || matches!(self.mode, ControlMode::Stopping | ControlMode::Stopped)
+            || !self.rti.is_initialized()
+        {
+            return;
+        }
+        if !self.shifted {
+            self.shifted = true;
+            let fraction = self.settings.tick_s / self.rti.ocp().settings().dt;
+            self.rti.shift(fraction);
+            if !params.reject_disturbances && self.offset.iter().any(|v| *v != 0.0) {
+                self.clear_offset();
+            }
+            self.rti.ocp_mut().set_previous_control(Some(&self.u));
+        }
+        self.prepared = Some(self.rti.prepare(params, field));
+    }
+
+    /// The RTI feedback, once the measurement is there: solve the prepared QP at the measured state and
+    /// take the command (or bridge a failure). Runs the whole preparation itself when `prepare` was not
+    /// called for this tick (the first tick: an SQP to convergence at the measured state).
+    pub fn feedback(
         &mut self,
         x_meas: &DVector<f64>,
         params: &HorizonParams,
@@ -149,17 +214,10 @@ impl MpcController {
         }
         // a state of the wrong length is refused below (validate_state); it must not reach the estimate
         let shape_ok = x_meas.len() == self.x_prev.len();
-        if !self.first {
-            let fraction = self.settings.tick_s / self.rti.ocp().settings().dt;
-            self.rti.shift(fraction);
-            if !params.reject_disturbances {
-                if self.offset.iter().any(|v| *v != 0.0) {
-                    self.clear_offset();
-                }
-            } else if shape_ok {
-                // the last tick applied a plan's command (tracking or holding): estimate from it
-                self.estimate_offset(x_meas);
-            }
+        if !self.first && params.reject_disturbances && shape_ok {
+            // the last tick applied a plan's command (tracking or holding): estimate from it; the
+            // predictions use it from the next preparation on
+            self.estimate_offset(x_meas);
         }
         if shape_ok {
             self.x_prev.copy_from(x_meas);
@@ -170,22 +228,26 @@ impl MpcController {
             }
             self.rti.reset(x_meas);
         }
-        let u_prev = if self.first { None } else { Some(&self.u) };
-        self.rti.ocp_mut().set_previous_control(u_prev);
-        let result = if self.first && self.settings.init_iterations > 1 {
+        if !self.first && self.prepared.is_none() {
+            // the host skipped `prepare` this tick (or it could not linearise yet): do it now
+            self.prepare(params, field);
+        }
+        let result = if self.first {
+            self.rti.ocp_mut().set_previous_control(None);
+            let iterations = self.settings.init_iterations.max(1);
             self.rti
-                .converge(x_meas, params, field, self.settings.init_iterations, 1e-4)
+                .converge(x_meas, params, field, iterations, 1e-4)
                 .map(|(_, s)| s)
         } else {
-            let result = self
-                .rti
-                .prepare(params, field)
-                .and_then(|()| self.rti.feedback(x_meas));
-            if result.as_ref().is_ok_and(|s| s.is_usable()) {
-                self.rti.adapt_damping(params);
+            match self.prepared.take() {
+                Some(Ok(())) => self.rti.feedback(x_meas),
+                Some(Err(e)) => Err(e),
+                None => unreachable!("prepared above"),
             }
-            result
         };
+        // the damping of a converged first tick is already adapted
+        self.adapt_pending = !self.first && result.as_ref().is_ok_and(|s| s.is_usable());
+        self.shifted = false;
         self.first = false;
         match result {
             Err(e) => self.fail(x_meas, None, Some(e)),
@@ -202,6 +264,15 @@ impl MpcController {
                 }
             }
             Ok(status) => self.fail(x_meas, Some(status), None),
+        }
+    }
+
+    /// After the command has gone out, with the same `params` as this tick's `prepare`: adapt the
+    /// Levenberg-Marquardt term for the next linearisation from how well the QP predicted the cost of
+    /// the new plan (`RtiSolver::adapt_damping`). Not part of the measurement-to-command latency.
+    pub fn finish(&mut self, params: &HorizonParams) {
+        if std::mem::take(&mut self.adapt_pending) {
+            self.rti.adapt_damping(params);
         }
     }
 

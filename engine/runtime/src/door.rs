@@ -1,9 +1,10 @@
-//! Door runs: which obstacles the collision constraints see in a stage (a behaviour may let the base touch the
-//! leaf it blocks), and the door's success metrics (base through, door closed afterwards, no unintended contact,
-//! no joint limit violated, within the time limit) with a coarse timeline for plots.
+//! Door runs: the door's success criteria (base through, door closed afterwards, no unintended contact,
+//! no joint limit violated, within the time limit), judged from the run's tick records, with a coarse
+//! timeline for plots.
+use crate::tick_record::TickRecord;
 use serde::Serialize;
 use wbmpc_core::model::RobotModel;
-use wbmpc_core::world::{Door, Shape2, World};
+use wbmpc_core::world::{Door, World};
 
 /// The base must clear the wall's far face by this much to count as through, m.
 pub const FAR_SIDE_MARGIN_M: f64 = 0.05;
@@ -13,22 +14,6 @@ pub const CLOSED_ANGLE_RAD: f64 = 0.05;
 pub const TIME_LIMIT_S: f64 = 60.0;
 /// One timeline entry every this many seconds.
 const TIMELINE_EVERY_S: f64 = 0.25;
-
-/// Drop the shapes named in `ignored` from `shapes` (in place; `names` is parallel to `shapes` as made by
-/// `World::shape_names`). No allocation.
-pub fn drop_ignored(shapes: &mut Vec<Shape2>, names: &[String], ignored: &[String]) {
-    if ignored.is_empty() || names.len() != shapes.len() {
-        return;
-    }
-    let mut keep = 0;
-    for (i, name) in names.iter().enumerate() {
-        if !ignored.contains(name) {
-            shapes.swap(keep, i);
-            keep += 1;
-        }
-    }
-    shapes.truncate(keep);
-}
 
 /// A contact (robot link, other body) seen during a stage: first and last time and how many ticks.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -208,17 +193,11 @@ impl DoorTracker {
             && ignored.iter().any(|n| n == "door/leaf")
     }
 
-    #[allow(clippy::too_many_arguments)]
-    pub fn observe(
-        &mut self,
-        t: f64,
-        stage: &str,
-        x: &[f64],
-        world_joints: &[(String, f64)],
-        grasped: bool,
-        contacts: &[(String, String)],
-        ignored: &[String],
-    ) {
+    /// Take one tick's record into account.
+    pub fn observe(&mut self, r: &TickRecord) {
+        let (t, stage, x, world_joints, grasped) =
+            (r.t, r.stage.as_str(), &r.x, &r.world_joints, r.grasped);
+        let ignored = &r.allowed_contacts;
         let angle = world_joints
             .iter()
             .find(|(n, _)| n == wbmpc_core::world::DOOR_HINGE)
@@ -226,7 +205,8 @@ impl DoorTracker {
         self.angle_max = self.angle_max.max(angle);
         self.last_angle = angle;
         self.last_x = [x[0], x[1], x[2]];
-        for (link, other) in contacts {
+        for c in &r.contacts {
+            let (link, other) = (c.robot_link.as_str(), c.other.as_str());
             if self.intended(link, other, ignored) {
                 add(&mut self.intended, link, other, stage, t);
             } else {
@@ -297,29 +277,5 @@ impl DoorTracker {
             behaviour_finished,
             timeline: self.timeline,
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::Point2;
-
-    #[test]
-    fn drop_ignored_keeps_order_and_drops_only_named_shapes() {
-        let c = |x: f64| Shape2::Circle {
-            center: Point2::new(x, 0.0),
-            radius: 0.1,
-        };
-        let mut shapes = vec![c(0.0), c(1.0), c(2.0), c(3.0)];
-        let names: Vec<String> = ["a", "door/leaf", "b", "door/leaf"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-        drop_ignored(&mut shapes, &names, &["door/leaf".to_string()]);
-        assert_eq!(shapes, vec![c(0.0), c(2.0)]);
-        let mut same = vec![c(0.0)];
-        drop_ignored(&mut same, &["a".to_string()], &[]);
-        assert_eq!(same.len(), 1);
     }
 }
