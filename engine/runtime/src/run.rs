@@ -126,7 +126,6 @@ pub fn run_to_end(
     let mut records: Vec<TickRecord> = Vec::new();
     let mut stages: Vec<StageSpan> = Vec::new();
     let mut diagnostics: Vec<String> = Vec::new();
-    let mut plan_versions: Vec<String> = Vec::new();
     let mut success = false;
     let mut end_reason = "time_limit".to_string();
     let mut next_push = 0;
@@ -147,13 +146,6 @@ pub fn run_to_end(
                 start_s: t,
                 end_s: t,
             });
-        }
-        if plan_versions
-            .last()
-            .is_none_or(|v| !v.starts_with(&record.plan_version))
-            && !record.plan_version.is_empty()
-        {
-            plan_versions.push(format!("{}@{t:.2}s", record.plan_version));
         }
         if let Some(d) = door.as_mut() {
             d.observe(&record);
@@ -231,7 +223,11 @@ pub fn run_to_end(
         &model,
         &records,
     );
-    metrics.plan_versions = plan_versions;
+    metrics.plan_versions = session
+        .plan_versions()
+        .iter()
+        .map(|(v, t)| format!("{v}@{t:.2}s"))
+        .collect();
     let finished_ok = metrics.end_reason == "finished" && metrics.success;
     metrics.door = door.map(|d| {
         d.finish(

@@ -80,6 +80,8 @@ pub struct Session {
     command: Command,
     record: TickRecord,
     plan_version: String,
+    /// every plan version that ran and when it took over (s)
+    plan_versions: Vec<(String, f64)>,
     stage: String,
     finished: Option<bool>,
     counts: SessionCounts,
@@ -192,6 +194,7 @@ impl Session {
             prepare_ms: 0.0,
             record: TickRecord::default(),
             plan_version: String::new(),
+            plan_versions: Vec::new(),
             stage: String::new(),
             finished: None,
             counts: SessionCounts::default(),
@@ -249,6 +252,10 @@ impl Session {
     /// the stage running now ("" before the first tick)
     pub fn stage(&self) -> &str {
         &self.stage
+    }
+    /// every plan version (content hash) that ran, with the time it took over, s
+    pub fn plan_versions(&self) -> &[(String, f64)] {
+        &self.plan_versions
     }
     pub fn counts(&self) -> &SessionCounts {
         &self.counts
@@ -380,7 +387,8 @@ impl Session {
                         self.finished = Some(success);
                     }
                 }
-                SourceEvent::PlanVersion { version, .. } => {
+                SourceEvent::PlanVersion { version, t } => {
+                    self.plan_versions.push((version.clone(), t));
                     self.plan_version = version;
                     retarget = true;
                 }

@@ -271,6 +271,9 @@ pub fn make_source(
 
 /// The session `args` describe, starting where the world (or --start) puts the robot.
 pub fn make_session(args: &RunArgs, model: &Arc<RobotModel>, world: &World) -> Result<Session> {
+    if args.ik_gain.is_some() && args.controller != ControllerKind::IkWbc {
+        bail!("--ik-gain is the IK-WBC baseline's task gain: use it with --controller ik-wbc");
+    }
     let source = make_source(args, model, world)?;
     let settings = SessionSettings {
         controller: args.controller,
