@@ -3,10 +3,10 @@
 use crate::common::{panda, wbmpc};
 use nalgebra::DVector;
 use wbmpc_core::ocp::{EmptyField, Ocp, OcpSettings, OrientationError, TaskId, TaskKind, TaskSpec};
-use wbmpc_core::solver::{
-    ClarabelBackend, ClarabelSettings, ControlMode, ControllerSettings, MpcController, OcpQp,
-    OcpQpSolution, QpBackend, QpStatus, RtiSolver,
+use wbmpc_core::qp::{
+    ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus,
 };
+use wbmpc_core::solver::{ControlMode, ControllerSettings, MpcController, RtiSolver};
 
 fn ee_task() -> Vec<TaskSpec> {
     vec![TaskSpec {

@@ -1,6 +1,6 @@
 //! `--qp clarabel|riccati|riccati-full`: which QP backend the RTI solver uses.
 use anyhow::Result;
-use wbmpc_core::solver::{
+use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings,
 };
 

@@ -3,8 +3,8 @@
 //! Run: `cargo bench -p wbmpc-core --bench qp -- --warm-up-time 1 --measurement-time 3`
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
-use wbmpc_core::solver::qp_dump::{synthetic_next_tick, synthetic_qp, SyntheticSpec};
-use wbmpc_core::solver::{
+use wbmpc_core::qp::dump::{synthetic_next_tick, synthetic_qp, SyntheticSpec};
+use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, RiccatiBackend,
     RiccatiSettings,
 };

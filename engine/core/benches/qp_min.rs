@@ -3,8 +3,8 @@
 //! means). Run: `cargo bench -p wbmpc-core --bench qp_min`
 use std::hint::black_box;
 use std::time::Instant;
-use wbmpc_core::solver::qp_dump::{synthetic_next_tick, synthetic_qp, SyntheticSpec};
-use wbmpc_core::solver::{
+use wbmpc_core::qp::dump::{synthetic_next_tick, synthetic_qp, SyntheticSpec};
+use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, RiccatiBackend,
     RiccatiSettings,
 };

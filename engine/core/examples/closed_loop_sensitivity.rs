@@ -15,10 +15,11 @@ use std::path::Path;
 use std::sync::Arc;
 use wbmpc_core::model::{Rk4Workspace, RobotModel};
 use wbmpc_core::ocp::Ocp;
-use wbmpc_core::reference_scenario::ReferenceScenario;
-use wbmpc_core::solver::{
-    ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings, RtiSolver,
+use wbmpc_core::qp::{
+    ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings,
 };
+use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::solver::RtiSolver;
 
 /// Final EE errors of phase A and B [m] and the final heading [rad].
 fn closed_loop(

@@ -19,9 +19,10 @@
 use crate::model::{CollisionCircle, KinematicsData, RobotModel};
 use crate::ocp::residuals::{evaluate, reference_matches, KnotKinematics, ResidualBlock};
 use crate::ocp::{DistanceField, HorizonParams, OcpError, TaskKind, TaskSpec};
-use crate::solver::clarabel_backend::map_status;
+use crate::qp::clarabel::map_status;
+use crate::qp::QpStatus;
 use crate::solver::controller::brake;
-use crate::solver::{ControlMode, QpStatus, RtiTimings, TickReport};
+use crate::solver::{ControlMode, RtiTimings, TickReport};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SupportedConeT};
 use nalgebra::{DMatrix, DVector, Point2, Point3};

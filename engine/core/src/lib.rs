@@ -1,8 +1,10 @@
 //! wbmpc-core: the numerics of wbmpc. Robot model and kinematics (`model`), the optimal control problem
-//! (`ocp`) and its RTI-SQP solver (`solver`). Nothing here knows about scripts or Python.
+//! (`ocp`), the QP it linearises into and the QP solvers (`qp`), and the RTI-SQP solver (`solver`).
+//! Nothing here knows about scripts or Python.
 pub mod ik_wbc;
 pub mod model;
 pub mod ocp;
+pub mod qp;
 pub mod reference_scenario;
 pub mod solver;
 pub mod world;

@@ -6,8 +6,8 @@ use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use wbmpc_core::ocp::{Ocp, OcpError, Trajectory};
+use wbmpc_core::qp::{OcpQp, OcpQpSolution};
 use wbmpc_core::reference_scenario::ReferenceScenario;
-use wbmpc_core::solver::{OcpQp, OcpQpSolution};
 
 fn random_vec(n: usize, scale: f64, rng: &mut ChaCha8Rng) -> DVector<f64> {
     DVector::from_fn(n, |_, _| scale * rng.gen_range(-1.0..1.0))

@@ -5,8 +5,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use wbmpc_core::solver::qp_dump::{synthetic_qp, SyntheticSpec};
-use wbmpc_core::solver::{OcpQpSolution, QpBackend, QpStatus, RiccatiBackend, RiccatiSettings};
+use wbmpc_core::qp::dump::{synthetic_qp, SyntheticSpec};
+use wbmpc_core::qp::{OcpQpSolution, QpBackend, QpStatus, RiccatiBackend, RiccatiSettings};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);

@@ -1,7 +1,7 @@
 //! ClarabelBackend: the update path equals a fresh build, analytic solutions, infeasibility, bad data.
 use nalgebra::{DMatrix, DVector};
-use wbmpc_core::solver::qp_dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
-use wbmpc_core::solver::{
+use wbmpc_core::qp::dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
+use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus,
 };
 

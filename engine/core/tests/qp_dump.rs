@@ -1,6 +1,6 @@
 //! QP dump and replay: JSON round trip (infinite and NaN numbers included), replay, malformed files.
-use wbmpc_core::solver::qp_dump::{replay, synthetic_qp, QpDump, QpDumpError, SyntheticSpec};
-use wbmpc_core::solver::{
+use wbmpc_core::qp::dump::{replay, synthetic_qp, QpDump, QpDumpError, SyntheticSpec};
+use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus,
 };
 

@@ -7,12 +7,13 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use wbmpc_core::model::{Rk4Workspace, RobotModel};
 use wbmpc_core::ocp::{DistanceField, Ocp};
-use wbmpc_core::reference_scenario::ReferenceScenario;
-use wbmpc_core::solver::qp_dump::{max_primal_diff, QpDump};
-use wbmpc_core::solver::{
-    ClarabelBackend, ClarabelSettings, ControllerSettings, MpcController, OcpQp, OcpQpSolution,
-    QpBackend, QpStatus, RiccatiBackend, RiccatiSettings, RtiSolver,
+use wbmpc_core::qp::dump::{max_primal_diff, QpDump};
+use wbmpc_core::qp::{
+    ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend,
+    RiccatiSettings,
 };
+use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
 
 /// Solves with `inner` and keeps every QP with its outcome.
 struct Recorder {

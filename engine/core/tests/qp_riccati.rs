@@ -2,10 +2,8 @@
 //! warm-start behaviour. Both solvers run at tight tolerances here, so that "the same solution to
 //! 1e-6" measures agreement and not the stopping rule (at the default tolerances Clarabel itself moves
 //! by up to 4e-6 on these QPs).
-use wbmpc_core::solver::qp_dump::{
-    max_primal_diff, synthetic_next_tick, synthetic_qp, SyntheticSpec,
-};
-use wbmpc_core::solver::{
+use wbmpc_core::qp::dump::{max_primal_diff, synthetic_next_tick, synthetic_qp, SyntheticSpec};
+use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus,
     RiccatiBackend, RiccatiSettings,
 };

@@ -3,10 +3,11 @@ mod common;
 use common::panda;
 use wbmpc_core::model::Rk4Workspace;
 use wbmpc_core::ocp::Ocp;
-use wbmpc_core::reference_scenario::ReferenceScenario;
-use wbmpc_core::solver::{
-    ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus, RtiSolver,
+use wbmpc_core::qp::{
+    ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus,
 };
+use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::solver::RtiSolver;
 
 /// Wraps a backend and checks every solution it returns against the QP's constraints.
 struct Checked(ClarabelBackend, std::sync::Arc<std::sync::Mutex<f64>>);

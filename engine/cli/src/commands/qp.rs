@@ -3,7 +3,7 @@
 use crate::qp_choice::QpChoice;
 use anyhow::Result;
 use std::path::PathBuf;
-use wbmpc_core::solver::qp_dump::{replay, QpDump};
+use wbmpc_core::qp::dump::{replay, QpDump};
 
 #[derive(clap::Subcommand, Debug)]
 pub enum QpCommand {

@@ -7,7 +7,7 @@ use super::horizon::HorizonParams;
 use super::residuals::{evaluate, reference_matches, KnotKinematics, ResidualBlock};
 use super::tasks::{TaskId, TaskSpec};
 use crate::model::{CollisionCircle, KinematicsData, Rk4Workspace, RobotModel};
-use crate::solver::ocp_qp::{OcpDims, OcpQp};
+use crate::qp::{OcpDims, OcpQp, QpSparsity};
 use nalgebra::{DMatrix, DVector, Point2};
 use std::sync::Arc;
 
@@ -363,7 +363,7 @@ impl Ocp {
     /// the state only through theta, and theta_dot not at all), B_k = the base rows for the base controls
     /// plus the arm's identity, S_k = 0 and D_k = 0 (no task or constraint mixes x and u), R_k diagonal
     /// (control costs and the wheel-velocity task are diagonal).
-    pub fn qp_sparsity(&self) -> crate::solver::QpSparsity {
+    pub fn qp_sparsity(&self) -> QpSparsity {
         let (nx, nu) = (self.dims.nx, self.dims.nu);
         let nb = self.model.base().n_controls();
         let mut a = nalgebra::DMatrix::from_element(nx, nx, false);
@@ -381,7 +381,7 @@ impl Ocp {
         for i in 0..self.model.n_arm() {
             b[(3 + i, nb + i)] = true;
         }
-        crate::solver::QpSparsity {
+        QpSparsity {
             a: Some(a),
             b: Some(b),
             s_zero: true,

@@ -2,9 +2,9 @@
 //! Order of defence: validate inputs -> solve with limits -> classify the status -> on failure follow the
 //! previous solution shifted in time for at most `max_hold_ticks` -> safe stop (decelerate to zero within
 //! the acceleration limits; latched until `reset`).
-use super::ocp_qp::QpStatus;
 use super::rti::{RtiSolver, RtiTimings};
 use crate::ocp::{DistanceField, HorizonParams, OcpError};
+use crate::qp::QpStatus;
 use nalgebra::DVector;
 
 #[derive(Clone, Debug)]

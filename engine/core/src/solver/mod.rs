@@ -1,14 +1,13 @@
-pub mod ocp_qp;
-pub use ocp_qp::{
-    Block, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSparsity, QpStatus,
-};
-pub mod clarabel_backend;
-pub use clarabel_backend::{ClarabelBackend, ClarabelSettings, QpSettingsError};
+//! The RTI-SQP solver (`RtiSolver`) and the controller around it (`MpcController`: fault handling,
+//! one command per tick). Uses `ocp` for the problem and `qp` for the QP and its backends.
 pub mod controller;
-mod dense;
-pub mod qp_dump;
 pub mod rti;
 pub use controller::{ControlMode, ControllerSettings, MpcController, TickReport};
 pub use rti::{RtiSolver, RtiTimings};
-pub mod riccati;
-pub use riccati::{RiccatiBackend, RiccatiSettings};
+
+// The QP types lived here before `qp` existed; these keep `wbmpc_core::solver::{..}` paths working.
+pub use crate::qp::dump as qp_dump;
+pub use crate::qp::{
+    Block, ClarabelBackend, ClarabelSettings, OcpDims, OcpQp, OcpQpSolution, QpBackend,
+    QpDataError, QpSettingsError, QpSparsity, QpStatus, RiccatiBackend, RiccatiSettings,
+};

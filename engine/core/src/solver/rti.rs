@@ -2,8 +2,8 @@
 //! (linearise around the shifted previous solution, before the new state arrives) and `feedback`
 //! (insert the measured x0, solve the QP, take the full step), then `adapt_damping` (compare the cost
 //! of the new plan with the QP's prediction and adapt the Levenberg-Marquardt term).
-use super::ocp_qp::{OcpQp, OcpQpSolution, QpBackend, QpStatus};
 use crate::ocp::{DistanceField, HorizonParams, Ocp, OcpError, Trajectory};
+use crate::qp::{OcpQp, OcpQpSolution, QpBackend, QpStatus};
 use nalgebra::DVector;
 use std::time::Instant;
 

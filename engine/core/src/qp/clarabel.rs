@@ -14,8 +14,9 @@
 //! Clarabel returns `Solved` at a stationary point that is a *maximiser* when P is indefinite: this
 //! backend does not check convexity (that would cost an eigen-decomposition per block each tick); the
 //! OCP side guarantees PSD Hessian blocks (Gauss-Newton plus validated, non-negative weights).
-use super::ocp_qp::{
-    Block, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSparsity, QpStatus,
+use super::{
+    Block, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSettingsError, QpSparsity,
+    QpStatus,
 };
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -51,15 +52,6 @@ impl Default for ClarabelSettings {
             equilibrate: true,
         }
     }
-}
-
-/// A setting out of its range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("invalid qp solver setting '{name}' = {value}: {why}")]
-pub struct QpSettingsError {
-    pub name: &'static str,
-    pub value: f64,
-    pub why: &'static str,
 }
 
 impl ClarabelSettings {

@@ -1,4 +1,4 @@
-//! Small dense kernels on column-major slices for the Riccati interior point (`riccati.rs`).
+//! Small dense kernels on column-major slices for the Riccati interior point (`qp::riccati`).
 //!
 //! The blocks of the OCP QP are small (nx = 10, nu = 9 for the mobile manipulator) and the solver runs
 //! them thousands of times per second. nalgebra's dynamic `gemv` and its element iterators carry a

@@ -31,8 +31,7 @@
 use super::dense::{
     self, add, axpy, chol_partial_floor, dot, gemv, gemv_t, mtv_add, mv_add, symmetric_from_lower,
 };
-use super::ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpStatus};
-use super::QpSettingsError;
+use super::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSettingsError, QpStatus};
 use nalgebra::{DMatrix, DVector};
 use std::time::Instant;
 

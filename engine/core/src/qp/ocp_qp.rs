@@ -1,5 +1,5 @@
-//! The OCP-structured quadratic program that one RTI iteration solves, and the `QpBackend` trait
-//! that every QP solver (Clarabel, the Riccati interior point) implements.
+//! The OCP-structured quadratic program that one RTI iteration solves: `OcpQp` (data, dimensions,
+//! structural zeros, validation) and `OcpQpSolution`.
 //!
 //! Variables per knot k = 0..=N: x_k (nx), and u_k (nu) for k < N. The QP is
 //!
@@ -526,43 +526,4 @@ fn bump_knot(e: QpDataError) -> QpDataError {
         },
         other => other,
     }
-}
-
-/// Outcome of one QP solve. Misuse (wrong dimensions) is an `Err` of the backend; outcomes are this.
-#[must_use]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum QpStatus {
-    Solved,
-    ReducedAccuracy,
-    MaxIterations,
-    MaxTime,
-    PrimalInfeasible,
-    DualInfeasible,
-    NumericalError,
-}
-
-impl QpStatus {
-    /// Whether the step may be applied.
-    pub fn is_usable(self) -> bool {
-        matches!(self, QpStatus::Solved | QpStatus::ReducedAccuracy)
-    }
-    /// Coarse class used to compare backends: solved / not solved / infeasible / numerical.
-    pub fn class(self) -> &'static str {
-        match self {
-            QpStatus::Solved | QpStatus::ReducedAccuracy => "solved",
-            QpStatus::MaxIterations | QpStatus::MaxTime => "limit",
-            QpStatus::PrimalInfeasible | QpStatus::DualInfeasible => "infeasible",
-            QpStatus::NumericalError => "numerical",
-        }
-    }
-}
-
-/// A QP solver for `OcpQp`. Implementations keep their workspace between calls (built on the first
-/// call for a given `OcpDims`, then updated in place).
-pub trait QpBackend: Send {
-    /// A short name for logs and benchmarks, e.g. "clarabel".
-    fn name(&self) -> &'static str;
-    /// Solve `qp`, writing the solution into `sol` (which also holds the warm start, if the backend uses one).
-    fn solve(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution) -> QpStatus;
 }

@@ -4,7 +4,7 @@
 //!
 //! Matrices are stored column-major with their shape; non-finite numbers (infinite bounds, or the NaN
 //! of a failed tick) are stored as the strings "inf", "-inf" and "nan", since JSON has no such numbers.
-use super::ocp_qp::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus};
+use super::{OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
