@@ -4,7 +4,6 @@
 //! in the crate: `ocp` builds QPs, `solver` solves them.
 mod backend;
 pub mod clarabel;
-mod dense;
 pub mod dump;
 mod ocp_qp;
 pub mod riccati;

@@ -1,0 +1,610 @@
+//! The interior point: Mehrotra predictor-corrector iterations (`RiccatiBackend::run`), the cold and
+//! warm starts, the residuals, the Newton step through the Riccati recursion, and the step length.
+use super::dense::{self, axpy, mtv_add, mv_add};
+use super::infeasibility::primal_infeasible;
+use super::recursion::{factorise, solve_lq};
+use super::workspace::{
+    amax, copy, eval_v, load_bounds, map_to_xu, stack_value_vector, Knot, Workspace,
+};
+use super::{RiccatiBackend, Start};
+use crate::qp::{OcpQp, OcpQpSolution, QpStatus};
+use nalgebra::DVector;
+use std::time::Instant;
+
+impl RiccatiBackend {
+    /// One interior-point solve from `start`; the solution buffer is written only when usable.
+    pub(super) fn run(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution, start: Start) -> QpStatus {
+        let t0 = Instant::now();
+        let s = self.settings.clone();
+        let ws = self.ws.as_mut().expect("workspace built");
+        load_bounds(ws, qp);
+        match start {
+            Start::Cold => cold_start(ws, qp),
+            Start::Warm => warm_start(
+                ws,
+                qp,
+                sol,
+                s.warm_start_floor,
+                s.warm_start_mu,
+                s.warm_start_primal,
+            ),
+        }
+        // scales for the relative tolerances
+        let grad_scale = 1.0
+            + qp.q_vec
+                .iter()
+                .chain(&qp.r_vec)
+                .map(amax)
+                .fold(0.0, f64::max)
+            + qp.q_mat
+                .iter()
+                .chain(&qp.r_mat)
+                .map(|m| m.amax())
+                .fold(0.0, f64::max);
+        let eq_scale = 1.0 + qp.c.iter().map(amax).fold(amax(&qp.x0), f64::max);
+        let mut status = QpStatus::MaxIterations;
+        let mut stalls = 0;
+        let max_iter = match start {
+            Start::Cold => s.max_iter,
+            Start::Warm => s.max_iter.min(s.warm_start_max_iter),
+        };
+        for it in 0..max_iter {
+            self.info.iterations = it + 1;
+            let (res_stat, res_eq, res_ineq, mu) = residuals(ws, qp);
+            self.info.res_stat = res_stat;
+            self.info.res_eq = res_eq;
+            self.info.res_ineq = res_ineq;
+            self.info.mu = mu;
+            if !(res_stat.is_finite()
+                && res_eq.is_finite()
+                && res_ineq.is_finite()
+                && mu.is_finite())
+            {
+                status = QpStatus::NumericalError;
+                break;
+            }
+            let done = res_stat <= s.tol * grad_scale
+                && res_eq <= s.tol * eq_scale
+                && res_ineq <= s.tol * eq_scale
+                && mu <= s.tol_comp;
+            if done {
+                self.info.iterations = it;
+                status = QpStatus::Solved;
+                break;
+            }
+            if it >= 3 && primal_infeasible(ws, qp) {
+                status = QpStatus::PrimalInfeasible;
+                break;
+            }
+            if t0.elapsed().as_secs_f64() > s.time_limit_s {
+                status = QpStatus::MaxTime;
+                break;
+            }
+            // predictor
+            self.info.floored_pivots = factorise(ws, qp, s.reg_floor);
+            for kn in ws.knots.iter_mut() {
+                let nv = kn.v.len();
+                let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+                let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+                let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+                let (rl, ru) = (
+                    &mut kn.rc_l.as_mut_slice()[..nv],
+                    &mut kn.rc_u.as_mut_slice()[..nv],
+                );
+                for i in 0..nv {
+                    rl[i] = hl[i] * ll[i] * tl[i];
+                    ru[i] = hu[i] * lu[i] * tu[i];
+                }
+            }
+            solve_newton(ws, qp, 0);
+            // a step that is not finite (barrier terms of ~1e20 at strongly active bounds can break the
+            // recursion) is never taken: the last iterate is classified below
+            if !step_is_finite(ws) {
+                status = QpStatus::NumericalError;
+                break;
+            }
+            let alpha_aff = step_length(ws, 1.0);
+            let mu_aff = if ws.m > 0 {
+                let mut sum = 0.0;
+                for kn in ws.knots.iter() {
+                    let nv = kn.v.len();
+                    let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+                    let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+                    let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+                    let (dll, dlu) = (&kn.dlam_l.as_slice()[..nv], &kn.dlam_u.as_slice()[..nv]);
+                    let (dtl, dtu) = (&kn.dt_l.as_slice()[..nv], &kn.dt_u.as_slice()[..nv]);
+                    for i in 0..nv {
+                        sum += hl[i] * (tl[i] + alpha_aff * dtl[i]) * (ll[i] + alpha_aff * dll[i]);
+                        sum += hu[i] * (tu[i] + alpha_aff * dtu[i]) * (lu[i] + alpha_aff * dlu[i]);
+                    }
+                }
+                sum / ws.m as f64
+            } else {
+                0.0
+            };
+            let sigma = if mu > 0.0 {
+                (mu_aff / mu).clamp(0.0, 1.0).powi(3)
+            } else {
+                0.0
+            };
+            // corrector: rc = lam t + dt_aff dlam_aff - sigma mu
+            for kn in ws.knots.iter_mut() {
+                kn.aff_dt_l.copy_from(&kn.dt_l);
+                kn.aff_dt_u.copy_from(&kn.dt_u);
+                kn.aff_dlam_l.copy_from(&kn.dlam_l);
+                kn.aff_dlam_u.copy_from(&kn.dlam_u);
+                let nv = kn.v.len();
+                let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+                let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+                let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+                let (dll, dlu) = (
+                    &kn.aff_dlam_l.as_slice()[..nv],
+                    &kn.aff_dlam_u.as_slice()[..nv],
+                );
+                let (dtl, dtu) = (&kn.aff_dt_l.as_slice()[..nv], &kn.aff_dt_u.as_slice()[..nv]);
+                let (rl, ru) = (
+                    &mut kn.rc_l.as_mut_slice()[..nv],
+                    &mut kn.rc_u.as_mut_slice()[..nv],
+                );
+                let smu = sigma * mu;
+                for i in 0..nv {
+                    rl[i] = hl[i] * (ll[i] * tl[i] + dtl[i] * dll[i] - smu);
+                    ru[i] = hu[i] * (lu[i] * tu[i] + dtu[i] * dlu[i] - smu);
+                }
+            }
+            // refinement matters only once the barrier terms are large (mu small)
+            let refine = if mu < 1e-4 { s.refine_steps } else { 0 };
+            solve_newton(ws, qp, refine);
+            let alpha =
+                (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary)).min(1.0);
+            if !alpha.is_finite() || !step_is_finite(ws) {
+                status = QpStatus::NumericalError;
+                break;
+            }
+            take_step(ws, alpha);
+            if matches!(start, Start::Warm) && alpha < s.warm_start_min_step {
+                break;
+            }
+            if alpha < 1e-8 {
+                stalls += 1;
+                if stalls >= 3 {
+                    status = QpStatus::NumericalError;
+                    break;
+                }
+            } else {
+                stalls = 0;
+            }
+        }
+        if matches!(
+            status,
+            QpStatus::MaxIterations | QpStatus::MaxTime | QpStatus::NumericalError
+        ) {
+            let (res_stat, res_eq, res_ineq, mu) = residuals(ws, qp);
+            let ok = |tol: f64, tol_comp: f64| {
+                res_stat <= tol * grad_scale
+                    && res_eq <= tol * eq_scale
+                    && res_ineq <= tol * eq_scale
+                    && mu <= tol_comp
+            };
+            // the mean complementarity can hide one pair far from complementary (seen on a real QP:
+            // mean 1.6e-6, one pair 3e-4, primal off by 5e-2), so the fallbacks check every pair
+            let worst_pair = max_complementarity(ws);
+            if ok(s.tol, s.tol_comp) && worst_pair <= s.reduced_tol * 1e-2 {
+                status = QpStatus::Solved;
+            } else if ok(s.reduced_tol, s.reduced_tol) && worst_pair <= s.reduced_tol {
+                status = QpStatus::ReducedAccuracy;
+            } else if primal_infeasible(ws, qp) {
+                status = QpStatus::PrimalInfeasible;
+            }
+        }
+        if status.is_usable() {
+            write_solution(ws, sol);
+        }
+        status
+    }
+}
+
+/// Whether the Newton step in the workspace is finite everywhere.
+pub(super) fn step_is_finite(ws: &Workspace) -> bool {
+    // a sum is finite only if every term is (an overflow to infinity is refused too)
+    let mut sum = 0.0;
+    for kn in &ws.knots {
+        for v in [
+            &kn.dx, &kn.du, &kn.pi_new, &kn.dt_l, &kn.dt_u, &kn.dlam_l, &kn.dlam_u,
+        ] {
+            sum += v.as_slice().iter().sum::<f64>();
+        }
+    }
+    sum.is_finite()
+}
+
+/// Largest lam * t over the sides that exist.
+pub(super) fn max_complementarity(ws: &Workspace) -> f64 {
+    let mut m = 0.0f64;
+    for kn in &ws.knots {
+        for i in 0..kn.v.len() {
+            m = m
+                .max(kn.has_l[i] * kn.lam_l[i] * kn.t_l[i])
+                .max(kn.has_u[i] * kn.lam_u[i] * kn.t_u[i]);
+        }
+    }
+    m
+}
+
+/// Set slacks from the current v: t = max(distance to the bound, floor); sides that do not exist get 1.
+pub(super) fn slacks_from_v(kn: &mut Knot, floor: f64) {
+    for i in 0..kn.v.len() {
+        kn.t_l[i] = if kn.has_l[i] > 0.0 {
+            (kn.v[i] - kn.lb[i]).max(floor)
+        } else {
+            1.0
+        };
+        kn.t_u[i] = if kn.has_u[i] > 0.0 {
+            (kn.ub[i] - kn.v[i]).max(floor)
+        } else {
+            1.0
+        };
+    }
+}
+
+/// Cold start: u = 0 moved inside its bounds, x rolled out through the dynamics, slacks at least 1,
+/// multipliers 1.
+pub(super) fn cold_start(ws: &mut Workspace, qp: &OcpQp) {
+    rollout(ws, qp);
+    for kn in ws.knots.iter_mut() {
+        slacks_from_v(kn, 1.0);
+        kn.lam_l.copy_from(&kn.has_l);
+        kn.lam_u.copy_from(&kn.has_u);
+        kn.pi.fill(0.0);
+    }
+}
+
+/// Primal start: u = 0 moved inside its bounds, x rolled out through the dynamics from x0; fills v.
+pub(super) fn rollout(ws: &mut Workspace, qp: &OcpQp) {
+    let (n, nx) = (ws.dims.n, ws.dims.nx);
+    ws.knots[0].x.copy_from(&qp.x0);
+    for k in 0..=n {
+        let (head, tail) = ws.knots.split_at_mut(k + 1);
+        let kn = &mut head[k];
+        for i in 0..kn.nu {
+            let (l, u) = (kn.lb[nx + i], kn.ub[nx + i]);
+            kn.u[i] = if l.is_finite() && u.is_finite() {
+                if l < 0.0 && u > 0.0 {
+                    0.0
+                } else {
+                    0.5 * (l + u)
+                }
+            } else if l.is_finite() {
+                l.max(0.0) + if l >= 0.0 { 1.0 } else { 0.0 }
+            } else if u.is_finite() {
+                u.min(0.0) - if u <= 0.0 { 1.0 } else { 0.0 }
+            } else {
+                0.0
+            };
+        }
+        if k < n {
+            let next = &mut tail[0];
+            next.x.copy_from(&qp.c[k]);
+            next.x.gemv(1.0, &qp.a[k], &kn.x, 1.0);
+            next.x.gemv(1.0, &qp.b[k], &kn.u, 1.0);
+        }
+        eval_v(kn, qp, k);
+    }
+}
+
+/// Warm start from `sol`: multipliers, and the primal values if `primal` (x_0 replaced by x0;
+/// otherwise the cold-start rollout); slacks floored at `floor`, multipliers raised to at least `mu / t`.
+pub(super) fn warm_start(
+    ws: &mut Workspace,
+    qp: &OcpQp,
+    sol: &OcpQpSolution,
+    floor: f64,
+    mu: f64,
+    primal: bool,
+) {
+    let (n, nx) = (ws.dims.n, ws.dims.nx);
+    if !primal {
+        rollout(ws, qp);
+    }
+    for (k, kn) in ws.knots.iter_mut().enumerate() {
+        if primal {
+            kn.x.copy_from(if k == 0 { &qp.x0 } else { &sol.x[k] });
+        }
+        if k < n {
+            if primal {
+                kn.u.copy_from(&sol.u[k]);
+            }
+            kn.pi.copy_from(&sol.pi[k]);
+        }
+        eval_v(kn, qp, k);
+        slacks_from_v(kn, floor);
+        let nu = kn.nu;
+        for i in 0..kn.v.len() {
+            let lam = if i < nx {
+                sol.lam_x[k][i]
+            } else if i < nx + nu {
+                sol.lam_u[k][i - nx]
+            } else {
+                sol.lam_g[k][i - nx - nu]
+            };
+            kn.lam_u[i] = kn.has_u[i] * lam.max(mu / kn.t_u[i]);
+            kn.lam_l[i] = kn.has_l[i] * (-lam).max(mu / kn.t_l[i]);
+        }
+    }
+}
+
+/// Residuals at the iterate; also fills v, rp, rdyn and the cost gradient. Returns (stationarity,
+/// dynamics + x0, inequalities, mean complementarity).
+pub(super) fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) {
+    let (n, nx) = (ws.dims.n, ws.dims.nx);
+    let mut r_ineq = 0.0f64;
+    let mut r_eq = 0.0f64;
+    let mut comp = 0.0;
+    for k in 0..=n {
+        let (head, tail) = ws.knots.split_at_mut(k + 1);
+        let kn = &mut head[k];
+        eval_v(kn, qp, k);
+        {
+            let nv = kn.v.len();
+            let v = &kn.v.as_slice()[..nv];
+            let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+            let (lb, ub) = (&kn.lb.as_slice()[..nv], &kn.ub.as_slice()[..nv]);
+            let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+            let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+            let (rl, ru) = (
+                &mut kn.rp_l.as_mut_slice()[..nv],
+                &mut kn.rp_u.as_mut_slice()[..nv],
+            );
+            for i in 0..nv {
+                // sides that do not exist have infinite bounds: select, never multiply by 0
+                rl[i] = if hl[i] > 0.0 {
+                    -v[i] + tl[i] + lb[i]
+                } else {
+                    0.0
+                };
+                ru[i] = if hu[i] > 0.0 {
+                    v[i] + tu[i] - ub[i]
+                } else {
+                    0.0
+                };
+                comp += hl[i] * ll[i] * tl[i] + hu[i] * lu[i] * tu[i];
+            }
+            r_ineq = r_ineq.max(dense::amax(rl)).max(dense::amax(ru));
+        }
+        // cost gradient H w + h
+        copy(&mut kn.grad_x, &qp.q_vec[k]);
+        mv_add(
+            qp.q_mat[k].as_slice(),
+            nx,
+            kn.x.as_slice(),
+            kn.grad_x.as_mut_slice(),
+        );
+        if k < n {
+            let nu = kn.nu;
+            copy(&mut kn.grad_u, &qp.r_vec[k]);
+            if kn.r_diagonal {
+                let r = qp.r_mat[k].as_slice();
+                let (g, u) = (kn.grad_u.as_mut_slice(), kn.u.as_slice());
+                for i in 0..nu {
+                    g[i] += r[i * nu + i] * u[i];
+                }
+            } else {
+                mv_add(
+                    qp.r_mat[k].as_slice(),
+                    nu,
+                    kn.u.as_slice(),
+                    kn.grad_u.as_mut_slice(),
+                );
+            }
+            if !kn.s_zero {
+                let sm = qp.s_mat[k].as_slice();
+                mtv_add(1.0, sm, kn.u.as_slice(), kn.grad_x.as_mut_slice());
+                mv_add(sm, nu, kn.x.as_slice(), kn.grad_u.as_mut_slice());
+            }
+            let next = &tail[0];
+            copy(&mut kn.rdyn, &qp.c[k]);
+            kn.ba
+                .mul_add(kn.u.as_slice(), kn.x.as_slice(), kn.rdyn.as_mut_slice());
+            axpy(-1.0, next.x.as_slice(), kn.rdyn.as_mut_slice());
+            r_eq = r_eq.max(amax(&kn.rdyn));
+        }
+    }
+    // stationarity: grad + A^T pi_k - pi_{k-1} + map(lam_u - lam_l), x_0 excluded
+    let mut r_stat = 0.0f64;
+    for k in 0..=n {
+        let (head, tail) = ws.knots.split_at_mut(k);
+        let kn = &mut tail[0];
+        {
+            let nv = kn.v.len();
+            let (lu, ll) = (&kn.lam_u.as_slice()[..nv], &kn.lam_l.as_slice()[..nv]);
+            let d = &mut kn.tmp_v.as_mut_slice()[..nv];
+            for i in 0..nv {
+                d[i] = lu[i] - ll[i];
+            }
+        }
+        copy(&mut kn.tmp_x, &kn.grad_x);
+        copy(&mut kn.tmp_u, &kn.grad_u);
+        map_to_xu(
+            kn.tmp_v.as_slice(),
+            &qp.c_mat[k],
+            &qp.d_mat[k],
+            kn.tmp_x.as_mut_slice(),
+            kn.tmp_u.as_mut_slice(),
+        );
+        if k < n {
+            // tmp_u += B^T pi, tmp_x += A^T pi
+            kn.ba.tr_mul_add(
+                kn.pi.as_slice(),
+                kn.tmp_u.as_mut_slice(),
+                kn.tmp_x.as_mut_slice(),
+            );
+            r_stat = r_stat.max(amax(&kn.tmp_u));
+        }
+        if k >= 1 {
+            axpy(-1.0, head[k - 1].pi.as_slice(), kn.tmp_x.as_mut_slice());
+            r_stat = r_stat.max(amax(&kn.tmp_x));
+        }
+    }
+    let mu = if ws.m > 0 { comp / ws.m as f64 } else { 0.0 };
+    (r_stat, r_eq, r_ineq, mu)
+}
+
+/// Newton step for the complementarity right-hand side in rc_l / rc_u, using the last factorisation,
+/// with `refine` steps of iterative refinement on the LQ system. Fills dx, du, pi_new, dv, dt, dlam.
+pub(super) fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
+    let n = ws.dims.n;
+    // gradients of the LQ subproblem: grad + map(G), G = lam_u - lam_l + (lam_u rp_u - rc_u)/t_u
+    //                                                     - (lam_l rp_l - rc_l)/t_l
+    for (k, kn) in ws.knots.iter_mut().enumerate() {
+        {
+            let nv = kn.v.len();
+            let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+            let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+            let (itl, itu) = (&kn.inv_t_l.as_slice()[..nv], &kn.inv_t_u.as_slice()[..nv]);
+            let (rpl, rpu) = (&kn.rp_l.as_slice()[..nv], &kn.rp_u.as_slice()[..nv]);
+            let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
+            let gv = &mut kn.tmp_v.as_mut_slice()[..nv];
+            for i in 0..nv {
+                let gu = hu[i] * (lu[i] + (lu[i] * rpu[i] - rcu[i]) * itu[i]);
+                let gl = hl[i] * (ll[i] + (ll[i] * rpl[i] - rcl[i]) * itl[i]);
+                gv[i] = gu - gl;
+            }
+        }
+        copy(&mut kn.g_x, &kn.grad_x);
+        copy(&mut kn.g_u, &kn.grad_u);
+        map_to_xu(
+            kn.tmp_v.as_slice(),
+            &qp.c_mat[k],
+            &qp.d_mat[k],
+            kn.g_x.as_mut_slice(),
+            kn.g_u.as_mut_slice(),
+        );
+    }
+    solve_lq(ws, true);
+    if refine > 0 {
+        for kn in ws.knots.iter_mut() {
+            kn.g0_x.copy_from(&kn.g_x);
+            kn.g0_u.copy_from(&kn.g_u);
+        }
+    }
+    for _ in 0..refine {
+        // residual of the LQ optimality conditions at (dx, du, pi_new), into g; keep the step
+        for k in 0..=n {
+            let (head, tail) = ws.knots.split_at_mut(k);
+            let kn = &mut tail[0];
+            kn.ref_dx.copy_from(&kn.dx);
+            kn.ref_du.copy_from(&kn.du);
+            kn.ref_pi.copy_from(&kn.pi_new);
+            // rho_x = Qbar dx + Sbar^T du + g_x + A^T pi_new - pi_new_{k-1}
+            kn.g_x.copy_from(&kn.g0_x);
+            kn.g_u.copy_from(&kn.g0_u);
+            kn.g_x.gemv(1.0, &kn.hbar_q, &kn.dx, 1.0);
+            if k < n {
+                kn.g_x.gemv_tr(1.0, &kn.hbar_s, &kn.du, 1.0);
+                kn.g_x.gemv_tr(1.0, &qp.a[k], &kn.pi_new, 1.0);
+                kn.g_u.gemv(1.0, &kn.hbar_s, &kn.dx, 1.0);
+                kn.g_u.gemv(1.0, &kn.hbar_r, &kn.du, 1.0);
+                kn.g_u.gemv_tr(1.0, &qp.b[k], &kn.pi_new, 1.0);
+            }
+            if k >= 1 {
+                kn.g_x -= &head[k - 1].pi_new;
+            }
+        }
+        solve_lq(ws, false);
+        for kn in ws.knots.iter_mut() {
+            kn.dx += &kn.ref_dx;
+            kn.du += &kn.ref_du;
+            kn.pi_new += &kn.ref_pi;
+        }
+    }
+    // steps of slacks and multipliers
+    for (k, kn) in ws.knots.iter_mut().enumerate() {
+        stack_value_vector(&mut kn.dv, &kn.dx, &kn.du, &qp.c_mat[k], &qp.d_mat[k]);
+        let nv = kn.v.len();
+        let dv = &kn.dv.as_slice()[..nv];
+        let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+        let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+        let (itl, itu) = (&kn.inv_t_l.as_slice()[..nv], &kn.inv_t_u.as_slice()[..nv]);
+        let (rpl, rpu) = (&kn.rp_l.as_slice()[..nv], &kn.rp_u.as_slice()[..nv]);
+        let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
+        let (dtl, dtu) = (
+            &mut kn.dt_l.as_mut_slice()[..nv],
+            &mut kn.dt_u.as_mut_slice()[..nv],
+        );
+        let (dll, dlu) = (
+            &mut kn.dlam_l.as_mut_slice()[..nv],
+            &mut kn.dlam_u.as_mut_slice()[..nv],
+        );
+        for i in 0..nv {
+            dtl[i] = hl[i] * (-rpl[i] + dv[i]);
+            dtu[i] = hu[i] * (-rpu[i] - dv[i]);
+            dll[i] = hl[i] * (-rcl[i] - ll[i] * dtl[i]) * itl[i];
+            dlu[i] = hu[i] * (-rcu[i] - lu[i] * dtu[i]) * itu[i];
+        }
+    }
+}
+
+/// Largest step in (0, cap] keeping every slack and multiplier nonnegative.
+pub(super) fn step_length(ws: &Workspace, cap: f64) -> f64 {
+    let mut a = cap;
+    for kn in &ws.knots {
+        a = max_step(&kn.t_l, &kn.dt_l, a);
+        a = max_step(&kn.t_u, &kn.dt_u, a);
+        a = max_step(&kn.lam_l, &kn.dlam_l, a);
+        a = max_step(&kn.lam_u, &kn.dlam_u, a);
+    }
+    a
+}
+
+pub(super) fn take_step(ws: &mut Workspace, alpha: f64) {
+    let n = ws.dims.n;
+    for (k, kn) in ws.knots.iter_mut().enumerate() {
+        if k >= 1 {
+            kn.x.axpy(alpha, &kn.dx, 1.0);
+        }
+        if k < n {
+            kn.u.axpy(alpha, &kn.du, 1.0);
+            // pi += alpha (pi_new - pi)
+            kn.pi.axpy(alpha, &kn.pi_new, 1.0 - alpha);
+        }
+        // steps of sides that do not exist are zero, so every entry can be updated
+        kn.t_l.axpy(alpha, &kn.dt_l, 1.0);
+        kn.t_u.axpy(alpha, &kn.dt_u, 1.0);
+        kn.lam_l.axpy(alpha, &kn.dlam_l, 1.0);
+        kn.lam_u.axpy(alpha, &kn.dlam_u, 1.0);
+    }
+}
+
+/// Largest step in (0, alpha] keeping z + a dz >= 0 (steps of sides that do not exist are zero).
+/// The ratio is divided out only where the current step would cross zero, which is rare.
+pub(super) fn max_step(z: &DVector<f64>, dz: &DVector<f64>, alpha: f64) -> f64 {
+    let mut a = alpha;
+    for (&zi, &di) in z.as_slice().iter().zip(dz.as_slice()) {
+        if zi + a * di < 0.0 {
+            a = -zi / di;
+        }
+    }
+    a
+}
+
+pub(super) fn write_solution(ws: &Workspace, sol: &mut OcpQpSolution) {
+    let (n, nx) = (ws.dims.n, ws.dims.nx);
+    for (k, kn) in ws.knots.iter().enumerate() {
+        sol.x[k].copy_from(&kn.x);
+        let nu = kn.nu;
+        for i in 0..kn.v.len() {
+            let lam = kn.has_u[i] * kn.lam_u[i] - kn.has_l[i] * kn.lam_l[i];
+            if i < nx {
+                sol.lam_x[k][i] = if k == 0 { 0.0 } else { lam };
+            } else if i < nx + nu {
+                sol.lam_u[k][i - nx] = lam;
+            } else {
+                sol.lam_g[k][i - nx - nu] = lam;
+            }
+        }
+        if k < n {
+            sol.u[k].copy_from(&kn.u);
+            sol.pi[k].copy_from(&kn.pi);
+        }
+    }
+}

@@ -1,0 +1,172 @@
+//! `RiccatiBackend`: a primal-dual interior point (Mehrotra predictor-corrector) for the OCP-structured
+//! QP, whose Newton system is solved by a backward Riccati recursion and a forward pass over the knots,
+//! so one iteration costs O(N (nx + nu)^3) with small dense blocks instead of a sparse LDL^T.
+//!
+//! Every bound side (x_lb, x_ub, u_lb, u_ub, g_lb, g_ub) that is finite becomes an inequality with a slack
+//! t >= 0 and a multiplier lam >= 0. Eliminating slacks and multipliers from the Newton system leaves an
+//! equality-constrained LQ problem with the barrier terms lam/t added to the stage Hessians; its
+//! Riccati factorisation is computed once per iteration and reused by the predictor and the corrector.
+//! Per knot the recursion forms P_{k+1} [B A] and [B A]^T P_{k+1} [B A] from the non-zeros of [B A]
+//! (found once per solve: for the mobile manipulator A = I plus the heading column and B = the wheel
+//! columns plus dt I, 25 of 190 entries), then takes a partial Cholesky of the (nu + nx) block
+//! [Huu Hux; Hxu Hxx] of the Q-function (u first): its u columns give chol(Huu) and L_xu, and its
+//! trailing block is left as the Schur complement Hxx - L_xu L_xu^T, which is P_k of the cost-to-go
+//! (the classical Riccati recursion; P_N = Qbar_N). Pivots are floored (`reg_floor`), so a singular
+//! block cannot stop the recursion; iterative refinement on the corrector (`refine_steps`) keeps the
+//! residuals falling at tight tolerances. The hot loops are the slice kernels of `dense.rs`. All
+//! buffers live in a workspace built once per `OcpDims`: no allocation per solve.
+//! `RiccatiSettings::rti()` is the controller's tolerance, `Default` the full accuracy.
+//!
+//! Statuses: `Solved` at `tol` / `tol_comp`; `ReducedAccuracy` at the iteration limit or a stall
+//! within `reduced_tol`; `PrimalInfeasible` from a Farkas certificate built from the growing
+//! multipliers (and for crossed bounds); `NumericalError` for non-finite data or iterates. An
+//! unbounded QP (singular cost, no bounds) is not detected as `DualInfeasible`: it ends as
+//! `MaxIterations` or `NumericalError` (the RTI QPs have R > 0, so they are bounded).
+//!
+//! Warm start (`warm_start`): the multipliers in the solution buffer (and the primal values too with
+//! `warm_start_primal`), with slacks and multipliers pushed off the boundary. A warm solve that is not
+//! `Solved` within `warm_start_max_iter` iterations is repeated cold, and the next
+//! `warm_start_cooldown` solves start cold: interior points warm-start poorly while the active set
+//! changes (measured on the reference closed loop: 4 iterations in steady state, against 7-11 cold).
+mod dense;
+mod infeasibility;
+mod interior_point;
+mod recursion;
+mod settings;
+mod workspace;
+
+pub use settings::{RiccatiInfo, RiccatiSettings};
+
+use crate::qp::{OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSettingsError, QpStatus};
+use nalgebra::DVector;
+use workspace::Workspace;
+
+/// The Riccati interior point behind `QpBackend`.
+pub struct RiccatiBackend {
+    settings: RiccatiSettings,
+    ws: Option<Workspace>,
+    info: RiccatiInfo,
+    last_error: Option<QpDataError>,
+    /// solves left to start cold after an abandoned warm start
+    cooldown: usize,
+}
+
+#[derive(Clone, Copy)]
+enum Start {
+    Cold,
+    Warm,
+}
+
+impl RiccatiBackend {
+    pub fn new(settings: RiccatiSettings) -> Result<Self, QpSettingsError> {
+        settings.validate()?;
+        Ok(RiccatiBackend {
+            settings,
+            ws: None,
+            info: RiccatiInfo::default(),
+            last_error: None,
+            cooldown: 0,
+        })
+    }
+
+    pub fn settings(&self) -> &RiccatiSettings {
+        &self.settings
+    }
+
+    /// Change settings between solves (the workspace is kept).
+    pub fn set_settings(&mut self, settings: RiccatiSettings) -> Result<(), QpSettingsError> {
+        settings.validate()?;
+        self.settings = settings;
+        Ok(())
+    }
+
+    pub fn info(&self) -> &RiccatiInfo {
+        &self.info
+    }
+
+    pub fn last_data_error(&self) -> Option<&QpDataError> {
+        self.last_error.as_ref()
+    }
+
+    /// Solve, reporting malformed shapes as an error (misuse) instead of a status.
+    pub fn try_solve(
+        &mut self,
+        qp: &OcpQp,
+        sol: &mut OcpQpSolution,
+    ) -> Result<QpStatus, QpDataError> {
+        self.info = RiccatiInfo::default();
+        sol.iterations = 0;
+        if let Err(e) = qp.validate() {
+            if e.is_non_finite() {
+                self.last_error = Some(e);
+                return Ok(QpStatus::NumericalError);
+            }
+            return Err(e);
+        }
+        self.last_error = None;
+        let warm_ok = sol.matches(&qp.dims);
+        sol.ensure_dims(&qp.dims);
+        if qp.has_crossed_bounds() {
+            return Ok(QpStatus::PrimalInfeasible);
+        }
+        if self.ws.as_ref().is_none_or(|w| w.dims != qp.dims) {
+            self.ws = Some(Workspace::new(&qp.dims));
+        }
+        // a buffer of zeros (a first solve) holds no warm start
+        let mut warm =
+            self.settings.warm_start && warm_ok && solution_is_finite(sol) && has_duals(sol);
+        if warm && self.cooldown > 0 {
+            self.cooldown -= 1;
+            warm = false;
+        }
+        let mut status = self.run(qp, sol, if warm { Start::Warm } else { Start::Cold });
+        self.info.warm_started = warm;
+        if warm {
+            self.info.warm_iterations = self.info.iterations;
+        }
+        // a warm start that does not reach full accuracy within its budget is abandoned
+        if warm && status != QpStatus::Solved && status != QpStatus::MaxTime {
+            let its = self.info.iterations;
+            status = self.run(qp, sol, Start::Cold);
+            self.info.iterations += its;
+            self.info.warm_started = false;
+            self.info.cold_retry = true;
+            self.cooldown = self.settings.warm_start_cooldown;
+        }
+        sol.iterations = self.info.iterations;
+        Ok(status)
+    }
+}
+
+fn has_duals(sol: &OcpQpSolution) -> bool {
+    let nz = |v: &[DVector<f64>]| v.iter().any(|e| e.iter().any(|&x| x != 0.0));
+    nz(&sol.pi) || nz(&sol.lam_x) || nz(&sol.lam_u) || nz(&sol.lam_g)
+}
+
+fn solution_is_finite(sol: &OcpQpSolution) -> bool {
+    let fin = |v: &[DVector<f64>]| v.iter().all(|e| e.iter().all(|x| x.is_finite()));
+    fin(&sol.x)
+        && fin(&sol.u)
+        && fin(&sol.pi)
+        && fin(&sol.lam_x)
+        && fin(&sol.lam_u)
+        && fin(&sol.lam_g)
+}
+
+impl QpBackend for RiccatiBackend {
+    fn name(&self) -> &'static str {
+        "riccati"
+    }
+
+    /// Malformed shapes (a bug of the caller) are reported as `NumericalError`; use `try_solve` to get
+    /// the error itself.
+    fn solve(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution) -> QpStatus {
+        match self.try_solve(qp, sol) {
+            Ok(s) => s,
+            Err(e) => {
+                self.last_error = Some(e);
+                QpStatus::NumericalError
+            }
+        }
+    }
+}

@@ -1,0 +1,171 @@
+//! `RiccatiSettings`: the interior point's tolerances, limits and warm-start policy, with a default
+//! per field and `validate`; and `RiccatiInfo`, what the last solve did.
+use crate::qp::QpSettingsError;
+
+/// Settings of the Riccati interior point, with the default of each field.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RiccatiSettings {
+    /// maximum interior-point iterations (default 50)
+    pub max_iter: usize,
+    /// wall-clock limit per solve in seconds, `f64::INFINITY` for none (default infinity)
+    pub time_limit_s: f64,
+    /// stop when the stationarity, equality and inequality residuals (inf-norm, relative to
+    /// 1 + size of the cost data / of x0 and c) are below this (default 1e-9) ...
+    pub tol: f64,
+    /// ... and the mean complementarity lam^T t / m is below this (default 1e-11; the primal error at
+    /// a weakly active bound goes like sqrt(mu), so this decides the accuracy of the solution)
+    pub tol_comp: f64,
+    /// accept the iterate as `ReducedAccuracy` at the iteration limit or a stall if the residuals and
+    /// every complementarity pair lam * t are within this (default 1e-5)
+    pub reduced_tol: f64,
+    /// floor on the Cholesky pivots of the control blocks (default 1e-10)
+    pub reg_floor: f64,
+    /// fraction of the step to the boundary (default 0.995)
+    pub fraction_to_boundary: f64,
+    /// start from the primal and dual values found in the solution buffer (default true). If that
+    /// solve fails the backend retries once from a cold start.
+    pub warm_start: bool,
+    /// iterative-refinement steps on the corrector's Newton system once mu < 1e-4 (default 1): the
+    /// barrier terms of nearly active bounds make the blocks ill-conditioned, refinement keeps the
+    /// residuals falling
+    pub refine_steps: usize,
+    /// take the primal values of the warm start from the solution buffer too (default false: only the
+    /// multipliers; in RTI the buffer holds the previous step, and the new step is near zero)
+    pub warm_start_primal: bool,
+    /// iterations allowed to a warm-started solve before it is abandoned for a cold start (default 8;
+    /// a warm start that helps needs 3-6 on the RTI QPs, one that does not helps never)
+    pub warm_start_max_iter: usize,
+    /// after an abandoned warm start, this many solves start cold before warm starts are tried again
+    /// (default 4): when the active set is changing, warm starts keep failing for a while
+    pub warm_start_cooldown: usize,
+    /// a warm-started solve is abandoned (and repeated cold) as soon as one of its steps is shorter
+    /// than this fraction of the Newton step (default 0.3): a warm start that helps takes steps near
+    /// 1 from the first iteration; one that does not crawls at 0-0.3 (measured on the reference
+    /// closed loop), and waiting out `warm_start_max_iter` iterations for it is wasted time
+    pub warm_start_min_step: f64,
+    /// smallest slack of a warm start, which keeps it away from the boundary (default 1e-2)
+    pub warm_start_floor: f64,
+    /// smallest complementarity lam * t of a warm start: multipliers are raised to at least this over
+    /// the slack, which puts the start near the central path (default 1e-4)
+    pub warm_start_mu: f64,
+}
+
+impl Default for RiccatiSettings {
+    fn default() -> Self {
+        RiccatiSettings {
+            max_iter: 50,
+            time_limit_s: f64::INFINITY,
+            tol: 1e-9,
+            tol_comp: 1e-11,
+            reduced_tol: 1e-5,
+            reg_floor: 1e-10,
+            fraction_to_boundary: 0.995,
+            warm_start: true,
+            warm_start_primal: false,
+            warm_start_max_iter: 8,
+            warm_start_cooldown: 4,
+            warm_start_min_step: 0.3,
+            refine_steps: 1,
+            warm_start_floor: 1e-2,
+            warm_start_mu: 1e-4,
+        }
+    }
+}
+
+impl RiccatiSettings {
+    /// The tolerance an RTI controller needs, with an early exit there: residuals 1e-8 (relative, as
+    /// Clarabel's default), mean complementarity 1e-9, no iterative refinement, warm starts abandoned
+    /// after 5 iterations (or at the first step shorter than `warm_start_min_step`) and then not tried
+    /// for 10 solves. One RTI step is a Gauss-Newton step of the NLP, so solving its QP to 1e-9 buys
+    /// nothing; measured on the reference closed loop this takes the steady-state solve from 8 to 3
+    /// iterations (`wbmpc bench --qp riccati` vs `--qp riccati-full`). On its 199 RTI QPs: 829
+    /// iterations in all and the two largest solves 14 and 13 iterations, against 835 and 17, 15
+    /// without the step test (a failed warm start used to cost its full 5 iterations before the cold
+    /// retry) and 931 with a cooldown of 4. `Default` is the full accuracy used for the cross-check
+    /// against Clarabel.
+    pub fn rti() -> Self {
+        RiccatiSettings {
+            tol: 1e-8,
+            tol_comp: 1e-9,
+            refine_steps: 0,
+            warm_start_max_iter: 5,
+            warm_start_cooldown: 10,
+            ..Default::default()
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), QpSettingsError> {
+        let bad = |name, value, why| Err(QpSettingsError { name, value, why });
+        if self.max_iter == 0 {
+            return bad("max_iter", 0.0, "must be at least 1");
+        }
+        if self.time_limit_s.is_nan() || self.time_limit_s <= 0.0 {
+            return bad(
+                "time_limit_s",
+                self.time_limit_s,
+                "must be positive (infinity for none)",
+            );
+        }
+        for (name, v) in [
+            ("tol", self.tol),
+            ("tol_comp", self.tol_comp),
+            ("reduced_tol", self.reduced_tol),
+            ("reg_floor", self.reg_floor),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v < 1.0) {
+                return bad(name, v, "must be in (0, 1)");
+            }
+        }
+        if self.reduced_tol < self.tol {
+            return bad(
+                "reduced_tol",
+                self.reduced_tol,
+                "must not be smaller than tol",
+            );
+        }
+        if !(self.fraction_to_boundary > 0.5 && self.fraction_to_boundary < 1.0) {
+            return bad(
+                "fraction_to_boundary",
+                self.fraction_to_boundary,
+                "must be in (0.5, 1)",
+            );
+        }
+        if !(self.warm_start_min_step >= 0.0 && self.warm_start_min_step < 1.0) {
+            return bad(
+                "warm_start_min_step",
+                self.warm_start_min_step,
+                "must be in [0, 1)",
+            );
+        }
+        if !(self.warm_start_floor.is_finite() && self.warm_start_floor > 0.0) {
+            return bad(
+                "warm_start_floor",
+                self.warm_start_floor,
+                "must be positive",
+            );
+        }
+        if !(self.warm_start_mu.is_finite() && self.warm_start_mu > 0.0) {
+            return bad("warm_start_mu", self.warm_start_mu, "must be positive");
+        }
+        Ok(())
+    }
+}
+
+/// What happened in the last solve (for benchmarks and logs).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RiccatiInfo {
+    pub iterations: usize,
+    /// whether the warm start was used (and not abandoned for a cold start)
+    pub warm_started: bool,
+    /// whether a failed warm-started solve was repeated from a cold start
+    pub cold_retry: bool,
+    /// iterations of the warm-started attempt (included in `iterations`; 0 for a cold solve)
+    pub warm_iterations: usize,
+    /// final residuals: stationarity, equalities, inequalities, mean complementarity
+    pub res_stat: f64,
+    pub res_eq: f64,
+    pub res_ineq: f64,
+    pub mu: f64,
+    /// number of Cholesky pivots raised to the floor in the last factorisation
+    pub floored_pivots: usize,
+}
