@@ -51,7 +51,7 @@ fn closed_loop(
             rti.feedback(&x).expect("state")
         };
         if !status.is_usable() {
-            eprintln!("  tick {tick}: {status:?}, keeping the previous plan");
+            eprintln!("  tick {tick}: {status}, keeping the previous plan");
         }
         let u = rti.trajectory().u[0].clone();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);

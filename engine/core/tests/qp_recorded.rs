@@ -451,7 +451,7 @@ fn door_qp_with_a_strongly_active_row_is_solved_near_clarabel() {
         let diff = max_primal_diff(&sc, &sr);
         let du0 = (&sc.u[0] - &sr.u[0]).amax();
         eprintln!(
-            "door QP: {st:?} in {} iterations, primal diff {diff:.2e}, u0 diff {du0:.2e}",
+            "door QP: {st} in {} iterations, primal diff {diff:.2e}, u0 diff {du0:.2e}",
             sr.iterations
         );
         assert!(diff < 1e-4 && du0 < 1e-6, "primal {diff:e}, u0 {du0:e}");
@@ -483,6 +483,6 @@ fn door_run_qps_match_clarabel() {
         );
         let (st, diff, _) = cross_check(&d.qp, &what);
         assert!(st.is_usable(), "{what}: {st:?}");
-        eprintln!("{what}: {st:?}, primal difference to Clarabel {diff:.2e}");
+        eprintln!("{what}: {st}, primal difference to Clarabel {diff:.2e}");
     }
 }

@@ -639,7 +639,7 @@ mod tests {
         assert_eq!(level_of(rejected, "tracking"), schema::LOG_ERROR);
         assert_eq!(
             level_of(
-                "t = 1.00 s: qp numericalerror, controller holding",
+                "t = 1.00 s: qp numerical_error, controller holding",
                 "holding"
             ),
             schema::LOG_ERROR

@@ -89,13 +89,7 @@ pub fn run_reference(
         r.iterations.push(report.timings.qp_iterations);
         let key = report.qp_status.map_or_else(
             || format!("{:?}", report.mode).to_lowercase(),
-            |s| {
-                serde_json::to_value(s)
-                    .unwrap()
-                    .as_str()
-                    .unwrap()
-                    .to_string()
-            },
+            |s| s.as_str().to_string(),
         );
         *r.status_counts.entry(key).or_default() += 1;
         let (u, x_ref) = ctl.command();

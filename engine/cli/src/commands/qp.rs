@@ -30,12 +30,12 @@ pub fn run(cmd: &QpCommand) -> Result<()> {
                 let r = replay(&dump, backend.as_mut());
                 let d = &dump.qp.dims;
                 println!(
-                    "{}: N = {}, nx = {}, nu = {}; recorded {} by {}; {} now: {:?} in {:.3} ms, {} iterations{}",
+                    "{}: N = {}, nx = {}, nu = {}; recorded {} by {}; {} now: {} in {:.3} ms, {} iterations{}",
                     f.display(),
                     d.n,
                     d.nx,
                     d.nu,
-                    dump.status.map_or("no status".into(), |s| format!("{s:?}")),
+                    dump.status.map_or("no status", |s| s.as_str()),
                     dump.backend.as_deref().unwrap_or("?"),
                     r.backend,
                     r.status,

@@ -236,11 +236,7 @@ pub fn execute(
             let periodic = every.is_some_and(|n| n > 0 && tick % n == 0);
             if !status.is_usable() || periodic {
                 if let Some((qp, backend)) = ctl.last_qp() {
-                    let label = format!(
-                        "t{:08.3}s_tick{tick}_{}",
-                        t,
-                        format!("{status:?}").to_lowercase()
-                    );
+                    let label = format!("t{:08.3}s_tick{tick}_{}", t, status.as_str());
                     let dump = wbmpc_core::solver::qp_dump::QpDump::new(label.clone(), qp.clone())
                         .with_result(backend, status, None);
                     if let Err(e) = std::fs::create_dir_all(dir)
@@ -259,7 +255,7 @@ pub fn execute(
             solver_failures += 1;
             if let (Some(st), true) = (report.qp_status, diagnostics.len() < 100) {
                 diagnostics.push(
-                    format!("t = {t:.2} s: QP {st:?}, controller {:?}", report.mode).to_lowercase(),
+                    format!("t = {t:.2} s: QP {st}, controller {:?}", report.mode).to_lowercase(),
                 );
             }
         }
@@ -299,7 +295,7 @@ pub fn execute(
             lm_damping: report.timings.lm_damping,
             status: report.qp_status.map_or_else(
                 || format!("{:?}", report.mode).to_lowercase(),
-                |s| format!("{s:?}").to_lowercase(),
+                |s| s.as_str().to_string(),
             ),
             mode: report.mode,
             stage: source.stage(),

@@ -19,6 +19,19 @@ impl QpStatus {
     pub fn is_usable(self) -> bool {
         matches!(self, QpStatus::Solved | QpStatus::ReducedAccuracy)
     }
+    /// The status in snake_case, as serde writes it (e.g. "primal_infeasible"): the one spelling for
+    /// logs, records and metrics.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            QpStatus::Solved => "solved",
+            QpStatus::ReducedAccuracy => "reduced_accuracy",
+            QpStatus::MaxIterations => "max_iterations",
+            QpStatus::MaxTime => "max_time",
+            QpStatus::PrimalInfeasible => "primal_infeasible",
+            QpStatus::DualInfeasible => "dual_infeasible",
+            QpStatus::NumericalError => "numerical_error",
+        }
+    }
     /// Coarse class used to compare backends: solved / not solved / infeasible / numerical.
     pub fn class(self) -> &'static str {
         match self {
@@ -26,6 +39,35 @@ impl QpStatus {
             QpStatus::MaxIterations | QpStatus::MaxTime => "limit",
             QpStatus::PrimalInfeasible | QpStatus::DualInfeasible => "infeasible",
             QpStatus::NumericalError => "numerical",
+        }
+    }
+}
+
+impl std::fmt::Display for QpStatus {
+    /// `as_str`
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::QpStatus;
+
+    #[test]
+    fn as_str_is_the_serde_spelling() {
+        for s in [
+            QpStatus::Solved,
+            QpStatus::ReducedAccuracy,
+            QpStatus::MaxIterations,
+            QpStatus::MaxTime,
+            QpStatus::PrimalInfeasible,
+            QpStatus::DualInfeasible,
+            QpStatus::NumericalError,
+        ] {
+            let json = serde_json::to_value(s).unwrap();
+            assert_eq!(json.as_str(), Some(s.as_str()));
+            assert_eq!(s.to_string(), s.as_str());
         }
     }
 }
