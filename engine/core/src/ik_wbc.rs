@@ -29,16 +29,8 @@ use nalgebra::{DMatrix, DVector, Point2, Point3};
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Gains and limits of the baseline, fixed when it is built. The defaults were tuned on the paper's
-/// reach experiment (EE target (0, 0, 0.6), orientation of the start, from base starts (-2, 0), (1, -2),
-/// (4, 0), heading 0) on both simulators. With k = 1, rate cap 0.8, c_m = 1, k_eps = 0.5, e_s = 0.05 the
-/// kinematic runs reach 1 cm in 5.6 / 6.5 / 9.0 s and end within 0.1 mm (the MPC: 0.2-0.5 mm), with no
-/// failed QP and no joint limit touched; in pybullet (4, 0) ends at 9 mm with joint 7 on its damper stop
-/// after the base turned round (the myopic baseline's weakness), the others within 0.1 mm.
-/// Swept and rejected: no rate cap (the (1, -2) start stalls with k = 2, ends at 3.5 mm with k = 1);
-/// k_eps = 0 (pybullet: (1, -2) and (4, 0) stall 0.9 m and 1.4 m away); c_m = 2..4 without stiffening
-/// (steady EE offsets of 0.4-0.8 mm); k = 0.5 (reach times 11-14 s); e_s = 0 (0.2 mm kinematic and
-/// 12.8 mm pybullet steady offsets, from the linear terms pulling against the task).
+/// Gains and limits of the baseline, fixed when it is built, with the default of each field (tuned on
+/// the paper's reach experiment: docs/tuning.md).
 #[derive(Clone, Debug)]
 pub struct IkWbcSettings {
     /// control period, s; default 0.01 (100 Hz, as the MPC)

@@ -18,20 +18,11 @@ pub struct OcpSettings {
     pub n: usize,
     /// shooting interval, s; default 0.1
     pub dt: f64,
-    /// Levenberg-Marquardt term added to the Gauss-Newton Hessian; default 1e-2 (1e-6 limit-cycles on
-    /// eq. 7; 2e-2 makes the reference scenario's phase B end in the same place for every QP backend but
-    /// fails 4 of 5 perturbed pybullet door runs: see the `closed_loop_sensitivity` example)
+    /// Levenberg-Marquardt term added to the Gauss-Newton Hessian, and the floor of its adaptation;
+    /// default 1e-2 (why: docs/tuning.md)
     pub lm_damping: f64,
-    /// ceiling of the adaptive Levenberg-Marquardt term; default 1. After each RTI step the damping is
-    /// raised (x4, up to this) when the Gauss-Newton model mispredicted the cost of the plan it stepped to
-    /// by more than 3/4 of the change it predicted, and lowered again (x0.8, down to `lm_damping`) once it
-    /// predicts to within 1/4 (see `Ocp::adapt_lm_damping`). Near an arm singularity (the arm stretched
-    /// toward a target out of reach) the model misses the curvature of the task cost and the fixed
-    /// damping let the plan flip between two branches every tick (+-2 rad/s on joint 4 in
-    /// behaviours/transition.rhai); there the damping peaks at 0.93. A ceiling of 2 or 10 made one of the
-    /// five perturbed pybullet door runs hit 4 primal-infeasible QPs (a plan that follows its references
-    /// more slowly, linearised collision rows that no step satisfies); 1 none. Equal to `lm_damping`:
-    /// fixed damping.
+    /// ceiling of the adaptive Levenberg-Marquardt term (`Ocp::adapt_lm_damping`); default 1; equal to
+    /// `lm_damping`: fixed damping (why: docs/tuning.md)
     pub lm_damping_max: f64,
     /// epsilon inside the root of m(q) = sqrt(det(Jt Jt^T) + eps); default 1e-6
     pub manipulability_eps: f64,
@@ -40,9 +31,7 @@ pub struct OcpSettings {
     /// circles constrained against the distance field; default: the robot file's
     pub collision_circles: Vec<CollisionCircle>,
     /// diagonal of R_d in ||u_0 - u_prev||^2_Rd, the change of control from the last applied command
-    /// (one entry per control). Without it the 100 Hz loop can chatter between bounds when R is small
-    /// (wheel speed steps also make a real base slip). Default 1e-2 for base controls, 1e-3 for joints;
-    /// the reference scenario sets it to 0 to match the peers.
+    /// (one entry per control); default 1e-2 for base controls, 1e-3 for joints (why: docs/tuning.md)
     pub control_rate_cost: Vec<f64>,
 }
 

@@ -23,8 +23,7 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-/// Settings of the Clarabel backend. Defaults follow DESIGN.md (iterative refinement off: measured
-/// 45 % faster on the RTI QPs with no loss of accuracy).
+/// Settings of the Clarabel backend, with the default of each field (why: docs/tuning.md).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClarabelSettings {
     /// maximum interior-point iterations (default 100)

@@ -17,16 +17,9 @@ pub struct ControllerSettings {
     pub stop_decel: Vec<f64>,
     /// SQP iterations at the first tick (a converged start, like the peers' tick-0 NLP solve); default 50
     pub init_iterations: usize,
-    /// time constant of the arm's velocity-offset estimate, s (0 = off); default 0.1. It runs in the
-    /// ticks whose parameters ask for it (`HorizonParams::reject_disturbances`, a behaviour stage's
-    /// `reject_disturbances: true`) and is zero otherwise. Each tick the joint velocities seen between
-    /// two measurements are compared with the commanded ones plus the estimate, and the estimate moves
-    /// toward them by tick_s / this; the predictions then add it to the commanded joint velocities
-    /// (offset-free MPC: a force that holds a joint back is met with a larger command until the joint
-    /// moves as planned). With an exact plant it stays zero while the joints move as commanded; where
-    /// something stops a joint (a grasped door handle, a joint limit) it winds up to its bound: on in
-    /// every stage, the pybullet door failed 5 of 5. A tick that bridged a failed solve with the held
-    /// plan still counts (its command was applied); a safe stop ends the estimate until `reset`.
+    /// time constant of the arm's velocity-offset estimate (offset-free MPC), s; 0 = off; default 0.1.
+    /// The estimate moves toward the measured minus commanded joint velocities by tick_s / this in each
+    /// tick whose parameters ask for it (`HorizonParams::reject_disturbances`); why: docs/tuning.md
     pub disturbance_time_constant_s: f64,
     /// bound of that estimate as a fraction of each joint's velocity limit; default 0.5
     pub disturbance_max_fraction: f64,

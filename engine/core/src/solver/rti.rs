@@ -190,9 +190,7 @@ impl RtiSolver {
     }
 
     /// Full SQP at a fixed measured state, adapting the damping as the RTI does (a Levenberg-Marquardt
-    /// SQP; its steps also shrink while the damping is high, which `tol` does not tell apart: measured,
-    /// without the adaptation here the step reach from (4, 0) in `tests/integration/controller.rs` ends
-    /// 14 mm off instead of 0.2 mm): repeat prepare + feedback until the step is below `tol`
+    /// SQP; why: docs/tuning.md): repeat prepare + feedback until the step is below `tol`
     /// (max-norm) or `max_iter` iterations. Used to initialise the first tick (the peers start from a
     /// converged NLP solution too); returns the iterations taken and the last status.
     pub fn converge(

@@ -2,8 +2,8 @@
 //!
 //! The blocks of the OCP QP are small (nx = 10, nu = 9 for the mobile manipulator) and the solver runs
 //! them thousands of times per second. nalgebra's dynamic `gemv` and its element iterators carry a
-//! per-call and per-element overhead that measured larger than the arithmetic at these sizes, so the
-//! hot loops use these plain slice kernels, written so that the compiler vectorises them. A matrix is
+//! per-call and per-element overhead larger than the arithmetic at these sizes (docs/tuning.md), so
+//! the hot loops use these plain slice kernels, written so that the compiler vectorises them. A matrix is
 //! passed as its column-major data and its number of rows.
 
 /// Dot product with four accumulators (the blocks are short; this lets the compiler vectorise).
@@ -141,7 +141,7 @@ pub fn mtv_add(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
 /// at `floor` (which also catches NaN), and, if `update_trailing`, the trailing lower triangle becomes
 /// the Schur complement A22 - L21 L21^T. With p = n this is the full Cholesky factor. The inverse
 /// pivots 1 / L_jj go to `inv_diag[..p]` (the solves multiply by them: a division in the triangular
-/// solves' dependency chain measured 15 % of the solve time). Returns how many pivots were floored.
+/// solves' dependency chain is slow). Returns how many pivots were floored.
 pub fn chol_partial_floor(
     a: &mut [f64],
     n: usize,

@@ -27,7 +27,7 @@
 //! `warm_start_primal`), with slacks and multipliers pushed off the boundary. A warm solve that is not
 //! `Solved` within `warm_start_max_iter` iterations is repeated cold, and the next
 //! `warm_start_cooldown` solves start cold: interior points warm-start poorly while the active set
-//! changes (measured on the reference closed loop: 4 iterations in steady state, against 7-11 cold).
+//! changes (numbers: docs/tuning.md).
 mod dense;
 mod infeasibility;
 mod interior_point;

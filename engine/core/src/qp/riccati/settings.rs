@@ -32,16 +32,13 @@ pub struct RiccatiSettings {
     /// take the primal values of the warm start from the solution buffer too (default false: only the
     /// multipliers; in RTI the buffer holds the previous step, and the new step is near zero)
     pub warm_start_primal: bool,
-    /// iterations allowed to a warm-started solve before it is abandoned for a cold start (default 8;
-    /// a warm start that helps needs 3-6 on the RTI QPs, one that does not helps never)
+    /// iterations allowed to a warm-started solve before it is abandoned for a cold start (default 8)
     pub warm_start_max_iter: usize,
     /// after an abandoned warm start, this many solves start cold before warm starts are tried again
-    /// (default 4): when the active set is changing, warm starts keep failing for a while
+    /// (default 4)
     pub warm_start_cooldown: usize,
     /// a warm-started solve is abandoned (and repeated cold) as soon as one of its steps is shorter
-    /// than this fraction of the Newton step (default 0.3): a warm start that helps takes steps near
-    /// 1 from the first iteration; one that does not crawls at 0-0.3 (measured on the reference
-    /// closed loop), and waiting out `warm_start_max_iter` iterations for it is wasted time
+    /// than this fraction of the Newton step (default 0.3)
     pub warm_start_min_step: f64,
     /// smallest slack of a warm start, which keeps it away from the boundary (default 1e-2)
     pub warm_start_floor: f64,
@@ -73,16 +70,9 @@ impl Default for RiccatiSettings {
 }
 
 impl RiccatiSettings {
-    /// The tolerance an RTI controller needs, with an early exit there: residuals 1e-8 (relative, as
-    /// Clarabel's default), mean complementarity 1e-9, no iterative refinement, warm starts abandoned
-    /// after 5 iterations (or at the first step shorter than `warm_start_min_step`) and then not tried
-    /// for 10 solves. One RTI step is a Gauss-Newton step of the NLP, so solving its QP to 1e-9 buys
-    /// nothing; measured on the reference closed loop this takes the steady-state solve from 8 to 3
-    /// iterations (`wbmpc bench --qp riccati` vs `--qp riccati-full`). On its 199 RTI QPs: 829
-    /// iterations in all and the two largest solves 14 and 13 iterations, against 835 and 17, 15
-    /// without the step test (a failed warm start used to cost its full 5 iterations before the cold
-    /// retry) and 931 with a cooldown of 4. `Default` is the full accuracy used for the cross-check
-    /// against Clarabel.
+    /// The settings of the RTI controller: residuals 1e-8, mean complementarity 1e-9, no iterative
+    /// refinement, warm starts abandoned after 5 iterations and then not tried for 10 solves (why:
+    /// docs/tuning.md). `Default` is the full accuracy, used for the cross-check against Clarabel.
     pub fn rti() -> Self {
         RiccatiSettings {
             tol: 1e-8,
