@@ -15,10 +15,11 @@ use std::path::Path;
 use std::sync::Arc;
 use wbmpc_core::model::{Rk4Workspace, RobotModel};
 use wbmpc_core::ocp::Ocp;
-use wbmpc_core::reference_scenario::ReferenceScenario;
-use wbmpc_core::solver::{
-    ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings, RtiSolver,
+use wbmpc_core::qp::{
+    ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings,
 };
+use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::solver::RtiSolver;
 
 /// Final EE errors of phase A and B [m] and the final heading [rad].
 fn closed_loop(
@@ -50,7 +51,7 @@ fn closed_loop(
             rti.feedback(&x).expect("state")
         };
         if !status.is_usable() {
-            eprintln!("  tick {tick}: {status:?}, keeping the previous plan");
+            eprintln!("  tick {tick}: {status}, keeping the previous plan");
         }
         let u = rti.trajectory().u[0].clone();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);

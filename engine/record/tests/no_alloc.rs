@@ -79,7 +79,7 @@ fn setup() -> (Arc<wbmpc_core::model::RobotModel>, RunInfo, Tick) {
     let src = Tick {
         x: x.clone(),
         u: vec![0.1; model.nu()],
-        qp_status: Some(wbmpc_core::solver::QpStatus::Solved),
+        qp_status: Some(wbmpc_core::qp::QpStatus::Solved),
         mode: wbmpc_core::solver::ControlMode::Tracking,
         stage: "reach".into(),
         weights: vec![1.0; n_knots],

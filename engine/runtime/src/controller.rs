@@ -4,7 +4,8 @@
 use nalgebra::DVector;
 use wbmpc_core::ik_wbc::IkWbcController;
 use wbmpc_core::ocp::{DistanceField, HorizonParams, Trajectory};
-use wbmpc_core::solver::{MpcController, OcpQp, TickReport};
+use wbmpc_core::qp::OcpQp;
+use wbmpc_core::solver::{MpcController, TickReport};
 
 pub trait Controller: Send {
     /// "wbmpc" or "ik-wbc"

@@ -261,12 +261,8 @@ fn dump_qp_of(
     let Some((qp, backend)) = session.last_qp() else {
         return;
     };
-    let label = format!(
-        "t{:08.3}s_tick{tick}_{}",
-        record.t,
-        crate::tick_record::qp_status_name(status)
-    );
-    let dump = wbmpc_core::solver::qp_dump::QpDump::new(label.clone(), qp.clone())
+    let label = format!("t{:08.3}s_tick{tick}_{}", record.t, status.as_str());
+    let dump = wbmpc_core::qp::dump::QpDump::new(label.clone(), qp.clone())
         .with_result(backend, status, None);
     if let Err(e) = std::fs::create_dir_all(dir)
         .map_err(|e| e.to_string())

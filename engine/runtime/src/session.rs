@@ -16,7 +16,8 @@ use wbmpc_behaviour::{Observation, Plan, SwapMode};
 use wbmpc_core::ik_wbc::{IkWbcController, IkWbcSettings};
 use wbmpc_core::model::{KinematicsData, RobotModel};
 use wbmpc_core::ocp::{HorizonParams, Ocp, OcpError, OcpSettings, TaskId, TaskReference};
-use wbmpc_core::solver::{ControlMode, ControllerSettings, MpcController, OcpQp, RtiSolver};
+use wbmpc_core::qp::OcpQp;
+use wbmpc_core::solver::{ControlMode, ControllerSettings, MpcController, RtiSolver};
 use wbmpc_core::world::World;
 use wbmpc_core::{Command, GripperCommand, Measurement};
 
@@ -428,11 +429,7 @@ impl Session {
                 self.fault_messages += 1;
                 let what = match (report.qp_status, report.mode) {
                     (_, ControlMode::Stopped) => "stopped".to_string(),
-                    (Some(s), mode) => format!(
-                        "QP {}, controller {}",
-                        crate::tick_record::qp_status_name(s),
-                        mode.as_str()
-                    ),
+                    (Some(s), mode) => format!("QP {}, controller {}", s.as_str(), mode.as_str()),
                     (None, mode) => format!("controller {}", mode.as_str()),
                 };
                 diagnostics.push(Diagnostic {

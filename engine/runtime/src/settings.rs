@@ -1,6 +1,6 @@
 //! `SessionSettings`: how a session controls the robot (controller, QP solver, horizon, tick), with the
 //! default beside each field and `validate`, which names the field a bad value is in.
-use wbmpc_core::solver::{
+use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings,
 };
 

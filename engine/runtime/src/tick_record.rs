@@ -1,7 +1,8 @@
 //! `TickRecord`: one control tick as the session saw it, the one per-tick record of wbmpc. The recorder
 //! writes it as it is, the metrics summarise it, the reader rebuilds it from an MCAP file.
 use serde::{Deserialize, Serialize};
-use wbmpc_core::solver::{ControlMode, QpStatus};
+use wbmpc_core::qp::QpStatus;
+use wbmpc_core::solver::ControlMode;
 use wbmpc_core::{Contact, GripperCommand};
 
 /// How much a diagnostic matters (the levels of foxglove.Log: debug 1 .. fatal 5).
@@ -150,7 +151,7 @@ impl TickRecord {
     /// The QP status, or the controller mode when no QP ran ("solved", "primal_infeasible", "stopping")
     pub fn status_name(&self) -> &'static str {
         match self.qp_status {
-            Some(s) => qp_status_name(s),
+            Some(s) => s.as_str(),
             None => self.mode.as_str(),
         }
     }
@@ -163,20 +164,7 @@ impl TickRecord {
     }
 }
 
-/// One spelling of QP statuses (serde's snake_case, e.g. "primal_infeasible").
-pub fn qp_status_name(s: QpStatus) -> &'static str {
-    match s {
-        QpStatus::Solved => "solved",
-        QpStatus::ReducedAccuracy => "reduced_accuracy",
-        QpStatus::MaxIterations => "max_iterations",
-        QpStatus::MaxTime => "max_time",
-        QpStatus::PrimalInfeasible => "primal_infeasible",
-        QpStatus::DualInfeasible => "dual_infeasible",
-        QpStatus::NumericalError => "numerical_error",
-    }
-}
-
-/// The status of a spelling of `qp_status_name`; also the older spelling without underscores
+/// The status of a spelling of `QpStatus::as_str`; also the older spelling without underscores
 /// ("primalinfeasible") of recordings made before it.
 pub fn parse_qp_status(s: &str) -> Option<QpStatus> {
     let squash = |x: &str| x.replace('_', "");
@@ -190,5 +178,5 @@ pub fn parse_qp_status(s: &str) -> Option<QpStatus> {
         QpStatus::NumericalError,
     ]
     .into_iter()
-    .find(|q| squash(qp_status_name(*q)) == squash(s))
+    .find(|q| squash(q.as_str()) == squash(s))
 }

@@ -1,14 +1,6 @@
-pub mod ocp_qp;
-pub use ocp_qp::{
-    Block, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSparsity, QpStatus,
-};
-pub mod clarabel_backend;
-pub use clarabel_backend::{ClarabelBackend, ClarabelSettings, QpSettingsError};
+//! The RTI-SQP solver (`RtiSolver`) and the controller around it (`MpcController`: fault handling,
+//! one command per tick). Uses `ocp` for the problem and `qp` for the QP and its backends.
 pub mod controller;
-mod dense;
-pub mod qp_dump;
 pub mod rti;
 pub use controller::{ControlMode, ControllerSettings, MpcController, TickReport};
 pub use rti::{RtiSolver, RtiTimings};
-pub mod riccati;
-pub use riccati::{RiccatiBackend, RiccatiSettings};
