@@ -11,9 +11,11 @@ mod error;
 mod plan;
 mod resolver;
 mod runner;
+mod session;
+mod suggest;
 mod watch;
 
-pub use api::{api_reference, ApiDoc, API_DOCS};
+pub use api::{api_docs, api_reference, ApiDoc};
 pub use check::{check_file, CheckReport, StageSummary};
 pub use compile::BehaviourEngine;
 pub use context::{FrameSource, RobotInfo, ScriptContext, ScriptLimits, StaticFrames};

@@ -1,8 +1,8 @@
 //! Import resolution confined to the search path: `import "door_tools"` finds `door_tools.rhai` or
 //! `door_tools/lib.rhai` under one of the roots; `..`, absolute paths and symlinks out of a root are
 //! refused; a library folder's `library.toml` must ask for our API version.
-use crate::compile::Session;
 use crate::error::{Origin, ScriptError, ScriptErrorKind};
+use crate::session::{parse_error, Session};
 use rhai::{Dynamic, Engine, EvalAltResult, Module, ModuleResolver, Position, Scope, Shared, AST};
 
 type SharedModule = Shared<Module>;
@@ -213,7 +213,7 @@ impl ConfinedResolver {
         }
         let mut ast = engine
             .compile(&text)
-            .map_err(|e| self.fail(crate::compile::parse_error(&path, &e)))?;
+            .map_err(|e| self.fail(parse_error(&path, &e)))?;
         ast.set_source(id.as_str());
         let mut module = Module::eval_ast_as_new(Scope::new(), &ast, engine).map_err(|e| {
             let err = self

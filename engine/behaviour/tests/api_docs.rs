@@ -14,22 +14,37 @@ let b = behaviour("doc");
 #[test]
 fn every_api_example_runs() {
     let dir = temp_dir("doc");
-    for d in API_DOCS {
-        // `key: value` examples are stage-map fragments: run the value
-        let code = match d.example.split_once(": ") {
-            Some((key, value)) if key.chars().all(|c| c.is_ascii_lowercase() || c == '_') => {
-                value.to_string()
+    let docs = api_docs();
+    for d in &docs {
+        assert!(
+            !d.examples.is_empty(),
+            "`{:?}` has no example",
+            d.signatures
+        );
+        for example in &d.examples {
+            // `key: value` examples are stage-map fragments: run the value
+            let code = match example.split_once(": ") {
+                Some((key, value)) if key.chars().all(|c| c.is_ascii_lowercase() || c == '_') => {
+                    value.to_string()
+                }
+                _ => example.to_string(),
+            };
+            let code = code.trim_end_matches(';');
+            let text = format!("{PRELUDE}\n{code};\nlet b = behaviour(\"doc\");\nb.stage(\"s\", #{{ duration: 1, tasks: [ee_pose(hold())] }});\nb\n");
+            let p = write(&dir, "example.rhai", &text);
+            if let Err(e) = engine().compile_file(&p) {
+                panic!("example of `{:?}` fails: {e}\n{text}", d.signatures);
             }
-            _ => d.example.to_string(),
-        };
-        let code = code.trim_end_matches(';');
-        let text = format!("{PRELUDE}\n{code};\nlet b = behaviour(\"doc\");\nb.stage(\"s\", #{{ duration: 1, tasks: [ee_pose(hold())] }});\nb\n");
-        let p = write(&dir, "example.rhai", &text);
-        if let Err(e) = engine().compile_file(&p) {
-            panic!("example of `{}` fails: {e}\n{text}", d.signature);
         }
     }
-    assert!(api_reference().contains("`frame(name) -> Pose`"));
+    let reference = api_reference();
+    assert!(reference.contains("`frame(name: string) -> Pose`"));
+    for d in &docs {
+        assert!(d
+            .examples
+            .iter()
+            .all(|e| reference.contains(e.lines().next().unwrap_or(""))));
+    }
 }
 
 #[test]
