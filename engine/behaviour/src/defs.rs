@@ -145,7 +145,7 @@ pub struct BehaviourDef {
     pub origin: Origin,
 }
 
-/// Default weight of the manipulability term (the reference scenario's 0.01).
+/// Default weight of the manipulability term in every stage (`b.manipulability(w)` changes it).
 pub const DEFAULT_MANIPULABILITY: f64 = 0.01;
-/// Default Q diagonal entry of every task (Q = 10 I, as in the reference scenario).
+/// Default Q diagonal entry of every task (Q = 10 I; `.q(...)` changes it).
 pub const DEFAULT_Q: f64 = 10.0;
