@@ -102,9 +102,9 @@ impl BehaviourEngine {
             .set_max_array_size(limits.max_array_size)
             .set_max_map_size(limits.max_map_size)
             .set_max_modules(limits.max_modules);
-        let deadline = session.deadline();
+        let s = session.clone();
         engine.on_progress(move |ops| {
-            if ops % 512 == 0 && Session::deadline_passed(&deadline) {
+            if ops % 512 == 0 && s.deadline_passed() {
                 Some(Dynamic::from("wall clock"))
             } else {
                 None

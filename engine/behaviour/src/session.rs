@@ -22,7 +22,7 @@ pub(crate) struct Session {
     texts: Mutex<BTreeMap<String, String>>,
     files: Mutex<Vec<(PathBuf, String)>>,
     import_error: Mutex<Option<ScriptError>>,
-    deadline: Arc<Mutex<Instant>>,
+    deadline: Mutex<Instant>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -43,14 +43,14 @@ impl Session {
             texts: Mutex::new(BTreeMap::new()),
             files: Mutex::new(Vec::new()),
             import_error: Mutex::new(None),
-            deadline: Arc::new(Mutex::new(Instant::now())),
+            deadline: Mutex::new(Instant::now()),
         })
     }
 
     /// The session of the compile running the calling script (the engine's tag).
     pub(crate) fn of(ctx: &NativeCallContext) -> Result<Arc<Session>, Box<EvalAltResult>> {
         ctx.tag()
-            .and_then(|t| t.clone().try_cast::<Arc<Session>>())
+            .and_then(|t| t.read_lock::<Arc<Session>>().map(|s| Arc::clone(&s)))
             .ok_or_else(|| {
                 EvalAltResult::ErrorRuntime(
                     Dynamic::from("internal error: the engine has no behaviour session"),
@@ -99,11 +99,8 @@ impl Session {
         *lock(&self.deadline) = Instant::now() + self.ctx.limits.max_wall_clock;
     }
     /// Whether the armed wall-clock budget is spent (polled from Rhai's progress callback).
-    pub(crate) fn deadline_passed(deadline: &Mutex<Instant>) -> bool {
-        Instant::now() > *lock(deadline)
-    }
-    pub(crate) fn deadline(&self) -> Arc<Mutex<Instant>> {
-        self.deadline.clone()
+    pub(crate) fn deadline_passed(&self) -> bool {
+        Instant::now() > *lock(&self.deadline)
     }
 
     /// Where `key:` is written in the map literal that follows `origin` (the `stage(` call).

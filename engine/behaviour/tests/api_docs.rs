@@ -11,10 +11,33 @@ let t = ee_pose(hold());
 let b = behaviour("doc");
 "#;
 
+/// The script that runs one example: a stage-map fragment (`end_when: ...`) goes into a stage of
+/// its own after the prelude's, other code runs before a one-stage behaviour.
+fn example_script(example: &str) -> String {
+    let tasks = "tasks: [ee_pose(hold()), base_position(hold())]";
+    let code = example.trim_end_matches(';');
+    match code.split_once(": ") {
+        Some((key, value)) if key.chars().all(|c| c.is_ascii_lowercase() || c == '_') => {
+            let rest = match key {
+                "end_when" => "timeout: 5.0",
+                _ => "duration: 1",
+            };
+            format!(
+                "{PRELUDE}\nb.stage(\"s\", #{{ duration: 1, {tasks} }});\nb.stage(\"t\", #{{ {key}: {value}, {rest}, {tasks} }});\nb\n"
+            )
+        }
+        _ => format!(
+            "{PRELUDE}\n{code};\nlet b = behaviour(\"doc\");\nb.stage(\"s\", #{{ duration: 1, {tasks} }});\nb\n"
+        ),
+    }
+}
+
+/// Every example of every function compiles, validates and passes `wbmpc check`'s dry run.
 #[test]
-fn every_api_example_runs() {
+fn every_api_example_checks() {
     let dir = temp_dir("doc");
     let docs = api_docs();
+    let mut checked = 0;
     for d in &docs {
         assert!(
             !d.examples.is_empty(),
@@ -22,28 +45,21 @@ fn every_api_example_runs() {
             d.signatures
         );
         for example in &d.examples {
-            // `key: value` examples are stage-map fragments: run the value
-            let code = match example.split_once(": ") {
-                Some((key, value)) if key.chars().all(|c| c.is_ascii_lowercase() || c == '_') => {
-                    value.to_string()
-                }
-                _ => example.to_string(),
-            };
-            let code = code.trim_end_matches(';');
-            let text = format!("{PRELUDE}\n{code};\nlet b = behaviour(\"doc\");\nb.stage(\"s\", #{{ duration: 1, tasks: [ee_pose(hold())] }});\nb\n");
+            let text = example_script(example);
             let p = write(&dir, "example.rhai", &text);
-            if let Err(e) = engine().compile_file(&p) {
+            if let Err(e) = check_file(&p, &ctx()) {
                 panic!("example of `{:?}` fails: {e}\n{text}", d.signatures);
             }
+            checked += 1;
         }
     }
+    assert!(checked >= docs.len());
     let reference = api_reference();
     assert!(reference.contains("`frame(name: string) -> Pose`"));
     for d in &docs {
-        assert!(d
-            .examples
-            .iter()
-            .all(|e| reference.contains(e.lines().next().unwrap_or(""))));
+        for e in &d.examples {
+            assert!(e.lines().all(|l| reference.contains(l)), "{e}");
+        }
     }
 }
 
