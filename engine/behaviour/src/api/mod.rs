@@ -230,6 +230,22 @@ pub fn api_docs() -> Vec<ApiDoc> {
     for d in &mut docs {
         d.signatures.sort();
     }
+    // per section: functions, then properties (`Type.name`), then operators, each alphabetically
+    let kind = |d: &ApiDoc| {
+        let s = d.signatures[0].trim_start_matches(|c: char| c.is_alphanumeric() || c == '_');
+        match s.chars().next() {
+            Some('(') => 0,
+            Some('.') => 1,
+            _ => 2,
+        }
+    };
+    docs.sort_by(|a, b| {
+        let order = |d: &ApiDoc| {
+            let section = sections().iter().position(|(t, _)| *t == d.section);
+            (section, kind(d), d.signatures[0].to_lowercase())
+        };
+        order(a).cmp(&order(b))
+    });
     docs
 }
 
