@@ -266,7 +266,9 @@ b
         let world_path = dir.join(format!("door-{opens}.toml"));
         std::fs::write(&world_path, &text).unwrap();
         let world = World::load(&world_path).unwrap();
-        let ctx = wbmpc::paths::script_context(&model, &world, &[], &root());
+        let ctx = wbmpc_runtime::Project::at(root())
+            .unwrap()
+            .script_context(&model, &world, &[]);
         let plan = BehaviourEngine::new(ctx)
             .compile_source(&dir.join("check.rhai"), script)
             .unwrap_or_else(|e| panic!("{e}"));

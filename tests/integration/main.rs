@@ -9,3 +9,4 @@ mod ik_wbc;
 mod model_cli;
 mod pybullet_run;
 mod record;
+mod session;

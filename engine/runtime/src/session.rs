@@ -283,7 +283,7 @@ impl Session {
     /// refused and the running plan continues.
     pub fn swap_plan(&mut self, plan: Plan, mode: SwapMode) -> Result<(), SessionError> {
         let t = self.measured.t;
-        let r = self.source.swap(plan, mode);
+        let r = self.source.swap(plan, mode, t);
         if let Err(e) = &r {
             self.pending.push(Diagnostic {
                 t,

@@ -56,8 +56,8 @@ pub trait ParamSource: Send {
     fn allowed_contacts(&self) -> &[String] {
         &[]
     }
-    /// Take a new plan (hot reload). Sources that do not run plans refuse.
-    fn swap(&mut self, _plan: Plan, _mode: SwapMode) -> Result<(), String> {
+    /// Take a new plan (hot reload) at time `t` (s). Sources that do not run plans refuse.
+    fn swap(&mut self, _plan: Plan, _mode: SwapMode, _t: f64) -> Result<(), String> {
         Err(format!(
             "the '{}' behaviour does not run plans",
             self.name()
@@ -241,8 +241,7 @@ impl ParamSource for PlanSource {
     fn allowed_contacts(&self) -> &[String] {
         self.runner.allowed_contacts()
     }
-    fn swap(&mut self, plan: Plan, mode: SwapMode) -> Result<(), String> {
-        let t = self.runner.stage_start().unwrap_or(0.0);
+    fn swap(&mut self, plan: Plan, mode: SwapMode, t: f64) -> Result<(), String> {
         self.offer(plan, mode, t)
     }
 }

@@ -3,7 +3,6 @@
 use crate::commands::model::load_robot;
 use crate::commands::run::resolve_world;
 use crate::paths;
-use crate::paths::script_context;
 use anyhow::Result;
 use std::path::PathBuf;
 
@@ -26,7 +25,7 @@ pub struct CheckArgs {
 pub fn run(args: &CheckArgs) -> Result<()> {
     let model = load_robot(&args.robot)?;
     let world = resolve_world(&args.world)?;
-    let ctx = script_context(&model, &world, &args.lib_path, &paths::project_root()?);
+    let ctx = paths::project()?.script_context(&model, &world, &args.lib_path);
     for f in &args.files {
         let report = wbmpc_behaviour::check_file(f, &ctx).map_err(|e| anyhow::anyhow!("{e}"))?;
         println!("{}: ok\n{report}", f.display());

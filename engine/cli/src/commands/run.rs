@@ -158,22 +158,7 @@ impl Default for RunArgs {
 }
 
 pub fn resolve_world(name_or_path: &str) -> Result<World> {
-    let root = paths::project_root()?;
-    let p = Path::new(name_or_path);
-    let path = if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
-        p.to_path_buf()
-    } else {
-        paths::worlds_dir(&root).join(format!("{name_or_path}.toml"))
-    };
-    if !path.exists() {
-        bail!(
-            "no world '{}' ({} does not exist; worlds are in {})",
-            name_or_path,
-            path.display(),
-            paths::worlds_dir(&root).display()
-        );
-    }
-    Ok(World::load(&path)?)
+    Ok(paths::project()?.world(name_or_path)?)
 }
 
 fn parse_xyz(s: &str) -> Result<[f64; 3]> {
@@ -251,7 +236,7 @@ pub fn make_source(
     if !path.exists() {
         bail!("behaviour file {} does not exist", path.display());
     }
-    let ctx = paths::script_context(model, world, &args.lib_path, &paths::project_root()?);
+    let ctx = paths::project()?.script_context(model, world, &args.lib_path);
     let engine = BehaviourEngine::new(ctx);
     let plan = engine
         .compile_file(path)

@@ -1,0 +1,258 @@
+//! The runtime's `Session` driven in-process, as an embedding program would: `allow_contact` applied by
+//! the session itself, the RTI split giving the numbers of the unsplit tick, plan swaps from code,
+//! settings and measurements refused by name, and the `embed` example agreeing with `wbmpc run`.
+use crate::common::{root, wbmpc};
+use std::path::PathBuf;
+use wbmpc_behaviour::SwapMode;
+use wbmpc_runtime::{
+    run_to_end, Measurement, Project, RunOptions, Session, SessionError, SessionSettings,
+};
+use wbmpc_sim::{KinematicSim, SimBackend};
+
+fn project() -> Project {
+    Project::at(root()).unwrap()
+}
+
+fn behaviour(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("wbmpc-session-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(format!("{name}.rhai"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The base driven at the crate of the `obstacles` world (footprint 0.8 x 0.5 m at (2.0, 1.1)), with
+/// and without `allow_contact: ["crate"]`; returns the base's closest approach to the crate's centre.
+fn drive_into_the_crate(allow: bool) -> f64 {
+    let p = project();
+    let robot = p.robot("panda-diffdrive").unwrap();
+    let world = p.world("obstacles").unwrap();
+    let allow_key = if allow {
+        r#"allow_contact: ["crate"],"#
+    } else {
+        ""
+    };
+    let file = behaviour(
+        if allow {
+            "into_allowed"
+        } else {
+            "into_refused"
+        },
+        &format!(
+            r#"// drive the base onto the crate's centre
+let b = behaviour("into_the_crate");
+b.stage("drive", #{{ duration: 12.0, {allow_key}
+    tasks: [base_position(line_to(vec2(2.0, 1.1), 8.0)).weight(50.0), posture("ready").weight(1.0)] }});
+b"#
+        ),
+    );
+    let plan = p.compile(&file, &robot, &world).unwrap();
+    let mut session =
+        Session::new(robot.clone(), &world, plan, SessionSettings::default()).unwrap();
+    let mut sim = KinematicSim::new(robot, 10);
+    let mut closest = f64::INFINITY;
+    let out = run_to_end(
+        &mut session,
+        &mut sim,
+        RunOptions {
+            max_duration_s: 13.0,
+            ..RunOptions::default()
+        },
+        &mut |r| {
+            closest = closest.min(((r.x[0] - 2.0).powi(2) + (r.x[1] - 1.1).powi(2)).sqrt());
+            assert_eq!(
+                r.allowed_contacts,
+                if allow {
+                    vec!["crate".to_string()]
+                } else {
+                    vec![]
+                }
+            );
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        out.metrics.end_reason, "finished",
+        "{:?}",
+        out.metrics.diagnostics
+    );
+    closest
+}
+
+#[test]
+fn the_session_applies_allow_contact_to_its_collision_constraints() {
+    let refused = drive_into_the_crate(false);
+    let allowed = drive_into_the_crate(true);
+    // the crate's half-width is 0.25 m and the base's circles have a radius: kept well outside
+    assert!(
+        refused > 0.4,
+        "the crate is a constraint: closest {refused} m"
+    );
+    assert!(allowed < 0.05, "the crate is allowed: closest {allowed} m");
+}
+
+/// One run of reach.rhai on the kinematic simulator, with the preparation before each measurement
+/// (`split`) or `tick` (prepare and feedback back to back): every record's state, command and
+/// status.
+fn reach_records(split: bool) -> Vec<(Vec<f64>, Vec<f64>, &'static str)> {
+    let p = project();
+    let robot = p.robot("panda-diffdrive").unwrap();
+    let world = p.world("empty").unwrap();
+    let plan = p.compile("behaviours/reach.rhai", &robot, &world).unwrap();
+    let mut session =
+        Session::new(robot.clone(), &world, plan, SessionSettings::default()).unwrap();
+    let mut sim = KinematicSim::new(robot, 10);
+    let mut m = sim.reset(session.start_state()).unwrap();
+    let mut out = Vec::new();
+    let tick_s = session.tick_s();
+    for _ in 0..300 {
+        let o = if split {
+            session.feedback(&m).unwrap()
+        } else {
+            session.tick(&m).unwrap()
+        };
+        out.push((
+            o.record.x.clone(),
+            o.record.u.clone(),
+            o.record.status_name(),
+        ));
+        let cmd = o.command.clone();
+        if split {
+            session.prepare(m.t + tick_s);
+        }
+        m = sim.step(&cmd, tick_s).unwrap();
+    }
+    out
+}
+
+#[test]
+fn preparing_before_the_measurement_gives_the_same_commands_as_a_whole_tick() {
+    let (split, whole) = (reach_records(true), reach_records(false));
+    assert_eq!(split.len(), whole.len());
+    for (k, (a, b)) in split.iter().zip(&whole).enumerate() {
+        assert_eq!(a, b, "tick {k}");
+    }
+    assert!(split.iter().all(|r| r.2 == "solved"));
+}
+
+#[test]
+fn a_swapped_plan_takes_over_and_one_that_does_not_fit_is_refused() {
+    let p = project();
+    let robot = p.robot("panda-diffdrive").unwrap();
+    let world = p.world("empty").unwrap();
+    let plan = p.compile("behaviours/reach.rhai", &robot, &world).unwrap();
+    let first = plan.version_hex();
+    let mut session = Session::new(
+        robot.clone(),
+        &world,
+        plan.clone(),
+        SessionSettings::default(),
+    )
+    .unwrap();
+    let mut sim = KinematicSim::new(robot.clone(), 10);
+    let mut m = sim.reset(session.start_state()).unwrap();
+    let other = behaviour(
+        "other_tasks",
+        "let b = behaviour(\"drive\");\nb.stage(\"go\", #{ duration: 2.0, tasks: [base_position(hold()).weight(1.0)] });\nb",
+    );
+    let other = p.compile(&other, &robot, &world).unwrap();
+    for tick in 0..50 {
+        if tick == 10 {
+            let e = session
+                .swap_plan(other.clone(), SwapMode::Immediately)
+                .unwrap_err();
+            assert!(matches!(e, SessionError::Swap(_)), "{e}");
+        }
+        if tick == 20 {
+            session
+                .swap_plan(plan.clone(), SwapMode::Immediately)
+                .unwrap();
+        }
+        let o = session.feedback(&m).unwrap();
+        if tick == 10 {
+            let d = &o.record.diagnostics;
+            assert!(d.iter().any(|d| d.message.contains("refused")), "{d:?}");
+        }
+        let cmd = o.command.clone();
+        session.prepare(m.t + 0.01);
+        m = sim.step(&cmd, 0.01).unwrap();
+    }
+    // the same plan again: a swap to an identical version keeps it running
+    assert_eq!(session.plan_versions()[0].0, first);
+    assert_eq!(session.stage(), "reach");
+}
+
+#[test]
+fn bad_settings_and_measurements_are_refused_by_name() {
+    let p = project();
+    let robot = p.robot("panda-diffdrive").unwrap();
+    let world = p.world("empty").unwrap();
+    let plan = p.compile("behaviours/reach.rhai", &robot, &world).unwrap();
+    let bad = SessionSettings {
+        horizon: 100_000,
+        ..SessionSettings::default()
+    };
+    let e = Session::new(robot.clone(), &world, plan.clone(), bad)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("'horizon'"), "{e}");
+    let mut session =
+        Session::new(robot.clone(), &world, plan, SessionSettings::default()).unwrap();
+    let short = Measurement::new(0.0, nalgebra::DVector::zeros(3));
+    let e = session.feedback(&short).unwrap_err();
+    assert!(e.to_string().contains("has 10"), "{e}");
+    // a NaN state is the controller's to handle: it holds, then stops safely; no panic
+    let mut nan = Measurement::new(0.0, session.start_state().clone());
+    nan.x[4] = f64::NAN;
+    let r = session.feedback(&nan).unwrap().record.clone();
+    assert_ne!(r.mode, wbmpc_core::solver::ControlMode::Tracking);
+}
+
+#[test]
+fn the_embed_example_ends_with_the_error_of_wbmpc_run() {
+    let exe = std::env::current_exe().unwrap();
+    let examples = exe.parent().unwrap().parent().unwrap().join("examples");
+    let out = std::process::Command::new(examples.join("embed"))
+        .current_dir(root())
+        .output()
+        .expect("the embed example is built with the tests");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let embedded: f64 = text
+        .split("final EE error ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    let dir = std::env::temp_dir().join(format!("wbmpc-session-embed-{}", std::process::id()));
+    let run = wbmpc()
+        .args([
+            "run",
+            "behaviours/reach.rhai",
+            "--sim",
+            "kinematic",
+            "--no-record",
+            "--out",
+        ])
+        .arg(&dir)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    let cli = m["ee_position_error_m"]["final"].as_f64().unwrap();
+    assert!(
+        (embedded - cli).abs() < 1e-9,
+        "embed {embedded} m, wbmpc run {cli} m"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
