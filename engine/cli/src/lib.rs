@@ -5,3 +5,4 @@ pub mod camera;
 pub mod commands;
 pub mod experiments;
 pub mod paths;
+pub mod recording;

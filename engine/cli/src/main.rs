@@ -65,7 +65,7 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,script=info")),
         )
-        .with_writer(commands::replay::LogWriter)
+        .with_writer(wbmpc::recording::LogWriter)
         .with_target(false)
         .init();
     let result = match &cli.command {

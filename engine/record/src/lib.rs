@@ -2,7 +2,6 @@
 //! channels, Foxglove schemas where one exists) from a logging thread that the control loop feeds through a
 //! bounded channel without ever blocking; `reader` reads a recording back into `RunData`; `plot` renders the
 //! standard figures from `RunData` (in memory or read back); `figures` draws several runs in one figure; `video` turns camera frames into a GIF.
-pub mod base64;
 pub mod data;
 pub mod figures;
 pub mod plot;

@@ -2,6 +2,7 @@
 use crate::data::{RunData, RunInfo};
 use crate::schema;
 use crate::RecordError;
+use base64::Engine as _;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -105,7 +106,7 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
             schema::CAMERA => {
                 let png = v["data"]
                     .as_str()
-                    .and_then(crate::base64::decode)
+                    .and_then(|s| base64::engine::general_purpose::STANDARD.decode(s).ok())
                     .ok_or_else(|| {
                         rerr(format!(
                             "message {} on {topic} has no base64 data",

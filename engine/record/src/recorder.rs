@@ -4,6 +4,7 @@
 use crate::data::RunInfo;
 use crate::schema;
 use crate::RecordError;
+use base64::Engine as _;
 use mcap::records::MessageHeader;
 use mcap::{WriteOptions, Writer};
 use nalgebra::{Isometry3, Point3};
@@ -397,7 +398,7 @@ impl Logger {
                         "timestamp": stamp(t),
                         "frame_id": "chase_camera",
                         "format": "png",
-                        "data": crate::base64::encode(&png),
+                        "data": base64::engine::general_purpose::STANDARD.encode(&png),
                     });
                     self.put(schema::CAMERA, t, &v)
                 }

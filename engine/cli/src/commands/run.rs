@@ -291,7 +291,7 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         .video
         .then(|| wbmpc_record::video::VideoSink::new(args.video_fps));
     let mut sim = match &video {
-        Some(sink) => crate::commands::replay::video_sim(args, &model, &world, sink)?,
+        Some(sink) => crate::recording::video_sim(args, &model, &world, sink)?,
         None => make_sim(args, &model, &world)?,
     };
     let out_dir = match &args.out {
@@ -313,8 +313,8 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create run folder {}", out_dir.display()))?;
     let record_info = run_info(&session, &world, sim.name());
-    let mut recording = crate::commands::replay::RunRecording::start(
-        crate::commands::replay::record_path(args, &out_dir).as_deref(),
+    let mut recording = crate::recording::RunRecording::start(
+        crate::recording::record_path(args, &out_dir).as_deref(),
         model.clone(),
         record_info,
         args.max_duration_s,
