@@ -1,8 +1,8 @@
 // reach: the EE goes to a target pose and holds it (the solver issue's target A with the start
-// orientation). World: any (no world frames used). Robot: panda-diffdrive.
+// orientation). World: any (no world frames used). Robot: any (the EE frame comes from the robot file).
 import "arm" as arm;
 
-let start = frame("panda_grasptarget");           // the EE at the robot's start state
+let start = ee();                                 // the EE at the robot's start state
 let target = pose(vec3(1.3, 0.2, 0.7), start.rotation);
 
 let b = behaviour("reach");

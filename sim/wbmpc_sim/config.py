@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +24,8 @@ class ConfigError(Exception):
 
 @dataclass
 class RobotFile:
+    """What the simulator takes from a robot file (engine/core/src/model/robot_file.rs reads the same keys and
+    validates them in full; the checks here are those the simulator itself depends on)."""
     path: Path
     name: str
     urdf: Path
@@ -32,12 +35,19 @@ class RobotFile:
     wheel_radius: float
     track_width: float
     wheel_joints: list[str]
-    wheel_speed_max: float
+    wheel_speed_max: float | None  # rad/s, diff-drive only
     ee_link: str
     gripper_joints: list[str]
     gripper_open: float
     gripper_closed: float
     ready_pose: list[float]
+    ee_offset_xyz: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    ee_offset_rpy: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # [sim]: None = derived from the URDF by the simulator (physics.py)
+    arm_kp: list[float] | None = None
+    arm_kd: list[float] | None = None
+    caster_links: list[str] | None = None
+    gripper_force: float | None = None
 
 
 def _get(table: dict, key: str, path: Path, where: str, kind=None, default=...):
@@ -46,9 +56,37 @@ def _get(table: dict, key: str, path: Path, where: str, kind=None, default=...):
             raise ConfigError(f"robot file '{path}': missing field '{where}{key}'")
         return default
     v = table[key]
-    if kind is not None and not isinstance(v, kind):
+    if kind is not None and (isinstance(v, bool) or not isinstance(v, kind)):
         raise ConfigError(f"robot file '{path}': field '{where}{key}' has the wrong type ({type(v).__name__})")
     return v
+
+
+def _numbers(table: dict, key: str, path: Path, where: str, n: int | None, positive: bool = False):
+    v = _get(table, key, path, where, list, None)
+    if v is None:
+        return None
+    if any(isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) for a in v):
+        raise ConfigError(f"robot file '{path}': field '{where}{key}' must hold finite numbers")
+    if n is not None and len(v) != n:
+        raise ConfigError(f"robot file '{path}': field '{where}{key}' has {len(v)} values, expected {n}")
+    if positive and any(a <= 0 for a in v):
+        raise ConfigError(f"robot file '{path}': field '{where}{key}' must hold values > 0, got {v}")
+    return [float(a) for a in v]
+
+
+def links_without_inertial(urdf: Path) -> list[str]:
+    """Links with no <inertial> element. pybullet gives such a link 1 kg, the engine 0 kg: both refuse them
+    (engine/core/src/model/urdf.rs has the same rule)."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError as e:
+        raise ConfigError(f"URDF '{urdf}' is not valid XML: {e}") from e
+    return [link.get("name", "?") for link in root.findall("link") if link.find("inertial") is None]
+
+
+def inertial_message(link: str) -> str:
+    return (f"link '{link}' has no <inertial> (pybullet would give it 1 kg, the engine 0 kg); fix: add one, "
+            f"with <mass value=\"0\"/> for a frame without mass")
 
 
 def load_robot(path: str | Path) -> RobotFile:
@@ -65,25 +103,45 @@ def load_robot(path: str | Path) -> RobotFile:
         raise ConfigError(f"robot file '{path}': field 'base.kind' must be 'diff-drive' or 'omni', got '{kind}'")
     ee = _get(data, "end_effector", path, "", dict)
     gripper = _get(data, "gripper", path, "", dict, {})
+    sim = _get(data, "sim", path, "", dict, {})
     urdf = path.parent / _get(data, "urdf", path, "", str)
     if not urdf.is_file():
         raise ConfigError(f"robot file '{path}': field 'urdf' names '{urdf}', which does not exist")
+    for link in links_without_inertial(urdf):
+        raise ConfigError(f"failed to load robot '{urdf}': {inertial_message(link)}")
+    arm_joints = list(_get(data, "arm_joints", path, "", list))
+    n = len(arm_joints)
+    if gripper:
+        # unit suffix by joint kind: open_m/closed_m (prismatic fingers) or open_rad/closed_rad (revolute)
+        unit = "rad" if "open_rad" in gripper or "closed_rad" in gripper else "m"
+        g_open = float(_get(gripper, f"open_{unit}", path, "gripper.", (int, float)))
+        g_closed = float(_get(gripper, f"closed_{unit}", path, "gripper.", (int, float)))
+    else:
+        g_open = g_closed = 0.0
+    force = _get(gripper, "force_n", path, "gripper.", (int, float), None)
     return RobotFile(
         path=path,
         name=_get(data, "name", path, "", str),
         urdf=urdf,
         base_link=_get(data, "base_link", path, "", str),
-        arm_joints=list(_get(data, "arm_joints", path, "", list)),
+        arm_joints=arm_joints,
         base_kind=kind,
         wheel_radius=float(_get(base, "wheel_radius_m", path, "base.", (int, float), 0.0)),
         track_width=float(_get(base, "track_width_m", path, "base.", (int, float), 0.0)),
         wheel_joints=list(_get(base, "wheel_joints", path, "base.", list, [])),
-        wheel_speed_max=float(_get(base, "wheel_speed_max_radps", path, "base.", (int, float), math.inf)),
+        wheel_speed_max=(float(_get(base, "wheel_speed_max_radps", path, "base.", (int, float), 10.0))
+                         if kind == "diff-drive" else None),
         ee_link=_get(ee, "link", path, "end_effector.", str),
+        ee_offset_xyz=_numbers(ee, "offset_xyz_m", path, "end_effector.", 3) or [0.0, 0.0, 0.0],
+        ee_offset_rpy=_numbers(ee, "offset_rpy_rad", path, "end_effector.", 3) or [0.0, 0.0, 0.0],
         gripper_joints=list(_get(gripper, "joints", path, "gripper.", list, [])),
-        gripper_open=float(_get(gripper, "open_m", path, "gripper.", (int, float), 0.04)),
-        gripper_closed=float(_get(gripper, "closed_m", path, "gripper.", (int, float), 0.0)),
+        gripper_open=g_open,
+        gripper_closed=g_closed,
+        gripper_force=float(force) if force is not None else None,
         ready_pose=[float(v) for v in _get(data, "ready_pose", path, "", list, [])],
+        arm_kp=_numbers(sim, "arm_kp", path, "sim.", n, positive=True),
+        arm_kd=_numbers(sim, "arm_kd", path, "sim.", n, positive=True),
+        caster_links=(list(_get(sim, "caster_links", path, "sim.", list)) if "caster_links" in sim else None),
     )
 
 

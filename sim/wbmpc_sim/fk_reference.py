@@ -34,10 +34,10 @@ def main() -> int:
     import pybullet as pb
     from pybullet_utils.bullet_client import BulletClient
 
-    from .physics import compose, invert, pybullet_version, yaw_quat
+    from .physics import compose, invert, load_robot_urdf, pybullet_version, yaw_quat
 
     c = BulletClient(connection_mode=pb.DIRECT)
-    body = c.loadURDF(str(robot.urdf), flags=pb.URDF_USE_INERTIA_FROM_FILE)
+    body = load_robot_urdf(c, robot.urdf, flags=pb.URDF_USE_INERTIA_FROM_FILE)
     joints = {}
     links = {}
     for j in range(c.getNumJoints(body)):

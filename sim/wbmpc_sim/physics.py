@@ -8,9 +8,11 @@ from __future__ import annotations
 import base64
 import math
 import os
+import re
 import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from importlib.metadata import version as _pkg_version
 
 import numpy as np
@@ -24,8 +26,13 @@ SUBSTEPS_PER_COMMAND = 10
 # Arm joint controller at 1 kHz: torque = gravity/Coriolis compensation + Kp (q_ref - q) + Kd (qd_ref - qd), clipped
 # to the URDF effort. Explicit torques keep the arm compliant: pybullet's POSITION_CONTROL motors are velocity-level
 # constraints that push with full effort against any reference the grasp constraint does not allow.
-ARM_KP = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)  # N m / rad (Panda-like; more joints use the last)
-ARM_KD = (50.0, 50.0, 50.0, 50.0, 15.0, 10.0, 4.0)  # N m s / rad
+# Gains come from the robot file ([sim] arm_kp, arm_kd) or, by default, from the arm's inertia: with I_i the diagonal
+# of the joint-space mass matrix at the ready pose, Kp = I w^2 and Kd = 2 I w (critically damped) at w dt = ARM_OMEGA_DT.
+# The damping step Kd dt / I = 2 w dt = 0.1 stays far below the explicit-step limit 2, which a light wrist under
+# fixed gains (Kd dt / I > 2) violates: it oscillates at the step rate.
+ARM_OMEGA_DT = 0.05
+ARM_INERTIA_MIN = 1e-4  # kg m^2: a joint that moves (almost) nothing still gets a usable gain
+CASTER_FLOOR_M = 0.01  # a link rigidly fixed to the base whose collision shape reaches this close to the floor
 # Wheels: a servo on the integrated commanded wheel angle with the commanded speed as feedforward, like a real wheel
 # drive's position loop. A pure velocity motor lets the base creep under the arm's reaction torques (measured 1.6 cm
 # and 2 degrees during a 4 s reach). The reference stays within WHEEL_WINDUP_RAD of the wheel (anti-windup when
@@ -33,7 +40,6 @@ ARM_KD = (50.0, 50.0, 50.0, 50.0, 15.0, 10.0, 4.0)  # N m s / rad
 WHEEL_POSITION_GAIN = 0.1
 WHEEL_VELOCITY_GAIN = 1.0
 WHEEL_WINDUP_RAD = 0.3
-FINGER_FORCE_N = 40.0
 OMNI_TWIST_MAX = 5.0  # m/s and rad/s: far beyond any mobile base; refuses garbage
 CONTACT_DISTANCE_M = 5e-4  # contact points farther apart than this (and carrying no force) are not reported
 GRASP_WINDOW_S = 0.6  # after a close command, grasp as soon as the EE is within tolerance for this long
@@ -45,6 +51,47 @@ VELOCITY_SLACK = 0.01
 
 def pybullet_version() -> str:
     return _pkg_version("pybullet")
+
+
+def default_arm_gains(inertia: list[float]) -> tuple[list[float], list[float]]:
+    """Kp = I w^2, Kd = 2 I w at w = ARM_OMEGA_DT / DT_PHYSICS, per joint (see ARM_OMEGA_DT)."""
+    w = ARM_OMEGA_DT / DT_PHYSICS
+    return [i * w * w for i in inertia], [2.0 * i * w for i in inertia]
+
+
+def resolve_meshes(urdf_text: str, urdf_dir: Path) -> str:
+    """Mesh references as absolute paths: `package://P/rest` as P/rest under the URDF's folder, else under
+    pybullet_data (pybullet itself only looks next to the URDF); a relative path from the URDF's folder. A mesh found
+    nowhere is an error naming it."""
+    import pybullet_data
+
+    roots = [Path(urdf_dir), Path(pybullet_data.getDataPath())]
+
+    def one(m: re.Match) -> str:
+        ref = m.group(2)
+        if ref.startswith("package://"):
+            rel = ref[len("package://"):]
+            candidates = [root / rel for root in roots]
+        else:
+            candidates = [Path(urdf_dir) / ref]
+        for p in candidates:
+            if p.is_file():
+                return f'{m.group(1)}"{p.resolve()}"'
+        raise ValueError(f"mesh '{ref}' is not at {' or '.join(str(p) for p in candidates)}")
+
+    return re.sub(r'(<mesh\b[^>]*?\bfilename\s*=\s*)"([^"]+)"', one, urdf_text)
+
+
+def load_robot_urdf(client, urdf: Path, **kw) -> int:
+    """loadURDF of a robot file's URDF with its package:// meshes resolved (resolve_meshes)."""
+    text = resolve_meshes(Path(urdf).read_text(), Path(urdf).parent)
+    fd, path = tempfile.mkstemp(prefix="wbmpc_robot_", suffix=".urdf")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        return client.loadURDF(path, **kw)
+    finally:
+        os.unlink(path)
 
 
 class CommandError(Exception):
@@ -281,9 +328,12 @@ class Sim:
                                 force=d.hinge_friction_nm)
         c.resetJointState(self.door, self.door_hinge, d.initial_angle_rad, 0.0)
 
+    def _load_urdf(self, client, **kw):
+        return load_robot_urdf(client, self.robot_file.urdf, **kw)
+
     def _build_robot(self):
         c, r = self.c, self.robot_file
-        self.robot = c.loadURDF(str(r.urdf), flags=pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER)
+        self.robot = self._load_urdf(c, flags=pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER)
         self.names[self.robot] = "robot"
         by_name = {}
         self.robot_links = {-1: r.base_link}
@@ -308,22 +358,30 @@ class Sim:
         if r.ee_link not in self.link_index:
             raise ValueError(f"robot '{r.name}': end-effector link '{r.ee_link}' is not in '{r.urdf}'")
         self.ee = self.link_index[r.ee_link]
+        self._link_from_ee = (tuple(r.ee_offset_xyz), self.c.getQuaternionFromEuler(r.ee_offset_rpy))
         dyn = c.getDynamicsInfo(self.robot, -1)
         self.base_from_com = (tuple(dyn[3]), tuple(dyn[4]))  # base_link frame -> its inertial frame
-        for link, name in self.robot_links.items():
+        for link in self.robot_links:
             c.changeDynamics(self.robot, link, linearDamping=0.0, angularDamping=0.0)
-            if "caster" in name:
-                # casters are frictionless so the diff drive turns
-                c.changeDynamics(self.robot, link, lateralFriction=0.0, rollingFriction=0.0, spinningFriction=0.0)
+        self.casters = self._caster_links()
+        for link in self.casters:
+            # casters are frictionless so the diff drive turns
+            c.changeDynamics(self.robot, link, lateralFriction=0.0, rollingFriction=0.0, spinningFriction=0.0)
         for w in self.wheels:
             c.changeDynamics(self.robot, w.index, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0)
+        self._floor_links = set(self.casters) | {w.index for w in self.wheels}
+        self.free_wheels = []
         if r.base_kind == "omni":
-            # pybullet has no omni wheels: every wheel-like joint rolls freely and touches the floor without friction;
-            # the base follows the commanded body twist (set each substep), gravity and contacts still act
+            # pybullet has no omni wheels: every other revolute joint of the base rolls freely and touches the floor
+            # without friction; the base follows the commanded body twist (set each substep), gravity and contacts
+            # still act
+            driven = {a.index for a in self.arm} | {f.index for f in self.fingers}
             for j in range(c.getNumJoints(self.robot)):
-                if c.getJointInfo(self.robot, j)[2] == pb.JOINT_REVOLUTE and j not in [a.index for a in self.arm]:
+                if c.getJointInfo(self.robot, j)[2] == pb.JOINT_REVOLUTE and j not in driven:
                     c.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0.0)
                     c.changeDynamics(self.robot, j, lateralFriction=0.0, rollingFriction=0.0, spinningFriction=0.0)
+                    self.free_wheels.append(j)
+            self._floor_links |= set(self.free_wheels)
         self.nq = len(self.arm)
         self.nu = (2 if r.base_kind == "diff-drive" else 3) + self.nq
         self._arm_idx = [j.index for j in self.arm]
@@ -333,20 +391,59 @@ class Sim:
         self._wheel_forces = [j.effort for j in self.wheels]
         self._wheel_ref = [0.0] * len(self.wheels)
         self._wheel_speed = [0.0] * len(self.wheels)
-        self._kp = [ARM_KP[min(i, len(ARM_KP) - 1)] for i in range(self.nq)]
-        self._kd = [ARM_KD[min(i, len(ARM_KD) - 1)] for i in range(self.nq)]
         # the default velocity motors would fight the torques: switch them off
         c.setJointMotorControlArray(self.robot, self._arm_idx, pb.VELOCITY_CONTROL, forces=[0.0] * self.nq)
         # inverse dynamics needs a fixed base: a kinematic copy of the robot on its own client
         self._id = BulletClient(connection_mode=pb.DIRECT)
         self._id.setGravity(0, 0, -9.81)
-        self._id_robot = self._id.loadURDF(str(r.urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE)
+        self._id_robot = self._load_urdf(self._id, useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE)
         self._movable = [j for j in range(c.getNumJoints(self.robot))
                          if c.getJointInfo(self.robot, j)[2] != pb.JOINT_FIXED]
         self._arm_in_movable = [self._movable.index(i) for i in self._arm_idx]
         self._zeros_movable = [0.0] * len(self._movable)
+        self.arm_inertia = self._arm_inertia()
+        derived_kp, derived_kd = default_arm_gains(self.arm_inertia)
+        self._kp = list(r.arm_kp) if r.arm_kp is not None else derived_kp
+        self._kd = list(r.arm_kd) if r.arm_kd is not None else derived_kd
+        self.gains_source = "robot file" if r.arm_kp is not None or r.arm_kd is not None else "derived"
+        if r.gripper_force is not None:
+            self._finger_forces = [r.gripper_force] * len(self.fingers)
+        else:
+            self._finger_forces = [f.effort for f in self.fingers]
         self._q_target = [0.0] * self.nq
         self._qd_target = [0.0] * self.nq
+
+    def _arm_inertia(self) -> list[float]:
+        """Diagonal of the fixed-base joint-space mass matrix at the ready pose (other joints at zero), kg m^2."""
+        q = [0.0] * len(self._movable)
+        for k, v in zip(self._arm_in_movable, self.robot_file.ready_pose or [0.0] * self.nq):
+            q[k] = v
+        m = self._id.calculateMassMatrix(self._id_robot, q)
+        return [max(float(m[k][k]), ARM_INERTIA_MIN) for k in self._arm_in_movable]
+
+    def _caster_links(self) -> list[int]:
+        """The robot file's [sim] caster_links, or the links rigidly fixed to the base (no movable joint between),
+        other than the base itself, whose collision shape reaches the floor with the base link on it."""
+        c, r = self.c, self.robot_file
+        if r.caster_links is not None:
+            out = []
+            for name in r.caster_links:
+                if name not in self.link_index or self.link_index[name] == -1:
+                    raise ValueError(f"robot file '{r.path}': field 'sim.caster_links' names '{name}', which is not "
+                                     f"a link of '{r.urdf}' below the base")
+                out.append(self.link_index[name])
+            return out
+        self._set_base_link_pose(0.0, 0.0, 0.0)
+        rigid = {-1}
+        for j in range(c.getNumJoints(self.robot)):  # parents come before children in pybullet's order
+            info = c.getJointInfo(self.robot, j)
+            if info[2] == pb.JOINT_FIXED and info[16] in rigid:
+                rigid.add(j)
+        out = []
+        for j in sorted(rigid - {-1}):
+            if c.getCollisionShapeData(self.robot, j) and c.getAABB(self.robot, j)[0][2] < CASTER_FLOOR_M:
+                out.append(j)
+        return out
 
     # ---- description
 
@@ -361,7 +458,10 @@ class Sim:
             "base_link": r.base_link,
             "ee_link": r.ee_link,
             "base": {"kind": r.base_kind, "wheel_radius_m": r.wheel_radius, "track_width_m": r.track_width,
-                     "wheel_speed_max_radps": r.wheel_speed_max},
+                     "wheel_speed_max_radps": r.wheel_speed_max,
+                     "caster_links": [self.robot_links[k] for k in self.casters],
+                     "free_wheels": [self.robot_links[k] for k in self.free_wheels]},
+            "arm_gains": {"source": self.gains_source, "kp": self._kp, "kd": self._kd, "inertia": self.arm_inertia},
             "joints": {"arm": [j.describe() for j in self.arm], "wheels": [j.describe() for j in self.wheels],
                        "gripper": [j.describe() for j in self.fingers]},
             "links": [self.robot_links[k] for k in sorted(self.robot_links)],
@@ -461,7 +561,7 @@ class Sim:
                 other = "robot/" + self.robot_links.get(link_b, str(link_b))
             else:
                 other = self.link_names.get((body_b, link_b), self.names.get(body_b, f"body{body_b}"))
-            if other == "floor" and ("wheel" in robot_link or "caster" in robot_link):
+            if other == "floor" and link_a in self._floor_links:
                 continue
             key = (robot_link, other)
             sums[key] = sums.get(key, 0.0) + force
@@ -560,7 +660,7 @@ class Sim:
         if self._finger_idx:
             n = len(self._finger_idx)
             self.c.setJointMotorControlArray(self.robot, self._finger_idx, pb.POSITION_CONTROL,
-                                             targetPositions=[self._gripper_target] * n, forces=[FINGER_FORCE_N] * n,
+                                             targetPositions=[self._gripper_target] * n, forces=self._finger_forces,
                                              positionGains=[0.05] * n)
 
     def _wheel_servo(self):
@@ -618,8 +718,9 @@ class Sim:
     # ---- grasp
 
     def ee_pose(self):
+        """World pose of the EE frame: the EE link's frame and the robot file's offset."""
         st = self.c.getLinkState(self.robot, self.ee, computeForwardKinematics=True)
-        return st[4], st[5]
+        return compose(st[4], st[5], *self._link_from_ee)
 
     def handle_distance(self) -> float:
         """Distance from the EE point to the handle bar's axis segment, m (inf without a door)."""

@@ -834,6 +834,15 @@ pub(crate) fn register(engine: &mut Engine, session: Arc<Session>) {
             Err(rt(format!("unknown frame '{name}'{known}")))
         },
     );
+    // the robot's own frames at its start, by role (no link names in portable scripts)
+    let s = session.clone();
+    engine.register_fn("ee", move || -> Isometry3<f64> {
+        s.ctx.robot.world_from_ee_start
+    });
+    let s = session.clone();
+    engine.register_fn("base", move || -> Isometry3<f64> {
+        s.ctx.robot.world_from_base_start
+    });
     let s = session.clone();
     engine.register_fn("ready_pose", move || -> Array {
         s.ctx
@@ -1228,9 +1237,21 @@ pub(crate) fn register(engine: &mut Engine, session: Arc<Session>) {
     }
 
     // ---- events
-    engine
-        .register_fn("open_gripper", || EventDef(GripperCommand::Open))
-        .register_fn("close_gripper", || EventDef(GripperCommand::Close));
+    for (name, command) in [
+        ("open_gripper", GripperCommand::Open),
+        ("close_gripper", GripperCommand::Close),
+    ] {
+        let s = session.clone();
+        engine.register_fn(name, move || -> Res<EventDef> {
+            if s.ctx.robot.gripper_joints.is_empty() {
+                return Err(rt(format!(
+                    "{name}(): robot '{}' has no gripper (its robot file has no [gripper] section)",
+                    s.ctx.robot.name
+                )));
+            }
+            Ok(EventDef(command))
+        });
+    }
 
     // ---- behaviours and stages
     let s = session.clone();
@@ -1308,6 +1329,8 @@ pub const API_DOCS: &[ApiDoc] = api! {
     "rotated(pose, rotation: Rot) -> Pose" => "the pose turned about its own origin (rotation in its own frame)", "let p = target.rotated(rot_rpy(0, 0, deg(90)));";
     "approach(target: Pose, distance) -> Pose" => "the pre-grasp pose `distance` m back along the target's z axis (the gripper's approach axis)", "let pre = approach(frame(\"door/handle\"), 0.1);";
     "frame(name) -> Pose" => "a world frame (`door/handle`, `door/hinge`) at the world's start, or a robot link at the robot's start; unknown names are errors", "const HINGE = frame(\"door/hinge\");";
+    "ee() -> Pose" => "the robot's end-effector frame (the robot file's [end_effector]) at the start state", "let target = ee().moved(vec3(0.3, 0, 0));";
+    "base() -> Pose" => "the robot's base frame (on the floor) at the start state", "let ahead = base() * vec3(1, 0, 0);";
     "ready_pose() -> array" => "the arm's ready posture (rad)", "let q = ready_pose();";
     "hold() -> Track" => "hold the value measured at stage start (EE pose, base position, heading)", "ee_pose(hold())";
     "hold(value) -> Track" => "hold a fixed value", "base_position(hold(vec2(1, 0)))";

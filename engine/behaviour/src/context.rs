@@ -82,12 +82,19 @@ pub struct RobotInfo {
     pub base_from_shoulder: Vector3<f64>,
     /// radius of the reach sphere about the shoulder, m
     pub reach_m: f64,
-    /// robot link frames in the world at the start state (`frame("panda_hand")`), by name
+    /// robot link frames in the world at the start state (`frame("<link name>")`), by name
     pub start_frames: BTreeMap<String, Isometry3<f64>>,
     /// the whole-body start state (x, y, theta, q...) used by `wbmpc check`'s dry run
     pub start_x: DVector<f64>,
-    /// the EE pose at `start_x`
+    /// the EE pose at `start_x` (`ee()` in scripts)
     pub world_from_ee_start: Isometry3<f64>,
+    /// the base link's pose at `start_x` (`base()` in scripts)
+    pub world_from_base_start: Isometry3<f64>,
+    /// the robot file's base link and EE link names
+    pub base_link: String,
+    pub ee_link: String,
+    /// the gripper's joints (empty: the robot has no gripper, so gripper events are refused)
+    pub gripper_joints: Vec<String>,
 }
 
 impl RobotInfo {
@@ -232,6 +239,13 @@ impl RobotInfo {
             reach_m,
             start_frames,
             world_from_ee_start: model.world_from_ee(xs),
+            world_from_base_start: wbmpc_core::model::world_from_base(xs[0], xs[1], xs[2]),
+            base_link: model.base_link().to_string(),
+            ee_link: model.ee_link().to_string(),
+            gripper_joints: model
+                .gripper()
+                .map(|g| g.joints.clone())
+                .unwrap_or_default(),
             start_x: x0,
         }
     }

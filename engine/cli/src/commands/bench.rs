@@ -28,7 +28,7 @@ pub struct BenchArgs {
     #[arg(long, value_enum, default_value_t = QpChoice::default())]
     pub qp: QpChoice,
     /// robot name or file
-    #[arg(long, default_value = "panda-diffdrive")]
+    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
     pub robot: String,
     /// print one JSON object on the last line
     #[arg(long)]

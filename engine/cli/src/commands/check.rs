@@ -16,7 +16,7 @@ pub struct CheckArgs {
     #[arg(long, default_value = "door")]
     pub world: String,
     /// robot name or file
-    #[arg(long, default_value = "panda-diffdrive")]
+    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
     pub robot: String,
     /// extra folder of behaviour libraries (repeatable)
     #[arg(long = "lib-path")]

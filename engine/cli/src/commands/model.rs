@@ -5,10 +5,13 @@ use nalgebra::{DMatrix, Isometry3};
 use serde_json::{json, Value};
 use wbmpc_core::model::{world_from_base, BaseKind, KinematicsData, RobotModel};
 
+/// The robot every command uses without `--robot` (one of the files in sim/robots/).
+pub const DEFAULT_ROBOT: &str = "panda-diffdrive";
+
 #[derive(clap::Args, Debug)]
 pub struct ModelArgs {
     /// robot name (looked up in sim/robots/) or path to a robot .toml file
-    #[arg(long, default_value = "panda-diffdrive")]
+    #[arg(long, default_value = DEFAULT_ROBOT)]
     pub robot: String,
     /// whole-body state x,y,theta,q1,..,qn (m, rad); default: base at the origin, arm in the ready pose
     #[arg(long, allow_hyphen_values = true)]

@@ -46,7 +46,7 @@ pub struct RunArgs {
     #[arg(long, default_value = "empty")]
     pub world: String,
     /// robot name or file
-    #[arg(long, default_value = "panda-diffdrive")]
+    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
     pub robot: String,
     /// controller
     #[arg(long, value_enum, default_value_t = ControllerChoice::Wbmpc)]

@@ -12,19 +12,48 @@ use anyhow::{bail, Context, Result};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::Path;
+use wbmpc_core::model::RobotModel;
 
-/// (t_s, link, force N (world frame), duration s)
-pub const PUSHES: [(f64, &str, [f64; 3], f64); 4] = [
-    (3.0, "base_link", [0.0, 120.0, 0.0], 0.5),
-    (7.0, "base_link", [150.0, 0.0, 0.0], 0.5),
-    (11.0, "panda_hand", [0.0, -30.0, 0.0], 0.4),
-    (15.0, "base_link", [-100.0, -100.0, 0.0], 0.5),
+/// Where a push lands: the robot file's base link, or its hand (the link the gripper's fingers hang from, the EE
+/// link without a gripper). Named by role so the experiment runs on any robot file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PushAt {
+    Base,
+    Hand,
+}
+
+/// (t_s, where, force N (world frame), duration s)
+pub const PUSHES: [(f64, PushAt, [f64; 3], f64); 4] = [
+    (3.0, PushAt::Base, [0.0, 120.0, 0.0], 0.5),
+    (7.0, PushAt::Base, [150.0, 0.0, 0.0], 0.5),
+    (11.0, PushAt::Hand, [0.0, -30.0, 0.0], 0.4),
+    (15.0, PushAt::Base, [-100.0, -100.0, 0.0], 0.5),
 ];
+
+/// The link a push at `at` is applied to on `model`.
+pub fn push_link(model: &RobotModel, at: PushAt) -> String {
+    match at {
+        PushAt::Base => model.base_link().to_string(),
+        PushAt::Hand => model
+            .gripper()
+            .map(|g| g.hand_link.clone())
+            .unwrap_or_else(|| model.ee_link().to_string()),
+    }
+}
+
+/// The pushes with their links resolved on the default robot.
+fn resolved_pushes() -> Result<Vec<(f64, String, [f64; 3], f64)>> {
+    let model = crate::commands::model::load_robot(crate::commands::model::DEFAULT_ROBOT)?;
+    Ok(PUSHES
+        .iter()
+        .map(|(t, at, f, d)| (*t, push_link(&model, *at), *f, *d))
+        .collect())
+}
 
 const REJECT_KEY: &str = "reject_disturbances: true";
 
 /// The max EE position error of a run, and of each push until the next (or the end).
-fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, &str, [f64; 3], f64)]) -> Vec<f64> {
+fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, String, [f64; 3], f64)]) -> Vec<f64> {
     pushes
         .iter()
         .enumerate()
@@ -46,7 +75,7 @@ fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, &str, [f64; 3], f6
         .collect()
 }
 
-fn words(file: &str, pushes: &[(f64, &str, [f64; 3], f64)]) -> Vec<String> {
+fn words(file: &str, pushes: &[(f64, String, [f64; 3], f64)]) -> Vec<String> {
     let mut words = vec![file.to_string(), "--sim".into(), "pybullet".into()];
     for (t, link, f, d) in pushes {
         words.push(format!("--push={t},{link},{},{},{},{d}", f[0], f[1], f[2]));
@@ -60,7 +89,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     }
     let path = paths::project_root()?.join("behaviours/hold_under_push.rhai");
     let file = path.display().to_string();
-    let pushes: &[(f64, &str, [f64; 3], f64)] = &PUSHES;
+    let pushes: &[(f64, String, [f64; 3], f64)] = &resolved_pushes()?;
     let out = run_one(dir, "wbmpc", words(&file, pushes))?;
     let m = &out.metrics;
     let err = m.ee_position_error_m.max;

@@ -3,9 +3,13 @@
 //! a diff-drive base or (vx, vy, omega, qdot_1..n) (base frame) for an omni base.
 use super::error::ModelError;
 use super::robot_file::RobotFile;
-use super::urdf::{load_urdf, KinematicTree};
+use super::robot_file::GripperSection;
+use super::urdf::{load_urdf, CollisionShape, JointKind, KinematicTree};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
+
+/// A wheel's URDF radius may differ from `wheel_radius_m` by this much (odometry 1 % off at R = 0.1 m).
+const WHEEL_RADIUS_TOLERANCE_M: f64 = 1e-3;
 
 /// Index of a link frame in the model, resolved from its name once.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -54,8 +58,146 @@ pub struct CollisionCircle {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Gripper {
     pub joints: Vec<String>,
-    pub open_m: f64,
-    pub closed_m: f64,
+    /// joint position when open / closed: m for prismatic fingers, rad for revolute ones
+    pub open: f64,
+    pub closed: f64,
+    /// the link the fingers hang from (their joints' common parent): what a push on "the hand" pushes
+    pub hand_link: String,
+}
+
+fn check_gripper(
+    g: &GripperSection,
+    file: &RobotFile,
+    tree: &KinematicTree,
+    urdf_path: &Path,
+) -> Result<Gripper, String> {
+    if g.joints.is_empty() {
+        return Err("[gripper] joints is empty (leave the [gripper] section out for a robot without one)".into());
+    }
+    let mut kinds = Vec::new();
+    let mut parents = Vec::new();
+    for (i, name) in g.joints.iter().enumerate() {
+        if g.joints[..i].contains(name) {
+            return Err(format!("[gripper] joints lists '{name}' twice"));
+        }
+        if file.arm_joints.contains(name) {
+            return Err(format!(
+                "[gripper] joints: '{name}' is an arm joint (in arm_joints)"
+            ));
+        }
+        if file.base.wheel_joints.iter().flatten().any(|w| w == name) {
+            return Err(format!(
+                "[gripper] joints: '{name}' is a wheel joint ([base] wheel_joints)"
+            ));
+        }
+        let j = tree
+            .joint_index(name)
+            .ok_or_else(|| format!("[gripper] joints: '{name}' is not a joint of {}", urdf_path.display()))?;
+        let tj = &tree.joints[j];
+        if !tj.kind.is_movable() {
+            return Err(format!("[gripper] joints: '{name}' is fixed in the URDF"));
+        }
+        kinds.push(tj.kind);
+        parents.push(tj.parent_link);
+    }
+    let prismatic = kinds[0] == JointKind::Prismatic;
+    if kinds.iter().any(|k| (*k == JointKind::Prismatic) != prismatic) {
+        return Err("[gripper] joints mix prismatic and revolute joints".into());
+    }
+    let (unit, open, closed, other) = if prismatic {
+        ("m", g.open_m, g.closed_m, g.open_rad.or(g.closed_rad))
+    } else {
+        ("rad", g.open_rad, g.closed_rad, g.open_m.or(g.closed_m))
+    };
+    let kind = if prismatic { "prismatic" } else { "revolute" };
+    if other.is_some() {
+        return Err(format!(
+            "[gripper] the joints are {kind}: give open_{unit} and closed_{unit}, not open_{0}/closed_{0}",
+            if prismatic { "rad" } else { "m" }
+        ));
+    }
+    let (Some(open), Some(closed)) = (open, closed) else {
+        return Err(format!("[gripper] needs open_{unit} and closed_{unit} ({kind} joints)"));
+    };
+    for (key, v) in [("open", open), ("closed", closed)] {
+        for name in &g.joints {
+            let tj = &tree.joints[tree.joint_index(name).expect("checked above")];
+            if !v.is_finite() || v < tj.lower - 1e-9 || v > tj.upper + 1e-9 {
+                return Err(format!(
+                    "[gripper] {key}_{unit} = {v} is outside joint '{name}' limits [{}, {}]",
+                    tj.lower, tj.upper
+                ));
+            }
+        }
+    }
+    if let Some(f) = g.force_n {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(format!("[gripper] force_n = {f} must be > 0"));
+        }
+    }
+    // the hand: the parent of the first finger joint, walked up past other finger links (a linkage)
+    let mut hand = parents[0];
+    while let Some(j) = tree.links[hand].parent_joint {
+        if !g.joints.contains(&tree.joints[j].name) {
+            break;
+        }
+        hand = tree.joints[j].parent_link;
+    }
+    Ok(Gripper {
+        joints: g.joints.clone(),
+        open,
+        closed,
+        hand_link: tree.links[hand].name.clone(),
+    })
+}
+
+/// `[sim]`: gains one per arm joint, positive; casters are links fixed to the base.
+fn check_sim(
+    file: &RobotFile,
+    tree: &KinematicTree,
+    wheels: &[String],
+    urdf_path: &Path,
+) -> Result<(), String> {
+    let n = file.arm_joints.len();
+    for (key, v) in [("arm_kp", &file.sim.arm_kp), ("arm_kd", &file.sim.arm_kd)] {
+        let Some(v) = v else { continue };
+        if v.len() != n {
+            return Err(format!(
+                "[sim] {key} has {} values but there are {n} arm joints",
+                v.len()
+            ));
+        }
+        if let Some((i, g)) = v.iter().enumerate().find(|(_, g)| !(g.is_finite() && **g > 0.0)) {
+            return Err(format!(
+                "[sim] {key}[{i}] = {g} (joint '{}') must be > 0",
+                file.arm_joints[i]
+            ));
+        }
+    }
+    if file.sim.arm_kp.is_some() != file.sim.arm_kd.is_some() {
+        return Err("[sim] give arm_kp and arm_kd together (or neither: both derived from the URDF)".into());
+    }
+    for name in file.sim.caster_links.iter().flatten() {
+        let l = tree.link_index(name).ok_or_else(|| {
+            format!("[sim] caster_links: '{name}' is not a link of {}", urdf_path.display())
+        })?;
+        let mut at = l;
+        while let Some(j) = tree.links[at].parent_joint {
+            let tj = &tree.joints[j];
+            if file.arm_joints.contains(&tj.name) || wheels.contains(&tj.name) {
+                return Err(format!(
+                    "[sim] caster_links: '{name}' moves with joint '{}': a caster hangs from the base, not from \
+                     the arm or a driven wheel",
+                    tj.name
+                ));
+            }
+            at = tj.parent_link;
+        }
+        if l == 0 {
+            return Err(format!("[sim] caster_links: '{name}' is the base link itself"));
+        }
+    }
+    Ok(())
 }
 
 /// The whole-body model. Immutable after loading; per-call buffers live in `KinematicsData`.
@@ -198,16 +340,82 @@ impl RobotModel {
             return Err(err("[base] speed limits must be finite and > 0".into()));
         }
         let wheel_joints = file.base.wheel_joints.clone().unwrap_or_default();
-        for w in &wheel_joints {
-            let j = tree.joint_index(w).ok_or_else(|| {
-                err(format!(
-                    "wheel joint '{w}' is not in {}",
-                    urdf_path.display()
-                ))
-            })?;
-            if !tree.joints[j].kind.is_movable() {
-                return Err(err(format!("wheel joint '{w}' is fixed")));
+        match base {
+            BaseKind::DiffDrive { wheel_radius, .. } => {
+                if wheel_joints.len() != 2 {
+                    return Err(err(format!(
+                        "[base] wheel_joints must name 2 joints (left, right) for a diff-drive base, got {}",
+                        wheel_joints.len()
+                    )));
+                }
+                for (i, w) in wheel_joints.iter().enumerate() {
+                    if wheel_joints[..i].contains(w) {
+                        return Err(err(format!(
+                            "[base] wheel_joints lists '{w}' twice: left and right must be different joints"
+                        )));
+                    }
+                    if file.arm_joints.contains(w) {
+                        return Err(err(format!(
+                            "[base] wheel_joints: '{w}' is an arm joint (in arm_joints) and cannot be a wheel"
+                        )));
+                    }
+                    let j = tree.joint_index(w).ok_or_else(|| {
+                        err(format!(
+                            "[base] wheel_joints: '{w}' is not a joint of {}",
+                            urdf_path.display()
+                        ))
+                    })?;
+                    let tj = &tree.joints[j];
+                    if !tj.kind.is_movable() {
+                        return Err(err(format!(
+                            "[base] wheel_joints: '{w}' is fixed in the URDF"
+                        )));
+                    }
+                    if tj.velocity <= 0.0 {
+                        return Err(err(format!(
+                            "[base] wheel_joints: '{w}' has velocity limit {} in {}: pybullet cannot turn the \
+                             wheel; fix: set <limit velocity=\"...\"> (rad/s)",
+                            tj.velocity,
+                            urdf_path.display()
+                        )));
+                    }
+                    if let CollisionShape::Round(r) = tree.links[tj.child_link].collision {
+                        if (r - wheel_radius).abs() > WHEEL_RADIUS_TOLERANCE_M {
+                            return Err(err(format!(
+                                "[base] wheel_radius_m = {wheel_radius} but wheel '{w}' (link '{}') has radius {r} \
+                                 in {}: the simulated base would move {:.1} % {} than the model says",
+                                tree.links[tj.child_link].name,
+                                urdf_path.display(),
+                                100.0 * (r / wheel_radius - 1.0).abs(),
+                                if r > wheel_radius { "faster" } else { "slower" }
+                            )));
+                        }
+                    }
+                }
             }
+            BaseKind::Omni => {
+                let b = &file.base;
+                if b.wheel_joints.is_some()
+                    || b.wheel_radius_m.is_some()
+                    || b.track_width_m.is_some()
+                    || b.wheel_speed_max_radps.is_some()
+                {
+                    return Err(err(
+                        "[base] kind = \"omni\" takes no wheel_* or track_width_m keys (the base follows a body \
+                         twist; bound it with speed_max_mps and turn_rate_max_radps)"
+                            .into(),
+                    ));
+                }
+            }
+        }
+        if matches!(base, BaseKind::DiffDrive { .. })
+            && (file.base.speed_max_mps.is_some() || file.base.turn_rate_max_radps.is_some())
+        {
+            return Err(err(
+                "[base] speed_max_mps and turn_rate_max_radps are for kind = \"omni\"; a diff-drive base is \
+                 bounded by wheel_speed_max_radps"
+                    .into(),
+            ));
         }
         if file.arm_joints.is_empty() {
             return Err(err("arm_joints is empty".into()));
@@ -228,6 +436,14 @@ impl RobotModel {
             if joint_arm_index[j].is_some() {
                 return Err(err(format!("arm joint '{name}' is listed twice")));
             }
+            if !(tj.velocity > 0.0) {
+                return Err(err(format!(
+                    "arm joint '{name}' has velocity limit {} in {}: the MPC could not move it; fix: set \
+                     <limit velocity=\"...\"> (rad/s)",
+                    tj.velocity,
+                    urdf_path.display()
+                )));
+            }
             joint_arm_index[j] = Some(i);
             arm.push(JointInfo {
                 name: name.clone(),
@@ -238,6 +454,20 @@ impl RobotModel {
             });
         }
         let ee_link = link(&file.end_effector.link, "end-effector")?;
+        {
+            let mut l = ee_link;
+            let mut below_arm = false;
+            while let Some(j) = tree.links[l].parent_joint {
+                below_arm |= file.arm_joints.contains(&tree.joints[j].name);
+                l = tree.joints[j].parent_link;
+            }
+            if !below_arm {
+                return Err(err(format!(
+                    "[end_effector] link = \"{}\" is not below the arm: no arm joint lies between '{}' and it",
+                    file.end_effector.link, file.base_link
+                )));
+            }
+        }
         // the arm joints, in order, must be exactly the movable joints on the path base -> EE
         let mut path = Vec::new();
         let mut l = ee_link;
@@ -316,10 +546,12 @@ impl RobotModel {
                         arm.len()
                     )));
                 }
-                for (v, a) in p.iter().zip(&arm) {
-                    if !v.is_finite() || *v < a.lower || *v > a.upper {
+                let m = lim.position_margin_rad;
+                for (i, (v, a)) in p.iter().zip(&arm).enumerate() {
+                    if !v.is_finite() || *v < a.lower + m || *v > a.upper - m {
                         return Err(err(format!(
-                            "ready_pose value {v} for joint '{}' is outside [{}, {}]",
+                            "ready_pose[{i}] = {v} for joint '{}' is outside its limits [{}, {}] less \
+                             position_margin_rad {m}: the run would start against a bound",
                             a.name, a.lower, a.upper
                         )));
                     }
@@ -355,24 +587,11 @@ impl RobotModel {
                 radius: c.radius_m,
             });
         }
-        let gripper = match file.gripper {
-            Some(g) => {
-                for j in &g.joints {
-                    if tree.joint_index(j).is_none() {
-                        return Err(err(format!(
-                            "gripper joint '{j}' is not in {}",
-                            urdf_path.display()
-                        )));
-                    }
-                }
-                Some(Gripper {
-                    joints: g.joints,
-                    open_m: g.open_m,
-                    closed_m: g.closed_m,
-                })
-            }
+        let gripper = match &file.gripper {
+            Some(g) => Some(check_gripper(g, &file, &tree, urdf_path).map_err(err)?),
             None => None,
         };
+        check_sim(&file, &tree, &wheel_joints, urdf_path).map_err(err)?;
         Ok(RobotModel {
             name: file.name,
             toml_path: toml_path.to_path_buf(),

@@ -20,6 +20,9 @@ pub struct RobotFile {
     pub limits: LimitsSection,
     #[serde(default)]
     pub collision_circles: Vec<CollisionCircleSection>,
+    /// what only the pybullet simulator uses (every key optional, defaults derived from the URDF)
+    #[serde(default)]
+    pub sim: SimSection,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -50,8 +53,25 @@ pub struct EndEffectorSection {
 #[serde(deny_unknown_fields)]
 pub struct GripperSection {
     pub joints: Vec<String>,
-    pub open_m: f64,
-    pub closed_m: f64,
+    /// prismatic fingers: joint positions in m
+    pub open_m: Option<f64>,
+    pub closed_m: Option<f64>,
+    /// revolute fingers: joint positions in rad
+    pub open_rad: Option<f64>,
+    pub closed_rad: Option<f64>,
+    /// the simulator's finger force (N or N m); default: the URDF effort limit
+    pub force_n: Option<f64>,
+}
+
+/// `[sim]`: the simulator's low-level control, defaults derived from the URDF (docs/robots.md).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimSection {
+    /// arm joint PD gains at 1 kHz, one per arm joint (N m/rad, N m s/rad); default: from the link inertias
+    pub arm_kp: Option<Vec<f64>>,
+    pub arm_kd: Option<Vec<f64>>,
+    /// frictionless support links; default: links fixed to the base whose collision shape touches the floor
+    pub caster_links: Option<Vec<String>>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -187,22 +187,7 @@ fn diff_drive_kinematics_follow_the_wheels() {
 }
 
 fn omni_panda() -> RobotModel {
-    let dir = tempdir("omni");
-    let text = std::fs::read_to_string(robots_dir().join("panda-diffdrive.toml")).unwrap();
-    let urdf = robots_dir().join("panda_diffdrive.urdf");
-    let text = text
-        .replace(
-            "urdf = \"panda_diffdrive.urdf\"",
-            &format!("urdf = \"{}\"", urdf.display()),
-        )
-        .replace(
-            "kind = \"diff-drive\"           # or \"omni\" (then no wheel_* keys)",
-            "kind = \"omni\"",
-        )
-        .replace("name = \"panda-diffdrive\"", "name = \"panda-omni\"");
-    let p = dir.join("panda-omni.toml");
-    std::fs::write(&p, text).unwrap();
-    RobotModel::load(&p).expect("omni robot loads")
+    RobotModel::resolve("panda-omni", &robots_dir()).expect("shipped omni robot loads")
 }
 
 pub(crate) fn tempdir(tag: &str) -> PathBuf {
@@ -215,8 +200,8 @@ pub(crate) fn tempdir(tag: &str) -> PathBuf {
 
 const GOOD: &str = r#"<robot name="r">
   <link name="base"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>
-  <link name="l1"/>
-  <link name="l2"/>
+  <link name="l1"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>
+  <link name="l2"><inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>
   <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
     <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
   <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.5"/><axis xyz="0 1 0"/>
@@ -354,4 +339,213 @@ fn bad_robot_file_names_the_key() {
             && e.contains("panda-diffdrive"),
         "{e}"
     );
+}
+
+// ---- robot files that would make the simulator drive the robot wrongly: one test per rule, with its message ----
+
+/// The shipped robot file `robot` with `edits` applied (each (from, to) must match), loaded from a temp folder with
+/// its URDF path made absolute; the error message, or panics if it loads.
+fn robot_file_error(robot: &str, tag: &str, edits: &[(&str, &str)]) -> String {
+    robot_file_error_with_urdf(robot, tag, edits, None)
+}
+
+fn robot_file_error_with_urdf(
+    robot: &str,
+    tag: &str,
+    edits: &[(&str, &str)],
+    urdf_edits: Option<&[(&str, &str)]>,
+) -> String {
+    let dir = tempdir(&format!("rule-{tag}"));
+    let mut text = std::fs::read_to_string(robots_dir().join(format!("{robot}.toml"))).unwrap();
+    let urdf_line = text
+        .lines()
+        .find(|l| l.starts_with("urdf = "))
+        .unwrap()
+        .to_string();
+    let urdf_name = urdf_line.trim_start_matches("urdf = ").trim_matches('"');
+    let urdf = match urdf_edits {
+        None => robots_dir().join(urdf_name),
+        Some(ue) => {
+            let mut u = std::fs::read_to_string(robots_dir().join(urdf_name)).unwrap();
+            for (from, to) in ue {
+                assert!(u.contains(from), "URDF edit '{from}' matches nothing");
+                u = u.replacen(from, to, 1);
+            }
+            let p = dir.join(urdf_name);
+            std::fs::write(&p, u).unwrap();
+            p
+        }
+    };
+    text = text.replace(&urdf_line, &format!("urdf = \"{}\"", urdf.display()));
+    for (from, to) in edits {
+        assert!(text.contains(from), "edit '{from}' matches nothing");
+        text = text.replacen(from, to, 1);
+    }
+    let p = dir.join(format!("{tag}.toml"));
+    std::fs::write(&p, &text).unwrap();
+    let e = RobotModel::load(&p).expect_err("must be rejected").to_string();
+    assert!(
+        e.starts_with(&format!("failed to load robot '{}", dir.display())),
+        "the message names the file: {e}"
+    );
+    e
+}
+
+const WHEELS: &str = r#"wheel_joints = ["left_wheel_joint", "right_wheel_joint"]"#;
+
+#[test]
+fn every_shipped_robot_file_loads() {
+    let mut names: Vec<String> = std::fs::read_dir(robots_dir())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["panda-diffdrive", "panda-omni", "xarm6-diffdrive"]);
+    for n in &names {
+        let m = RobotModel::resolve(n, &robots_dir()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(m.name(), n);
+    }
+    let xarm = RobotModel::resolve("xarm6-diffdrive", &robots_dir()).unwrap();
+    assert_eq!((xarm.n_arm(), xarm.nx(), xarm.nu()), (6, 9, 8));
+    assert_eq!(xarm.gripper().unwrap().hand_link, "xarm_gripper_base_link");
+    assert_eq!(panda().gripper().unwrap().hand_link, "panda_hand");
+}
+
+#[test]
+fn rule_wheel_joint_listed_twice() {
+    let e = robot_file_error(
+        "panda-diffdrive",
+        "wheel-twice",
+        &[(WHEELS, r#"wheel_joints = ["left_wheel_joint", "left_wheel_joint"]"#)],
+    );
+    assert!(e.ends_with("[base] wheel_joints lists 'left_wheel_joint' twice: left and right must be different joints"), "{e}");
+}
+
+#[test]
+fn rule_arm_joint_used_as_a_wheel() {
+    let e = robot_file_error(
+        "panda-diffdrive",
+        "arm-wheel",
+        &[(WHEELS, r#"wheel_joints = ["left_wheel_joint", "panda_joint1"]"#)],
+    );
+    assert!(e.ends_with("[base] wheel_joints: 'panda_joint1' is an arm joint (in arm_joints) and cannot be a wheel"), "{e}");
+}
+
+#[test]
+fn rule_wheel_radius_against_the_urdf() {
+    let e = robot_file_error(
+        "xarm6-diffdrive",
+        "radius",
+        &[("wheel_radius_m = 0.1", "wheel_radius_m = 0.12")],
+    );
+    assert!(
+        e.contains("[base] wheel_radius_m = 0.12 but wheel 'left_wheel_joint' (link 'left_wheel_link') has radius 0.1 in")
+            && e.ends_with("the simulated base would move 16.7 % slower than the model says"),
+        "{e}"
+    );
+}
+
+#[test]
+fn rule_zero_velocity_limits() {
+    let e = robot_file_error_with_urdf(
+        "panda-diffdrive",
+        "zero-velocity",
+        &[],
+        Some(&[(r#"lower="-3.1416" upper="0.0" velocity="2.175""#, r#"lower="-3.1416" upper="0.0" velocity="0""#)]),
+    );
+    assert!(e.contains("arm joint 'panda_joint4' has velocity limit 0 in"), "{e}");
+    let e = robot_file_error_with_urdf(
+        "panda-diffdrive",
+        "zero-wheel-velocity",
+        &[],
+        Some(&[(r#"<limit effort="40" velocity="10.0"/>"#, r#"<limit effort="40" velocity="0"/>"#)]),
+    );
+    assert!(e.contains("[base] wheel_joints: 'left_wheel_joint' has velocity limit 0 in"), "{e}");
+}
+
+#[test]
+fn rule_links_need_an_inertial() {
+    let e = urdf_error(&GOOD.replacen(
+        r#"<link name="l2"><inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>"#,
+        r#"<link name="l2"><visual><geometry><sphere radius="0.1"/></geometry></visual></link>"#,
+        1,
+    ));
+    assert_eq!(e, "failed to load robot 'bad.urdf': link 'l2' has no <inertial> (pybullet would give it 1 kg, the engine 0 kg); fix: add one, with <mass value=\"0\"/> for a frame without mass");
+    let e = urdf_error(&GOOD.replacen(
+        r#"<link name="l2"><inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>"#,
+        r#"<link name="l2"/>"#,
+        1,
+    ));
+    assert!(e.contains("link 'l2' has no <inertial>"), "{e}");
+}
+
+#[test]
+fn rule_ee_link_below_the_arm() {
+    let e = robot_file_error(
+        "panda-diffdrive",
+        "ee-on-base",
+        &[(r#"link = "panda_grasptarget""#, r#"link = "front_caster_link""#)],
+    );
+    assert!(e.ends_with("[end_effector] link = \"front_caster_link\" is not below the arm: no arm joint lies between 'base_link' and it"), "{e}");
+}
+
+#[test]
+fn rule_ready_pose_inside_the_limits() {
+    let e = robot_file_error(
+        "xarm6-diffdrive",
+        "ready",
+        &[("ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]", "ready_pose = [0.0, -0.6, 0.17, 0.0, 1.4, 0.0]")],
+    );
+    assert!(e.ends_with("ready_pose[2] = 0.17 for joint 'joint3' is outside its limits [-3.927, 0.19198] less position_margin_rad 0.05: the run would start against a bound"), "{e}");
+}
+
+#[test]
+fn rule_omni_takes_no_wheel_keys() {
+    let e = robot_file_error(
+        "panda-omni",
+        "omni-wheels",
+        &[("speed_max_mps = 1.0", "wheel_radius_m = 0.1")],
+    );
+    assert!(e.contains("[base] kind = \"omni\" takes no wheel_* or track_width_m keys"), "{e}");
+}
+
+#[test]
+fn rule_gripper_joints_and_units() {
+    let e = robot_file_error(
+        "xarm6-diffdrive",
+        "gripper-units",
+        &[("open_rad = 0.0", "open_m = 0.0")],
+    );
+    assert!(e.ends_with("[gripper] the joints are revolute: give open_rad and closed_rad, not open_m/closed_m"), "{e}");
+    let e = robot_file_error(
+        "xarm6-diffdrive",
+        "gripper-range",
+        &[("closed_rad = 0.85", "closed_rad = 1.2")],
+    );
+    assert!(e.ends_with("[gripper] closed_rad = 1.2 is outside joint 'drive_joint' limits [0, 0.85]"), "{e}");
+    let e = robot_file_error(
+        "panda-diffdrive",
+        "gripper-arm",
+        &[(r#"joints = ["panda_finger_joint1", "panda_finger_joint2"]"#, r#"joints = ["panda_finger_joint1", "panda_joint7"]"#)],
+    );
+    assert!(e.ends_with("[gripper] joints: 'panda_joint7' is an arm joint (in arm_joints)"), "{e}");
+}
+
+#[test]
+fn rule_sim_gains_one_per_arm_joint() {
+    let e = robot_file_error(
+        "panda-diffdrive",
+        "gains",
+        &[("arm_kd = [50.0, 50.0, 50.0, 50.0, 15.0, 10.0, 4.0]", "arm_kd = [50.0, 50.0, 50.0, 50.0, 15.0, 10.0]")],
+    );
+    assert!(e.ends_with("[sim] arm_kd has 6 values but there are 7 arm joints"), "{e}");
+    let e = robot_file_error(
+        "panda-diffdrive",
+        "gains-zero",
+        &[("arm_kp = [600.0,", "arm_kp = [0.0,")],
+    );
+    assert!(e.ends_with("[sim] arm_kp[0] = 0 (joint 'panda_joint1') must be > 0"), "{e}");
 }

@@ -42,6 +42,18 @@ pub struct TreeLink {
     /// the joint whose child this link is (None for the root)
     pub parent_joint: Option<usize>,
     pub mass: f64,
+    /// the collision shape, as far as a wheel check needs it
+    pub collision: CollisionShape,
+}
+
+/// A link's (first) collision geometry, reduced to what validation compares.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CollisionShape {
+    None,
+    /// radius of a cylinder, sphere or capsule, m
+    Round(f64),
+    /// a box or mesh: no radius to compare
+    Other,
 }
 
 /// A validated kinematic tree. `links[0]` is the root; every link's parent comes before it.
@@ -79,6 +91,9 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<KinematicTree, ModelError> 
         urdf_rs::read_from_string(text).map_err(|e| err(format!("not a valid URDF: {e}")))?;
     if robot.links.is_empty() {
         return Err(err("the URDF has no links".into()));
+    }
+    if let Some(link) = links_without_inertial(text) {
+        return Err(err(inertial_message(&link)));
     }
     // links: unique names, sane mass and inertia
     let mut by_name: HashMap<&str, usize> = HashMap::new();
@@ -292,6 +307,13 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<KinematicTree, ModelError> 
             name: robot.links[old].name.clone(),
             parent_joint: parent_of[old],
             mass: robot.links[old].inertial.mass.value,
+            collision: match robot.links[old].collision.first().map(|c| &c.geometry) {
+                None => CollisionShape::None,
+                Some(urdf_rs::Geometry::Cylinder { radius, .. })
+                | Some(urdf_rs::Geometry::Capsule { radius, .. })
+                | Some(urdf_rs::Geometry::Sphere { radius }) => CollisionShape::Round(*radius),
+                Some(_) => CollisionShape::Other,
+            },
         })
         .collect();
     Ok(KinematicTree {
@@ -299,4 +321,60 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<KinematicTree, ModelError> 
         links,
         joints,
     })
+}
+
+/// The message for a link without `<inertial>`; sim/wbmpc_sim/config.py says the same.
+pub fn inertial_message(link: &str) -> String {
+    format!(
+        "link '{link}' has no <inertial> (pybullet would give it 1 kg, the engine 0 kg); fix: add one, with \
+         <mass value=\"0\"/> for a frame without mass"
+    )
+}
+
+/// The first link (a direct child of `<robot>`) without an `<inertial>` element. urdf-rs fills a missing one with
+/// zeros, pybullet with 1 kg, so the raw XML is the only place the difference shows.
+fn links_without_inertial(text: &str) -> Option<String> {
+    use quick_xml::events::Event;
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut depth = 0usize;
+    let mut current: Option<(String, bool)> = None;
+    loop {
+        let (start, empty) = match reader.read_event() {
+            Ok(Event::Start(e)) => (Some(e), false),
+            Ok(Event::Empty(e)) => (Some(e), true),
+            Ok(Event::End(_)) => {
+                depth = depth.saturating_sub(1);
+                if depth == 1 {
+                    if let Some((name, false)) = current.take() {
+                        return Some(name);
+                    }
+                }
+                continue;
+            }
+            // malformed XML was already refused by urdf-rs
+            Ok(Event::Eof) | Err(_) => return None,
+            Ok(_) => continue,
+        };
+        let Some(e) = start else { continue };
+        let tag = e.name().as_ref().to_vec();
+        if depth == 1 && tag == b"link" {
+            let name = e
+                .try_get_attribute("name")
+                .ok()
+                .flatten()
+                .and_then(|a| a.unescape_value().ok().map(|v| v.into_owned()))
+                .unwrap_or_default();
+            if empty {
+                return Some(name);
+            }
+            current = Some((name, false));
+        } else if depth == 2 && tag == b"inertial" {
+            if let Some(c) = current.as_mut() {
+                c.1 = true;
+            }
+        }
+        if !empty {
+            depth += 1;
+        }
+    }
 }
