@@ -1,6 +1,7 @@
 // door: open a self-closing pull door and drive through it (the paper's Table II, Fig. 7-8).
 // World: door (sim/worlds/door.toml: a wall with a doorway and a hinged door that swings toward the robot and
-// closes by itself). Robot: panda-diffdrive, starting in front of the door.
+// closes by itself). Robot: panda-diffdrive only, starting in front of the door (the standing points, the
+// block pose and the posture weights below were tuned and measured on it; `requires_robot` says so to `check`).
 //   grasp    the EE reaches the handle along its approach axis while the base goes to a standing point on the
 //            latch side, out of the leaf's swing; the gripper closes
 //   open     the EE follows the arc about the hinge; the base stands still (zero wheel speeds)
@@ -28,6 +29,8 @@
 // Every keypoint comes from the world's door frames, so moving or turning the door in the world file moves them.
 import "door_tools" as door;
 import "arm" as arm;
+
+requires_robot(["panda-diffdrive"], "its standing points, block pose and posture weights were tuned on the Panda");
 
 // The door may start ajar (the world's door.initial_angle_rad): the frames at the world's start are then those of
 // the open leaf, but its closer shuts it within about 4 s (from 5 degrees), before the EE reaches the handle (the

@@ -1,7 +1,8 @@
 // transition: the paper's task priority transition (Fig. 6). The EE pose is fixed while the base is
 // commanded backward; the EE task has priority until 7 s, then the base task. The manipulability
 // term is off. The base reference is one line over both stages (previous() keeps its clock).
-// World: empty floor. Robot: panda-diffdrive.
+// World: empty floor. Robot: panda-diffdrive only (the weights below and the lag they give were measured on it, and
+// the wheel-speed cost is per wheel of its diff-drive base; `requires_robot` says so to `check`).
 //
 // Weights (the same for both controllers; `wbmpc experiment transition` runs this file on each):
 // - EE hold 1 in both stages; the base line 1 while the EE has priority, 100 after the switch: the
@@ -12,6 +13,8 @@
 //   the paper's Fig. 6), so the base lags its line by about 0.5 m when the priority switches. Without
 //   it (the earlier version: EE 100 / base 10, then EE 1 / base 100, no wheel cost) the MPC had no
 //   reason to spread the catch-up and closed the gap at its wheel-speed limit right at the switch.
+requires_robot(["panda-diffdrive"], "the paper's Fig. 6: its weights and the lag they give were measured on the Panda's diff-drive base");
+
 const SWITCH_S = 7.0;
 const EE_W = 1.0;
 const BASE_W_BEFORE = 1.0;

@@ -16,6 +16,17 @@ pub fn panda() -> Arc<RobotModel> {
     Arc::new(RobotModel::resolve("panda-diffdrive", &root().join("sim/robots")).unwrap())
 }
 
+/// Every robot file shipped in sim/robots/, sorted.
+pub fn robot_files() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join("sim/robots"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
 /// The venv python with pybullet (created by sim/setup_venv.sh on first use).
 pub fn venv_python() -> PathBuf {
     static PY: OnceLock<PathBuf> = OnceLock::new();

@@ -93,3 +93,64 @@ fn a_closed_stdout_ends_the_output_quietly() {
     assert!(out.status.success(), "{:?}: {stderr}", out.status);
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// A gripper event in a behaviour for a robot without a gripper is a `check` error naming the robot.
+#[test]
+fn check_refuses_a_gripper_on_a_robot_without_one() {
+    let dir = std::env::temp_dir().join(format!("wbmpc-nogripper-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let robots = crate::common::root().join("sim/robots");
+    let text = std::fs::read_to_string(robots.join("xarm6-diffdrive.toml")).unwrap();
+    let start = text.find("[gripper]").unwrap();
+    let end = text.find("[limits]").unwrap();
+    let text = format!("{}{}", &text[..start], &text[end..])
+        .replace("name = \"xarm6-diffdrive\"", "name = \"xarm6-nogripper\"")
+        .replace(
+            "urdf = \"xarm6_diffdrive.urdf\"",
+            &format!(
+                "urdf = \"{}\"",
+                robots.join("xarm6_diffdrive.urdf").display()
+            ),
+        );
+    let robot = dir.join("xarm6-nogripper.toml");
+    std::fs::write(&robot, text).unwrap();
+    let script = dir.join("grasp.rhai");
+    std::fs::write(
+        &script,
+        "let b = behaviour(\"grasp\");\nb.stage(\"s\", #{ duration: 1.0, tasks: [ee_pose(hold())],\n    on_end: close_gripper() });\nb\n",
+    )
+    .unwrap();
+    let out = wbmpc()
+        .args(["check", "--robot"])
+        .arg(&robot)
+        .arg(&script)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("{}:3:13: close_gripper(): robot 'xarm6-nogripper' has no gripper (its robot file has no [gripper] section)", script.display())),
+        "{err}"
+    );
+}
+
+/// A behaviour written for one robot says why when checked on another.
+#[test]
+fn check_says_why_a_panda_behaviour_does_not_fit_the_xarm() {
+    let out = wbmpc()
+        .args([
+            "check",
+            "--robot",
+            "xarm6-diffdrive",
+            "behaviours/door.rhai",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("behaviours/door.rhai:")
+            && err.contains("this behaviour is written for robot panda-diffdrive (its standing points, block pose and posture weights were tuned on the Panda); this run's robot is 'xarm6-diffdrive'"),
+        "{err}"
+    );
+}

@@ -843,6 +843,37 @@ pub(crate) fn register(engine: &mut Engine, session: Arc<Session>) {
     engine.register_fn("base", move || -> Isometry3<f64> {
         s.ctx.robot.world_from_base_start
     });
+    // a behaviour written for one robot (or base kind) says so, and why; elsewhere it does not compile
+    let s = session.clone();
+    engine.register_fn(
+        "requires_robot",
+        move |names: Array, why: ImmutableString| -> Res<()> {
+            let robot = &s.ctx.robot.name;
+            let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+            if names.iter().any(|n| n == robot) {
+                return Ok(());
+            }
+            Err(rt(format!(
+                "this behaviour is written for robot {} ({why}); this run's robot is '{robot}'",
+                names.join(" or ")
+            )))
+        },
+    );
+    let s = session.clone();
+    engine.register_fn(
+        "requires_base",
+        move |kind: ImmutableString, why: ImmutableString| -> Res<()> {
+            let have = &s.ctx.robot.base_kind;
+            if kind.as_str() == have {
+                return Ok(());
+            }
+            Err(rt(format!(
+                "this behaviour needs a{} {kind} base ({why}); robot '{}' has a {have} base",
+                if kind.starts_with('o') { "n" } else { "" },
+                s.ctx.robot.name
+            )))
+        },
+    );
     let s = session.clone();
     engine.register_fn("ready_pose", move || -> Array {
         s.ctx
@@ -1331,6 +1362,7 @@ pub const API_DOCS: &[ApiDoc] = api! {
     "frame(name) -> Pose" => "a world frame (`door/handle`, `door/hinge`) at the world's start, or a robot link at the robot's start; unknown names are errors", "const HINGE = frame(\"door/hinge\");";
     "ee() -> Pose" => "the robot's end-effector frame (the robot file's [end_effector]) at the start state", "let target = ee().moved(vec3(0.3, 0, 0));";
     "base() -> Pose" => "the robot's base frame (on the floor) at the start state", "let ahead = base() * vec3(1, 0, 0);";
+    "requires_robot(names: array, why) / requires_base(kind, why)" => "a behaviour written for some robots (robot file names) or a base kind (\"diff-drive\", \"omni\"): on any other it fails to compile with `why`", "requires_base(\"diff-drive\", \"the wheel-speed cost assumes two wheels\");";
     "ready_pose() -> array" => "the arm's ready posture (rad)", "let q = ready_pose();";
     "hold() -> Track" => "hold the value measured at stage start (EE pose, base position, heading)", "ee_pose(hold())";
     "hold(value) -> Track" => "hold a fixed value", "base_position(hold(vec2(1, 0)))";

@@ -95,6 +95,8 @@ pub struct RobotInfo {
     pub ee_link: String,
     /// the gripper's joints (empty: the robot has no gripper, so gripper events are refused)
     pub gripper_joints: Vec<String>,
+    /// "diff-drive" or "omni" (the robot file's `[base] kind`)
+    pub base_kind: String,
 }
 
 impl RobotInfo {
@@ -246,6 +248,10 @@ impl RobotInfo {
                 .gripper()
                 .map(|g| g.joints.clone())
                 .unwrap_or_default(),
+            base_kind: match model.base() {
+                wbmpc_core::model::BaseKind::DiffDrive { .. } => "diff-drive".into(),
+                wbmpc_core::model::BaseKind::Omni => "omni".into(),
+            },
             start_x: x0,
         }
     }

@@ -551,3 +551,36 @@ fn gui_without_a_display_gives_reason_and_fix() {
         .to_string();
     assert!(text.contains("DISPLAY") && text.contains("fix:"), "{text}");
 }
+
+/// The omni robot file written as its comment says (no wheel keys) through the real server: it used to crash at the
+/// start (an infinite wheel speed in the hello); the base follows a sideways twist.
+#[test]
+fn omni_base_strafes_through_the_real_server() {
+    let m = Arc::new(
+        RobotModel::load(&sim_dir().join("robots/panda-omni.toml")).expect("omni robot loads"),
+    );
+    let mut sim = PybulletSim::start(m.clone(), &PybulletConfig::new(sim_dir(), world("empty")))
+        .expect("the omni simulator starts");
+    assert_eq!(sim.hello().base.kind, "omni");
+    let x0 = m.default_state();
+    sim.reset(&x0).unwrap();
+    let mut u = DVector::zeros(m.nu());
+    u[1] = 0.5; // vy, base frame
+    let cmd = Command {
+        u,
+        x_ref: x0.clone(),
+        gripper: GripperCommand::Hold,
+    };
+    let mut s = None;
+    for _ in 0..100 {
+        s = Some(sim.step(&cmd, 0.01).unwrap());
+    }
+    let x = s.unwrap().x;
+    assert!(
+        (x[1] - 0.5).abs() < 0.01 && x[0].abs() < 0.005 && x[2].abs() < 0.005,
+        "after 1 s at vy = 0.5 m/s the base is at ({:.4}, {:.4}, {:.4})",
+        x[0],
+        x[1],
+        x[2]
+    );
+}

@@ -2,8 +2,8 @@
 //! the URDF it names. State x = (x, y, theta, q_1..n); control u = (wheel_left, wheel_right, qdot_1..n) for
 //! a diff-drive base or (vx, vy, omega, qdot_1..n) (base frame) for an omni base.
 use super::error::ModelError;
-use super::robot_file::RobotFile;
 use super::robot_file::GripperSection;
+use super::robot_file::RobotFile;
 use super::urdf::{load_urdf, CollisionShape, JointKind, KinematicTree};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
@@ -72,7 +72,10 @@ fn check_gripper(
     urdf_path: &Path,
 ) -> Result<Gripper, String> {
     if g.joints.is_empty() {
-        return Err("[gripper] joints is empty (leave the [gripper] section out for a robot without one)".into());
+        return Err(
+            "[gripper] joints is empty (leave the [gripper] section out for a robot without one)"
+                .into(),
+        );
     }
     let mut kinds = Vec::new();
     let mut parents = Vec::new();
@@ -90,9 +93,12 @@ fn check_gripper(
                 "[gripper] joints: '{name}' is a wheel joint ([base] wheel_joints)"
             ));
         }
-        let j = tree
-            .joint_index(name)
-            .ok_or_else(|| format!("[gripper] joints: '{name}' is not a joint of {}", urdf_path.display()))?;
+        let j = tree.joint_index(name).ok_or_else(|| {
+            format!(
+                "[gripper] joints: '{name}' is not a joint of {}",
+                urdf_path.display()
+            )
+        })?;
         let tj = &tree.joints[j];
         if !tj.kind.is_movable() {
             return Err(format!("[gripper] joints: '{name}' is fixed in the URDF"));
@@ -101,7 +107,10 @@ fn check_gripper(
         parents.push(tj.parent_link);
     }
     let prismatic = kinds[0] == JointKind::Prismatic;
-    if kinds.iter().any(|k| (*k == JointKind::Prismatic) != prismatic) {
+    if kinds
+        .iter()
+        .any(|k| (*k == JointKind::Prismatic) != prismatic)
+    {
         return Err("[gripper] joints mix prismatic and revolute joints".into());
     }
     let (unit, open, closed, other) = if prismatic {
@@ -117,7 +126,9 @@ fn check_gripper(
         ));
     }
     let (Some(open), Some(closed)) = (open, closed) else {
-        return Err(format!("[gripper] needs open_{unit} and closed_{unit} ({kind} joints)"));
+        return Err(format!(
+            "[gripper] needs open_{unit} and closed_{unit} ({kind} joints)"
+        ));
     };
     for (key, v) in [("open", open), ("closed", closed)] {
         for name in &g.joints {
@@ -167,7 +178,11 @@ fn check_sim(
                 v.len()
             ));
         }
-        if let Some((i, g)) = v.iter().enumerate().find(|(_, g)| !(g.is_finite() && **g > 0.0)) {
+        if let Some((i, g)) = v
+            .iter()
+            .enumerate()
+            .find(|(_, g)| !(g.is_finite() && **g > 0.0))
+        {
             return Err(format!(
                 "[sim] {key}[{i}] = {g} (joint '{}') must be > 0",
                 file.arm_joints[i]
@@ -175,11 +190,16 @@ fn check_sim(
         }
     }
     if file.sim.arm_kp.is_some() != file.sim.arm_kd.is_some() {
-        return Err("[sim] give arm_kp and arm_kd together (or neither: both derived from the URDF)".into());
+        return Err(
+            "[sim] give arm_kp and arm_kd together (or neither: both derived from the URDF)".into(),
+        );
     }
     for name in file.sim.caster_links.iter().flatten() {
         let l = tree.link_index(name).ok_or_else(|| {
-            format!("[sim] caster_links: '{name}' is not a link of {}", urdf_path.display())
+            format!(
+                "[sim] caster_links: '{name}' is not a link of {}",
+                urdf_path.display()
+            )
         })?;
         let mut at = l;
         while let Some(j) = tree.links[at].parent_joint {
@@ -194,7 +214,9 @@ fn check_sim(
             at = tj.parent_link;
         }
         if l == 0 {
-            return Err(format!("[sim] caster_links: '{name}' is the base link itself"));
+            return Err(format!(
+                "[sim] caster_links: '{name}' is the base link itself"
+            ));
         }
     }
     Ok(())

@@ -383,7 +383,9 @@ fn robot_file_error_with_urdf(
     }
     let p = dir.join(format!("{tag}.toml"));
     std::fs::write(&p, &text).unwrap();
-    let e = RobotModel::load(&p).expect_err("must be rejected").to_string();
+    let e = RobotModel::load(&p)
+        .expect_err("must be rejected")
+        .to_string();
     assert!(
         e.starts_with(&format!("failed to load robot '{}", dir.display())),
         "the message names the file: {e}"
@@ -419,7 +421,10 @@ fn rule_wheel_joint_listed_twice() {
     let e = robot_file_error(
         "panda-diffdrive",
         "wheel-twice",
-        &[(WHEELS, r#"wheel_joints = ["left_wheel_joint", "left_wheel_joint"]"#)],
+        &[(
+            WHEELS,
+            r#"wheel_joints = ["left_wheel_joint", "left_wheel_joint"]"#,
+        )],
     );
     assert!(e.ends_with("[base] wheel_joints lists 'left_wheel_joint' twice: left and right must be different joints"), "{e}");
 }
@@ -429,7 +434,10 @@ fn rule_arm_joint_used_as_a_wheel() {
     let e = robot_file_error(
         "panda-diffdrive",
         "arm-wheel",
-        &[(WHEELS, r#"wheel_joints = ["left_wheel_joint", "panda_joint1"]"#)],
+        &[(
+            WHEELS,
+            r#"wheel_joints = ["left_wheel_joint", "panda_joint1"]"#,
+        )],
     );
     assert!(e.ends_with("[base] wheel_joints: 'panda_joint1' is an arm joint (in arm_joints) and cannot be a wheel"), "{e}");
 }
@@ -454,16 +462,28 @@ fn rule_zero_velocity_limits() {
         "panda-diffdrive",
         "zero-velocity",
         &[],
-        Some(&[(r#"lower="-3.1416" upper="0.0" velocity="2.175""#, r#"lower="-3.1416" upper="0.0" velocity="0""#)]),
+        Some(&[(
+            r#"lower="-3.1416" upper="0.0" velocity="2.175""#,
+            r#"lower="-3.1416" upper="0.0" velocity="0""#,
+        )]),
     );
-    assert!(e.contains("arm joint 'panda_joint4' has velocity limit 0 in"), "{e}");
+    assert!(
+        e.contains("arm joint 'panda_joint4' has velocity limit 0 in"),
+        "{e}"
+    );
     let e = robot_file_error_with_urdf(
         "panda-diffdrive",
         "zero-wheel-velocity",
         &[],
-        Some(&[(r#"<limit effort="40" velocity="10.0"/>"#, r#"<limit effort="40" velocity="0"/>"#)]),
+        Some(&[(
+            r#"<limit effort="40" velocity="10.0"/>"#,
+            r#"<limit effort="40" velocity="0"/>"#,
+        )]),
     );
-    assert!(e.contains("[base] wheel_joints: 'left_wheel_joint' has velocity limit 0 in"), "{e}");
+    assert!(
+        e.contains("[base] wheel_joints: 'left_wheel_joint' has velocity limit 0 in"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -487,7 +507,10 @@ fn rule_ee_link_below_the_arm() {
     let e = robot_file_error(
         "panda-diffdrive",
         "ee-on-base",
-        &[(r#"link = "panda_grasptarget""#, r#"link = "front_caster_link""#)],
+        &[(
+            r#"link = "panda_grasptarget""#,
+            r#"link = "front_caster_link""#,
+        )],
     );
     assert!(e.ends_with("[end_effector] link = \"front_caster_link\" is not below the arm: no arm joint lies between 'base_link' and it"), "{e}");
 }
@@ -497,7 +520,10 @@ fn rule_ready_pose_inside_the_limits() {
     let e = robot_file_error(
         "xarm6-diffdrive",
         "ready",
-        &[("ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]", "ready_pose = [0.0, -0.6, 0.17, 0.0, 1.4, 0.0]")],
+        &[(
+            "ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]",
+            "ready_pose = [0.0, -0.6, 0.17, 0.0, 1.4, 0.0]",
+        )],
     );
     assert!(e.ends_with("ready_pose[2] = 0.17 for joint 'joint3' is outside its limits [-3.927, 0.19198] less position_margin_rad 0.05: the run would start against a bound"), "{e}");
 }
@@ -509,7 +535,10 @@ fn rule_omni_takes_no_wheel_keys() {
         "omni-wheels",
         &[("speed_max_mps = 1.0", "wheel_radius_m = 0.1")],
     );
-    assert!(e.contains("[base] kind = \"omni\" takes no wheel_* or track_width_m keys"), "{e}");
+    assert!(
+        e.contains("[base] kind = \"omni\" takes no wheel_* or track_width_m keys"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -519,19 +548,33 @@ fn rule_gripper_joints_and_units() {
         "gripper-units",
         &[("open_rad = 0.0", "open_m = 0.0")],
     );
-    assert!(e.ends_with("[gripper] the joints are revolute: give open_rad and closed_rad, not open_m/closed_m"), "{e}");
+    assert!(
+        e.ends_with(
+            "[gripper] the joints are revolute: give open_rad and closed_rad, not open_m/closed_m"
+        ),
+        "{e}"
+    );
     let e = robot_file_error(
         "xarm6-diffdrive",
         "gripper-range",
         &[("closed_rad = 0.85", "closed_rad = 1.2")],
     );
-    assert!(e.ends_with("[gripper] closed_rad = 1.2 is outside joint 'drive_joint' limits [0, 0.85]"), "{e}");
+    assert!(
+        e.ends_with("[gripper] closed_rad = 1.2 is outside joint 'drive_joint' limits [0, 0.85]"),
+        "{e}"
+    );
     let e = robot_file_error(
         "panda-diffdrive",
         "gripper-arm",
-        &[(r#"joints = ["panda_finger_joint1", "panda_finger_joint2"]"#, r#"joints = ["panda_finger_joint1", "panda_joint7"]"#)],
+        &[(
+            r#"joints = ["panda_finger_joint1", "panda_finger_joint2"]"#,
+            r#"joints = ["panda_finger_joint1", "panda_joint7"]"#,
+        )],
     );
-    assert!(e.ends_with("[gripper] joints: 'panda_joint7' is an arm joint (in arm_joints)"), "{e}");
+    assert!(
+        e.ends_with("[gripper] joints: 'panda_joint7' is an arm joint (in arm_joints)"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -539,13 +582,22 @@ fn rule_sim_gains_one_per_arm_joint() {
     let e = robot_file_error(
         "panda-diffdrive",
         "gains",
-        &[("arm_kd = [50.0, 50.0, 50.0, 50.0, 15.0, 10.0, 4.0]", "arm_kd = [50.0, 50.0, 50.0, 50.0, 15.0, 10.0]")],
+        &[(
+            "arm_kd = [50.0, 50.0, 50.0, 50.0, 15.0, 10.0, 4.0]",
+            "arm_kd = [50.0, 50.0, 50.0, 50.0, 15.0, 10.0]",
+        )],
     );
-    assert!(e.ends_with("[sim] arm_kd has 6 values but there are 7 arm joints"), "{e}");
+    assert!(
+        e.ends_with("[sim] arm_kd has 6 values but there are 7 arm joints"),
+        "{e}"
+    );
     let e = robot_file_error(
         "panda-diffdrive",
         "gains-zero",
         &[("arm_kp = [600.0,", "arm_kp = [0.0,")],
     );
-    assert!(e.ends_with("[sim] arm_kp[0] = 0 (joint 'panda_joint1') must be > 0"), "{e}");
+    assert!(
+        e.ends_with("[sim] arm_kp[0] = 0 (joint 'panda_joint1') must be > 0"),
+        "{e}"
+    );
 }
