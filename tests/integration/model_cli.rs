@@ -154,3 +154,76 @@ fn check_says_why_a_panda_behaviour_does_not_fit_the_xarm() {
         "{err}"
     );
 }
+
+/// `wbmpc model --check FILE`: what a loadable file leaves to defaults or gets wrong, and the effective limits;
+/// a file that breaks a rule exits 2 naming the file and the field.
+#[test]
+fn model_check_lists_what_is_missing_or_suspicious() {
+    let dir = std::env::temp_dir().join(format!("wbmpc-model-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let robots = crate::common::root().join("sim/robots");
+    let text = std::fs::read_to_string(robots.join("xarm6-diffdrive.toml")).unwrap();
+    let cut = text.find("[[collision_circles]]").unwrap();
+    let text = text[..cut]
+        .replace("ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]\n", "")
+        .replace(
+            "urdf = \"xarm6_diffdrive.urdf\"",
+            &format!(
+                "urdf = \"{}\"",
+                robots.join("xarm6_diffdrive.urdf").display()
+            ),
+        );
+    let file = dir.join("mine.toml");
+    std::fs::write(&file, &text).unwrap();
+    let out = wbmpc()
+        .args(["model", "--json", "--check"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let fields: Vec<&str> = v["findings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["field"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        fields,
+        [
+            "ready_pose",
+            "collision_circles",
+            "sim.arm_kp",
+            "sim.caster_links",
+            "link 'link2' <inertia>",
+            "link 'link3' <inertia>"
+        ]
+    );
+    let j3 = &v["joints"][2];
+    assert_eq!(j3["upper_rad"], 0.19198);
+    assert!((j3["effective"]["upper_rad"].as_f64().unwrap() - 0.14198).abs() < 1e-12);
+    // breaking a rule: exit 2, file and field named
+    std::fs::write(
+        &file,
+        text.replace("wheel_radius_m = 0.1", "wheel_radius_m = 0.2"),
+    )
+    .unwrap();
+    let out = wbmpc()
+        .args(["model", "--check"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "failed to load robot '{}': [base] wheel_radius_m = 0.2 but wheel 'left_wheel_joint'",
+            file.display()
+        )),
+        "{err}"
+    );
+}

@@ -19,6 +19,10 @@ pub struct ModelArgs {
     /// print one JSON object instead of the table
     #[arg(long)]
     pub json: bool,
+    /// check this robot file (instead of --robot): what it leaves to defaults or probably gets wrong;
+    /// exit 2 on an error that stops it loading
+    #[arg(long, value_name = "FILE")]
+    pub check: Option<String>,
 }
 
 pub fn load_robot(name_or_path: &str) -> Result<RobotModel> {
@@ -77,7 +81,7 @@ fn pose_json(t: &Isometry3<f64>) -> Value {
 }
 
 pub fn run(args: &ModelArgs) -> Result<()> {
-    let model = load_robot(&args.robot)?;
+    let model = load_robot(args.check.as_deref().unwrap_or(&args.robot))?;
     let x = match &args.state {
         Some(s) => parse_state(&model, s)?,
         None => model.default_state().as_slice().to_vec(),
@@ -97,10 +101,27 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         }
         BaseKind::Omni => json!({"kind": "omni"}),
     };
+    // the MPC's bounds (as wbmpc_core::ocp builds them): URDF limits less the margin, velocities scaled
+    let nb = model.base().n_controls();
+    let m = model.position_margin();
+    let q_lo: Vec<f64> = model.arm_joints().iter().map(|j| j.lower + m).collect();
+    let q_hi: Vec<f64> = model.arm_joints().iter().map(|j| j.upper - m).collect();
+    let v_max: Vec<f64> = model
+        .arm_joints()
+        .iter()
+        .map(|j| j.velocity * model.velocity_scale())
+        .collect();
     let joints: Vec<Value> = model
         .arm_joints()
         .iter()
-        .map(|j| json!({"name": j.name, "lower_rad": j.lower, "upper_rad": j.upper, "velocity_max_radps": j.velocity, "effort_max": j.effort}))
+        .enumerate()
+        .map(|(i, j)| json!({"name": j.name, "lower_rad": j.lower, "upper_rad": j.upper, "velocity_max_radps": j.velocity, "effort_max": j.effort,
+            "effective": {"lower_rad": q_lo[i], "upper_rad": q_hi[i], "velocity_max_radps": v_max[i]}}))
+        .collect();
+    let findings: Vec<Value> = model
+        .findings()
+        .iter()
+        .map(|f| json!({"field": f.field, "message": f.message}))
         .collect();
     let frames: Vec<Value> = (0..model.n_frames())
         .map(|i| {
@@ -129,6 +150,8 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         "manipulability": manip,
         "frames": frames,
         "collision_circles": model.collision_circles().iter().map(|c| json!({"link": c.link_name, "offset_m": [c.offset.x, c.offset.y, c.offset.z], "radius_m": c.radius})).collect::<Vec<_>>(),
+        "limits": {"position_margin_rad": model.position_margin(), "velocity_scale": model.velocity_scale(), "base_control_max": model.base_control_max()},
+        "findings": findings,
     });
     if args.json {
         println!("{}", serde_json::to_string(&out)?);
@@ -145,7 +168,23 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         out["base"],
         model.base_link()
     );
-    println!("ee         link '{}'", model.ee_link());
+    let o = model.link_from_ee().translation.vector;
+    println!(
+        "ee         link '{}', offset ({:.4}, {:.4}, {:.4}) m",
+        model.ee_link(),
+        o.x,
+        o.y,
+        o.z
+    );
+    if let Some(g) = model.gripper() {
+        println!(
+            "gripper    joints {} (open {}, closed {}), hand link '{}'",
+            g.joints.join(", "),
+            g.open,
+            g.closed,
+            g.hand_link
+        );
+    }
     println!(
         "state      nx = {} ({}),  nu = {} ({})",
         model.nx(),
@@ -153,13 +192,27 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         model.nu(),
         model.control_names().join(", ")
     );
-    println!("\narm joints            lower [rad]  upper [rad]  vmax [rad/s]");
-    for j in model.arm_joints() {
+    println!(
+        "\narm joints            URDF: lower [rad]  upper [rad]  vmax [rad/s]   MPC (margin {} rad, velocity x {}): lower  upper  vmax",
+        model.position_margin(),
+        model.velocity_scale()
+    );
+    for (i, j) in model.arm_joints().iter().enumerate() {
         println!(
-            "  {:<20} {:>10.4} {:>12.4} {:>12.4}",
-            j.name, j.lower, j.upper, j.velocity
+            "  {:<20} {:>16.4} {:>12.4} {:>12.4}   {:>10.4} {:>8.4} {:>8.4}",
+            j.name, j.lower, j.upper, j.velocity, q_lo[i], q_hi[i], v_max[i]
         );
     }
+    let base_names = &model.control_names()[..nb];
+    println!(
+        "base limits  {}",
+        base_names
+            .iter()
+            .zip(model.base_control_max())
+            .map(|(n, v)| format!("|{n}| <= {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     println!(
         "\nstate      [{}]",
         x.iter()
@@ -190,6 +243,15 @@ pub fn run(args: &ModelArgs) -> Result<()> {
             "  {:<14} offset ({:.2}, {:.2}, {:.2}) m  radius {:.2} m",
             c.link_name, c.offset.x, c.offset.y, c.offset.z, c.radius
         );
+    }
+    if args.check.is_some() {
+        println!(
+            "\ncheck: the file loads (every rule passed); {} finding(s)",
+            model.findings().len()
+        );
+        for f in model.findings() {
+            println!("  {}: {}", f.field, f.message);
+        }
     }
     Ok(())
 }

@@ -244,6 +244,16 @@ pub struct RobotModel {
     pub(crate) ready_pose: Vec<f64>,
     pub(crate) collision_circles: Vec<CollisionCircle>,
     pub(crate) gripper: Option<Gripper>,
+    /// what `wbmpc model --check` lists as missing or suspicious (the file loads regardless)
+    pub(crate) findings: Vec<Finding>,
+}
+
+/// Something a robot file leaves to a default, or that will probably not do what its author meant.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Finding {
+    /// the robot file's field or the URDF element it concerns, e.g. `ready_pose`, `link 'link2' <inertia>`
+    pub field: String,
+    pub message: String,
 }
 
 impl RobotModel {
@@ -614,7 +624,9 @@ impl RobotModel {
             None => None,
         };
         check_sim(&file, &tree, &wheel_joints, urdf_path).map_err(err)?;
+        let findings = super::findings::findings(&file, &tree, &arm, urdf_path);
         Ok(RobotModel {
+            findings,
             name: file.name,
             toml_path: toml_path.to_path_buf(),
             urdf_path: urdf_path.to_path_buf(),
@@ -698,6 +710,10 @@ impl RobotModel {
     }
     pub fn gripper(&self) -> Option<&Gripper> {
         self.gripper.as_ref()
+    }
+    /// What the robot file leaves to defaults or gets probably wrong (`wbmpc model --check`).
+    pub fn findings(&self) -> &[Finding] {
+        &self.findings
     }
     /// Look a link frame up by name.
     pub fn frame_id(&self, name: &str) -> Option<FrameId> {

@@ -42,6 +42,8 @@ pub struct TreeLink {
     /// the joint whose child this link is (None for the root)
     pub parent_joint: Option<usize>,
     pub mass: f64,
+    /// principal moments of inertia (eigenvalues of the URDF tensor), kg m^2
+    pub principal_inertia: [f64; 3],
     /// the collision shape, as far as a wheel check needs it
     pub collision: CollisionShape,
 }
@@ -307,6 +309,14 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<KinematicTree, ModelError> 
             name: robot.links[old].name.clone(),
             parent_joint: parent_of[old],
             mass: robot.links[old].inertial.mass.value,
+            principal_inertia: {
+                let i = &robot.links[old].inertial.inertia;
+                let m = nalgebra::Matrix3::new(
+                    i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+                );
+                let e = m.symmetric_eigenvalues();
+                [e[0], e[1], e[2]]
+            },
             collision: match robot.links[old].collision.first().map(|c| &c.geometry) {
                 None => CollisionShape::None,
                 Some(urdf_rs::Geometry::Cylinder { radius, .. })
