@@ -86,6 +86,25 @@ def test_casters_come_from_the_geometry(path):
         sim.close()
 
 
+@pytest.mark.parametrize("path", ROBOTS, ids=lambda p: p.stem)
+def test_the_gripper_closes_and_opens_to_the_robot_files_values(path):
+    from wbmpc_sim.physics import Sim
+
+    robot = load_robot(path)
+    sim = Sim(robot, load_world(EMPTY))
+    try:
+        x = [0.0, 0.0, 0.0] + robot.ready_pose
+        sim.reset(x)
+        for command, want in (("close", robot.gripper_closed), ("open", robot.gripper_open)):
+            st = sim.step([0.0] * sim.nu, x, command)
+            for _ in range(100):
+                st = sim.step([0.0] * sim.nu, x)
+            assert len(st["gripper_m"]) == len(robot.gripper_joints)
+            assert all(abs(v - want) < 0.005 for v in st["gripper_m"]), (command, st["gripper_m"])
+    finally:
+        sim.close()
+
+
 def test_omni_base_through_the_real_server():
     """The omni robot file as the robot file's comment says (no wheel keys) starts the server (its hello used to
     carry an infinite wheel speed, which JSON cannot say) and strafes sideways."""
