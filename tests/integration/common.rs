@@ -66,3 +66,48 @@ pub fn wbmpc_ok<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) ->
     );
     stdout
 }
+
+/// stdout and stderr of a finished command, for assertion messages.
+pub fn output_text(out: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// `wbmpc run ARGS --out DIR`, asserted to succeed; its metrics.json and its output.
+pub fn run_metrics<S: AsRef<std::ffi::OsStr>>(
+    args: impl IntoIterator<Item = S>,
+    dir: &Path,
+) -> (serde_json::Value, String) {
+    let out = wbmpc()
+        .arg("run")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .unwrap();
+    let text = output_text(&out);
+    assert!(out.status.success(), "{text}");
+    let m =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    (m, text)
+}
+
+/// A copy of the shipped robot file `robot` in a temp folder `tag`, its URDF path made absolute and `edit` applied.
+pub fn edited_robot(robot: &str, tag: &str, edit: impl FnOnce(String) -> String) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("wbmpc-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let robots = root().join("sim/robots");
+    let text = std::fs::read_to_string(robots.join(format!("{robot}.toml"))).unwrap();
+    let urdf_line = text.lines().find(|l| l.starts_with("urdf = ")).unwrap();
+    let urdf = urdf_line.trim_start_matches("urdf = ").trim_matches('"');
+    let text = text.replace(
+        urdf_line,
+        &format!("urdf = \"{}\"", robots.join(urdf).display()),
+    );
+    let file = dir.join(format!("{tag}.toml"));
+    std::fs::write(&file, edit(text)).unwrap();
+    file
+}

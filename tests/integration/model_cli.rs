@@ -1,10 +1,11 @@
 //! `wbmpc model`: the JSON a user checks a robot file with.
 use crate::common::wbmpc;
 
-#[test]
-fn model_json_has_the_documented_keys() {
+/// `wbmpc model --json ARGS`, asserted to succeed, parsed.
+fn model_json<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> serde_json::Value {
     let out = wbmpc()
-        .args(["model", "--robot", "panda-diffdrive", "--json"])
+        .args(["model", "--json"])
+        .args(args)
         .output()
         .unwrap();
     assert!(
@@ -12,7 +13,12 @@ fn model_json_has_the_documented_keys() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn model_json_has_the_documented_keys() {
+    let v = model_json(["--robot", "panda-diffdrive"]);
     for key in [
         "robot",
         "urdf",
@@ -97,23 +103,15 @@ fn a_closed_stdout_ends_the_output_quietly() {
 /// A gripper event in a behaviour for a robot without a gripper is a `check` error naming the robot.
 #[test]
 fn check_refuses_a_gripper_on_a_robot_without_one() {
-    let dir = std::env::temp_dir().join(format!("wbmpc-nogripper-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let robots = crate::common::root().join("sim/robots");
-    let text = std::fs::read_to_string(robots.join("xarm6-diffdrive.toml")).unwrap();
-    let start = text.find("[gripper]").unwrap();
-    let end = text.find("[limits]").unwrap();
-    let text = format!("{}{}", &text[..start], &text[end..])
-        .replace("name = \"xarm6-diffdrive\"", "name = \"xarm6-nogripper\"")
-        .replace(
-            "urdf = \"xarm6_diffdrive.urdf\"",
-            &format!(
-                "urdf = \"{}\"",
-                robots.join("xarm6_diffdrive.urdf").display()
-            ),
+    let robot = crate::common::edited_robot("xarm6-diffdrive", "nogripper", |text| {
+        let (start, end) = (
+            text.find("[gripper]").unwrap(),
+            text.find("[limits]").unwrap(),
         );
-    let robot = dir.join("xarm6-nogripper.toml");
-    std::fs::write(&robot, text).unwrap();
+        format!("{}{}", &text[..start], &text[end..])
+            .replace("name = \"xarm6-diffdrive\"", "name = \"xarm6-nogripper\"")
+    });
+    let dir = robot.parent().unwrap();
     let script = dir.join("grasp.rhai");
     std::fs::write(
         &script,
@@ -159,33 +157,13 @@ fn check_says_why_a_panda_behaviour_does_not_fit_the_xarm() {
 /// a file that breaks a rule exits 2 naming the file and the field.
 #[test]
 fn model_check_lists_what_is_missing_or_suspicious() {
-    let dir = std::env::temp_dir().join(format!("wbmpc-model-check-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let robots = crate::common::root().join("sim/robots");
-    let text = std::fs::read_to_string(robots.join("xarm6-diffdrive.toml")).unwrap();
-    let cut = text.find("[[collision_circles]]").unwrap();
-    let text = text[..cut]
-        .replace("ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]\n", "")
-        .replace(
-            "urdf = \"xarm6_diffdrive.urdf\"",
-            &format!(
-                "urdf = \"{}\"",
-                robots.join("xarm6_diffdrive.urdf").display()
-            ),
-        );
-    let file = dir.join("mine.toml");
-    std::fs::write(&file, &text).unwrap();
-    let out = wbmpc()
-        .args(["model", "--json", "--check"])
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut text = String::new();
+    let file = crate::common::edited_robot("xarm6-diffdrive", "model-check", |t| {
+        let cut = t.find("[[collision_circles]]").unwrap();
+        text = t[..cut].replace("ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]\n", "");
+        text.clone()
+    });
+    let v = model_json([std::ffi::OsStr::new("--check"), file.as_os_str()]);
     let fields: Vec<&str> = v["findings"]
         .as_array()
         .unwrap()

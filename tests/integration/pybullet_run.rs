@@ -45,31 +45,20 @@ fn reach_behaviour_within_5_mm_in_pybullet_for_every_robot_file() {
         let name = robot.file_stem().unwrap().to_string_lossy().into_owned();
         let dir =
             std::env::temp_dir().join(format!("wbmpc-pb-reach-{name}-{}", std::process::id()));
-        let out = wbmpc()
-            .args([
-                "run",
+        let robot = robot.display().to_string();
+        let (m, text) = crate::common::run_metrics(
+            [
                 "behaviours/reach.rhai",
                 "--sim",
                 "pybullet",
                 "--world",
                 "empty",
                 "--no-record",
-            ])
-            .arg("--robot")
-            .arg(&robot)
-            .arg("--out")
-            .arg(&dir)
-            .output()
-            .unwrap();
-        let text = format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
+                "--robot",
+                &robot,
+            ],
+            &dir,
         );
-        assert!(out.status.success(), "{name}: {text}");
-        let m: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap())
-                .unwrap();
         assert_eq!(m["success"], true, "{name}: {text}");
         let err = m["ee_position_error_m"]["final"].as_f64().unwrap();
         eprintln!("{name}: reach.rhai final EE error {err:.4} m in pybullet");
@@ -99,27 +88,19 @@ b
 "#,
     )
     .unwrap();
-    let run = |robot: &str| {
-        wbmpc()
-            .args(["run"])
-            .arg(&script)
-            .args([
-                "--sim", "pybullet", "--world", "empty", "--robot", robot, "--out",
-            ])
-            .arg(dir.join(robot))
-            .output()
-            .unwrap()
+    let script = script.display().to_string();
+    let args = |robot: &'static str| {
+        [
+            script.clone(),
+            "--sim".into(),
+            "pybullet".into(),
+            "--world".into(),
+            "empty".into(),
+            "--robot".into(),
+            robot.into(),
+        ]
     };
-    let out = run("panda-omni");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "{text}");
-    let metrics = dir.join("panda-omni/metrics.json");
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(metrics).unwrap()).unwrap();
+    let (m, text) = crate::common::run_metrics(args("panda-omni"), &dir.join("panda-omni"));
     assert_eq!(m["success"], true, "{text}");
     let rec = wbmpc_record::read_mcap(&dir.join("panda-omni/run.mcap")).unwrap();
     let x = &rec.data.ticks.last().unwrap().x;
@@ -135,7 +116,11 @@ b
         x[2]
     );
     // a diff-drive robot is told why not
-    let out = run("panda-diffdrive");
+    let out = wbmpc()
+        .arg("run")
+        .args(args("panda-diffdrive"))
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(

@@ -864,6 +864,11 @@ pub(crate) fn register(engine: &mut Engine, session: Arc<Session>) {
         "requires_base",
         move |kind: ImmutableString, why: ImmutableString| -> Res<()> {
             let have = &s.ctx.robot.base_kind;
+            if !matches!(kind.as_str(), "diff-drive" | "omni") {
+                return Err(rt(format!(
+                    "requires_base(\"{kind}\"): the base kinds are \"diff-drive\" and \"omni\""
+                )));
+            }
             if kind.as_str() == have {
                 return Ok(());
             }

@@ -41,8 +41,11 @@ pub fn push_link(model: &RobotModel, at: PushAt) -> String {
     }
 }
 
+/// (t_s, link, force N (world frame), duration s)
+type Push = (f64, String, [f64; 3], f64);
+
 /// The pushes with their links resolved on the default robot.
-fn resolved_pushes() -> Result<Vec<(f64, String, [f64; 3], f64)>> {
+fn resolved_pushes() -> Result<Vec<Push>> {
     let model = crate::commands::model::load_robot(crate::commands::model::DEFAULT_ROBOT)?;
     Ok(PUSHES
         .iter()
@@ -53,7 +56,7 @@ fn resolved_pushes() -> Result<Vec<(f64, String, [f64; 3], f64)>> {
 const REJECT_KEY: &str = "reject_disturbances: true";
 
 /// The max EE position error of a run, and of each push until the next (or the end).
-fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, String, [f64; 3], f64)]) -> Vec<f64> {
+fn errors(samples: &[crate::run::TickSample], pushes: &[Push]) -> Vec<f64> {
     pushes
         .iter()
         .enumerate()
@@ -75,7 +78,7 @@ fn errors(samples: &[crate::run::TickSample], pushes: &[(f64, String, [f64; 3], 
         .collect()
 }
 
-fn words(file: &str, pushes: &[(f64, String, [f64; 3], f64)]) -> Vec<String> {
+fn words(file: &str, pushes: &[Push]) -> Vec<String> {
     let mut words = vec![file.to_string(), "--sim".into(), "pybullet".into()];
     for (t, link, f, d) in pushes {
         words.push(format!("--push={t},{link},{},{},{},{d}", f[0], f[1], f[2]));
@@ -89,7 +92,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     }
     let path = paths::project_root()?.join("behaviours/hold_under_push.rhai");
     let file = path.display().to_string();
-    let pushes: &[(f64, String, [f64; 3], f64)] = &resolved_pushes()?;
+    let pushes: &[Push] = &resolved_pushes()?;
     let out = run_one(dir, "wbmpc", words(&file, pushes))?;
     let m = &out.metrics;
     let err = m.ee_position_error_m.max;

@@ -468,7 +468,7 @@ impl RobotModel {
             if joint_arm_index[j].is_some() {
                 return Err(err(format!("arm joint '{name}' is listed twice")));
             }
-            if !(tj.velocity > 0.0) {
+            if tj.velocity.is_nan() || tj.velocity <= 0.0 {
                 return Err(err(format!(
                     "arm joint '{name}' has velocity limit {} in {}: the MPC could not move it; fix: set \
                      <limit velocity=\"...\"> (rad/s)",
