@@ -205,3 +205,51 @@ fn model_check_lists_what_is_missing_or_suspicious() {
         "{err}"
     );
 }
+
+/// `ee()` and `base()` in scripts are the robot file's EE frame (its offset included) and base frame at the start,
+/// on every shipped robot; `posture("ready")` is its ready pose.
+#[test]
+fn scripts_get_the_robot_files_ee_base_and_ready_pose() {
+    let dir = std::env::temp_dir().join(format!("wbmpc-ee-base-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for robot in crate::common::robot_files() {
+        let model = wbmpc_core::model::RobotModel::load(&robot).unwrap();
+        let o = model.link_from_ee().translation.vector;
+        let ready: Vec<String> = model.ready_pose().iter().map(|v| format!("{v:?}")).collect();
+        let script = dir.join("roles.rhai");
+        std::fs::write(
+            &script,
+            format!(
+                r#"let want = frame("{ee}") * vec3({x:?}, {y:?}, {z:?});
+if (ee().position - want).norm() > 1e-12 {{ throw "ee() is not the EE frame"; }}
+if (base().position - frame("{base}").position).norm() > 1e-12 {{ throw "base() is not the base frame"; }}
+let q = ready_pose();
+let r = [{ready}];
+for i in 0..r.len() {{ if q[i] != r[i] {{ throw "ready_pose() is not the robot file's"; }} }}
+let b = behaviour("roles");
+b.stage("s", #{{ duration: 1.0, tasks: [ee_pose(hold(ee())), posture("ready")] }});
+b
+"#,
+                ee = model.ee_link(),
+                base = model.base_link(),
+                x = o.x,
+                y = o.y,
+                z = o.z,
+                ready = ready.join(", ")
+            ),
+        )
+        .unwrap();
+        let out = wbmpc()
+            .args(["check", "--robot"])
+            .arg(&robot)
+            .arg(&script)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            robot.display(),
+            crate::common::output_text(&out)
+        );
+    }
+}
