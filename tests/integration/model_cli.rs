@@ -215,7 +215,11 @@ fn scripts_get_the_robot_files_ee_base_and_ready_pose() {
     for robot in crate::common::robot_files() {
         let model = wbmpc_core::model::RobotModel::load(&robot).unwrap();
         let o = model.link_from_ee().translation.vector;
-        let ready: Vec<String> = model.ready_pose().iter().map(|v| format!("{v:?}")).collect();
+        let ready: Vec<String> = model
+            .ready_pose()
+            .iter()
+            .map(|v| format!("{v:?}"))
+            .collect();
         let script = dir.join("roles.rhai");
         std::fs::write(
             &script,

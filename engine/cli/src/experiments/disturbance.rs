@@ -164,3 +164,20 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     print!("{report}");
     Ok(ok)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pushes_land_on_the_robot_files_base_and_hand() {
+        let robots = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        let link = |robot: &str, at| push_link(&RobotModel::resolve(robot, &robots).unwrap(), at);
+        assert_eq!(link("panda-diffdrive", PushAt::Hand), "panda_hand");
+        assert_eq!(
+            link("xarm6-diffdrive", PushAt::Hand),
+            "xarm_gripper_base_link"
+        );
+        assert_eq!(link("panda-omni", PushAt::Base), "base_link");
+    }
+}
