@@ -1,10 +1,11 @@
 //! `wbmpc model`: the JSON a user checks a robot file with.
 use crate::common::wbmpc;
 
-#[test]
-fn model_json_has_the_documented_keys() {
+/// `wbmpc model --json ARGS`, asserted to succeed, parsed.
+fn model_json<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> serde_json::Value {
     let out = wbmpc()
-        .args(["model", "--robot", "panda-diffdrive", "--json"])
+        .args(["model", "--json"])
+        .args(args)
         .output()
         .unwrap();
     assert!(
@@ -12,7 +13,12 @@ fn model_json_has_the_documented_keys() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn model_json_has_the_documented_keys() {
+    let v = model_json(["--robot", "panda-diffdrive"]);
     for key in [
         "robot",
         "urdf",
@@ -92,4 +98,162 @@ fn a_closed_stdout_ends_the_output_quietly() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{:?}: {stderr}", out.status);
     assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+/// A gripper event in a behaviour for a robot without a gripper is a `check` error naming the robot.
+#[test]
+fn check_refuses_a_gripper_on_a_robot_without_one() {
+    let robot = crate::common::edited_robot("xarm6-diffdrive", "nogripper", |text| {
+        let (start, end) = (
+            text.find("[gripper]").unwrap(),
+            text.find("[limits]").unwrap(),
+        );
+        format!("{}{}", &text[..start], &text[end..])
+            .replace("name = \"xarm6-diffdrive\"", "name = \"xarm6-nogripper\"")
+    });
+    let dir = robot.parent().unwrap();
+    let script = dir.join("grasp.rhai");
+    std::fs::write(
+        &script,
+        "let b = behaviour(\"grasp\");\nb.stage(\"s\", #{ duration: 1.0, tasks: [ee_pose(hold())],\n    on_end: close_gripper() });\nb\n",
+    )
+    .unwrap();
+    let out = wbmpc()
+        .args(["check", "--robot"])
+        .arg(&robot)
+        .arg(&script)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("{}:3:13: close_gripper(): robot 'xarm6-nogripper' has no gripper (its robot file has no [gripper] section)", script.display())),
+        "{err}"
+    );
+}
+
+/// A behaviour written for one robot says why when checked on another.
+#[test]
+fn check_says_why_a_panda_behaviour_does_not_fit_the_xarm() {
+    let out = wbmpc()
+        .args([
+            "check",
+            "--robot",
+            "xarm6-diffdrive",
+            "behaviours/door.rhai",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("behaviours/door.rhai:")
+            && err.contains("this behaviour is written for robot panda-diffdrive (its standing points, block pose and posture weights were tuned on the Panda); this run's robot is 'xarm6-diffdrive'"),
+        "{err}"
+    );
+}
+
+/// `wbmpc model --check FILE`: what a loadable file leaves to defaults or gets wrong, and the effective limits;
+/// a file that breaks a rule exits 2 naming the file and the field.
+#[test]
+fn model_check_lists_what_is_missing_or_suspicious() {
+    let mut text = String::new();
+    let file = crate::common::edited_robot("xarm6-diffdrive", "model-check", |t| {
+        let cut = t.find("[[collision_circles]]").unwrap();
+        text = t[..cut].replace("ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]\n", "");
+        text.clone()
+    });
+    let v = model_json([std::ffi::OsStr::new("--check"), file.as_os_str()]);
+    let fields: Vec<&str> = v["findings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["field"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        fields,
+        [
+            "ready_pose",
+            "collision_circles",
+            "sim.arm_kp",
+            "sim.caster_links",
+            "link 'link2' <inertia>",
+            "link 'link3' <inertia>"
+        ]
+    );
+    let j3 = &v["joints"][2];
+    assert_eq!(j3["upper_rad"], 0.19198);
+    assert!((j3["effective"]["upper_rad"].as_f64().unwrap() - 0.14198).abs() < 1e-12);
+    // breaking a rule: exit 2, file and field named
+    std::fs::write(
+        &file,
+        text.replace("wheel_radius_m = 0.1", "wheel_radius_m = 0.2"),
+    )
+    .unwrap();
+    let out = wbmpc()
+        .args(["model", "--check"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "failed to load robot '{}': [base] wheel_radius_m = 0.2 but wheel 'left_wheel_joint'",
+            file.display()
+        )),
+        "{err}"
+    );
+}
+
+/// `ee()` and `base()` in scripts are the robot file's EE frame (its offset included) and base frame at the start,
+/// on every shipped robot; `posture("ready")` is its ready pose.
+#[test]
+fn scripts_get_the_robot_files_ee_base_and_ready_pose() {
+    let dir = std::env::temp_dir().join(format!("wbmpc-ee-base-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for robot in crate::common::robot_files() {
+        let model = wbmpc_core::model::RobotModel::load(&robot).unwrap();
+        let o = model.link_from_ee().translation.vector;
+        let ready: Vec<String> = model
+            .ready_pose()
+            .iter()
+            .map(|v| format!("{v:?}"))
+            .collect();
+        let script = dir.join("roles.rhai");
+        std::fs::write(
+            &script,
+            format!(
+                r#"let want = frame("{ee}") * vec3({x:?}, {y:?}, {z:?});
+if (ee().position - want).norm() > 1e-12 {{ throw "ee() is not the EE frame"; }}
+if (base().position - frame("{base}").position).norm() > 1e-12 {{ throw "base() is not the base frame"; }}
+let q = ready_pose();
+let r = [{ready}];
+for i in 0..r.len() {{ if q[i] != r[i] {{ throw "ready_pose() is not the robot file's"; }} }}
+let b = behaviour("roles");
+b.stage("s", #{{ duration: 1.0, tasks: [ee_pose(hold(ee())), posture("ready")] }});
+b
+"#,
+                ee = model.ee_link(),
+                base = model.base_link(),
+                x = o.x,
+                y = o.y,
+                z = o.z,
+                ready = ready.join(", ")
+            ),
+        )
+        .unwrap();
+        let out = wbmpc()
+            .args(["check", "--robot"])
+            .arg(&robot)
+            .arg(&script)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            robot.display(),
+            crate::common::output_text(&out)
+        );
+    }
 }

@@ -13,23 +13,40 @@ use rhai::{Array, Dynamic, EvalAltResult, ImmutableString, Map, NativeCallContex
 #[export_module]
 pub(crate) mod events {
     use crate::api::coerce::Event;
-    use crate::defs::EventDef;
     use crate::plan::GripperCommand;
 
-    /// Open the gripper (for `on_start` / `on_end`).
+    /// Open the gripper (for `on_start` / `on_end`); an error on a robot without a gripper.
     /// ```rhai
     /// on_start: open_gripper()
     /// ```
-    pub fn open_gripper() -> Event {
-        EventDef(GripperCommand::Open)
+    #[rhai_fn(return_raw)]
+    pub fn open_gripper(ctx: NativeCallContext) -> Res<Event> {
+        gripper_event(&ctx, "open_gripper", GripperCommand::Open)
     }
-    /// Close the gripper (for `on_start` / `on_end`).
+    /// Close the gripper (for `on_start` / `on_end`); an error on a robot without a gripper.
     /// ```rhai
     /// on_end: close_gripper()
     /// ```
-    pub fn close_gripper() -> Event {
-        EventDef(GripperCommand::Close)
+    #[rhai_fn(return_raw)]
+    pub fn close_gripper(ctx: NativeCallContext) -> Res<Event> {
+        gripper_event(&ctx, "close_gripper", GripperCommand::Close)
     }
+}
+
+/// A gripper event, refused for a robot whose file has no gripper.
+fn gripper_event(
+    ctx: &NativeCallContext,
+    name: &str,
+    command: GripperCommand,
+) -> Res<crate::defs::EventDef> {
+    let s = Session::of(ctx)?;
+    if s.ctx.robot.gripper_joints.is_empty() {
+        return Err(rt(format!(
+            "{name}(): robot '{}' has no gripper (its robot file has no [gripper] section)",
+            s.ctx.robot.name
+        )));
+    }
+    Ok(crate::defs::EventDef(command))
 }
 
 /// Behaviours and stages.

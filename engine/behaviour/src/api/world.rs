@@ -31,6 +31,72 @@ pub(crate) mod frames {
         Err(rt(format!("unknown frame '{name}'{known}")))
     }
 
+    /// The robot's end-effector frame (the robot file's `[end_effector]`) at the start state: a
+    /// robot-independent name for where the gripper is.
+    /// ```rhai
+    /// let target = ee().moved(vec3(0.3, 0, 0));
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn ee(ctx: NativeCallContext) -> Res<Pose> {
+        Ok(Session::of(&ctx)?.ctx.robot.world_from_ee_start)
+    }
+
+    /// The robot's base frame (on the floor) at the start state.
+    /// ```rhai
+    /// let ahead = base() * vec3(1, 0, 0);
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn base(ctx: NativeCallContext) -> Res<Pose> {
+        Ok(Session::of(&ctx)?.ctx.robot.world_from_base_start)
+    }
+
+    /// A behaviour written for some robots (robot file names) says so and why: on any other robot
+    /// it fails to compile with that reason.
+    /// ```rhai
+    /// requires_robot(["panda-diffdrive"], "the door distances are tuned to the Panda's reach");
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn requires_robot(ctx: NativeCallContext, names: Array, why: ImmutableString) -> Res<()> {
+        let s = Session::of(&ctx)?;
+        let robot = &s.ctx.robot.name;
+        let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+        if names.iter().any(|n| n == robot) {
+            return Ok(());
+        }
+        Err(rt(format!(
+            "this behaviour is written for robot {} ({why}); this run's robot is '{robot}'",
+            names.join(" or ")
+        )))
+    }
+
+    /// A behaviour written for a base kind ("diff-drive" or "omni") says so and why: on a robot
+    /// with the other kind it fails to compile with that reason.
+    /// ```rhai
+    /// requires_base("diff-drive", "the wheel-speed cost assumes two wheels");
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn requires_base(
+        ctx: NativeCallContext,
+        kind: ImmutableString,
+        why: ImmutableString,
+    ) -> Res<()> {
+        let s = Session::of(&ctx)?;
+        let have = &s.ctx.robot.base_kind;
+        if !matches!(kind.as_str(), "diff-drive" | "omni") {
+            return Err(rt(format!(
+                "requires_base(\"{kind}\"): the base kinds are \"diff-drive\" and \"omni\""
+            )));
+        }
+        if kind.as_str() == have {
+            return Ok(());
+        }
+        Err(rt(format!(
+            "this behaviour needs a{} {kind} base ({why}); robot '{}' has a {have} base",
+            if kind.starts_with('o') { "n" } else { "" },
+            s.ctx.robot.name
+        )))
+    }
+
     /// The arm's ready posture, rad.
     /// ```rhai
     /// let q = ready_pose();

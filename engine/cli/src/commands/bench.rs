@@ -31,7 +31,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "riccati", value_parser = parse_name::<QpSolver>)]
     pub qp: QpSolver,
     /// robot name or file
-    #[arg(long, default_value = "panda-diffdrive")]
+    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
     pub robot: String,
     /// print one JSON object on the last line
     #[arg(long)]

@@ -42,7 +42,7 @@ pub struct RunArgs {
     #[arg(long, default_value = "empty")]
     pub world: String,
     /// robot name or file
-    #[arg(long, default_value = "panda-diffdrive")]
+    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
     pub robot: String,
     /// controller: wbmpc (the whole-body MPC) or ik-wbc (the IK-based WBC baseline)
     #[arg(long, default_value = "wbmpc", value_parser = parse_name::<ControllerKind>)]
@@ -128,7 +128,7 @@ impl Default for RunArgs {
             behaviour: "reach".into(),
             sim: SimChoice::Kinematic,
             world: "empty".into(),
-            robot: "panda-diffdrive".into(),
+            robot: crate::commands::model::DEFAULT_ROBOT.into(),
             controller: ControllerKind::Wbmpc,
             qp: QpSolver::Riccati,
             ik_gain: None,

@@ -12,28 +12,60 @@ use anyhow::{bail, Context, Result};
 use serde_json::json;
 use std::fmt::Write;
 use std::path::Path;
+use wbmpc_core::model::RobotModel;
 use wbmpc_runtime::Push;
 
-/// (t_s, link, force N (world frame), duration s)
-pub const PUSHES: [(f64, &str, [f64; 3], f64); 4] = [
-    (3.0, "base_link", [0.0, 120.0, 0.0], 0.5),
-    (7.0, "base_link", [150.0, 0.0, 0.0], 0.5),
-    (11.0, "panda_hand", [0.0, -30.0, 0.0], 0.4),
-    (15.0, "base_link", [-100.0, -100.0, 0.0], 0.5),
+/// Where a push lands: the robot file's base link, or its hand (the link the gripper's fingers hang from, the EE
+/// link without a gripper). Named by role so the experiment runs on any robot file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PushAt {
+    Base,
+    Hand,
+}
+
+/// (t_s, where, force N (world frame), duration s)
+pub const PUSHES: [(f64, PushAt, [f64; 3], f64); 4] = [
+    (3.0, PushAt::Base, [0.0, 120.0, 0.0], 0.5),
+    (7.0, PushAt::Base, [150.0, 0.0, 0.0], 0.5),
+    (11.0, PushAt::Hand, [0.0, -30.0, 0.0], 0.4),
+    (15.0, PushAt::Base, [-100.0, -100.0, 0.0], 0.5),
 ];
+
+/// The link a push at `at` is applied to on `model`.
+pub fn push_link(model: &RobotModel, at: PushAt) -> String {
+    match at {
+        PushAt::Base => model.base_link().to_string(),
+        PushAt::Hand => model
+            .gripper()
+            .map(|g| g.hand_link.clone())
+            .unwrap_or_else(|| model.ee_link().to_string()),
+    }
+}
+
+/// The pushes with their links resolved on the default robot.
+fn resolved_pushes() -> Result<Vec<Push>> {
+    let model = crate::commands::model::load_robot(crate::commands::model::DEFAULT_ROBOT)?;
+    Ok(PUSHES
+        .iter()
+        .map(|(t, at, f, d)| Push {
+            t_s: *t,
+            link: push_link(&model, *at),
+            force_n: *f,
+            duration_s: *d,
+        })
+        .collect())
+}
 
 const REJECT_KEY: &str = "reject_disturbances: true";
 
 /// The max EE position error of a run, and of each push until the next (or the end).
-fn errors(
-    samples: &[wbmpc_runtime::TickRecord],
-    pushes: &[(f64, &str, [f64; 3], f64)],
-) -> Vec<f64> {
+fn errors(samples: &[wbmpc_runtime::TickRecord], pushes: &[Push]) -> Vec<f64> {
     pushes
         .iter()
         .enumerate()
-        .map(|(i, (t, _, _, _))| {
-            let until = pushes.get(i + 1).map_or(f64::INFINITY, |p| p.0);
+        .map(|(i, p)| {
+            let t = &p.t_s;
+            let until = pushes.get(i + 1).map_or(f64::INFINITY, |p| p.t_s);
             samples
                 .iter()
                 .filter(|s| s.t >= *t && s.t < until)
@@ -50,19 +82,11 @@ fn errors(
         .collect()
 }
 
-fn run_args(file: &str, pushes: &[(f64, &str, [f64; 3], f64)]) -> RunArgs {
+fn run_args(file: &str, pushes: &[Push]) -> RunArgs {
     RunArgs {
         behaviour: file.to_string(),
         sim: SimChoice::Pybullet,
-        push: pushes
-            .iter()
-            .map(|(t, link, f, d)| Push {
-                t_s: *t,
-                link: link.to_string(),
-                force_n: *f,
-                duration_s: *d,
-            })
-            .collect(),
+        push: pushes.to_vec(),
         ..RunArgs::default()
     }
 }
@@ -73,7 +97,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     }
     let path = paths::project_root()?.join("behaviours/hold_under_push.rhai");
     let file = path.display().to_string();
-    let pushes: &[(f64, &str, [f64; 3], f64)] = &PUSHES;
+    let pushes: &[Push] = &resolved_pushes()?;
     let out = run_one(dir, "wbmpc", run_args(&file, pushes))?;
     let m = &out.metrics;
     let err = m.ee_position_error_m.max;
@@ -88,7 +112,8 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     let mut report = String::from("# Disturbance rejection (paper Fig. 5)\n\n");
     writeln!(report, "`behaviours/hold_under_push.rhai` (EE pose fixed, no base reference, the stage with `{REJECT_KEY}`) in pybullet with these pushes:\n")?;
     report.push_str("| t [s] | link | force [N] | duration [s] |\n|---|---|---|---|\n");
-    for (t, link, f, d) in pushes {
+    for p in pushes {
+        let (t, link, f, d) = (p.t_s, &p.link, p.force_n, p.duration_s);
         writeln!(
             report,
             "| {t} | {link} | ({}, {}, {}) | {d} |",
@@ -124,7 +149,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     } else {
         report.push_str("\n|---|---|---|\n");
     }
-    for (i, (t, link, _, _)) in pushes.iter().enumerate() {
+    for (i, Push { t_s: t, link, .. }) in pushes.iter().enumerate() {
         write!(report, "| {t} | {link} | {:.4} |", per_push[i])?;
         if let Some(c) = control_per_push.get(i) {
             write!(report, " {c:.4} |")?;
@@ -133,10 +158,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     }
     report.push_str("\nThe pushes on the base are absorbed by the base and arm moving together (the EE error stays at its hold level). The push on the hand holds the arm's joints back against pybullet's joint controllers, which follow the MPC's velocity commands through their damping (`sim/`): without the estimate the MPC, whose model has the joints move as commanded, settles where its restoring command balances the push, and the hold weight hardly matters there (1 / 10 / 100 gave 0.0533 / 0.0503 / 0.0499 m, measured before the estimate existed). With `reject_disturbances` it sees the joints move slower than commanded, estimates the offset (time constant 0.1 s, `ControllerSettings::disturbance_time_constant_s`) and commands that much more until the arm is back. The estimate stays off where the arm pushes against a constraint on purpose: on in every stage of the door behaviour it winds up against the grasped handle and the door failed 5 of 5.\n");
     let ee: Vec<_> = out.records.iter().step_by(5).map(|t| json!({"t": t.t, "ee": t.ee_position, "ref": t.ee_reference, "base": [t.x[0], t.x[1]]})).collect();
-    let pushes_json: Vec<_> = pushes
-        .iter()
-        .map(|(t, l, f, d)| json!({"t_s": t, "link": l, "force_n": f, "duration_s": d}))
-        .collect();
+    let pushes_json = serde_json::to_value(pushes)?;
     write_outputs(
         dir,
         &json!({"experiment": "disturbance", "sim": "pybullet", "ee_position_error_max_m": err, "pushes": pushes_json, "base_displacement_max_m": base_shift, "ee_position_error_max_per_push_m": per_push, "without_estimate": control_json, "trace": ee}),
@@ -144,4 +166,21 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     )?;
     print!("{report}");
     Ok(ok)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pushes_land_on_the_robot_files_base_and_hand() {
+        let robots = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        let link = |robot: &str, at| push_link(&RobotModel::resolve(robot, &robots).unwrap(), at);
+        assert_eq!(link("panda-diffdrive", PushAt::Hand), "panda_hand");
+        assert_eq!(
+            link("xarm6-diffdrive", PushAt::Hand),
+            "xarm_gripper_base_link"
+        );
+        assert_eq!(link("panda-omni", PushAt::Base), "base_link");
+    }
 }
