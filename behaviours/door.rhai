@@ -14,18 +14,8 @@
 //   retract  the arm returns to its ready posture; ends when the door is closed and the base is through
 // exit, close and retract are the paper's one Exit stage. Unlike Table II, grasp and open also give the base a
 // task (a standing point, then zero wheel speeds): left free, the base wanders into the leaf's swing.
-// Every stage but retract also keeps the arm's joints near the ready posture at a low weight (arm::centre).
-// Without it the arm drifted along its self-motion while it turned the handle: panda_joint1 sat within
-// 0.07 rad of its lower URDF limit from the open stage on, and in exit the base had to turn to give the arm
-// its reach, wheels at their +-10 rad/s limit in 282 of exit's 700 ticks and the base swinging +-0.2 m about
-// the doorway line. With it the base backs through the doorway with the arm in front of it and the wheels
-// never saturate in exit; panda_joint1 keeps 1.13 rad from its limits, and joint-ticks within 0.1 rad of a
-// URDF limit fall from 2572 to 595 (panda_joint6 still comes within 0.03 rad of its upper URDF limit in
-// exit; pybullet, unperturbed).
-// The base now turns round at the start of block instead (about 1 s at the wheel limit).
-// Measured window (wbmpc experiment door, 5 perturbed runs each): CENTRE_W 0.01 to 0.05 succeed 5 of 5;
-// 0.003 fails 5 of 5 (failed solves at the start of block, safe stop at 14.7 s), 0.1 fails 5 of 5 (the door
-// never opens, safe stop).
+// Every stage but retract also keeps the arm's joints near the ready posture at a low weight (arm::centre;
+// why and the measured weight window: docs/tuning.md, "Door behaviour").
 // Every keypoint comes from the world's door frames, so moving or turning the door in the world file moves them.
 import "door_tools" as door;
 import "arm" as arm;
