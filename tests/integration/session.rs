@@ -256,3 +256,66 @@ fn the_embed_example_ends_with_the_error_of_wbmpc_run() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A pick-and-place written the obvious way: each stage moves the EE along a line to a point and ends on
+/// `ee_error_below` alone. The condition compares with the stage's target (the line's end), not the point
+/// moving along it, so every stage runs until the EE is there: the EE passes within 1 cm of every point.
+#[test]
+fn stages_ending_on_ee_error_below_alone_pass_through_every_point() {
+    let p = project();
+    let robot = p.robot("panda-diffdrive").unwrap();
+    let world = p.world("empty").unwrap();
+    let file = behaviour(
+        "pick_and_place",
+        r#"// pick at A, place at B, back over A: each stage ends when the EE is at its point
+let start = ee();
+let a = pose(vec3(0.9, 0.3, 0.5), start.rotation);
+let b = pose(vec3(0.9, -0.3, 0.7), start.rotation);
+let pick = behaviour("pick_and_place");
+pick.stage("to_a", #{ tasks: [ee_pose(line_to(a, 2.0)).weight(10.0)], end_when: ee_error_below(0.01), timeout: 15.0 });
+pick.stage("to_b", #{ tasks: [ee_pose(line_to(b, 2.0)).weight(10.0)], end_when: ee_error_below(0.01), timeout: 15.0 });
+pick.stage("back", #{ tasks: [ee_pose(line_to(a, 2.0)).weight(10.0)], end_when: ee_error_below(0.01), timeout: 15.0 });
+pick"#,
+    );
+    let plan = p.compile(&file, &robot, &world).unwrap();
+    let mut session =
+        Session::new(robot.clone(), &world, plan, SessionSettings::default()).unwrap();
+    let mut sim = KinematicSim::new(robot, 10);
+    let points = [[0.9, 0.3, 0.5], [0.9, -0.3, 0.7]];
+    let mut closest = [f64::INFINITY; 2];
+    let out = run_to_end(
+        &mut session,
+        &mut sim,
+        RunOptions {
+            max_duration_s: 50.0,
+            ..RunOptions::default()
+        },
+        &mut |r| {
+            for (c, q) in closest.iter_mut().zip(&points) {
+                let d = (0..3)
+                    .map(|i| (r.ee_position[i] - q[i]).powi(2))
+                    .sum::<f64>();
+                *c = c.min(d.sqrt());
+            }
+        },
+    )
+    .unwrap();
+    let m = &out.metrics;
+    assert_eq!(m.end_reason, "finished", "{:?}", m.diagnostics);
+    assert!(m.success, "{:?}", m.diagnostics);
+    let names: Vec<&str> = m.stages.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["to_a", "to_b", "back"]);
+    for s in &m.stages {
+        // each line takes 2 s: a stage that ended before its line did would not have been there
+        assert!(
+            s.end_s - s.start_s >= 2.0,
+            "{} lasted {:.2} s",
+            s.name,
+            s.end_s - s.start_s
+        );
+    }
+    assert!(
+        closest.iter().all(|c| *c < 0.01),
+        "closest approach to A, B: {closest:?} m"
+    );
+}

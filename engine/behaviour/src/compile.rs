@@ -193,12 +193,18 @@ fn resolve_condition(
         CondDef::EeError {
             position_m,
             rotation_rad,
+            moving,
         } => Condition::EeError {
             position_m: *position_m,
             rotation_rad: *rotation_rad,
+            moving: *moving,
             task: find(
                 |k| matches!(k, TaskKind::EePose { .. } | TaskKind::EePosition),
-                "ee_error_below (an ee_pose or ee_position task)",
+                if *moving {
+                    "tracking_error_below (an ee_pose or ee_position task)"
+                } else {
+                    "ee_error_below (an ee_pose or ee_position task)"
+                },
             )?,
         },
         CondDef::BaseError { m } => Condition::BaseError {

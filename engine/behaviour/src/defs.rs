@@ -79,8 +79,14 @@ impl TaskDef {
 /// `Condition` in scripts; EE / base error conditions find their task when the stage is built.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CondDef {
-    EeError { position_m: f64, rotation_rad: f64 },
-    BaseError { m: f64 },
+    EeError {
+        position_m: f64,
+        rotation_rad: f64,
+        moving: bool,
+    },
+    BaseError {
+        m: f64,
+    },
     Plain(Condition),
     All(Vec<CondDef>),
     Any(Vec<CondDef>),

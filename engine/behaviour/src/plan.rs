@@ -186,6 +186,18 @@ pub enum Reference {
     Posture(Option<DVector<f64>>),
 }
 
+impl Reference {
+    /// How long the reference moves after its anchor's start, s (0 for constant references).
+    pub fn duration(&self) -> f64 {
+        match self {
+            Reference::Pose(t) => t.duration(),
+            Reference::Position2(t) => t.duration(),
+            Reference::Heading(t) => t.duration(),
+            Reference::Velocity(_) | Reference::Posture(_) => 0.0,
+        }
+    }
+}
+
 /// A reference over time: a start value (fixed, or measured at the anchor stage's start) followed by
 /// timed segments; after the last segment it holds its end value.
 #[derive(Clone, Debug, PartialEq)]
@@ -355,17 +367,21 @@ impl<V: TrackValue> Track<V> {
 /// A predicate on the measured state, evaluated natively (no script) once per tick.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Condition {
-    /// EE within `position_m` (and `rotation_rad`) of the stage's EE reference now
+    /// EE within `position_m` (and `rotation_rad`) of the stage's EE target (`moving` false: the end
+    /// value of its track) or of its moving reference now (`moving` true)
     EeError {
         position_m: f64,
         rotation_rad: f64,
         task: TaskId,
+        moving: bool,
     },
-    /// base within `m` of the stage's base-position reference now
+    /// base within `m` of the stage's base-position target (the end value of its track)
     BaseError {
         m: f64,
         task: TaskId,
     },
+    /// every track of the stage has reached its end value
+    TrackDone,
     /// a world joint (e.g. the door hinge) above / below a value
     WorldJointAbove {
         joint: String,
@@ -403,11 +419,22 @@ impl Condition {
             Condition::EeError {
                 position_m,
                 rotation_rad,
+                moving,
                 ..
             } => {
-                format!("ee error < {position_m} m, {rotation_rad} rad")
+                let what = if *moving {
+                    "ee tracking error"
+                } else {
+                    "ee error to the target"
+                };
+                if rotation_rad.is_finite() {
+                    format!("{what} < {position_m} m, {rotation_rad} rad")
+                } else {
+                    format!("{what} < {position_m} m")
+                }
             }
-            Condition::BaseError { m, .. } => format!("base error < {m} m"),
+            Condition::BaseError { m, .. } => format!("base error to the target < {m} m"),
+            Condition::TrackDone => "the stage's tracks are done".into(),
             Condition::WorldJointAbove { joint, value } => format!("{joint} > {value}"),
             Condition::WorldJointBelow { joint, value } => format!("{joint} < {value}"),
             Condition::BaseNear { point, tolerance_m } => {

@@ -746,6 +746,7 @@ fn eval(
             position_m,
             rotation_rad,
             task,
+            moving,
         } => {
             let Some(st) = stage.task(*task) else {
                 return Err("the stage has no EE task".into());
@@ -754,7 +755,12 @@ fn eval(
                 return Err("the EE task has no pose reference".into());
             };
             let anchor = &snaps[st.anchor];
-            let reference = tr.at(obs.t - anchor.t_start, &anchor.ee);
+            let s = if *moving {
+                obs.t - anchor.t_start
+            } else {
+                tr.duration()
+            };
+            let reference = tr.at(s, &anchor.ee);
             let dp = (obs.world_from_ee.translation.vector - reference.translation.vector).norm();
             let dr = (reference.rotation.inverse() * obs.world_from_ee.rotation).angle();
             dp < *position_m && (rotation_rad.is_infinite() || dr < *rotation_rad)
@@ -767,9 +773,13 @@ fn eval(
                 return Err("the base task has no position reference".into());
             };
             let anchor = &snaps[st.anchor];
-            let reference = tr.at(obs.t - anchor.t_start, &anchor.base);
+            let reference = tr.at(tr.duration(), &anchor.base);
             (base_of(obs) - reference).norm() < *m
         }
+        Condition::TrackDone => stage.tasks.iter().all(|st| {
+            let since = obs.t - snaps[st.anchor].t_start;
+            since + 1e-9 >= st.reference.duration()
+        }),
         Condition::WorldJointAbove { joint, value } => world_joint(obs, joint)? > *value,
         Condition::WorldJointBelow { joint, value } => world_joint(obs, joint)? < *value,
         Condition::BaseNear { point, tolerance_m } => (base_of(obs) - point).norm() < *tolerance_m,

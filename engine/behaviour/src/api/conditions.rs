@@ -16,7 +16,8 @@ pub(crate) mod conditions {
     use crate::plan::Condition as Check;
     use rhai::{Array, Dynamic, ImmutableString, NativeCallContext};
 
-    /// The EE is within `m` (and `rad`) of the stage's EE reference.
+    /// The EE is within `m` (and `rad`) of the stage's EE target: the end value of its track (where a
+    /// `line_to` goes, not the point moving along it), so it holds once the EE has arrived.
     /// ```rhai
     /// end_when: ee_error_below(0.01)
     /// ```
@@ -25,6 +26,7 @@ pub(crate) mod conditions {
         Ok(CondDef::EeError {
             position_m: positive(&m, "ee_error_below distance")?,
             rotation_rad: f64::INFINITY,
+            moving: false,
         })
     }
     #[rhai_fn(name = "ee_error_below", return_raw)]
@@ -32,9 +34,38 @@ pub(crate) mod conditions {
         Ok(CondDef::EeError {
             position_m: positive(&m, "ee_error_below distance")?,
             rotation_rad: positive(&rad, "ee_error_below angle")?,
+            moving: false,
         })
     }
-    /// The base is within `m` of the stage's base reference.
+    /// The EE is within `m` (and `rad`) of the stage's moving EE reference now (how well it follows
+    /// its track, e.g. to abort a wipe that falls behind).
+    /// ```rhai
+    /// end_when: negate(tracking_error_below(0.05))
+    /// ```
+    #[rhai_fn(name = "tracking_error_below", return_raw)]
+    pub fn tracking_error_below(m: Dynamic) -> Res<Condition> {
+        Ok(CondDef::EeError {
+            position_m: positive(&m, "tracking_error_below distance")?,
+            rotation_rad: f64::INFINITY,
+            moving: true,
+        })
+    }
+    #[rhai_fn(name = "tracking_error_below", return_raw)]
+    pub fn tracking_error_and_angle_below(m: Dynamic, rad: Dynamic) -> Res<Condition> {
+        Ok(CondDef::EeError {
+            position_m: positive(&m, "tracking_error_below distance")?,
+            rotation_rad: positive(&rad, "tracking_error_below angle")?,
+            moving: true,
+        })
+    }
+    /// Every track of the stage has reached its end value (the stage's references stand still).
+    /// ```rhai
+    /// end_when: all([track_done(), ee_error_below(0.01)])
+    /// ```
+    pub fn track_done() -> Condition {
+        CondDef::Plain(Check::TrackDone)
+    }
+    /// The base is within `m` of the stage's base target: the end value of its track.
     /// ```rhai
     /// end_when: base_error_below(0.05)
     /// ```
