@@ -16,8 +16,10 @@ use wbmpc_core::Measurement;
 #[derive(Clone, Debug, PartialEq)]
 pub struct StageSummary {
     pub name: String,
-    /// start in the dry run, s
+    /// start in the dry run, s (NaN if the dry run never got there)
     pub start_s: f64,
+    /// the start waits on an earlier stage's condition: `start_s` is only the earliest possible
+    pub conditional_start: bool,
     /// how it ends, e.g. "after 7 s" or "when door/hinge > 1 (timeout 20 s)"
     pub ends: String,
     /// active tasks with their weight at the stage start
@@ -55,10 +57,14 @@ impl fmt::Display for CheckReport {
         }
         for s in &self.stages {
             let tasks: Vec<String> = s.tasks.iter().map(|(n, w)| format!("{n} x{w}")).collect();
+            let start = match (s.conditional_start, s.start_s.is_finite()) {
+                (false, true) => format!("{:>7.2} s", s.start_s),
+                (true, true) => format!(">= {:.2} s", s.start_s),
+                (_, false) => "    later".to_string(),
+            };
             writeln!(
                 f,
-                "  {:>7.2} s  {:<14} {}; {}",
-                s.start_s,
+                "  {start:>10}  {:<14} {}; {}",
                 s.name,
                 s.ends,
                 tasks.join(", ")
@@ -153,9 +159,12 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
         .map(|(i, s)| StageSummary {
             name: s.name.clone(),
             start_s: starts[i],
+            conditional_start: plan.stages()[..i]
+                .iter()
+                .any(|p| !matches!(p.end, EndRule::After(_))),
             ends: match &s.end {
                 EndRule::Never => "runs until stopped".into(),
-                EndRule::After(d) => format!("after {d} s"),
+                EndRule::After(d) => format!("after {} s", seconds(*d)),
                 EndRule::When {
                     condition,
                     earliest,
@@ -163,13 +172,19 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
                     ..
                 } if *earliest > 0.0 => {
                     format!(
-                        "from {earliest} s when {} (timeout {timeout} s)",
-                        condition.describe()
+                        "from {} s when {} (timeout {} s)",
+                        seconds(*earliest),
+                        condition.describe(),
+                        seconds(*timeout)
                     )
                 }
                 EndRule::When {
                     condition, timeout, ..
-                } => format!("when {} (timeout {timeout} s)", condition.describe()),
+                } => format!(
+                    "when {} (timeout {} s)",
+                    condition.describe(),
+                    seconds(*timeout)
+                ),
             },
             tasks: s
                 .tasks
@@ -215,5 +230,27 @@ fn reference_is_finite(r: &TaskReference) -> bool {
         TaskReference::Position2(p) => p.iter().all(|v| v.is_finite()),
         TaskReference::Heading(h) => h.is_finite(),
         TaskReference::Velocity(v) | TaskReference::Posture(v) => v.iter().all(|x| x.is_finite()),
+    }
+}
+
+/// Seconds as a person writes them: at most 3 decimals, no trailing zeros (24, 0.5, 1.125).
+fn seconds(s: f64) -> String {
+    let r = format!("{s:.3}");
+    let r = r.trim_end_matches('0').trim_end_matches('.');
+    if r == "-0" {
+        "0".into()
+    } else {
+        r.into()
+    }
+}
+
+#[cfg(test)]
+mod seconds_tests {
+    #[test]
+    fn seconds_are_rounded_for_people() {
+        assert_eq!(super::seconds(23.999999999999996), "24");
+        assert_eq!(super::seconds(0.5), "0.5");
+        assert_eq!(super::seconds(1.125), "1.125");
+        assert_eq!(super::seconds(2.0), "2");
     }
 }

@@ -245,6 +245,11 @@ fn end_when_needs_a_timeout_and_conditions_need_their_task() {
         "let b = behaviour(\"x\");\nb.stage(\"a\", #{ tasks: [ee_pose(hold())], end_when: joint_above(\"door/hinje\", 1.0), timeout: 5 });\nb\n",
         ":2:53: unknown world joint 'door/hinje' (did you mean 'door/hinge'?)",
     );
+    check(
+        "contact.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"a\", #{ tasks: [ee_pose(hold())], end_when: contact(\"base_link\", \"door/lef\"), timeout: 5 });\nb\n",
+        ":2:53: contact: unknown body 'door/lef' (did you mean 'door/leaf'?)",
+    );
 }
 
 #[test]

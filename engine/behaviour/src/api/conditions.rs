@@ -145,8 +145,18 @@ pub(crate) mod conditions {
     /// ```rhai
     /// end_when: contact("base_link", "door/leaf")
     /// ```
-    pub fn contact(body_a: ImmutableString, body_b: ImmutableString) -> Condition {
-        CondDef::Plain(Check::Contact(body_a.to_string(), body_b.to_string()))
+    #[rhai_fn(return_raw)]
+    pub fn contact(
+        ctx: NativeCallContext,
+        body_a: ImmutableString,
+        body_b: ImmutableString,
+    ) -> Res<Condition> {
+        super::contact_body(&ctx, &body_a)?;
+        super::contact_body(&ctx, &body_b)?;
+        Ok(CondDef::Plain(Check::Contact(
+            body_a.to_string(),
+            body_b.to_string(),
+        )))
     }
     /// At least this long into the stage, s.
     /// ```rhai
@@ -200,6 +210,22 @@ pub(crate) mod conditions {
 }
 
 /// A script value that must be a condition.
+/// A body name `contact` can see: a robot link (`robot/<link>` when the other side is the robot
+/// too), a world obstacle, or the floor; anything else is an error with the nearest names.
+fn contact_body(ctx: &NativeCallContext, name: &str) -> Res<()> {
+    let s = Session::of(ctx)?;
+    let mut known: Vec<String> = s.ctx.robot.start_frames.keys().cloned().collect();
+    known.extend(s.ctx.world.obstacle_names());
+    known.push("floor".into());
+    let bare = name.strip_prefix("robot/").unwrap_or(name);
+    if known.iter().any(|k| k == name || k == bare) {
+        return Ok(());
+    }
+    known.sort();
+    let hint = hint_or_known(name, &known, 12);
+    Err(rt(format!("contact: unknown body '{name}'{hint}")))
+}
+
 pub(crate) fn cond_of(d: &Dynamic, what: &str) -> Res<CondDef> {
     d.clone().try_cast::<CondDef>().ok_or_else(|| {
         rt(format!(
