@@ -16,10 +16,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut ee_error_m = None;
     for _ in 0..6000 {
         let out = session.feedback(&measurement)?; // the QP at the measured state
+        ee_error_m = out.record.ee_error_m();
         if out.finished.is_some() {
             break;
         }
-        ee_error_m = out.record.ee_error_m();
         let command = out.command.clone();
         session.prepare(measurement.t + tick_s); // linearise before the next measurement
         measurement = sim.step(&command, tick_s)?;

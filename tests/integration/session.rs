@@ -92,8 +92,8 @@ fn the_session_applies_allow_contact_to_its_collision_constraints() {
 }
 
 /// One run of reach.rhai on the kinematic simulator, with the preparation before each measurement
-/// (`split`) or `tick` (prepare and feedback back to back): every record's state, command and
-/// status.
+/// from the predicted state (`split`), or without `prepare` at all (every tick prepared inside
+/// `feedback` from the measurement): every record's state, command and status.
 fn reach_records(split: bool) -> Vec<(Vec<f64>, Vec<f64>, &'static str)> {
     let p = project();
     let robot = p.robot("panda-diffdrive").unwrap();
@@ -106,11 +106,7 @@ fn reach_records(split: bool) -> Vec<(Vec<f64>, Vec<f64>, &'static str)> {
     let mut out = Vec::new();
     let tick_s = session.tick_s();
     for _ in 0..300 {
-        let o = if split {
-            session.feedback(&m).unwrap()
-        } else {
-            session.tick(&m).unwrap()
-        };
+        let o = session.feedback(&m).unwrap();
         out.push((
             o.record.x.clone(),
             o.record.u.clone(),
@@ -126,12 +122,19 @@ fn reach_records(split: bool) -> Vec<(Vec<f64>, Vec<f64>, &'static str)> {
 }
 
 #[test]
-fn preparing_before_the_measurement_gives_the_same_commands_as_a_whole_tick() {
-    let (split, whole) = (reach_records(true), reach_records(false));
-    assert_eq!(split.len(), whole.len());
-    for (k, (a, b)) in split.iter().zip(&whole).enumerate() {
-        assert_eq!(a, b, "tick {k}");
+fn preparing_from_the_prediction_gives_the_commands_of_preparing_from_the_measurement() {
+    let (split, late) = (reach_records(true), reach_records(false));
+    assert_eq!(split.len(), late.len());
+    let mut worst = 0.0f64;
+    for (k, (a, b)) in split.iter().zip(&late).enumerate() {
+        assert_eq!(a.2, b.2, "tick {k}");
+        for (x, y) in a.1.iter().zip(&b.1) {
+            worst = worst.max((x - y).abs());
+        }
     }
+    // the plan sampled at the predicted state differs from the one sampled at the measurement only in
+    // what the upcoming stages take from the state now: here nothing, so the commands agree
+    assert!(worst < 1e-9, "largest command difference {worst}");
     assert!(split.iter().all(|r| r.2 == "solved"));
 }
 
@@ -142,13 +145,8 @@ fn a_swapped_plan_takes_over_and_one_that_does_not_fit_is_refused() {
     let world = p.world("empty").unwrap();
     let plan = p.compile("behaviours/reach.rhai", &robot, &world).unwrap();
     let first = plan.version_hex();
-    let mut session = Session::new(
-        robot.clone(),
-        &world,
-        plan.clone(),
-        SessionSettings::default(),
-    )
-    .unwrap();
+    let mut session =
+        Session::new(robot.clone(), &world, plan, SessionSettings::default()).unwrap();
     let mut sim = KinematicSim::new(robot.clone(), 10);
     let mut m = sim.reset(session.start_state()).unwrap();
     let other = behaviour(
@@ -156,6 +154,13 @@ fn a_swapped_plan_takes_over_and_one_that_does_not_fit_is_refused() {
         "let b = behaviour(\"drive\");\nb.stage(\"go\", #{ duration: 2.0, tasks: [base_position(hold()).weight(1.0)] });\nb",
     );
     let other = p.compile(&other, &robot, &world).unwrap();
+    let higher = {
+        let text = std::fs::read_to_string(root().join("behaviours/reach.rhai")).unwrap();
+        let edited = text.replace("vec3(1.3, 0.2, 0.7)", "vec3(1.3, 0.2, 0.8)");
+        assert_ne!(edited, text);
+        p.compile(&behaviour("reach_higher", &edited), &robot, &world)
+            .unwrap()
+    };
     for tick in 0..50 {
         if tick == 10 {
             let e = session
@@ -165,20 +170,25 @@ fn a_swapped_plan_takes_over_and_one_that_does_not_fit_is_refused() {
         }
         if tick == 20 {
             session
-                .swap_plan(plan.clone(), SwapMode::Immediately)
+                .swap_plan(higher.clone(), SwapMode::Immediately)
                 .unwrap();
         }
         let o = session.feedback(&m).unwrap();
         if tick == 10 {
             let d = &o.record.diagnostics;
-            assert!(d.iter().any(|d| d.message.contains("refused")), "{d:?}");
+            assert!(d.iter().any(|d| d.message.contains("rejected")), "{d:?}");
         }
         let cmd = o.command.clone();
         session.prepare(m.t + 0.01);
         m = sim.step(&cmd, 0.01).unwrap();
     }
-    // the same plan again: a swap to an identical version keeps it running
-    assert_eq!(session.plan_versions()[0].0, first);
+    // the refused plan never ran; the edited one took over in the running stage
+    let versions: Vec<&str> = session
+        .plan_versions()
+        .iter()
+        .map(|(v, _)| v.as_str())
+        .collect();
+    assert_eq!(versions, [first.as_str(), higher.version_hex().as_str()]);
     assert_eq!(session.stage(), "reach");
 }
 

@@ -2,6 +2,7 @@
 //! runtime's record, as the session made it). The reader rebuilds them from an MCAP file; the figures
 //! use them.
 use serde::{Deserialize, Serialize};
+pub use wbmpc_runtime::metrics::StageSpan;
 use wbmpc_runtime::TickRecord;
 
 /// What the run is. Names are resolved once here, never per tick.
@@ -20,14 +21,6 @@ pub struct RunInfo {
     pub state_names: Vec<String>,
     pub control_names: Vec<String>,
     pub task_names: Vec<String>,
-}
-
-/// A stage of the run, from its first tick to the first tick of the next stage (or the end).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StageSpan {
-    pub name: String,
-    pub start_s: f64,
-    pub end_s: f64,
 }
 
 /// Everything a run record holds.

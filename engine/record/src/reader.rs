@@ -161,6 +161,10 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                             .unwrap_or(t.mode);
                         t.qp_iterations = v["qp_iterations"].as_u64().unwrap_or(0) as usize;
                         t.solve_ms = num(&v["solve_ms"]);
+                        // recordings before the runtime's split timings have none
+                        t.prepare_ms = v["prepare_ms"].as_f64().unwrap_or(f64::NAN);
+                        t.feedback_ms = v["feedback_ms"].as_f64().unwrap_or(f64::NAN);
+                        t.qp_ms = v["qp_ms"].as_f64().unwrap_or(f64::NAN);
                         // recordings before the adaptive damping have none
                         t.lm_damping = v["lm_damping"].as_f64().unwrap_or(f64::NAN);
                         t.predicted_x = v["predicted_x"]

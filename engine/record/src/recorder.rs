@@ -537,6 +537,7 @@ impl Logger {
             "timestamp": ts, "tick": k, "t": s.t,
             "status": s.status_name(), "mode": s.mode.as_str(),
             "qp_iterations": s.qp_iterations, "solve_ms": s.solve_ms, "lm_damping": s.lm_damping,
+            "prepare_ms": s.prepare_ms, "feedback_ms": s.feedback_ms, "qp_ms": s.qp_ms,
             "knot_dt_s": self.info.knot_dt_s,
             "predicted_x": predicted, "predicted_ee": predicted_ee,
         });

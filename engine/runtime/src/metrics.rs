@@ -41,7 +41,8 @@ pub fn summarize(samples: &[f64]) -> Summary {
     }
 }
 
-#[derive(Clone, Debug, Serialize)]
+/// A stage of a run, from its first tick to the first tick of the next stage (or the end), s.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct StageSpan {
     pub name: String,
     pub start_s: f64,

@@ -131,6 +131,7 @@ pub fn run_to_end(
     let mut next_push = 0;
     let max_ticks = (max_duration_s / tick_s).round() as usize;
     let wall = Instant::now();
+    let t0 = meas.t;
     for tick in 0..max_ticks {
         let t = meas.t;
         let out = session.feedback(&meas)?;
@@ -151,7 +152,10 @@ pub fn run_to_end(
             d.observe(&record);
         }
         if let Some(ok) = finished {
+            // the tick that saw the end is recorded; its command is not sent
             diagnostics.extend(record.diagnostics.iter().map(|d| d.to_string()));
+            on_tick(&record);
+            records.push(record);
             success = ok;
             end_reason = "finished".into();
             break;
@@ -198,7 +202,7 @@ pub fn run_to_end(
             }
         };
         if realtime {
-            let ahead = meas.t - wall.elapsed().as_secs_f64();
+            let ahead = (meas.t - t0) - wall.elapsed().as_secs_f64();
             if ahead > 0.0 {
                 std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
             }
@@ -218,7 +222,10 @@ pub fn run_to_end(
         meas.t,
         wall_s,
         stages,
-        session.counts().solver_failures,
+        records
+            .iter()
+            .filter(|r| r.mode != ControlMode::Tracking)
+            .count(),
         diagnostics,
         &model,
         &records,

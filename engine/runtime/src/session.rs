@@ -42,7 +42,8 @@ pub enum SessionError {
 pub struct TickOutput<'a> {
     pub command: &'a Command,
     pub record: &'a TickRecord,
-    /// the behaviour ended at this measurement, with its own verdict (the command then holds)
+    /// the behaviour ended at this measurement, with its own verdict; the session keeps
+    /// controlling the last stage (the robot holds its targets) if the host goes on
     pub finished: Option<bool>,
 }
 
@@ -60,6 +61,8 @@ pub struct SessionCounts {
 /// QP failure and fault messages a session keeps per run at most (one per failing tick otherwise).
 const MAX_FAULT_MESSAGES: usize = 100;
 
+/// One robot's control loop as a value: call `prepare(t)` before each measurement (the next tick's
+/// time) and `feedback(&measurement)` when it arrives; see the module doc.
 pub struct Session {
     model: Arc<RobotModel>,
     source: Box<dyn ParamSource>,
@@ -282,21 +285,15 @@ impl Session {
     /// next stage boundary or now (`mode`); a plan whose tasks do not fit the running controller is
     /// refused and the running plan continues.
     pub fn swap_plan(&mut self, plan: Plan, mode: SwapMode) -> Result<(), SessionError> {
-        let t = self.measured.t;
-        let r = self.source.swap(plan, mode, t);
-        if let Err(e) = &r {
-            self.pending.push(Diagnostic {
-                t,
-                level: Level::Warning,
-                message: format!("plan swap refused, the running plan continues: {e}"),
-            });
-        }
+        // a refused plan is reported by the source with the next tick's record
+        let r = self.source.swap(plan, mode, self.measured.t);
         // the parameters change at the next sampling: prepare again
         self.prepared_at = None;
         r.map_err(SessionError::Swap)
     }
 
-    /// The RTI preparation for the measurement expected at time `t` (s): sample the plan at the state
+    /// The RTI preparation for the measurement expected at time `t` (s): the next tick's time, the last
+    /// measurement's plus `tick_s` (the controller's plan is shifted by one tick). Samples the plan at the state
     /// the controller predicts for `t` and linearise. Call it while waiting for the measurement; if the
     /// parameters turn out different once the measurement is seen (a stage switch), `feedback`
     /// prepares again. Before the first measurement there is nothing to predict from: a no-op.
@@ -359,16 +356,25 @@ impl Session {
             });
         }
         let first = !self.has_measurement;
+        if !first && !(m.t > self.measured.t) {
+            return Err(SessionError::Measurement {
+                t: m.t,
+                message: format!(
+                    "not newer than the last measurement (t = {} s): one feedback per measurement",
+                    self.measured.t
+                ),
+            });
+        }
         let base_speed = if first {
             0.0
         } else {
             let (dx, dy) = (m.x[0] - self.measured.x[0], m.x[1] - self.measured.x[1]);
-            (dx * dx + dy * dy).sqrt() / self.settings.tick_s
+            (dx * dx + dy * dy).sqrt() / (m.t - self.measured.t)
         };
         self.measured.copy_from(m);
         self.has_measurement = true;
         let world_from_ee = self.model.world_from_ee(m.x.as_slice());
-        let mut diagnostics = std::mem::take(&mut self.pending);
+        let mut diagnostics = Vec::new();
         let mut retarget = first;
         let mut finished = None;
         self.command.gripper = GripperCommand::Hold;
@@ -404,11 +410,14 @@ impl Session {
             let late = Instant::now();
             if !first {
                 self.controller.finish(&self.params);
-                self.counts.late_preparations += 1;
+                if self.finished.is_none() || finished.is_some() {
+                    self.counts.late_preparations += 1;
+                }
             }
             self.sample(true, world_from_ee);
             prepare_ms = late.elapsed().as_secs_f64() * 1e3;
         }
+        diagnostics.append(&mut self.pending);
         self.prepared_at = None;
         self.prepare_ms = 0.0;
         let report =

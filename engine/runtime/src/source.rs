@@ -47,8 +47,6 @@ pub trait ParamSource: Send {
         dt: f64,
         params: &mut HorizonParams,
     ) -> Result<(), String>;
-    /// the name of the stage running now
-    fn stage(&self) -> &str;
     /// the EE reference at knot 0 of the last `sample`, if an EE task is weighted there
     fn ee_reference(&self) -> Option<Isometry3<f64>>;
     /// obstacles (names of `World::shape_names`) the collision constraints leave out in the stage
@@ -232,9 +230,6 @@ impl ParamSource for PlanSource {
         });
         Ok(())
     }
-    fn stage(&self) -> &str {
-        self.runner.current_stage().1
-    }
     fn ee_reference(&self) -> Option<Isometry3<f64>> {
         self.ee_ref
     }
@@ -398,9 +393,6 @@ impl ParamSource for ReachTarget {
             .fill(self.manipulability_weight);
         self.current = Some(self.pose_at(obs.t));
         Ok(())
-    }
-    fn stage(&self) -> &str {
-        self.stage
     }
     fn ee_reference(&self) -> Option<Isometry3<f64>> {
         self.current

@@ -84,12 +84,13 @@ pub struct TickRecord {
     pub prepare_ms: f64,
     /// measurement to command: the QP at the measured state and the command, ms
     pub feedback_ms: f64,
-    /// the controller's own work of this tick (linearisation, QP, damping), ms
+    /// the controller's own work of this tick: the last linearisation and the QP (and the damping
+    /// adaptation when a host calls `tick`; after a split tick it runs after the command), ms
     pub solve_ms: f64,
     /// the QP solve alone, ms
     pub qp_ms: f64,
     pub qp_iterations: usize,
-    /// the Levenberg-Marquardt term of the MPC's linearisation (0 for controllers without one)
+    /// the Levenberg-Marquardt term this tick's linearisation used (0 for controllers without one)
     pub lm_damping: f64,
     /// None when no QP was attempted (a safe stop, a refused state)
     pub qp_status: Option<QpStatus>,

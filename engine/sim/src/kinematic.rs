@@ -96,11 +96,30 @@ impl SimBackend for KinematicSim {
             self.x[3 + j] = self.x[3 + j].clamp(joint.lower, joint.upper);
         }
         self.t += dt;
-        match cmd.gripper {
-            GripperCommand::Close => self.grasped = true,
-            GripperCommand::Open => self.grasped = false,
-            GripperCommand::Hold => {}
+        // there is nothing to grasp here (no objects, no fingers): closing the gripper holds nothing,
+        // so `grasped()` means the same as in pybullet, where it is true only with an object held
+        if cmd.gripper != GripperCommand::Hold {
+            self.grasped = false;
         }
         Ok(self.measured())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn closing_the_gripper_grasps_nothing_without_objects() {
+        let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        let model = Arc::new(RobotModel::resolve("panda-diffdrive", &robots).unwrap());
+        let mut sim = KinematicSim::new(model.clone(), 2);
+        let x0 = model.default_state();
+        sim.reset(&x0).unwrap();
+        let mut cmd = Command::hold_at(&x0, model.nu());
+        cmd.gripper = GripperCommand::Close;
+        for _ in 0..10 {
+            assert!(!sim.step(&cmd, 0.01).unwrap().grasped);
+        }
     }
 }

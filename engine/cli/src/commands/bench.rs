@@ -86,9 +86,6 @@ impl ParamSource for ReferenceSource {
         self.sc.params_at(self.tick, params);
         Ok(())
     }
-    fn stage(&self) -> &str {
-        ""
-    }
     fn ee_reference(&self) -> Option<Isometry3<f64>> {
         Some(self.sc.target(self.tick))
     }

@@ -178,10 +178,11 @@ impl MpcController {
             self.shifted = true;
             let fraction = self.settings.tick_s / self.rti.ocp().settings().dt;
             self.rti.shift(fraction);
-            if !params.reject_disturbances && self.offset.iter().any(|v| *v != 0.0) {
-                self.clear_offset();
-            }
             self.rti.ocp_mut().set_previous_control(Some(&self.u));
+        }
+        // a stage without the estimate predicts without it, also when it starts at a late preparation
+        if !params.reject_disturbances && self.offset.iter().any(|v| *v != 0.0) {
+            self.clear_offset();
         }
         self.prepared = Some(self.rti.prepare(params, field));
     }
