@@ -74,7 +74,9 @@ impl ClarabelSettings {
         Ok(())
     }
 
-    fn to_clarabel(&self) -> DefaultSettings<f64> {
+    /// Clarabel's settings: these, verbose and presolve off (updates in place need it), structural
+    /// zeros kept. Panics unless `validate` passed.
+    pub(crate) fn to_clarabel(&self) -> DefaultSettings<f64> {
         DefaultSettingsBuilder::default()
             .verbose(false)
             .presolve_enable(false)
@@ -212,7 +214,7 @@ fn for_each_side(qp: &OcpQp, mut f: impl FnMut(Side, usize, usize, f64)) {
 
 /// Build a CSC matrix from (row, col, source) triplets, returning the matrix (zeros) and the sources in
 /// nonzero order.
-fn csc_from<T: Copy>(
+pub(crate) fn csc_from<T: Copy>(
     m: usize,
     n: usize,
     mut t: Vec<(usize, usize, T)>,
@@ -446,6 +448,23 @@ pub struct StandardFormView<'a> {
     pub b: &'a [f64],
 }
 
+/// Copy new values into a built solver whose pattern (P's and A's nonzeros, the cones) is unchanged:
+/// the nonzeros of P (upper triangle) and A in CSC order, q and b. False when Clarabel refuses them.
+// Vec, not slices: Clarabel's update methods take a sized `&Data`
+#[allow(clippy::ptr_arg)]
+pub(crate) fn update_in_place(
+    solver: &mut DefaultSolver<f64>,
+    p_nzval: &Vec<f64>,
+    q: &Vec<f64>,
+    a_nzval: &Vec<f64>,
+    b: &Vec<f64>,
+) -> bool {
+    solver.update_P(p_nzval).is_ok()
+        && solver.update_q(q).is_ok()
+        && solver.update_A(a_nzval).is_ok()
+        && solver.update_b(b).is_ok()
+}
+
 /// Map Clarabel's termination status to ours.
 pub fn map_status(s: SolverStatus) -> QpStatus {
     match s {
@@ -547,11 +566,7 @@ impl ClarabelBackend {
             let form = self.form.as_mut().expect("checked");
             form.fill(qp);
             let solver = self.solver.as_mut().expect("checked");
-            let ok = solver.update_P(&form.p.nzval).is_ok()
-                && solver.update_q(&form.q).is_ok()
-                && solver.update_A(&form.a.nzval).is_ok()
-                && solver.update_b(&form.b).is_ok();
-            if !ok {
+            if !update_in_place(solver, &form.p.nzval, &form.q, &form.a.nzval, &form.b) {
                 return Ok(QpStatus::NumericalError);
             }
         } else {

@@ -1,7 +1,9 @@
 //! `MpcController`: the RTI solver plus fault handling, producing one command per tick.
 //! Order of defence: validate inputs -> solve with limits -> classify the status -> on failure follow the
 //! previous solution shifted in time for at most `max_hold_ticks` -> safe stop (decelerate to zero within
-//! the acceleration limits; latched until `reset`).
+//! the acceleration limits; latched until `reset`). The hold-then-stop ladder is `fault::FaultLadder`.
+use super::fault::FaultLadder;
+pub use super::fault::{brake, ControlMode};
 use super::rti::{RtiSolver, RtiTimings};
 use crate::ocp::{DistanceField, HorizonParams, OcpError};
 use crate::qp::QpStatus;
@@ -40,31 +42,6 @@ impl ControllerSettings {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ControlMode {
-    /// the QP solved; its first control is applied
-    Tracking,
-    /// the QP failed; the previous plan is followed (ticks since the last good solve)
-    Holding,
-    /// the hold budget ran out: decelerating to zero
-    Stopping,
-    /// at rest after a safe stop
-    Stopped,
-}
-
-impl ControlMode {
-    /// "tracking", "holding", "stopping" or "stopped"
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ControlMode::Tracking => "tracking",
-            ControlMode::Holding => "holding",
-            ControlMode::Stopping => "stopping",
-            ControlMode::Stopped => "stopped",
-        }
-    }
-}
-
 /// What happened in one tick.
 #[derive(Clone, Debug)]
 pub struct TickReport {
@@ -82,8 +59,8 @@ pub struct MpcController {
     settings: ControllerSettings,
     u: DVector<f64>,
     x_ref: DVector<f64>,
-    failed_ticks: usize,
-    mode: ControlMode,
+    /// mode, failed ticks and the braking ramp of the safe stop
+    ladder: FaultLadder,
     first: bool,
     /// `prepare` has shifted the plan for the coming tick (a second `prepare` only linearises again)
     shifted: bool,
@@ -100,13 +77,17 @@ pub struct MpcController {
 impl MpcController {
     pub fn new(rti: RtiSolver, settings: ControllerSettings) -> Self {
         let d = rti.ocp().dims().clone();
+        let ladder = FaultLadder::new(
+            settings.max_hold_ticks,
+            settings.stop_decel.clone(),
+            settings.tick_s,
+        );
         MpcController {
             rti,
             settings,
             u: DVector::zeros(d.nu),
             x_ref: DVector::zeros(d.nx),
-            failed_ticks: 0,
-            mode: ControlMode::Tracking,
+            ladder,
             first: true,
             shifted: false,
             prepared: None,
@@ -122,7 +103,7 @@ impl MpcController {
         &mut self.rti
     }
     pub fn mode(&self) -> ControlMode {
-        self.mode
+        self.ladder.mode()
     }
     /// The arm joints' velocity-offset estimate (measured minus commanded joint velocity), rad/s.
     pub fn velocity_offset(&self) -> &DVector<f64> {
@@ -138,8 +119,7 @@ impl MpcController {
         self.rti.reset(x0);
         self.u.fill(0.0);
         self.x_ref.copy_from(x0);
-        self.failed_ticks = 0;
-        self.mode = ControlMode::Tracking;
+        self.ladder.reset();
         self.first = true;
         self.shifted = false;
         self.prepared = None;
@@ -168,10 +148,7 @@ impl MpcController {
     /// no-op before the first measurement and while stopping.
     pub fn prepare(&mut self, params: &HorizonParams, field: &dyn DistanceField) {
         self.prepared = None;
-        if self.first
-            || matches!(self.mode, ControlMode::Stopping | ControlMode::Stopped)
-            || !self.rti.is_initialized()
-        {
+        if self.first || self.ladder.is_stopping() || !self.rti.is_initialized() {
             return;
         }
         if !self.shifted {
@@ -195,14 +172,14 @@ impl MpcController {
         params: &HorizonParams,
         field: &dyn DistanceField,
     ) -> TickReport {
-        if matches!(self.mode, ControlMode::Stopping | ControlMode::Stopped) {
+        if self.ladder.is_stopping() {
             self.decelerate(x_meas);
             return TickReport {
-                mode: self.mode,
+                mode: self.ladder.mode(),
                 qp_status: None,
                 timings: RtiTimings::default(),
                 fault: None,
-                failed_ticks: self.failed_ticks,
+                failed_ticks: self.ladder.failed_ticks(),
             };
         }
         // a state of the wrong length is refused below (validate_state); it must not reach the estimate
@@ -245,11 +222,10 @@ impl MpcController {
         match result {
             Err(e) => self.fail(x_meas, None, Some(e)),
             Ok(status) if status.is_usable() => {
-                self.failed_ticks = 0;
-                self.mode = ControlMode::Tracking;
+                self.ladder.track();
                 self.take_command_from_plan();
                 TickReport {
-                    mode: self.mode,
+                    mode: self.ladder.mode(),
                     qp_status: Some(status),
                     timings: self.rti.timings(),
                     fault: None,
@@ -324,51 +300,26 @@ impl MpcController {
         status: Option<QpStatus>,
         fault: Option<OcpError>,
     ) -> TickReport {
-        self.failed_ticks += 1;
-        if self.failed_ticks <= self.settings.max_hold_ticks && self.rti.is_initialized() {
+        if self.ladder.fail(self.rti.is_initialized()) {
             // follow the previous solution, already shifted to this tick
-            self.mode = ControlMode::Holding;
             self.take_command_from_plan();
         } else {
-            self.mode = ControlMode::Stopping;
             self.decelerate(x_meas);
         }
         TickReport {
-            mode: self.mode,
+            mode: self.ladder.mode(),
             qp_status: status,
             timings: self.rti.timings(),
             fault: fault.map(|e| e.to_string()),
-            failed_ticks: self.failed_ticks,
+            failed_ticks: self.ladder.failed_ticks(),
         }
     }
 
     /// Bring every control toward zero within the deceleration limits; hold the arm where it is.
     fn decelerate(&mut self, x_meas: &DVector<f64>) {
-        let moving = brake(&mut self.u, &self.settings.stop_decel, self.settings.tick_s);
+        self.ladder.stop(&mut self.u);
         if x_meas.iter().all(|v| v.is_finite()) {
             self.x_ref.copy_from(x_meas);
         }
-        self.mode = if moving {
-            ControlMode::Stopping
-        } else {
-            ControlMode::Stopped
-        };
     }
-}
-
-/// One tick of a safe stop: every control moves toward zero by at most its deceleration limit
-/// (`stop_decel[i]`, per second) times `tick_s`; `stop_decel` has one entry per control. Returns
-/// whether any control is still moving.
-pub fn brake(u: &mut DVector<f64>, stop_decel: &[f64], tick_s: f64) -> bool {
-    let mut moving = false;
-    for (i, v) in u.iter_mut().enumerate() {
-        let dv = stop_decel[i] * tick_s;
-        *v = if v.abs() <= dv {
-            0.0
-        } else {
-            *v - dv * v.signum()
-        };
-        moving |= *v != 0.0;
-    }
-    moving
 }
