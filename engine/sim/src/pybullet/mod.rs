@@ -12,6 +12,8 @@ use std::process::Command as ProcessCommand;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use base64::engine::general_purpose::STANDARD;
+use base64::Engine as _;
 use nalgebra::{DVector, Isometry3, Quaternion, Translation3, UnitQuaternion};
 use wbmpc_core::model::RobotModel;
 use wbmpc_core::world::World;
@@ -19,11 +21,11 @@ use wbmpc_core::world::World;
 use crate::backend::{Command, MeasuredState, SimBackend, SimError};
 use child::ChildProcess;
 pub use config::{venv_python, PybulletConfig};
-use protocol::{decode_base64, Reply, Request, StateMsg};
 pub use protocol::{
     Aabb, CameraFrame, Hello, HelloBase, HelloJoints, HelloWorld, HelloWorldJoint, JointRow,
     PROTOCOL_VERSION,
 };
+use protocol::{Reply, Request, StateMsg};
 
 /// The simulator's physics step, s; a command lasts a whole number of them.
 pub const DT_PHYSICS: f64 = 0.001;
@@ -192,8 +194,9 @@ impl PybulletSim {
                 data_base64,
                 render_ms,
             } => {
-                let rgb = decode_base64(&data_base64)
-                    .ok_or_else(|| SimError::Protocol("camera frame is not valid base64".into()))?;
+                let rgb = STANDARD.decode(&data_base64).map_err(|e| {
+                    SimError::Protocol(format!("camera frame is not valid base64: {e}"))
+                })?;
                 if rgb.len() != (width * height * 3) as usize {
                     return Err(SimError::Protocol(format!(
                         "camera frame has {} bytes for {width}x{height}",

@@ -186,43 +186,6 @@ pub(super) fn read_frames(mut stdout: impl Read, tx: mpsc::Sender<Result<Vec<u8>
     }
 }
 
-pub(super) fn decode_base64(s: &str) -> Option<Vec<u8>> {
-    fn val(c: u8) -> Option<u32> {
-        match c {
-            b'A'..=b'Z' => Some((c - b'A') as u32),
-            b'a'..=b'z' => Some((c - b'a' + 26) as u32),
-            b'0'..=b'9' => Some((c - b'0' + 52) as u32),
-            b'+' => Some(62),
-            b'/' => Some(63),
-            _ => None,
-        }
-    }
-    let bytes = s.as_bytes();
-    if bytes.len() % 4 != 0 {
-        return None;
-    }
-    let mut out = Vec::with_capacity(bytes.len() / 4 * 3);
-    for chunk in bytes.chunks(4) {
-        let pad = chunk.iter().rev().take_while(|&&c| c == b'=').count();
-        if pad > 2 {
-            return None;
-        }
-        let mut acc = 0u32;
-        for (i, &c) in chunk.iter().enumerate() {
-            let v = if i >= 4 - pad { 0 } else { val(c)? };
-            acc = (acc << 6) | v;
-        }
-        out.push((acc >> 16) as u8);
-        if pad < 2 {
-            out.push((acc >> 8) as u8);
-        }
-        if pad < 1 {
-            out.push(acc as u8);
-        }
-    }
-    Some(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -240,15 +203,6 @@ mod tests {
         let Reply::State(s) = r else { panic!() };
         assert!(s.grasped && s.contacts[0].other == "door/leaf");
         assert!(serde_json::from_str::<Reply>(r#"{"type":"surprise"}"#).is_err());
-    }
-
-    #[test]
-    fn base64_round_trips() {
-        assert_eq!(decode_base64("TWFu").unwrap(), b"Man");
-        assert_eq!(decode_base64("TWE=").unwrap(), b"Ma");
-        assert_eq!(decode_base64("TQ==").unwrap(), b"M");
-        assert!(decode_base64("TQ=").is_none());
-        assert!(decode_base64("T!==").is_none());
     }
 
     #[test]
