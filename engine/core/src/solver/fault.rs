@@ -10,7 +10,8 @@ use nalgebra::DVector;
 pub enum ControlMode {
     /// the QP solved; its first control is applied
     Tracking,
-    /// the QP failed; the previous plan is followed (ticks since the last good solve)
+    /// the QP failed and the tick is bridged: the MPC follows its previous plan, the IK-WBC brakes
+    /// its last command (`TickReport::failed_ticks` counts the ticks since the last good solve)
     Holding,
     /// the hold budget ran out: decelerating to zero
     Stopping,
