@@ -138,7 +138,7 @@ def test_physics_frames_match_the_geometry(make_sim, tmp_path, world_path, opens
         assert abs(np.dot(fr["door/handle"]["quaternion_xyzw"], q)) > 1 - 1e-6
         hinge_p, hinge_yaw = d.world_from_hinge(angle)
         assert np.allclose(fr["door/hinge"]["position"], hinge_p, atol=1e-6)
-        # the leaf's bounding box from pybullet matches the footprint box of world.rs / config
+        # the leaf's bounding box from pybullet matches the footprint box of world/door.rs / config
         lo, hi = sim.c.getAABB(sim.door, 0)
         centre = d.world_point(angle, d.leaf_center_in_hinge())
         c, s = abs(math.cos(hinge_yaw)), abs(math.sin(hinge_yaw))

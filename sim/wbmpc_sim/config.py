@@ -1,6 +1,6 @@
 """Robot and world files, read without pybullet (so errors reach the host before the heavy import).
 
-The world format is documented in sim/worlds/door.toml; engine/core/src/world.rs reads the same files and must agree
+The world format is documented in sim/worlds/door.toml; engine/core/src/world/ reads the same files and must agree
 with the geometry here (frames, footprints). Unknown keys are errors on both sides.
 """
 from __future__ import annotations
@@ -314,7 +314,7 @@ class Door:
         return [self.gap_m + self.width_m - self.handle_offset_m, self.sign * self.handle_standoff_m, self.handle_height_m]
 
     def hinge_from_handle_rotation(self) -> list[list[float]]:
-        """Rows of the rotation hinge_from_handle: columns x_h = z, y_h = -s x, z_h = -s y (see world.rs)."""
+        """Rows of the rotation hinge_from_handle: columns x_h = z, y_h = -s x, z_h = -s y (see world/door.rs)."""
         s = self.sign
         return [[0.0, -s, 0.0], [0.0, 0.0, -s], [1.0, 0.0, 0.0]]
 
@@ -327,7 +327,7 @@ class Door:
         return [self.hinge_xy_m[0], self.hinge_xy_m[1], 0.0], self.closed_yaw_rad + self.sign * angle
 
     def world_from_handle(self, angle: float) -> tuple[list[float], list[float]]:
-        """(position, quaternion xyzw) of the grasp frame on the handle at a door angle (world.rs: same formula)."""
+        """(position, quaternion xyzw) of the grasp frame on the handle at a door angle (world/door.rs: same formula)."""
         pos = self.world_point(angle, self.hinge_from_handle_position())
         yaw = self.closed_yaw_rad + self.sign * angle
         m = self.hinge_from_handle_rotation()

@@ -235,7 +235,7 @@ fn gripper_and_base_links_of_the_panda() {
     );
 }
 
-/// The stdlib's door_tools keypoints agree with the world's door geometry (engine/core/src/world.rs), for a door
+/// The stdlib's door_tools keypoints agree with the world's door geometry (engine/core/src/world/door.rs), for a door
 /// opening counter-clockwise (the shipped world) and the same door hung to open clockwise.
 #[test]
 fn door_tools_keypoints_match_the_world_geometry() {
