@@ -66,7 +66,7 @@ fn a_short_kinematic_run_is_read_back_by_the_python_mcap_package() {
     let dir = recorded_run();
     let m = metrics(dir);
     let ticks = m["ticks"].as_u64().unwrap();
-    assert_eq!(ticks, 50);
+    assert_eq!(ticks, 51, "t = 0 .. 0.5 s: the tick that ends the run is recorded too");
     let rec = &m["recording"]["mcap"];
     assert_eq!(rec["ticks_recorded"].as_u64(), Some(ticks), "{rec}");
     assert_eq!(rec["ticks_dropped"].as_u64(), Some(0));
@@ -212,7 +212,7 @@ fn plot_renders_every_figure_from_a_run_folder_as_png_and_svg() {
     assert!(svg.contains("end effector z"));
     let hist = std::fs::read_to_string(svg_dir.join("solve_time_hist.svg")).unwrap();
     assert!(
-        hist.contains("(50 ticks)"),
+        hist.contains("(51 ticks)"),
         "the histogram counts every tick"
     );
 }
@@ -228,7 +228,7 @@ fn replay_prints_the_timeline_statuses_and_metrics_and_rerenders_plots() {
         "--plots".as_ref(),
         plots.as_os_str(),
     ]);
-    assert!(stdout.contains("50 ticks"), "{stdout}");
+    assert!(stdout.contains("51 ticks"), "{stdout}");
     assert!(
         stdout.contains("stage timeline:") && stdout.contains("reach"),
         "{stdout}"
@@ -236,7 +236,7 @@ fn replay_prints_the_timeline_statuses_and_metrics_and_rerenders_plots() {
     assert!(stdout.contains("status counts"), "{stdout}");
     assert!(stdout.contains("foxglove.FrameTransforms"), "{stdout}");
     assert!(
-        stdout.contains("recorder: 50 ticks offered, 50 recorded, 0 dropped"),
+        stdout.contains("recorder: 51 ticks offered, 51 recorded, 0 dropped"),
         "{stdout}"
     );
     assert!(stdout.contains("run metrics: success"), "{stdout}");
@@ -305,7 +305,7 @@ fn a_slow_consumer_drops_ticks_and_counts_them_without_holding_the_loop() {
 }
 
 /// The same through a real `wbmpc run`: a logging thread slowed to 200 ms per tick behind a 4-tick
-/// channel. The loop still runs all 100 ticks; what the recorder could not take is counted, reported in
+/// channel. The loop still runs all 101 ticks (t = 0 .. 1 s); what the recorder could not take is counted, reported in
 /// metrics.json and its diagnostics, and the file holds exactly the ticks it says it recorded.
 #[test]
 fn a_slow_logging_thread_in_a_real_run_drops_ticks_but_the_loop_runs_every_tick() {
@@ -323,22 +323,22 @@ fn a_slow_logging_thread_in_a_real_run_drops_ticks_but_the_loop_runs_every_tick(
         String::from_utf8_lossy(&out.stderr)
     );
     let m = metrics(&dir);
-    assert_eq!(m["ticks"].as_u64(), Some(100), "the loop ran every tick");
+    assert_eq!(m["ticks"].as_u64(), Some(101), "the loop ran every tick");
     let r = &m["recording"]["mcap"];
     let (offered, recorded, dropped) = (
         r["ticks_offered"].as_u64().unwrap(),
         r["ticks_recorded"].as_u64().unwrap(),
         r["ticks_dropped"].as_u64().unwrap(),
     );
-    assert_eq!(offered, 100);
-    assert_eq!(recorded + dropped, 100);
-    // taking all 100 ticks at 200 ms each would need 20 s; the loop is done in about one
+    assert_eq!(offered, 101);
+    assert_eq!(recorded + dropped, 101);
+    // taking all 101 ticks at 200 ms each would need 20 s; the loop is done in about one
     assert!(dropped > 0, "{r}");
     assert!(
         m["diagnostics"].as_array().unwrap().iter().any(|d| d
             .as_str()
             .unwrap()
-            .contains(&format!("recorder dropped {dropped} of 100 ticks"))),
+            .contains(&format!("recorder dropped {dropped} of 101 ticks"))),
         "{}",
         m["diagnostics"]
     );
@@ -385,7 +385,7 @@ fn record_options_no_record_custom_path_and_bad_paths() {
     assert!(out.status.code().is_some_and(|c| c <= 1));
     assert_eq!(
         wbmpc_record::read_mcap(&custom).unwrap().data.ticks.len(),
-        10
+        11
     );
 
     // the parent of the recording is a file: a clear error naming the path, exit 2
