@@ -79,7 +79,7 @@ def test_a_short_kinematic_run_reads_back_with_every_channel():
         metrics = json.loads((Path(d) / "metrics.json").read_text())
         s = summarize(Path(d) / "run.mcap")
     ticks = metrics["ticks"]
-    assert ticks == 50
+    assert ticks == 51  # t = 0 .. 0.5 s: the tick that ends the run is recorded too
     for topic in PER_TICK:
         assert s["topics"][topic]["count"] == ticks, topic
         assert s["topics"][topic]["schema_encoding"] == "jsonschema"
