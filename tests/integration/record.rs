@@ -66,7 +66,10 @@ fn a_short_kinematic_run_is_read_back_by_the_python_mcap_package() {
     let dir = recorded_run();
     let m = metrics(dir);
     let ticks = m["ticks"].as_u64().unwrap();
-    assert_eq!(ticks, 51, "t = 0 .. 0.5 s: the tick that ends the run is recorded too");
+    assert_eq!(
+        ticks, 51,
+        "t = 0 .. 0.5 s: the tick that ends the run is recorded too"
+    );
     let rec = &m["recording"]["mcap"];
     assert_eq!(rec["ticks_recorded"].as_u64(), Some(ticks), "{rec}");
     assert_eq!(rec["ticks_dropped"].as_u64(), Some(0));

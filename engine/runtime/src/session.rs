@@ -108,7 +108,10 @@ impl Session {
             Box::new(crate::source::PlanSource::new(plan)),
             settings,
         )
-        .map(|s| s.starting_at(world))
+        .map(|mut s| {
+            s.set_start_from(world);
+            s
+        })
     }
 
     /// A session with any parameter source and collision world (the built-in reach, a benchmark's
@@ -208,11 +211,9 @@ impl Session {
     }
 
     /// Start where the world puts the robot (`robot_start`), arm at its ready posture.
-    fn starting_at(mut self, world: &World) -> Self {
+    pub fn set_start_from(&mut self, world: &World) {
         let s = &world.robot_start;
-        let (x, y, yaw) = (s.xy_m.x, s.xy_m.y, s.yaw_rad);
-        self.set_start_pose(x, y, yaw);
-        self
+        self.set_start_pose(s.xy_m.x, s.xy_m.y, s.yaw_rad);
     }
 
     /// The base starts at (x, y, yaw) (m, m, rad), the arm at its ready posture.

@@ -273,8 +273,7 @@ pub fn make_session(args: &RunArgs, model: &Arc<RobotModel>, world: &World) -> R
         source,
         settings,
     )?;
-    let s = &world.robot_start;
-    session.set_start_pose(s.xy_m.x, s.xy_m.y, s.yaw_rad);
+    session.set_start_from(world);
     if let Some(start) = &args.start {
         let v = parse_xyz(start).with_context(|| "--start must be x,y,theta".to_string())?;
         session.set_start_pose(v[0], v[1], v[2]);
