@@ -49,6 +49,68 @@ pub struct StageSpan {
     pub end_s: f64,
 }
 
+/// Max, RMS and final of an error over a stretch of ticks, m.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MaxRmsFinal {
+    pub max: f64,
+    pub rms: f64,
+    pub r#final: f64,
+}
+
+impl MaxRmsFinal {
+    /// None for no samples.
+    fn of(errors: &[f64]) -> Option<Self> {
+        let last = *errors.last()?;
+        Some(MaxRmsFinal {
+            max: errors.iter().copied().fold(0.0, f64::max),
+            rms: (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt(),
+            r#final: last,
+        })
+    }
+}
+
+/// One stage of a run in `metrics.json`: its span and how well its EE and base references were
+/// followed (keys present only where the stage has such a reference).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StageMetrics {
+    pub name: String,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub duration_s: f64,
+    /// EE position against its reference at knot 0, m
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ee_position_error_m: Option<MaxRmsFinal>,
+    /// base (x, y) against its reference at knot 0, m
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub base_position_error_m: Option<MaxRmsFinal>,
+}
+
+impl StageMetrics {
+    /// The figures of `span` from the records whose time falls in it.
+    pub fn of(span: &StageSpan, records: &[TickRecord]) -> Self {
+        let inside = records
+            .iter()
+            .filter(|r| r.stage == span.name && r.t >= span.start_s && r.t <= span.end_s);
+        let (mut ee, mut base) = (Vec::new(), Vec::new());
+        for r in inside {
+            if let Some(e) = r.ee_error_m() {
+                ee.push(e);
+            }
+            if let (Some(b), true) = (r.base_reference, r.x.len() >= 2) {
+                base.push(((r.x[0] - b[0]).powi(2) + (r.x[1] - b[1]).powi(2)).sqrt());
+            }
+        }
+        StageMetrics {
+            name: span.name.clone(),
+            start_s: span.start_s,
+            end_s: span.end_s,
+            duration_s: span.end_s - span.start_s,
+            ee_position_error_m: MaxRmsFinal::of(&ee),
+            base_position_error_m: MaxRmsFinal::of(&base),
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct MaxFinal {
     pub max: f64,
@@ -90,7 +152,7 @@ pub struct RunMetrics {
     pub end_reason: String,
     pub duration_s: f64,
     pub ticks: usize,
-    pub stages: Vec<StageSpan>,
+    pub stages: Vec<StageMetrics>,
     pub solve_ms: SolveMs,
     pub solver_failures: usize,
     pub ee_position_error_m: MaxFinal,
@@ -152,7 +214,7 @@ pub fn summarize_run(
         end_reason,
         duration_s,
         ticks: s.len(),
-        stages,
+        stages: stages.iter().map(|sp| StageMetrics::of(sp, s)).collect(),
         solve_ms: summarize(&solve).into(),
         solver_failures,
         ee_position_error_m: MaxFinal {
@@ -224,6 +286,39 @@ pub const BASE_LIMIT_FRACTION: f64 = 0.01;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stage_metrics_take_the_errors_of_their_own_ticks() {
+        let rec = |t: f64, stage: &str, ee: Option<f64>, base: Option<f64>| TickRecord {
+            t,
+            stage: stage.into(),
+            x: vec![0.0, 0.0, 0.0],
+            ee_position: [0.0; 3],
+            ee_reference: ee.map(|e| [e, 0.0, 0.0]),
+            base_reference: base.map(|b| [0.0, b]),
+            ..TickRecord::default()
+        };
+        let records = [
+            rec(0.0, "a", Some(0.3), None),
+            rec(0.5, "a", Some(0.4), None),
+            rec(1.0, "b", None, Some(0.2)),
+            rec(1.5, "b", None, Some(0.1)),
+        ];
+        let span = |n: &str, a: f64, b: f64| StageSpan {
+            name: n.into(),
+            start_s: a,
+            end_s: b,
+        };
+        let a = StageMetrics::of(&span("a", 0.0, 1.0), &records);
+        assert_eq!(a.duration_s, 1.0);
+        let e = a.ee_position_error_m.unwrap();
+        assert_eq!((e.max, e.r#final), (0.4, 0.4));
+        assert!((e.rms - (0.125f64).sqrt()).abs() < 1e-12);
+        assert!(a.base_position_error_m.is_none());
+        let b = StageMetrics::of(&span("b", 1.0, 1.5), &records);
+        assert!(b.ee_position_error_m.is_none());
+        assert_eq!(b.base_position_error_m.unwrap().r#final, 0.1);
+    }
 
     #[test]
     fn base_limit_ticks_counts_ticks_with_a_base_control_at_its_limit() {
