@@ -184,10 +184,11 @@ fn plot_renders_every_figure_from_a_run_folder_as_png_and_svg() {
         png_dir.as_os_str(),
     ]);
     let listed: Vec<&str> = stdout.lines().collect();
-    assert_eq!(listed.len(), 6);
+    assert_eq!(listed.len(), 7);
     for name in [
         "ee_tracking",
         "base_tracking",
+        "paths_xy",
         "weights",
         "base_speed",
         "manipulability",
@@ -526,7 +527,7 @@ fn figures_from_an_in_memory_run_match_those_from_its_recording() {
         wbmpc_record::PlotFormat::Svg,
     )
     .unwrap();
-    assert_eq!(files.len(), 6);
+    assert_eq!(files.len(), 7);
     // in memory and read back: the same ticks, so the same SVG bytes
     let disk = wbmpc_record::plot_run(
         &from_file.data,

@@ -77,9 +77,10 @@ pub fn plot_run(
     }
     std::fs::create_dir_all(dir).map_err(|e| perr(dir, e.to_string()))?;
     ensure_font().map_err(|m| perr(dir, m))?;
-    let figures: [(&str, (u32, u32), Figure); 6] = [
+    let figures: [(&str, (u32, u32), Figure); 7] = [
         ("ee_tracking", SIZE, Figure::EeTracking),
         ("base_tracking", SIZE, Figure::BaseTracking),
+        ("paths_xy", SIZE, Figure::PathsXy),
         ("weights", SMALL, Figure::Weights),
         ("base_speed", SMALL, Figure::BaseSpeed),
         ("manipulability", SMALL, Figure::Manipulability),
@@ -99,6 +100,8 @@ pub fn plot_run(
 enum Figure {
     EeTracking,
     BaseTracking,
+    /// the EE and base paths seen from above, with their references
+    PathsXy,
     Weights,
     BaseSpeed,
     Manipulability,
@@ -303,6 +306,64 @@ fn time_plot<DB: DrawingBackend>(
     draw_legend(&mut chart)
 }
 
+/// The paths of `lines` in the floor plane (x right, y up, equal scales), one start marker each.
+fn xy_plot<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    lines: &[Line],
+) -> Result<(), String> {
+    let (x0, x1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)));
+    let (y0, y1) = range(lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)));
+    // equal scales: widen the shorter side about its centre to the area's aspect ratio
+    let (w, h) = area.dim_in_pixel();
+    let aspect = f64::from(w.max(1)) / f64::from(h.max(1));
+    let (cx, cy, mut sx, mut sy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0, y1 - y0);
+    if sx < sy * aspect {
+        sx = sy * aspect;
+    } else {
+        sy = sx / aspect;
+    }
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 18))
+        .margin(10)
+        .x_label_area_size(32)
+        .y_label_area_size(64)
+        .build_cartesian_2d(
+            cx - 0.55 * sx..cx + 0.55 * sx,
+            cy - 0.55 * sy..cy + 0.55 * sy,
+        )
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style((FONT, 12))
+        .light_line_style(RGBColor(238, 238, 238))
+        .draw()
+        .map_err(e)?;
+    for l in lines.iter().filter(|l| !l.points.is_empty()) {
+        let color = l.color;
+        let style = color.stroke_width(2);
+        if l.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(l.points.iter().copied(), 6, 4, style))
+                .map_err(e)?
+                .label(l.name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        } else {
+            chart
+                .draw_series(LineSeries::new(l.points.iter().copied(), style))
+                .map_err(e)?
+                .label(l.name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+        chart
+            .draw_series(std::iter::once(Circle::new(l.points[0], 4, color.filled())))
+            .map_err(e)?;
+    }
+    draw_legend(&mut chart)
+}
+
 /// The legend of the labelled series, in the upper right corner (every figure's style).
 pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a>(
     chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
@@ -416,6 +477,43 @@ impl Figure {
                         false,
                     )?;
                 }
+            }
+            Figure::PathsXy => {
+                let path =
+                    |f: &dyn Fn(&crate::TickRecord) -> Option<(f64, f64)>| -> Vec<(f64, f64)> {
+                        data.ticks
+                            .iter()
+                            .filter_map(f)
+                            .filter(|p| p.0.is_finite() && p.1.is_finite())
+                            .collect()
+                    };
+                let lines = vec![
+                    Line {
+                        name: "EE".into(),
+                        color: PALETTE[0],
+                        dashed: false,
+                        points: path(&|t| Some((t.ee_position[0], t.ee_position[1]))),
+                    },
+                    Line {
+                        name: "EE reference".into(),
+                        color: PALETTE[1],
+                        dashed: true,
+                        points: path(&|t| t.ee_reference.map(|r| (r[0], r[1]))),
+                    },
+                    Line {
+                        name: "base".into(),
+                        color: PALETTE[2],
+                        dashed: false,
+                        points: path(&|t| Some((*t.x.first()?, *t.x.get(1)?))),
+                    },
+                    Line {
+                        name: "base reference".into(),
+                        color: PALETTE[3],
+                        dashed: true,
+                        points: path(&|t| t.base_reference.map(|b| (b[0], b[1]))),
+                    },
+                ];
+                xy_plot(root, "paths from above (world x-y; dots: start)", &lines)?;
             }
             Figure::Weights => {
                 let nk = data.info.n_knots;
