@@ -286,24 +286,29 @@ fn time_plot<DB: DrawingBackend>(
             }))
             .map_err(e)?;
     }
+    draw_lines(&mut chart, lines)?;
+    draw_legend(&mut chart)
+}
+
+/// Each non-empty line of `lines`, solid or dashed, with its legend entry.
+fn draw_lines<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    lines: &[Line],
+) -> Result<(), String> {
     for l in lines.iter().filter(|l| !l.points.is_empty()) {
         let color = l.color;
         let style = color.stroke_width(2);
-        if l.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(l.points.iter().copied(), 6, 4, style))
-                .map_err(e)?
-                .label(l.name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        let series = if l.dashed {
+            chart.draw_series(DashedLineSeries::new(l.points.iter().copied(), 6, 4, style))
         } else {
-            chart
-                .draw_series(LineSeries::new(l.points.iter().copied(), style))
-                .map_err(e)?
-                .label(l.name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
-        }
+            chart.draw_series(LineSeries::new(l.points.iter().copied(), style))
+        };
+        series
+            .map_err(e)?
+            .label(l.name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
     }
-    draw_legend(&mut chart)
+    Ok(())
 }
 
 /// The paths of `lines` in the floor plane (x right, y up, equal scales), one start marker each.
@@ -341,24 +346,14 @@ fn xy_plot<DB: DrawingBackend>(
         .light_line_style(RGBColor(238, 238, 238))
         .draw()
         .map_err(e)?;
+    draw_lines(&mut chart, lines)?;
     for l in lines.iter().filter(|l| !l.points.is_empty()) {
-        let color = l.color;
-        let style = color.stroke_width(2);
-        if l.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(l.points.iter().copied(), 6, 4, style))
-                .map_err(e)?
-                .label(l.name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
-        } else {
-            chart
-                .draw_series(LineSeries::new(l.points.iter().copied(), style))
-                .map_err(e)?
-                .label(l.name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
-        }
         chart
-            .draw_series(std::iter::once(Circle::new(l.points[0], 4, color.filled())))
+            .draw_series(std::iter::once(Circle::new(
+                l.points[0],
+                4,
+                l.color.filled(),
+            )))
             .map_err(e)?;
     }
     draw_legend(&mut chart)

@@ -6,7 +6,6 @@ use base64::Engine as _;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::Path;
-use wbmpc_runtime::tick_record::parse_qp_status;
 use wbmpc_runtime::{Diagnostic, Level, TickRecord};
 
 /// One channel of a recording.
@@ -154,7 +153,9 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                         t.clearance_m = v["clearance_m"].as_f64().unwrap_or(f64::INFINITY);
                     }
                     schema::MPC_SOLUTION => {
-                        t.qp_status = v["status"].as_str().and_then(parse_qp_status);
+                        t.qp_status = v["status"]
+                            .as_str()
+                            .and_then(wbmpc_core::qp::QpStatus::parse);
                         t.mode = v["mode"]
                             .as_str()
                             .and_then(|m| serde_json::from_value(Value::from(m)).ok())

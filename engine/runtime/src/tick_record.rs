@@ -164,20 +164,3 @@ impl TickRecord {
         })
     }
 }
-
-/// The status of a spelling of `QpStatus::as_str`; also the older spelling without underscores
-/// ("primalinfeasible") of recordings made before it.
-pub fn parse_qp_status(s: &str) -> Option<QpStatus> {
-    let squash = |x: &str| x.replace('_', "");
-    [
-        QpStatus::Solved,
-        QpStatus::ReducedAccuracy,
-        QpStatus::MaxIterations,
-        QpStatus::MaxTime,
-        QpStatus::PrimalInfeasible,
-        QpStatus::DualInfeasible,
-        QpStatus::NumericalError,
-    ]
-    .into_iter()
-    .find(|q| squash(q.as_str()) == squash(s))
-}

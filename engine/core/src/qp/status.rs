@@ -15,6 +15,26 @@ pub enum QpStatus {
 }
 
 impl QpStatus {
+    /// Every status.
+    pub const ALL: [QpStatus; 7] = [
+        QpStatus::Solved,
+        QpStatus::ReducedAccuracy,
+        QpStatus::MaxIterations,
+        QpStatus::MaxTime,
+        QpStatus::PrimalInfeasible,
+        QpStatus::DualInfeasible,
+        QpStatus::NumericalError,
+    ];
+
+    /// The status of a spelling of `as_str`; also the older spelling without underscores
+    /// ("primalinfeasible") of records made before it.
+    pub fn parse(s: &str) -> Option<QpStatus> {
+        let squash = |x: &str| x.replace('_', "");
+        Self::ALL
+            .into_iter()
+            .find(|q| squash(q.as_str()) == squash(s))
+    }
+
     /// Whether the step may be applied.
     pub fn is_usable(self) -> bool {
         matches!(self, QpStatus::Solved | QpStatus::ReducedAccuracy)
@@ -56,18 +76,16 @@ mod tests {
 
     #[test]
     fn as_str_is_the_serde_spelling() {
-        for s in [
-            QpStatus::Solved,
-            QpStatus::ReducedAccuracy,
-            QpStatus::MaxIterations,
-            QpStatus::MaxTime,
-            QpStatus::PrimalInfeasible,
-            QpStatus::DualInfeasible,
-            QpStatus::NumericalError,
-        ] {
+        for s in QpStatus::ALL {
             let json = serde_json::to_value(s).unwrap();
             assert_eq!(json.as_str(), Some(s.as_str()));
             assert_eq!(s.to_string(), s.as_str());
+            assert_eq!(QpStatus::parse(s.as_str()), Some(s));
         }
+        assert_eq!(
+            QpStatus::parse("primalinfeasible"),
+            Some(QpStatus::PrimalInfeasible)
+        );
+        assert_eq!(QpStatus::parse("unknown"), None);
     }
 }
