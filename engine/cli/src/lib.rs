@@ -3,6 +3,7 @@
 //! uses anyhow.
 pub mod camera;
 pub mod commands;
+pub mod exit;
 pub mod experiments;
 pub mod paths;
 pub mod recording;

@@ -1,10 +1,10 @@
 //! `wbmpc`: whole-body MPC for mobile manipulators, driven by Rhai behaviours.
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
-use wbmpc::commands;
+use wbmpc::{commands, exit};
 
 #[derive(Parser, Debug)]
-#[command(name = "wbmpc", version, about = "Whole-body MPC for mobile manipulators, driven by Rhai behaviours", long_about = None)]
+#[command(name = "wbmpc", version, about = "Whole-body MPC for mobile manipulators, driven by Rhai behaviours", long_about = None, after_help = wbmpc::exit::HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -32,10 +32,6 @@ enum Command {
     /// Print a recording's stage timeline, statuses and summary metrics (and re-render its figures)
     Replay(commands::replay::ReplayArgs),
 }
-
-/// Exit codes: 0 success, 1 failure of the job (e.g. a run that did not succeed), 2 bad input or usage.
-const EXIT_BAD_INPUT: u8 = 2;
-const EXIT_JOB_FAILED: u8 = 1;
 
 /// `wbmpc doc | head`: a reader that closes stdout ends the output; it is not a crash. SIGPIPE stays
 /// ignored (Rust's default), so a simulator child that dies is still reported through its pipe's error;
@@ -68,23 +64,37 @@ fn main() -> ExitCode {
         .with_writer(wbmpc::recording::LogWriter)
         .with_target(false)
         .init();
+    let ok = |done: bool| {
+        if done {
+            exit::SUCCESS
+        } else {
+            exit::JOB_FAILED
+        }
+    };
     let result = match &cli.command {
+        Command::Run(a) => commands::run::run(a),
+        other => run_other(other).map(ok),
+    };
+    match result {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::code_of(&e))
+        }
+    }
+}
+
+/// The commands whose outcome is done (true) or failed (false).
+fn run_other(command: &Command) -> anyhow::Result<bool> {
+    match command {
         Command::Model(a) => commands::model::run(a).map(|()| true),
         Command::Bench(a) => commands::bench::run(a).map(|()| true),
-        Command::Run(a) => commands::run::run(a),
+        Command::Run(a) => commands::run::run(a).map(|code| code == exit::SUCCESS),
         Command::Check(a) => commands::check::run(a).map(|()| true),
         Command::Doc => commands::check::doc().map(|()| true),
         Command::Experiment(a) => wbmpc::experiments::run(a),
         Command::Qp(c) => commands::qp::run(c).map(|()| true),
         Command::Plot(a) => commands::plot::run(a).map(|()| true),
         Command::Replay(a) => commands::replay::run(a).map(|()| true),
-    };
-    match result {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::from(EXIT_JOB_FAILED),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(EXIT_BAD_INPUT)
-        }
     }
 }

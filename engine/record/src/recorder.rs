@@ -20,6 +20,9 @@ use std::thread::JoinHandle;
 use wbmpc_core::model::{world_from_base, KinematicsData, RobotModel};
 use wbmpc_runtime::TickRecord;
 
+/// The logging thread closes its chunk and flushes the file this often (wall time).
+const FLUSH_EVERY: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// How the recorder runs.
 #[derive(Debug)]
 pub struct RecorderOptions {
@@ -381,6 +384,7 @@ impl Logger {
             first_error.get_or_insert(e);
         }
         let mut last_t = 0.0;
+        let mut flushed = std::time::Instant::now();
         for msg in rx.iter() {
             if let Some(d) = self.delay {
                 std::thread::sleep(d);
@@ -431,6 +435,14 @@ impl Logger {
             if let (Err(e), None) = (r, &first_error) {
                 tracing::warn!("recording {}: {e}", self.path.display());
                 first_error = Some(e);
+            }
+            // a closed chunk on disk at least every FLUSH_EVERY: a process killed before `finish`
+            // (a second Ctrl-C) leaves a file whose chunks a streaming reader still reads
+            if flushed.elapsed() >= FLUSH_EVERY {
+                flushed = std::time::Instant::now();
+                if let (Err(e), None) = (self.writer.flush(), &first_error) {
+                    first_error = Some(e.to_string());
+                }
             }
         }
         let finish = self.writer.finish().map_err(|e| e.to_string());

@@ -23,7 +23,7 @@ pub use collision::CollisionWorld;
 pub use controller::Controller;
 pub use metrics::RunMetrics;
 pub use project::{Project, ProjectError};
-pub use run::{run_to_end, Push, RunOptions, RunOutcome};
+pub use run::{run_to_end, signal_name, Push, RunError, RunOptions, RunOutcome, StopRequest};
 pub use session::{Session, SessionError, TickOutput};
 pub use settings::{ControllerKind, QpSolver, SessionSettings, SettingsError};
 pub use source::{ParamSource, PlanSource, ReachTarget, SourceEvent};

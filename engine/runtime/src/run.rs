@@ -1,14 +1,22 @@
 //! `run_to_end`: the loop every simulator host shares (the CLI's `run`, the experiments, the tests,
 //! the examples): feedback on the measurement, hand the record to the host, prepare the next tick, step
 //! the robot; until the behaviour finishes, the time runs out, the controller stops safely or the robot
-//! reports an error. Then the run's metrics from its records.
+//! reports an error. Then the run's metrics from its records. Every way out of the loop with a robot
+//! that still answers (an interruption the host asks for, a refused command, an invalid measured
+//! state) goes through the safe stop: the controls ramp to zero at the controller's deceleration limits.
 use crate::door::DoorTracker;
 use crate::metrics::{summarize_run, RunMetrics, StageSpan};
 use crate::session::{Session, SessionError};
 use crate::tick_record::{Diagnostic, Level, TickRecord};
+use nalgebra::DVector;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
-use wbmpc_core::solver::ControlMode;
+use wbmpc_core::model::RobotModel;
+use wbmpc_core::solver::controller::brake;
+use wbmpc_core::solver::{ControlMode, ControllerSettings};
+use wbmpc_core::{Command, Measurement};
 use wbmpc_core::world::World;
 use wbmpc_sim::{SimBackend, SimError};
 
@@ -51,6 +59,47 @@ impl std::str::FromStr for Push {
     }
 }
 
+/// A host's request to end a run early, e.g. from its signal handler: `run_to_end` then brakes the robot
+/// through the safe stop and ends the run with end_reason "interrupted: SIGINT". Clones share the flag.
+#[derive(Clone, Debug, Default)]
+pub struct StopRequest(Arc<AtomicUsize>);
+
+impl StopRequest {
+    pub fn new() -> Self {
+        StopRequest::default()
+    }
+    /// The flag itself, for a signal handler that stores the signal's number into it (non-zero: stop).
+    pub fn flag(&self) -> &Arc<AtomicUsize> {
+        &self.0
+    }
+    /// Ask the run to stop; `signal` names why (a signal number, e.g. 2 for SIGINT; any non-zero value).
+    pub fn request(&self, signal: usize) {
+        self.0.store(signal.max(1), Ordering::SeqCst);
+    }
+    /// The signal number a stop was requested with, if any.
+    pub fn requested(&self) -> Option<usize> {
+        match self.0.load(Ordering::SeqCst) {
+            0 => None,
+            n => Some(n),
+        }
+    }
+}
+
+/// "SIGINT" for 2, "SIGTERM" for 15, ... ("signal N" for the others).
+pub fn signal_name(signal: usize) -> String {
+    match signal {
+        1 => "SIGHUP".into(),
+        2 => "SIGINT".into(),
+        3 => "SIGQUIT".into(),
+        15 => "SIGTERM".into(),
+        n => format!("signal {n}"),
+    }
+}
+
+/// A safe stop gives up after this many ticks (4 s at 100 Hz: the slowest default ramp, a joint at
+/// 2.6 rad/s braking at 5 rad/s^2, takes 0.52 s; a backend that keeps reporting motion is not waited for).
+const SAFE_STOP_MAX_TICKS: usize = 400;
+
 /// How `run_to_end` runs a session.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -64,6 +113,8 @@ pub struct RunOptions {
     pub dump_qp: Option<(PathBuf, Option<usize>)>,
     /// the world, for its task checks (the door's success criteria)
     pub world: Option<World>,
+    /// set by the host to end the run early through the safe stop (Ctrl-C); None: never
+    pub stop: Option<StopRequest>,
 }
 
 impl Default for RunOptions {
@@ -74,6 +125,7 @@ impl Default for RunOptions {
             pushes: Vec::new(),
             dump_qp: None,
             world: None,
+            stop: None,
         }
     }
 }
@@ -96,6 +148,13 @@ pub enum RunError {
     Start(SimError),
     #[error("max_duration_s {0} must be finite and > 0")]
     Duration(f64),
+    /// a push on a link the robot does not have (checked before the run, whatever the backend)
+    #[error("push on link '{link}': the robot '{robot}' has no such link (links: {known})")]
+    PushLink {
+        link: String,
+        robot: String,
+        known: String,
+    },
 }
 
 /// Run `session` on `backend` until the behaviour finishes (or the time limit, a safe stop, a robot
@@ -112,10 +171,12 @@ pub fn run_to_end(
         mut pushes,
         dump_qp,
         world,
+        stop,
     } = options;
     if !(max_duration_s.is_finite() && max_duration_s > 0.0) {
         return Err(RunError::Duration(max_duration_s));
     }
+    check_push_links(session.model(), &pushes)?;
     pushes.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     let tick_s = session.tick_s();
     let model = session.model().clone();
@@ -187,13 +248,33 @@ pub fn run_to_end(
             end_reason = "safe_stop".into();
             break;
         }
+        if let Some(signal) = stop.as_ref().and_then(StopRequest::requested) {
+            end_reason = format!("interrupted: {}", signal_name(signal));
+            let why = format!("t = {t:.2} s: {end_reason}");
+            diagnostics.push(why.clone());
+            let mut stopping = SafeStop::new(&model, &command, &meas, why);
+            diagnostics.push(stopping.run(backend, tick_s, &mut meas, &mut records, on_tick));
+            break;
+        }
         // the preparation of the next tick happens before its measurement
         session.prepare(t + tick_s);
         meas = match backend.step(&command, tick_s) {
             Ok(m) => m,
             Err(e) => {
                 end_reason = format!("sim_error: {e}");
-                diagnostics.push(format!("t = {t:.2} s: {e}"));
+                let why = format!("t = {t:.2} s: {e}");
+                diagnostics.push(why.clone());
+                if sim_still_answers(&e) {
+                    // the robot is still there: brake it from the last command it took
+                    let mut stopping = SafeStop::new(&model, &command, &meas, why);
+                    diagnostics.push(stopping.run(
+                        backend,
+                        tick_s,
+                        &mut meas,
+                        &mut records,
+                        on_tick,
+                    ));
+                }
                 break;
             }
         };
@@ -236,11 +317,167 @@ pub fn run_to_end(
             finished_ok,
         )
     });
+    // success means the task: a behaviour that finished content while a task check failed did not succeed
+    if let Some(d) = metrics.door.as_ref().filter(|d| !d.success && metrics.success) {
+        metrics.success = false;
+        metrics.diagnostics.push(format!(
+            "the behaviour finished but the door check failed (far side {}, closed after {}, unintended contacts {}, joint limits ok {}, within time {})",
+            d.far_side,
+            d.closed_after,
+            d.unintended_contacts.len(),
+            d.joint_limits_ok,
+            d.within_time
+        ));
+    }
     Ok(RunOutcome {
         metrics,
         records,
         task_names: session.task_names().to_vec(),
     })
+}
+
+/// Every push's link must be one of the robot's (a kinematic backend would ignore a misspelt one
+/// silently, pybullet would refuse it only when the push is due).
+fn check_push_links(model: &RobotModel, pushes: &[Push]) -> Result<(), RunError> {
+    let tree = model.tree();
+    match pushes
+        .iter()
+        .find(|p| tree.link_index(&p.link).is_none())
+    {
+        Some(p) => Err(RunError::PushLink {
+            link: p.link.clone(),
+            robot: model.name().to_string(),
+            known: tree
+                .links
+                .iter()
+                .map(|l| l.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Errors after which the backend still answers (it refused one command or one state): a safe stop
+/// can still brake the robot. A crash, a hang or a broken protocol leave no robot to brake.
+fn sim_still_answers(e: &SimError) -> bool {
+    matches!(e, SimError::InvalidCommand(_) | SimError::InvalidState(_))
+}
+
+/// The safe stop at the loop's level: the controller's braking ramp (`brake`, its default
+/// deceleration limits) applied to the last command, the arm held at its measured position clamped
+/// into its joint limits (a reference the simulator accepts), one recorded step per tick.
+struct SafeStop {
+    model: Arc<RobotModel>,
+    command: Command,
+    decel: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    why: String,
+}
+
+impl SafeStop {
+    fn new(model: &Arc<RobotModel>, last: &Command, meas: &Measurement, why: String) -> SafeStop {
+        let joints = model.arm_joints();
+        let mut command = last.clone();
+        command.gripper = wbmpc_core::GripperCommand::Hold;
+        let mut stop = SafeStop {
+            model: model.clone(),
+            command,
+            decel: ControllerSettings::for_controls(model.base().n_controls(), model.nu())
+                .stop_decel,
+            lower: joints.iter().map(|j| j.lower).collect(),
+            upper: joints.iter().map(|j| j.upper).collect(),
+            why,
+        };
+        stop.hold_at(&meas.x);
+        stop
+    }
+
+    /// The reference: the measured state, its joints within their limits (a non-finite measurement
+    /// keeps the previous reference).
+    fn hold_at(&mut self, x: &DVector<f64>) {
+        if x.len() != self.command.x_ref.len() || x.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        self.command.x_ref.copy_from(x);
+        for (j, q) in self.command.x_ref.iter_mut().skip(3).enumerate() {
+            if let (Some(lo), Some(hi)) = (self.lower.get(j), self.upper.get(j)) {
+                *q = q.clamp(*lo, *hi);
+            }
+        }
+    }
+
+    /// Brake to rest; returns what happened, for the run's diagnostics.
+    fn run(
+        &mut self,
+        backend: &mut dyn SimBackend,
+        tick_s: f64,
+        meas: &mut Measurement,
+        records: &mut Vec<TickRecord>,
+        on_tick: &mut dyn FnMut(&TickRecord),
+    ) -> String {
+        let t0 = meas.t;
+        let template = records.last().cloned();
+        for k in 0..SAFE_STOP_MAX_TICKS {
+            let moving = brake(&mut self.command.u, &self.decel, tick_s);
+            match backend.step(&self.command, tick_s) {
+                Ok(m) => *meas = m,
+                Err(e) => {
+                    return format!(
+                        "t = {:.2} s: safe stop cut short after {k} ticks: the robot stopped answering: {e}",
+                        meas.t
+                    )
+                }
+            }
+            self.hold_at(&meas.x);
+            if let Some(mut r) = template.clone() {
+                r.t = meas.t;
+                r.x.clear();
+                r.x.extend_from_slice(meas.x.as_slice());
+                if meas.x.len() == self.model.nx() && meas.x.iter().all(|v| v.is_finite()) {
+                    let world_from_ee = self.model.world_from_ee(meas.x.as_slice());
+                    r.ee_position = world_from_ee.translation.vector.into();
+                }
+                r.u.clear();
+                r.u.extend_from_slice(self.command.u.as_slice());
+                r.mode = if moving {
+                    ControlMode::Stopping
+                } else {
+                    ControlMode::Stopped
+                };
+                r.qp_status = None;
+                r.predicted_x.clear();
+                r.contacts.clone_from(&meas.contacts);
+                r.world_joints.clone_from(&meas.world_joints);
+                r.grasped = meas.grasped;
+                (r.prepare_ms, r.feedback_ms, r.solve_ms, r.qp_ms, r.qp_iterations) =
+                    (0.0, 0.0, 0.0, 0.0, 0);
+                r.diagnostics.clear();
+                if k == 0 {
+                    r.diagnostics.push(Diagnostic {
+                        t: t0,
+                        level: Level::Warning,
+                        message: format!("safe stop: {}", self.why),
+                    });
+                }
+                on_tick(&r);
+                records.push(r);
+            }
+            if !moving {
+                return format!(
+                    "t = {:.2} s: safe stop: at rest after {:.2} s ({} ticks)",
+                    meas.t,
+                    meas.t - t0,
+                    k + 1
+                );
+            }
+        }
+        format!(
+            "t = {:.2} s: safe stop gave up after {SAFE_STOP_MAX_TICKS} ticks with the controls still moving",
+            meas.t
+        )
+    }
 }
 
 /// Dump this tick's QP when it failed, or every `every`-th tick; a failed write is a diagnostic.

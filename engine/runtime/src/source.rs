@@ -262,6 +262,8 @@ pub struct ReachTarget {
     current: Option<Isometry3<f64>>,
     stage: &'static str,
     finished: bool,
+    /// with `back`: the EE's distance from the target when the reach leg ended, m
+    reach_leg_error: Option<f64>,
 }
 
 impl ReachTarget {
@@ -284,6 +286,7 @@ impl ReachTarget {
             current: None,
             stage: "reach",
             finished: false,
+            reach_leg_error: None,
         }
     }
     /// Where the leg running at `t` goes (the target, or the start EE pose on the way back).
@@ -352,6 +355,9 @@ impl ParamSource for ReachTarget {
             });
         }
         if self.back && self.stage == "reach" && obs.t >= self.reach_s {
+            // the way back succeeds only if the target was reached on the way there
+            let there = self.goal_at(self.reach_s - 1e-9).translation.vector;
+            self.reach_leg_error = Some((obs.world_from_ee.translation.vector - there).norm());
             self.stage = "back";
             ev.push(SourceEvent::StageStarted {
                 name: "back".into(),
@@ -368,8 +374,9 @@ impl ParamSource for ReachTarget {
             let err = (obs.world_from_ee.translation.vector
                 - self.goal_at(obs.t).translation.vector)
                 .norm();
+            let reached = self.reach_leg_error.is_none_or(|e| e <= 0.02);
             ev.push(SourceEvent::Finished {
-                success: err <= 0.02,
+                success: err <= 0.02 && reached,
             });
         }
         ev

@@ -193,9 +193,27 @@ fn ms(s: &Summary) -> serde_json::Value {
     json!({"median": s.median, "p95": s.p95, "p99": s.p99, "max": s.max, "mean": s.mean})
 }
 
+/// The most ticks `wbmpc bench` runs.
+const MAX_TICKS: usize = 1_000_000;
+
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.ticks < 2 || args.ticks % 2 != 0 {
         anyhow::bail!("--ticks must be even and >= 2 (got {})", args.ticks);
+    }
+    // the per-tick timings are allocated up front: a bound keeps a typo from taking the memory
+    if args.ticks > MAX_TICKS {
+        anyhow::bail!(
+            "--ticks {} must be at most {MAX_TICKS} (about 3 hours of 10 ms ticks)",
+            args.ticks
+        );
+    }
+    let max_horizon = wbmpc_runtime::settings::MAX_HORIZON;
+    if args.horizon == 0 || args.horizon > max_horizon {
+        anyhow::bail!(
+            "--horizon {} must be within 1..={max_horizon} knots (30 s of preview at 0.1 s per knot; the \
+             scenario's QP grows linearly with N)",
+            args.horizon
+        );
     }
     let r = run_reference(&args.robot, args.horizon, args.ticks, args.qp)?;
     // tick 0 is the initial SQP to convergence (as in the peers), not an RTI tick: reported apart

@@ -10,7 +10,7 @@ use wbmpc_core::model::RobotModel;
 use wbmpc_core::world::World;
 use wbmpc_runtime::{
     ControllerKind, ParamSource, PlanSource, Push, QpSolver, ReachTarget, RunOptions, RunOutcome,
-    Session, SessionSettings, TickRecord,
+    Session, SessionSettings, StopRequest, TickRecord,
 };
 use wbmpc_sim::{KinematicSim, SimBackend};
 
@@ -67,19 +67,20 @@ pub struct RunArgs {
     #[arg(long)]
     pub and_back: bool,
     /// built-in reach: weight of the manipulability term 1/m(q) (0 = off)
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, allow_hyphen_values = true)]
     pub manipulability_weight: f64,
     /// built-in reach: seconds per leg
-    #[arg(long, default_value_t = 8.0)]
+    #[arg(long, default_value_t = 8.0, allow_hyphen_values = true)]
     pub reach_s: f64,
     /// built-in reach: speed of the EE reference along the straight line from the start EE position to
     /// the target (and back), m/s; 0 = the reference is a step to the target
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub reach_speed: f64,
     /// stop after this much simulated time, s
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, allow_hyphen_values = true)]
     pub max_duration_s: f64,
-    /// MPC horizon N (knots, dt = 0.1 s)
+    /// MPC horizon N (knots, dt = 0.1 s; 1-300: 30 s of preview, beyond which the QP's memory and
+    /// solve time grow without a better plan)
     #[arg(long, default_value_t = 20)]
     pub horizon: usize,
     /// pace the run to wall-clock time
@@ -115,8 +116,8 @@ pub struct RunArgs {
     /// save a chase-camera GIF of the run as run.gif in the run folder (needs --sim pybullet)
     #[arg(long)]
     pub video: bool,
-    /// --video frames per second of simulated time
-    #[arg(long, default_value_t = 10.0)]
+    /// --video frames per second of simulated time (1-50)
+    #[arg(long, default_value_t = 10.0, allow_hyphen_values = true)]
     pub video_fps: f64,
 }
 
@@ -282,18 +283,42 @@ pub fn make_session(args: &RunArgs, model: &Arc<RobotModel>, world: &World) -> R
     Ok(session)
 }
 
-/// Build everything from the arguments and run; returns the outcome and the run folder.
-pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
-    let model = Arc::new(load_robot(&args.robot)?);
-    let world = resolve_world(&args.world)?;
-    let mut session = make_session(args, &model, &world)?;
-    let video = args
-        .video
-        .then(|| wbmpc_record::video::VideoSink::new(args.video_fps));
-    let mut sim = match &video {
-        Some(sink) => crate::recording::video_sim(args, &model, &world, sink)?,
-        None => make_sim(args, &model, &world)?,
-    };
+/// Every numeric flag of `wbmpc run` within its range, checked before anything starts; the message
+/// names the flag. (The built-in reach's own flags are checked where the reach is built.)
+pub fn check_numeric_flags(args: &RunArgs) -> Result<()> {
+    let d = args.max_duration_s;
+    if !(d.is_finite() && d > 0.0) {
+        bail!("--max-duration-s {d} must be a finite number of seconds > 0");
+    }
+    let max_horizon = wbmpc_runtime::settings::MAX_HORIZON;
+    if args.horizon == 0 || args.horizon > max_horizon {
+        bail!(
+            "--horizon {} must be within 1..={max_horizon} knots (at 0.1 s per knot, 30 s of preview; a longer \
+             horizon costs memory and solve time linearly without improving a plan)",
+            args.horizon
+        );
+    }
+    if let Some(k) = args.ik_gain {
+        if !(k.is_finite() && k > 0.0) {
+            bail!("--ik-gain {k} must be a finite gain > 0 (1/s)");
+        }
+    }
+    if args.dump_qp_every == Some(0) {
+        bail!("--dump-qp-every 0 must be a whole number of ticks >= 1");
+    }
+    if args.dump_qp_every.is_some() && args.dump_qp.is_none() {
+        bail!("--dump-qp-every needs --dump-qp DIR");
+    }
+    let fps = args.video_fps;
+    if !(fps.is_finite() && (1.0..=50.0).contains(&fps)) {
+        bail!("--video-fps {fps} must be within 1..=50 frames per second of simulated time");
+    }
+    Ok(())
+}
+
+/// The run folder: `--out`, or runs/<behaviour>-<unix time>; created and checked writable (a probe
+/// file written and removed) before the run starts, so a bad folder costs no run.
+fn prepare_out_dir(args: &RunArgs) -> Result<PathBuf> {
     let out_dir = match &args.out {
         Some(d) => d.clone(),
         None => {
@@ -310,8 +335,58 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
                 .join(format!("{name}-{stamp}"))
         }
     };
-    std::fs::create_dir_all(&out_dir)
-        .with_context(|| format!("cannot create run folder {}", out_dir.display()))?;
+    let flag = if args.out.is_some() { "--out " } else { "" };
+    std::fs::create_dir_all(&out_dir).with_context(|| {
+        format!("cannot create the run folder {flag}{}", out_dir.display())
+    })?;
+    let probe = out_dir.join(".wbmpc-write-test");
+    std::fs::write(&probe, b"probe")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .with_context(|| {
+            format!(
+                "the run folder {flag}{} is not writable (metrics.json goes there)",
+                out_dir.display()
+            )
+        })?;
+    Ok(out_dir)
+}
+
+/// Write `bytes` to `path` atomically: a temporary file beside it, then a rename, so a failed write
+/// leaves the previous file (or none), never a truncated one.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "file".into());
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let written = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Build everything from the arguments and run; returns the outcome and the run folder.
+pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
+    run_until(args, None)
+}
+
+/// `run_with`, ended early through the safe stop when `stop` is requested (the signal handlers of
+/// `wbmpc run`). metrics.json is written first, then the recording is finished: a recorder that fails
+/// (a full disk) costs the MCAP, never the metrics.
+pub fn run_until(args: &RunArgs, stop: Option<StopRequest>) -> Result<(RunOutcome, PathBuf)> {
+    check_numeric_flags(args)?;
+    let model = Arc::new(load_robot(&args.robot)?);
+    let world = resolve_world(&args.world)?;
+    let mut session = make_session(args, &model, &world)?;
+    let out_dir = prepare_out_dir(args)?;
+    let video = args
+        .video
+        .then(|| wbmpc_record::video::VideoSink::new(args.video_fps));
+    let mut sim = match &video {
+        Some(sink) => crate::recording::video_sim(args, &model, &world, sink)?,
+        None => make_sim(args, &model, &world)?,
+    };
     let record_info = run_info(&session, &world, sim.name());
     let mut recording = crate::recording::RunRecording::start(
         crate::recording::record_path(args, &out_dir).as_deref(),
@@ -356,31 +431,85 @@ pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
         pushes: args.push.clone(),
         dump_qp: args.dump_qp.clone().map(|d| (d, args.dump_qp_every)),
         world: Some(world.clone()),
+        stop,
     };
-    let mut outcome = wbmpc_runtime::run_to_end(&mut session, sim.as_mut(), options, &mut on_tick)?;
-    drop(sim); // the camera wrapper holds the video's last frames
+    let run = wbmpc_runtime::run_to_end(&mut session, sim.as_mut(), options, &mut on_tick);
+    drop(sim); // reaps the simulator; the camera wrapper holds the video's last frames
+    let mut outcome = match run {
+        Ok(o) => o,
+        Err(e) => {
+            // nothing ran: close the recording quietly (it holds no ticks) and report the cause
+            drop(recording);
+            return Err(e.into());
+        }
+    };
+    // the metrics first, whatever happens to the recorders below
+    let metrics_path = out_dir.join("metrics.json");
+    write_atomically(
+        &metrics_path,
+        serde_json::to_string_pretty(&outcome.metrics)?.as_bytes(),
+    )?;
     let mut record = serde_json::Map::new();
+    let mut lost = Vec::new();
     // the video first: its encoder still hands frames to the recording
     if let Some(sink) = &video {
-        record.insert("video".into(), serde_json::to_value(sink.finish()?)?);
-    }
-    if let Some(stats) = recording.finish(&outcome.metrics)? {
-        if stats.ticks_dropped > 0 {
-            outcome.metrics.diagnostics.push(format!(
-                "recorder dropped {} of {} ticks (logging thread too slow)",
-                stats.ticks_dropped, stats.ticks_offered
-            ));
+        match sink.finish() {
+            Ok(stats) => {
+                record.insert("video".into(), serde_json::to_value(stats)?);
+            }
+            Err(e) => lost.push(format!("the video was lost: {e}")),
         }
-        record.insert("mcap".into(), serde_json::to_value(&stats)?);
     }
+    let mcap_path = crate::recording::record_path(args, &out_dir);
+    match recording.finish(&outcome.metrics) {
+        Ok(Some(stats)) => {
+            if stats.ticks_dropped > 0 {
+                outcome.metrics.diagnostics.push(format!(
+                    "recorder dropped {} of {} ticks (logging thread too slow)",
+                    stats.ticks_dropped, stats.ticks_offered
+                ));
+            }
+            record.insert("mcap".into(), serde_json::to_value(&stats)?);
+        }
+        Ok(None) => {}
+        Err(e) => lost.push(format!(
+            "the recording {} is incomplete or missing (its summary and index at least; metrics.json is complete): {e}",
+            mcap_path.as_deref().map_or("?".into(), |p| p.display().to_string())
+        )),
+    }
+    for l in &lost {
+        tracing::warn!("{l}");
+    }
+    outcome.metrics.diagnostics.extend(lost);
     outcome.metrics.recording = (!record.is_empty()).then_some(serde_json::Value::Object(record));
-    let metrics_path = out_dir.join("metrics.json");
-    std::fs::write(
+    write_atomically(
         &metrics_path,
-        serde_json::to_string_pretty(&outcome.metrics)?,
-    )
-    .with_context(|| format!("cannot write {}", metrics_path.display()))?;
+        serde_json::to_string_pretty(&outcome.metrics)?.as_bytes(),
+    )?;
     Ok((outcome, out_dir))
+}
+
+/// SIGINT and SIGTERM set `StopRequest` (the loop brakes the robot and ends the run cleanly); a
+/// second one while the first is handled exits at once with 130 / 143 (the recorder's chunks on disk
+/// keep all but the last half second of the MCAP readable by a streaming reader).
+fn stop_on_signals() -> Result<StopRequest> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    use std::sync::atomic::AtomicBool;
+    let stop = StopRequest::new();
+    let pending = Arc::new(AtomicBool::new(false));
+    for (signal, code) in [
+        (SIGINT, crate::exit::INTERRUPTED_SIGINT),
+        (SIGTERM, crate::exit::INTERRUPTED_SIGTERM),
+    ] {
+        // handlers run in this order: exit if one is pending already, then mark this one
+        signal_hook::flag::register_conditional_shutdown(signal, i32::from(code), pending.clone())
+            .context("cannot install the signal handlers")?;
+        signal_hook::flag::register(signal, pending.clone())
+            .context("cannot install the signal handlers")?;
+        signal_hook::flag::register_usize(signal, stop.flag().clone(), signal as usize)
+            .context("cannot install the signal handlers")?;
+    }
+    Ok(stop)
 }
 
 /// What a recording of `session` in `world` on the `sim` backend says the run is.
@@ -400,8 +529,10 @@ pub fn run_info(session: &Session, world: &World, sim: &str) -> wbmpc_record::Ru
     }
 }
 
-pub fn run(args: &RunArgs) -> Result<bool> {
-    let (outcome, out_dir) = run_with(args)?;
+/// `wbmpc run`: its exit code (`crate::exit`): 0 success, 1 failed, 130 / 143 interrupted.
+pub fn run(args: &RunArgs) -> Result<u8> {
+    let stop = stop_on_signals()?;
+    let (outcome, out_dir) = run_until(args, Some(stop.clone()))?;
     let m = &outcome.metrics;
     println!(
         "{} on {} ({} sim, world '{}'): {} after {:.2} s sim time ({} ticks, {:.1}x real time, end: {})",
@@ -450,7 +581,11 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         }
     }
     println!("run folder: {}", out_dir.display());
-    Ok(m.success)
+    Ok(match stop.requested() {
+        Some(signal) if m.end_reason.starts_with("interrupted") => crate::exit::interrupted(signal),
+        _ if m.success => crate::exit::SUCCESS,
+        _ => crate::exit::JOB_FAILED,
+    })
 }
 
 #[cfg(test)]

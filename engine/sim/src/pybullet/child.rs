@@ -37,6 +37,10 @@ impl ChildProcess {
         cmd.stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
+        // its own process group: a Ctrl-C in the terminal reaches the engine only, which brakes the
+        // robot through this child before closing it (the child exits when its input closes)
+        #[cfg(unix)]
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         let mut child = cmd.spawn().map_err(|e| {
             SimError::Start(format!(
                 "cannot run python '{}': {e}; fix: install Python 3.11 and run 'bash {}/setup_venv.sh'",
