@@ -250,9 +250,8 @@ pub fn run_to_end(
         }
         if let Some(signal) = stop.as_ref().and_then(StopRequest::requested) {
             end_reason = format!("interrupted: {}", signal_name(signal));
-            let why = format!("t = {t:.2} s: {end_reason}");
-            diagnostics.push(why.clone());
-            let mut stopping = SafeStop::new(&model, &command, &meas, why);
+            diagnostics.push(format!("t = {t:.2} s: {end_reason}"));
+            let mut stopping = SafeStop::new(&model, &command, &meas, end_reason.clone());
             diagnostics.push(stopping.run(backend, tick_s, &mut meas, &mut records, on_tick));
             break;
         }
@@ -262,11 +261,10 @@ pub fn run_to_end(
             Ok(m) => m,
             Err(e) => {
                 end_reason = format!("sim_error: {e}");
-                let why = format!("t = {t:.2} s: {e}");
-                diagnostics.push(why.clone());
+                diagnostics.push(format!("t = {t:.2} s: {e}"));
                 if sim_still_answers(&e) {
                     // the robot is still there: brake it from the last command it took
-                    let mut stopping = SafeStop::new(&model, &command, &meas, why);
+                    let mut stopping = SafeStop::new(&model, &command, &meas, e.to_string());
                     diagnostics.push(stopping.run(
                         backend,
                         tick_s,
@@ -513,5 +511,172 @@ fn dump_qp_of(
             level: Level::Warning,
             message: format!("cannot dump the QP: {e}"),
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ReachTarget, SessionSettings};
+    use wbmpc_sim::KinematicSim;
+
+    fn panda() -> Arc<RobotModel> {
+        let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        Arc::new(RobotModel::resolve("panda-diffdrive", &robots).expect("robot"))
+    }
+
+    fn reach(model: &Arc<RobotModel>) -> Session {
+        let source = ReachTarget::new([1.0, 0.4, 0.8], false, 8.0, 0.0, 0.01);
+        Session::with_source(
+            model.clone(),
+            crate::CollisionWorld::empty(),
+            Box::new(source),
+            SessionSettings::default(),
+        )
+        .expect("session")
+    }
+
+    /// The kinematic robot, refusing every command from step `refuse_from` on with `refusal` until
+    /// the controls it is sent are all zero (a simulator that reports an error but still answers).
+    struct Refusing {
+        inner: KinematicSim,
+        steps: usize,
+        refuse_from: usize,
+        refusal: fn() -> SimError,
+        refused: bool,
+        sent: Vec<Vec<f64>>,
+    }
+
+    impl SimBackend for Refusing {
+        fn name(&self) -> &'static str {
+            "refusing"
+        }
+        fn reset(&mut self, x0: &DVector<f64>) -> Result<Measurement, SimError> {
+            self.inner.reset(x0)
+        }
+        fn step(&mut self, cmd: &Command, dt: f64) -> Result<Measurement, SimError> {
+            self.steps += 1;
+            if self.steps > self.refuse_from && !self.refused {
+                self.refused = true;
+                return Err((self.refusal)());
+            }
+            self.sent.push(cmd.u.as_slice().to_vec());
+            self.inner.step(cmd, dt)
+        }
+    }
+
+    fn speed(u: &[f64]) -> f64 {
+        u.iter().fold(0.0_f64, |m, v| m.max(v.abs()))
+    }
+
+    #[test]
+    fn a_stop_request_brakes_to_rest_and_names_the_signal() {
+        let model = panda();
+        let mut session = reach(&model);
+        let mut sim = KinematicSim::new(model.clone(), 10);
+        let stop = StopRequest::new();
+        let on_tick_stop = stop.clone();
+        let mut seen = 0;
+        let out = run_to_end(
+            &mut session,
+            &mut sim,
+            RunOptions {
+                stop: Some(stop.clone()),
+                ..RunOptions::default()
+            },
+            &mut |r| {
+                seen += 1;
+                // mid-reach, the arm moving fast
+                if r.t >= 0.3 {
+                    on_tick_stop.request(15);
+                }
+            },
+        )
+        .expect("run");
+        assert_eq!(out.metrics.end_reason, "interrupted: SIGTERM");
+        assert!(!out.metrics.success);
+        let moving_at_request = out
+            .records
+            .iter()
+            .find(|r| r.t >= 0.3)
+            .map(|r| speed(&r.u))
+            .unwrap();
+        assert!(moving_at_request > 0.1, "{moving_at_request}");
+        let last = out.records.last().unwrap();
+        assert_eq!(last.mode, ControlMode::Stopped);
+        assert_eq!(speed(&last.u), 0.0);
+        // the ramp: no control changes faster than its deceleration limit per tick
+        let decel = ControllerSettings::for_controls(model.base().n_controls(), model.nu()).stop_decel;
+        let stopping: Vec<_> = out.records.iter().filter(|r| r.t >= 0.3).collect();
+        for w in stopping.windows(2) {
+            for (i, (a, b)) in w[0].u.iter().zip(&w[1].u).enumerate() {
+                assert!((a - b).abs() <= decel[i] * 0.01 + 1e-12, "control {i}: {a} -> {b}");
+            }
+        }
+        assert_eq!(seen, out.records.len(), "every braking tick is handed to the host");
+        assert!(out.metrics.duration_s < 1.5, "{}", out.metrics.duration_s);
+    }
+
+    #[test]
+    fn a_live_simulators_error_ends_in_the_safe_stop_but_a_dead_ones_does_not() {
+        let model = panda();
+        for (refusal, braked) in [
+            (
+                (|| SimError::InvalidState("joint 'panda_joint4' outside its limits".into()))
+                    as fn() -> SimError,
+                true,
+            ),
+            (|| SimError::InvalidCommand("x_ref refused".into()), true),
+            (
+                || SimError::Timeout {
+                    deadline_ms: 2000,
+                    pid: 1,
+                },
+                false,
+            ),
+        ] {
+            let mut session = reach(&model);
+            let mut sim = Refusing {
+                inner: KinematicSim::new(model.clone(), 10),
+                steps: 0,
+                refuse_from: 30,
+                refusal,
+                refused: false,
+                sent: Vec::new(),
+            };
+            let out = run_to_end(&mut session, &mut sim, RunOptions::default(), &mut |_| {})
+                .expect("run");
+            assert!(out.metrics.end_reason.starts_with("sim_error"), "{}", out.metrics.end_reason);
+            let after: Vec<f64> = sim.sent[30..].iter().map(|u| speed(u)).collect();
+            if braked {
+                assert!(!after.is_empty(), "{}", refusal());
+                assert!(after.windows(2).all(|w| w[1] <= w[0]), "{after:?}");
+                assert_eq!(*after.last().unwrap(), 0.0);
+                assert_eq!(out.records.last().unwrap().mode, ControlMode::Stopped);
+            } else {
+                assert!(after.is_empty(), "a dead simulator is not sent anything more");
+            }
+        }
+    }
+
+    #[test]
+    fn a_push_on_a_link_the_robot_does_not_have_is_refused_before_the_run() {
+        let model = panda();
+        let mut session = reach(&model);
+        let mut sim = KinematicSim::new(model.clone(), 10);
+        let push: Push = "1,base_lnk,0,60,0,0.5".parse().unwrap();
+        let err = run_to_end(
+            &mut session,
+            &mut sim,
+            RunOptions {
+                pushes: vec![push],
+                ..RunOptions::default()
+            },
+            &mut |_| panic!("no tick may run"),
+        )
+        .err()
+        .expect("refused");
+        let msg = err.to_string();
+        assert!(msg.contains("'base_lnk'") && msg.contains("base_link"), "{msg}");
     }
 }
