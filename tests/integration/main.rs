@@ -4,6 +4,7 @@ mod common;
 mod controller;
 mod door;
 mod experiments;
+mod faults;
 mod fk_pybullet;
 mod ik_wbc;
 mod model_cli;

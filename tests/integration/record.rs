@@ -388,7 +388,7 @@ fn record_options_no_record_custom_path_and_bad_paths() {
         10
     );
 
-    // the parent of the recording is a file: a clear error naming the path, exit 2
+    // the parent of the recording is a file: a clear error naming the path, exit 3 (I/O)
     let bad = dir.join("metrics.json/run.mcap");
     let out = wbmpc()
         .args(["run", "reach", "--reach-s", "0.1", "--out"])
@@ -397,7 +397,7 @@ fn record_options_no_record_custom_path_and_bad_paths() {
         .arg(&bad)
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(3));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("metrics.json"), "{err}");
 

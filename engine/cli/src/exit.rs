@@ -33,14 +33,25 @@ impl std::fmt::Display for EnvironmentError {
 
 impl std::error::Error for EnvironmentError {}
 
+/// `what` failed with the I/O error `e`: an environment error (exit 3).
+pub fn io_error(what: String, e: std::io::Error) -> anyhow::Error {
+    EnvironmentError(format!("{what}: {e}")).into()
+}
+
 /// The exit code of a command that failed with `e`: 3 when any cause in its chain is the
 /// environment's, otherwise 2.
 pub fn code_of(e: &anyhow::Error) -> u8 {
     for cause in e.chain() {
         let environment = cause.is::<EnvironmentError>()
-            || cause.is::<std::io::Error>()
-            || cause.is::<wbmpc_record::RecordError>()
-            || cause.downcast_ref::<SimError>().is_some_and(sim_environment)
+            || matches!(
+                cause.downcast_ref::<wbmpc_record::RecordError>(),
+                Some(
+                    wbmpc_record::RecordError::Write { .. } | wbmpc_record::RecordError::Thread(_)
+                )
+            )
+            || cause
+                .downcast_ref::<SimError>()
+                .is_some_and(sim_environment)
             || matches!(cause.downcast_ref::<RunError>(), Some(RunError::Start(e)) if sim_environment(e));
         if environment {
             return ENVIRONMENT;

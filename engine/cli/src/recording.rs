@@ -105,8 +105,9 @@ impl RunRecording {
         let recorder = match path {
             Some(p) => {
                 if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir)
-                        .with_context(|| format!("cannot create {}", dir.display()))?;
+                    std::fs::create_dir_all(dir).map_err(|e| {
+                        crate::exit::io_error(format!("cannot create {}", dir.display()), e)
+                    })?;
                 }
                 Some(Recorder::create(p, model, info, options)?)
             }

@@ -16,8 +16,8 @@ use std::time::Instant;
 use wbmpc_core::model::RobotModel;
 use wbmpc_core::solver::controller::brake;
 use wbmpc_core::solver::{ControlMode, ControllerSettings};
-use wbmpc_core::{Command, Measurement};
 use wbmpc_core::world::World;
+use wbmpc_core::{Command, Measurement};
 use wbmpc_sim::{SimBackend, SimError};
 
 /// An external force on a robot link: `force_n` (world frame) from `t_s` for `duration_s`.
@@ -316,7 +316,11 @@ pub fn run_to_end(
         )
     });
     // success means the task: a behaviour that finished content while a task check failed did not succeed
-    if let Some(d) = metrics.door.as_ref().filter(|d| !d.success && metrics.success) {
+    if let Some(d) = metrics
+        .door
+        .as_ref()
+        .filter(|d| !d.success && metrics.success)
+    {
         metrics.success = false;
         metrics.diagnostics.push(format!(
             "the behaviour finished but the door check failed (far side {}, closed after {}, unintended contacts {}, joint limits ok {}, within time {})",
@@ -338,10 +342,7 @@ pub fn run_to_end(
 /// silently, pybullet would refuse it only when the push is due).
 fn check_push_links(model: &RobotModel, pushes: &[Push]) -> Result<(), RunError> {
     let tree = model.tree();
-    match pushes
-        .iter()
-        .find(|p| tree.link_index(&p.link).is_none())
-    {
+    match pushes.iter().find(|p| tree.link_index(&p.link).is_none()) {
         Some(p) => Err(RunError::PushLink {
             link: p.link.clone(),
             robot: model.name().to_string(),
@@ -449,8 +450,13 @@ impl SafeStop {
                 r.contacts.clone_from(&meas.contacts);
                 r.world_joints.clone_from(&meas.world_joints);
                 r.grasped = meas.grasped;
-                (r.prepare_ms, r.feedback_ms, r.solve_ms, r.qp_ms, r.qp_iterations) =
-                    (0.0, 0.0, 0.0, 0.0, 0);
+                (
+                    r.prepare_ms,
+                    r.feedback_ms,
+                    r.solve_ms,
+                    r.qp_ms,
+                    r.qp_iterations,
+                ) = (0.0, 0.0, 0.0, 0.0, 0);
                 r.diagnostics.clear();
                 if k == 0 {
                     r.diagnostics.push(Diagnostic {
@@ -606,14 +612,22 @@ mod tests {
         assert_eq!(last.mode, ControlMode::Stopped);
         assert_eq!(speed(&last.u), 0.0);
         // the ramp: no control changes faster than its deceleration limit per tick
-        let decel = ControllerSettings::for_controls(model.base().n_controls(), model.nu()).stop_decel;
+        let decel =
+            ControllerSettings::for_controls(model.base().n_controls(), model.nu()).stop_decel;
         let stopping: Vec<_> = out.records.iter().filter(|r| r.t >= 0.3).collect();
         for w in stopping.windows(2) {
             for (i, (a, b)) in w[0].u.iter().zip(&w[1].u).enumerate() {
-                assert!((a - b).abs() <= decel[i] * 0.01 + 1e-12, "control {i}: {a} -> {b}");
+                assert!(
+                    (a - b).abs() <= decel[i] * 0.01 + 1e-12,
+                    "control {i}: {a} -> {b}"
+                );
             }
         }
-        assert_eq!(seen, out.records.len(), "every braking tick is handed to the host");
+        assert_eq!(
+            seen,
+            out.records.len(),
+            "every braking tick is handed to the host"
+        );
         assert!(out.metrics.duration_s < 1.5, "{}", out.metrics.duration_s);
     }
 
@@ -646,7 +660,11 @@ mod tests {
             };
             let out = run_to_end(&mut session, &mut sim, RunOptions::default(), &mut |_| {})
                 .expect("run");
-            assert!(out.metrics.end_reason.starts_with("sim_error"), "{}", out.metrics.end_reason);
+            assert!(
+                out.metrics.end_reason.starts_with("sim_error"),
+                "{}",
+                out.metrics.end_reason
+            );
             let after: Vec<f64> = sim.sent[30..].iter().map(|u| speed(u)).collect();
             if braked {
                 assert!(!after.is_empty(), "{}", refusal());
@@ -654,7 +672,10 @@ mod tests {
                 assert_eq!(*after.last().unwrap(), 0.0);
                 assert_eq!(out.records.last().unwrap().mode, ControlMode::Stopped);
             } else {
-                assert!(after.is_empty(), "a dead simulator is not sent anything more");
+                assert!(
+                    after.is_empty(),
+                    "a dead simulator is not sent anything more"
+                );
             }
         }
     }
@@ -677,6 +698,9 @@ mod tests {
         .err()
         .expect("refused");
         let msg = err.to_string();
-        assert!(msg.contains("'base_lnk'") && msg.contains("base_link"), "{msg}");
+        assert!(
+            msg.contains("'base_lnk'") && msg.contains("base_link"),
+            "{msg}"
+        );
     }
 }

@@ -1,6 +1,7 @@
 //! `wbmpc run`: the CLI as a thin host of the runtime. Parse the arguments, build a `Session`, loop it on
 //! a simulator (`wbmpc_runtime::run_to_end`), hand the records to the recorder, write `metrics.json`.
 use crate::commands::model::load_robot;
+use crate::exit::io_error;
 use crate::paths;
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -220,7 +221,7 @@ pub fn make_source(
             bail!("--reach-s {} must be finite and > 0", args.reach_s);
         }
         return Ok(Box::new(ReachTarget::new(
-            parse_xyz(&args.target)?,
+            parse_xyz(&args.target).context("--target")?,
             args.and_back,
             args.reach_s,
             args.reach_speed,
@@ -336,16 +337,22 @@ fn prepare_out_dir(args: &RunArgs) -> Result<PathBuf> {
         }
     };
     let flag = if args.out.is_some() { "--out " } else { "" };
-    std::fs::create_dir_all(&out_dir).with_context(|| {
-        format!("cannot create the run folder {flag}{}", out_dir.display())
+    std::fs::create_dir_all(&out_dir).map_err(|e| {
+        io_error(
+            format!("cannot create the run folder {flag}{}", out_dir.display()),
+            e,
+        )
     })?;
     let probe = out_dir.join(".wbmpc-write-test");
     std::fs::write(&probe, b"probe")
         .and_then(|()| std::fs::remove_file(&probe))
-        .with_context(|| {
-            format!(
-                "the run folder {flag}{} is not writable (metrics.json goes there)",
-                out_dir.display()
+        .map_err(|e| {
+            io_error(
+                format!(
+                    "the run folder {flag}{} is not writable (metrics.json goes there)",
+                    out_dir.display()
+                ),
+                e,
             )
         })?;
     Ok(out_dir)
@@ -363,7 +370,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
-    written.with_context(|| format!("cannot write {}", path.display()))
+    written.map_err(|e| io_error(format!("cannot write {}", path.display()), e))
 }
 
 /// Build everything from the arguments and run; returns the outcome and the run folder.
