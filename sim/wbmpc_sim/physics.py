@@ -44,8 +44,10 @@ OMNI_TWIST_MAX = 5.0  # m/s and rad/s: far beyond any mobile base; refuses garba
 CONTACT_DISTANCE_M = 5e-4  # contact points farther apart than this (and carrying no force) are not reported
 GRASP_WINDOW_S = 0.6  # after a close command, grasp as soon as the EE is within tolerance for this long
 GRASP_MAX_FORCE_N = 2000.0
-# slack on command validation: references may sit this far outside a limit (numerical noise of the predictor)
-POSITION_SLACK_RAD = 1e-3
+# slack on command validation: references may sit this far outside a limit (the engine's plan starts at
+# a measured state, which the engine accepts up to JOINT_LIMIT_TOLERANCE_RAD past a soft limit; the
+# engine passes that value at start, this is the default for Python callers)
+POSITION_SLACK_RAD = 0.05
 VELOCITY_SLACK = 0.01
 
 
@@ -242,7 +244,11 @@ class JointRow:
 class Sim:
     """One pybullet world with the robot in it. All methods are deterministic given the same call sequence."""
 
-    def __init__(self, robot: RobotFile, world: World, gui: bool = False, realtime: bool = False):
+    def __init__(self, robot: RobotFile, world: World, gui: bool = False, realtime: bool = False,
+                 limit_tolerance_rad: float | None = None):
+        if limit_tolerance_rad is not None and not (math.isfinite(limit_tolerance_rad) and limit_tolerance_rad >= 0):
+            raise ValueError(f"--limit-tolerance-rad {limit_tolerance_rad} must be finite and >= 0")
+        self.limit_tolerance_rad = POSITION_SLACK_RAD if limit_tolerance_rad is None else limit_tolerance_rad
         self.robot_file = robot
         self.world = world
         self.realtime = realtime
@@ -577,7 +583,8 @@ class Sim:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise CommandError(f"state entry {i} is not a finite number: {v!r}")
         for j, q in zip(self.arm, x[3:]):
-            if not (j.lower - POSITION_SLACK_RAD <= q <= j.upper + POSITION_SLACK_RAD):
+            tol = self.limit_tolerance_rad
+            if not (j.lower - tol <= q <= j.upper + tol):
                 raise CommandError(f"joint '{j.name}' position {q} rad is outside its limits [{j.lower}, {j.upper}]")
 
     def check_command(self, u, x_ref, gripper):

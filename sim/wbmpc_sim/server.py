@@ -40,6 +40,8 @@ def main(argv=None) -> int:
     ap.add_argument("--world", required=True)
     ap.add_argument("--gui", action="store_true")
     ap.add_argument("--realtime", action="store_true")
+    # the engine passes its own (JOINT_LIMIT_TOLERANCE_RAD): states it accepts, references it may send
+    ap.add_argument("--limit-tolerance-rad", type=float, default=None)
     args = ap.parse_args(argv)
     ch = Channel(proto_in, proto_out)
     fault = os.environ.get("WBMPC_SIM_FAULT", "")
@@ -72,7 +74,8 @@ def main(argv=None) -> int:
     from .physics import CommandError, Sim
 
     try:
-        sim = Sim(robot, world, gui=args.gui, realtime=args.realtime)
+        sim = Sim(robot, world, gui=args.gui, realtime=args.realtime,
+                  limit_tolerance_rad=args.limit_tolerance_rad)
     except (ValueError, OSError) as e:
         return fail("config", str(e))
     hello = sim.handshake()

@@ -584,3 +584,28 @@ fn omni_base_strafes_through_the_real_server() {
         x[2]
     );
 }
+
+/// Regression: the simulator refused references 1e-3 rad past a limit while the engine accepted
+/// measured states 0.05 rad past it, so the controller's own command (its plan starts at the
+/// measured state) was refused. Both sides now use JOINT_LIMIT_TOLERANCE_RAD.
+#[test]
+fn a_reference_within_the_shared_limit_tolerance_is_accepted_and_one_past_it_refused() {
+    let tol = wbmpc_core::model::JOINT_LIMIT_TOLERANCE_RAD;
+    let m = model();
+    let mut sim = start("empty");
+    let x0 = m.default_state();
+    sim.reset(&x0).unwrap();
+    let j = 3; // panda_joint4
+    let upper = m.arm_joints()[j].upper;
+    let mut cmd = Command::hold_at(&x0, m.nu());
+    cmd.x_ref[3 + j] = upper + 0.8 * tol;
+    sim.step(&cmd, 0.01)
+        .expect("a reference within the tolerance is accepted");
+    cmd.x_ref[3 + j] = upper + 1.2 * tol;
+    let err = sim.step(&cmd, 0.01).err().expect("refused");
+    assert!(matches!(err, SimError::InvalidCommand(_)), "{err}");
+    assert!(err.to_string().contains("panda_joint4"), "{err}");
+    // a refused command leaves the simulator answering (what the loop's safe stop relies on)
+    cmd.x_ref[3 + j] = upper;
+    sim.step(&cmd, 0.01).expect("still answering");
+}

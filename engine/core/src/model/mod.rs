@@ -8,6 +8,12 @@ mod robot_file;
 pub mod urdf;
 
 pub use dynamics::Rk4Workspace;
+
+/// How far past a joint's limit a state may lie, rad: measured states the engine accepts from a
+/// simulator (whose limits are soft), and the references it sends (the plan starts at the measured
+/// state). One value for both sides: the pybullet server is started with it
+/// (`--limit-tolerance-rad`), so it never refuses a reference the engine made from a state it accepted.
+pub const JOINT_LIMIT_TOLERANCE_RAD: f64 = 0.05;
 pub use error::ModelError;
 pub use kinematics::{world_from_base, KinematicsData};
 pub use robot::{BaseKind, CollisionCircle, Finding, FrameId, Gripper, JointInfo, RobotModel};

@@ -68,6 +68,8 @@ impl PybulletSim {
             .arg(&robot_toml)
             .arg("--world")
             .arg(&config.world)
+            .arg("--limit-tolerance-rad")
+            .arg(wbmpc_core::model::JOINT_LIMIT_TOLERANCE_RAD.to_string())
             .env("PYTHONPATH", pythonpath)
             .env("PYTHONUNBUFFERED", "1");
         if config.gui {

@@ -7,8 +7,9 @@ use wbmpc_core::world::World;
 use super::protocol::{Hello, StateMsg, PROTOCOL_VERSION};
 use crate::backend::{MeasuredState, SimError};
 
-/// Slack on joint positions reported by the simulator (its joint limits are soft constraints), rad.
-const MEASURED_LIMIT_SLACK: f64 = 0.05;
+/// Slack on joint positions reported by the simulator (its joint limits are soft constraints), rad;
+/// the simulator checks the references it is sent with the same value.
+const MEASURED_LIMIT_SLACK: f64 = wbmpc_core::model::JOINT_LIMIT_TOLERANCE_RAD;
 /// Planar positions beyond this are not a robot on a floor any more, m.
 const MEASURED_POSITION_MAX: f64 = 1.0e4;
 
