@@ -10,6 +10,8 @@ pub struct CollisionWorld {
     world: Option<World>,
     /// the name of each of the world's shapes, parallel to what `World::shapes_2d_into` makes
     names: Vec<String>,
+    /// the names of the shapes the constraints see now, parallel to `field.shapes`
+    active: Vec<String>,
     joints: WorldJoints,
     field: ShapeField,
 }
@@ -20,8 +22,10 @@ impl CollisionWorld {
         let joints = world.initial_joints();
         let mut field = ShapeField::default();
         world.shapes_2d_into(&joints, &mut field.shapes);
+        let names = world.shape_names();
         CollisionWorld {
-            names: world.shape_names(),
+            active: names.clone(),
+            names,
             world: Some(world.clone()),
             joints,
             field,
@@ -32,6 +36,7 @@ impl CollisionWorld {
         CollisionWorld {
             world: None,
             names: Vec::new(),
+            active: Vec::new(),
             joints: WorldJoints::new(),
             field,
         }
@@ -54,6 +59,7 @@ impl CollisionWorld {
         };
         self.joints.update_from(world_joints);
         world.shapes_2d_into(&self.joints, &mut self.field.shapes);
+        self.active.clone_from(&self.names);
         if allowed.is_empty() || self.names.len() != self.field.shapes.len() {
             return;
         }
@@ -61,15 +67,29 @@ impl CollisionWorld {
         for (i, name) in self.names.iter().enumerate() {
             if !allowed.contains(name) {
                 self.field.shapes.swap(keep, i);
+                self.active.swap(keep, i);
                 keep += 1;
             }
         }
         self.field.shapes.truncate(keep);
+        self.active.truncate(keep);
     }
 
     /// The field the constraints are built from.
     pub fn field(&self) -> &dyn DistanceField {
         &self.field
+    }
+
+    /// The obstacles the constraints see now, with their names ("obstacle i" in a fixed field).
+    pub fn named_shapes(&self) -> impl Iterator<Item = (String, &wbmpc_core::world::Shape2)> {
+        self.field.shapes.iter().enumerate().map(|(i, s)| {
+            let name = self
+                .active
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("obstacle {i}"));
+            (name, s)
+        })
     }
 
     /// The number of obstacles the constraints see now.

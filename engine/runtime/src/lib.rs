@@ -10,6 +10,7 @@
 //! experiments, the tests and the examples. [`RunMetrics`] summarise a run's records.
 pub mod collision;
 pub mod controller;
+pub mod diagnose;
 pub mod door;
 pub mod metrics;
 pub mod project;

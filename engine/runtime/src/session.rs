@@ -439,9 +439,29 @@ impl Session {
                     } else {
                         Level::Error
                     },
-                    message: match &report.fault {
-                        Some(f) => format!("{what}: {f}"),
-                        None => what,
+                    message: {
+                        let mut message = match &report.fault {
+                            Some(f) => format!("{what}: {f}"),
+                            None => what,
+                        };
+                        // a failed QP (not the ramp of a stop already under way): say why
+                        let failed_qp = report.fault.is_some()
+                            || report.qp_status.is_some_and(|s| !s.is_usable());
+                        if failed_qp {
+                            let causes = crate::diagnose::likely_causes(
+                                &self.model,
+                                &self.collision,
+                                &self.params,
+                                &self.task_names,
+                                &m.x,
+                                &mut self.kin,
+                            );
+                            if !causes.is_empty() {
+                                message.push_str("; likely cause: ");
+                                message.push_str(&causes.join("; "));
+                            }
+                        }
+                        message
                     },
                 });
             }
