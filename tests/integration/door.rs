@@ -192,7 +192,14 @@ fn door_metrics_fail_a_run_that_stays_in_front() {
         ],
         &dir,
     );
-    assert_eq!(m["success"], true, "the reach itself works: {text}");
+    // the reach itself works, but success means the task: the door check fails the run
+    assert_eq!(m["end_reason"], "finished", "{text}");
+    assert!(
+        m["ee_position_error_m"]["final"].as_f64().unwrap() < 0.02,
+        "{text}"
+    );
+    assert_eq!(m["success"], false, "{text}");
+    assert!(text.contains("the door check failed"), "{text}");
     let d = &m["door"];
     assert_eq!(d["success"], false);
     assert_eq!(d["far_side"], false);

@@ -179,7 +179,7 @@ fn ik_gain_sets_the_task_gain_and_bad_uses_are_refused() {
     for (args, want) in [
         (
             vec!["--controller", "ik-wbc", "--ik-gain", "-1"],
-            "task_gain",
+            "--ik-gain -1",
         ),
         (vec!["--controller", "wbmpc", "--ik-gain", "1"], "--ik-gain"),
     ] {

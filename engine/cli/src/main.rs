@@ -17,6 +17,7 @@ enum Command {
     /// Benchmark the controller on the reference scenario (closed loop, kinematic simulator)
     Bench(commands::bench::BenchArgs),
     /// Run a behaviour closed loop on a simulator; writes metrics.json into the run folder
+    #[command(after_help = wbmpc::exit::HELP)]
     Run(Box<commands::run::RunArgs>),
     /// Compile, validate and dry-run behaviour scripts (exit 0, or 2 with file:line:col)
     Check(commands::check::CheckArgs),

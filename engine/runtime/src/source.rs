@@ -262,8 +262,8 @@ pub struct ReachTarget {
     current: Option<Isometry3<f64>>,
     stage: &'static str,
     finished: bool,
-    /// with `back`: the EE's distance from the target when the reach leg ended, m
-    reach_leg_error: Option<f64>,
+    /// with `back`: the EE's closest approach to the target during the reach leg, m
+    reach_leg_best: f64,
 }
 
 impl ReachTarget {
@@ -286,7 +286,7 @@ impl ReachTarget {
             current: None,
             stage: "reach",
             finished: false,
-            reach_leg_error: None,
+            reach_leg_best: f64::INFINITY,
         }
     }
     /// Where the leg running at `t` goes (the target, or the start EE pose on the way back).
@@ -354,10 +354,13 @@ impl ParamSource for ReachTarget {
                 t: obs.t,
             });
         }
-        if self.back && self.stage == "reach" && obs.t >= self.reach_s {
+        if self.back && self.stage == "reach" && obs.t < self.reach_s {
             // the way back succeeds only if the target was reached on the way there
-            let there = self.goal_at(self.reach_s - 1e-9).translation.vector;
-            self.reach_leg_error = Some((obs.world_from_ee.translation.vector - there).norm());
+            let there = self.goal_at(obs.t).translation.vector;
+            let d = (obs.world_from_ee.translation.vector - there).norm();
+            self.reach_leg_best = self.reach_leg_best.min(d);
+        }
+        if self.back && self.stage == "reach" && obs.t >= self.reach_s {
             self.stage = "back";
             ev.push(SourceEvent::StageStarted {
                 name: "back".into(),
@@ -374,7 +377,7 @@ impl ParamSource for ReachTarget {
             let err = (obs.world_from_ee.translation.vector
                 - self.goal_at(obs.t).translation.vector)
                 .norm();
-            let reached = self.reach_leg_error.is_none_or(|e| e <= 0.02);
+            let reached = !self.back || self.reach_leg_best <= 0.02;
             ev.push(SourceEvent::Finished {
                 success: err <= 0.02 && reached,
             });
