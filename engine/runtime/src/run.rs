@@ -115,6 +115,10 @@ pub struct RunOptions {
     pub world: Option<World>,
     /// set by the host to end the run early through the safe stop (Ctrl-C); None: never
     pub stop: Option<StopRequest>,
+    /// keep in `RunOutcome::records` only what the metrics read: each record's predicted path,
+    /// weights and task costs (2/3 of its size) are dropped once `on_tick` has seen it, for long runs
+    /// whose host records them elsewhere (`wbmpc run`); default false (the figures need them)
+    pub lean_records: bool,
 }
 
 impl Default for RunOptions {
@@ -126,6 +130,7 @@ impl Default for RunOptions {
             dump_qp: None,
             world: None,
             stop: None,
+            lean_records: false,
         }
     }
 }
@@ -172,6 +177,7 @@ pub fn run_to_end(
         dump_qp,
         world,
         stop,
+        lean_records,
     } = options;
     if !(max_duration_s.is_finite() && max_duration_s > 0.0) {
         return Err(RunError::Duration(max_duration_s));
@@ -243,6 +249,11 @@ pub fn run_to_end(
         diagnostics.extend(record.diagnostics.iter().map(|d| d.to_string()));
         on_tick(&record);
         let stopped = record.mode == ControlMode::Stopped;
+        if lean_records {
+            record.predicted_x = Vec::new();
+            record.weights = Vec::new();
+            record.task_costs = Vec::new();
+        }
         records.push(record);
         if stopped {
             end_reason = "safe_stop".into();
@@ -678,6 +689,52 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn lean_records_give_the_same_metrics_without_the_heavy_fields() {
+        let model = panda();
+        let run = |lean: bool| {
+            let mut session = reach(&model);
+            let mut sim = KinematicSim::new(model.clone(), 10);
+            let mut seen_predictions = 0;
+            let out = run_to_end(
+                &mut session,
+                &mut sim,
+                RunOptions {
+                    max_duration_s: 1.0,
+                    lean_records: lean,
+                    ..RunOptions::default()
+                },
+                &mut |r| seen_predictions += usize::from(!r.predicted_x.is_empty()),
+            )
+            .expect("run");
+            (out, seen_predictions)
+        };
+        let ((full, seen_full), (lean, seen_lean)) = (run(false), run(true));
+        // the host sees every record whole either way
+        assert_eq!(seen_full, seen_lean);
+        assert_eq!(seen_full, full.records.len());
+        assert!(lean
+            .records
+            .iter()
+            .all(|r| r.predicted_x.is_empty() && r.weights.is_empty()));
+        assert!(full.records.iter().all(|r| !r.predicted_x.is_empty()));
+        let key = |m: &RunMetrics| {
+            let mut v = serde_json::to_value(m).unwrap();
+            for timing in [
+                "wall_s",
+                "realtime_factor",
+                "solve_ms",
+                "qp_ms",
+                "feedback_ms",
+                "prepare_ms",
+            ] {
+                v[timing] = serde_json::Value::Null;
+            }
+            v
+        };
+        assert_eq!(key(&full.metrics), key(&lean.metrics));
     }
 
     #[test]

@@ -375,13 +375,18 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Build everything from the arguments and run; returns the outcome and the run folder.
 pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
-    run_until(args, None)
+    run_until(args, None, false)
 }
 
 /// `run_with`, ended early through the safe stop when `stop` is requested (the signal handlers of
 /// `wbmpc run`). metrics.json is written first, then the recording is finished: a recorder that fails
-/// (a full disk) costs the MCAP, never the metrics.
-pub fn run_until(args: &RunArgs, stop: Option<StopRequest>) -> Result<(RunOutcome, PathBuf)> {
+/// (a full disk) costs the MCAP, never the metrics. `lean`: the outcome's records keep only what the
+/// metrics read (`RunOptions::lean_records`; the MCAP has everything).
+pub fn run_until(
+    args: &RunArgs,
+    stop: Option<StopRequest>,
+    lean: bool,
+) -> Result<(RunOutcome, PathBuf)> {
     check_numeric_flags(args)?;
     let model = Arc::new(load_robot(&args.robot)?);
     let world = resolve_world(&args.world)?;
@@ -439,6 +444,7 @@ pub fn run_until(args: &RunArgs, stop: Option<StopRequest>) -> Result<(RunOutcom
         dump_qp: args.dump_qp.clone().map(|d| (d, args.dump_qp_every)),
         world: Some(world.clone()),
         stop,
+        lean_records: lean,
     };
     let run = wbmpc_runtime::run_to_end(&mut session, sim.as_mut(), options, &mut on_tick);
     drop(sim); // reaps the simulator; the camera wrapper holds the video's last frames
@@ -539,7 +545,7 @@ pub fn run_info(session: &Session, world: &World, sim: &str) -> wbmpc_record::Ru
 /// `wbmpc run`: its exit code (`crate::exit`): 0 success, 1 failed, 130 / 143 interrupted.
 pub fn run(args: &RunArgs) -> Result<u8> {
     let stop = stop_on_signals()?;
-    let (outcome, out_dir) = run_until(args, Some(stop.clone()))?;
+    let (outcome, out_dir) = run_until(args, Some(stop.clone()), true)?;
     let m = &outcome.metrics;
     println!(
         "{} on {} ({} sim, world '{}'): {} after {:.2} s sim time ({} ticks, {:.1}x real time, end: {})",
