@@ -116,8 +116,9 @@ pub struct RunOptions {
     /// set by the host to end the run early through the safe stop (Ctrl-C); None: never
     pub stop: Option<StopRequest>,
     /// keep in `RunOutcome::records` only what the metrics read: each record's predicted path,
-    /// weights and task costs (2/3 of its size) are dropped once `on_tick` has seen it, for long runs
-    /// whose host records them elsewhere (`wbmpc run`); default false (the figures need them)
+    /// weights, task costs, stage, contacts and diagnostics are dropped once `on_tick` has seen it
+    /// (and the next tick is there), for long runs whose host records them elsewhere (`wbmpc run`);
+    /// default false (the figures need them)
     pub lean_records: bool,
 }
 
@@ -250,9 +251,10 @@ pub fn run_to_end(
         on_tick(&record);
         let stopped = record.mode == ControlMode::Stopped;
         if lean_records {
-            record.predicted_x = Vec::new();
-            record.weights = Vec::new();
-            record.task_costs = Vec::new();
+            // the last record stays whole: a safe stop continues from it
+            if let Some(previous) = records.last_mut() {
+                make_lean(previous);
+            }
         }
         records.push(record);
         if stopped {
@@ -347,6 +349,19 @@ pub fn run_to_end(
         records,
         task_names: session.task_names().to_vec(),
     })
+}
+
+/// Keep of a record only what the metrics read (`RunOptions::lean_records`).
+fn make_lean(r: &mut TickRecord) {
+    r.predicted_x = Vec::new();
+    r.weights = Vec::new();
+    r.task_costs = Vec::new();
+    r.stage = String::new();
+    r.plan_version = String::new();
+    r.allowed_contacts = Vec::new();
+    r.contacts = Vec::new();
+    r.world_joints = Vec::new();
+    r.diagnostics = Vec::new();
 }
 
 /// Every push's link must be one of the robot's (a kinematic backend would ignore a misspelt one
@@ -715,10 +730,12 @@ mod tests {
         // the host sees every record whole either way
         assert_eq!(seen_full, seen_lean);
         assert_eq!(seen_full, full.records.len());
-        assert!(lean
-            .records
+        // all but the last, which a safe stop would continue from
+        let n = lean.records.len();
+        assert!(lean.records[..n - 1]
             .iter()
-            .all(|r| r.predicted_x.is_empty() && r.weights.is_empty()));
+            .all(|r| r.predicted_x.is_empty() && r.weights.is_empty() && r.stage.is_empty()));
+        assert!(!lean.records[n - 1].predicted_x.is_empty());
         assert!(full.records.iter().all(|r| !r.predicted_x.is_empty()));
         let key = |m: &RunMetrics| {
             let mut v = serde_json::to_value(m).unwrap();
