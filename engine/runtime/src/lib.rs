@@ -10,6 +10,7 @@
 //! experiments, the tests and the examples. [`RunMetrics`] summarise a run's records.
 pub mod collision;
 pub mod controller;
+pub mod diagnose;
 pub mod door;
 pub mod metrics;
 pub mod project;
@@ -23,7 +24,7 @@ pub use collision::CollisionWorld;
 pub use controller::Controller;
 pub use metrics::RunMetrics;
 pub use project::{Project, ProjectError};
-pub use run::{run_to_end, Push, RunOptions, RunOutcome};
+pub use run::{run_to_end, signal_name, Push, RunError, RunOptions, RunOutcome, StopRequest};
 pub use session::{Session, SessionError, TickOutput};
 pub use settings::{ControllerKind, QpSolver, SessionSettings, SettingsError};
 pub use source::{ParamSource, PlanSource, ReachTarget, SourceEvent};

@@ -86,11 +86,13 @@ pub struct StageMetrics {
 }
 
 impl StageMetrics {
-    /// The figures of `span` from the records whose time falls in it.
-    pub fn of(span: &StageSpan, records: &[TickRecord]) -> Self {
+    /// The figures of `span` from the records whose time falls in it: from its start to before its
+    /// end, or to its end for the `last` stage of a run (a record's stage name is not needed, so the
+    /// lean records of long runs give the same figures).
+    pub fn of(span: &StageSpan, records: &[TickRecord], last: bool) -> Self {
         let inside = records
             .iter()
-            .filter(|r| r.stage == span.name && r.t >= span.start_s && r.t <= span.end_s);
+            .filter(|r| r.t >= span.start_s && (r.t < span.end_s || (last && r.t <= span.end_s)));
         let (mut ee, mut base) = (Vec::new(), Vec::new());
         for r in inside {
             if let Some(e) = r.ee_error_m() {
@@ -214,7 +216,11 @@ pub fn summarize_run(
         end_reason,
         duration_s,
         ticks: s.len(),
-        stages: stages.iter().map(|sp| StageMetrics::of(sp, s)).collect(),
+        stages: stages
+            .iter()
+            .enumerate()
+            .map(|(i, sp)| StageMetrics::of(sp, s, i + 1 == stages.len()))
+            .collect(),
         solve_ms: summarize(&solve).into(),
         solver_failures,
         ee_position_error_m: MaxFinal {
@@ -309,13 +315,13 @@ mod tests {
             start_s: a,
             end_s: b,
         };
-        let a = StageMetrics::of(&span("a", 0.0, 1.0), &records);
+        let a = StageMetrics::of(&span("a", 0.0, 1.0), &records, false);
         assert_eq!(a.duration_s, 1.0);
         let e = a.ee_position_error_m.unwrap();
         assert_eq!((e.max, e.r#final), (0.4, 0.4));
         assert!((e.rms - (0.125f64).sqrt()).abs() < 1e-12);
         assert!(a.base_position_error_m.is_none());
-        let b = StageMetrics::of(&span("b", 1.0, 1.5), &records);
+        let b = StageMetrics::of(&span("b", 1.0, 1.5), &records, true);
         assert!(b.ee_position_error_m.is_none());
         assert_eq!(b.base_position_error_m.unwrap().r#final, 0.1);
     }

@@ -1,15 +1,23 @@
 //! `run_to_end`: the loop every simulator host shares (the CLI's `run`, the experiments, the tests,
 //! the examples): feedback on the measurement, hand the record to the host, prepare the next tick, step
 //! the robot; until the behaviour finishes, the time runs out, the controller stops safely or the robot
-//! reports an error. Then the run's metrics from its records.
+//! reports an error. Then the run's metrics from its records. Every way out of the loop with a robot
+//! that still answers (an interruption the host asks for, a refused command, an invalid measured
+//! state) goes through the safe stop: the controls ramp to zero at the controller's deceleration limits.
 use crate::door::DoorTracker;
 use crate::metrics::{summarize_run, RunMetrics, StageSpan};
 use crate::session::{Session, SessionError};
 use crate::tick_record::{Diagnostic, Level, TickRecord};
+use nalgebra::DVector;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
-use wbmpc_core::solver::ControlMode;
+use wbmpc_core::model::RobotModel;
+use wbmpc_core::solver::controller::brake;
+use wbmpc_core::solver::{ControlMode, ControllerSettings};
 use wbmpc_core::world::World;
+use wbmpc_core::{Command, Measurement};
 use wbmpc_sim::{SimBackend, SimError};
 
 /// An external force on a robot link: `force_n` (world frame) from `t_s` for `duration_s`.
@@ -51,6 +59,47 @@ impl std::str::FromStr for Push {
     }
 }
 
+/// A host's request to end a run early, e.g. from its signal handler: `run_to_end` then brakes the robot
+/// through the safe stop and ends the run with end_reason "interrupted: SIGINT". Clones share the flag.
+#[derive(Clone, Debug, Default)]
+pub struct StopRequest(Arc<AtomicUsize>);
+
+impl StopRequest {
+    pub fn new() -> Self {
+        StopRequest::default()
+    }
+    /// The flag itself, for a signal handler that stores the signal's number into it (non-zero: stop).
+    pub fn flag(&self) -> &Arc<AtomicUsize> {
+        &self.0
+    }
+    /// Ask the run to stop; `signal` names why (a signal number, e.g. 2 for SIGINT; any non-zero value).
+    pub fn request(&self, signal: usize) {
+        self.0.store(signal.max(1), Ordering::SeqCst);
+    }
+    /// The signal number a stop was requested with, if any.
+    pub fn requested(&self) -> Option<usize> {
+        match self.0.load(Ordering::SeqCst) {
+            0 => None,
+            n => Some(n),
+        }
+    }
+}
+
+/// "SIGINT" for 2, "SIGTERM" for 15, ... ("signal N" for the others).
+pub fn signal_name(signal: usize) -> String {
+    match signal {
+        1 => "SIGHUP".into(),
+        2 => "SIGINT".into(),
+        3 => "SIGQUIT".into(),
+        15 => "SIGTERM".into(),
+        n => format!("signal {n}"),
+    }
+}
+
+/// A safe stop gives up after this many ticks (4 s at 100 Hz: the slowest default ramp, a joint at
+/// 2.6 rad/s braking at 5 rad/s^2, takes 0.52 s; a backend that keeps reporting motion is not waited for).
+const SAFE_STOP_MAX_TICKS: usize = 400;
+
 /// How `run_to_end` runs a session.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -64,6 +113,13 @@ pub struct RunOptions {
     pub dump_qp: Option<(PathBuf, Option<usize>)>,
     /// the world, for its task checks (the door's success criteria)
     pub world: Option<World>,
+    /// set by the host to end the run early through the safe stop (Ctrl-C); None: never
+    pub stop: Option<StopRequest>,
+    /// keep in `RunOutcome::records` only what the metrics read: each record's predicted path,
+    /// weights, task costs, stage, contacts and diagnostics are dropped once `on_tick` has seen it
+    /// (and the next tick is there), for long runs whose host records them elsewhere (`wbmpc run`);
+    /// default false (the figures need them)
+    pub lean_records: bool,
 }
 
 impl Default for RunOptions {
@@ -74,6 +130,8 @@ impl Default for RunOptions {
             pushes: Vec::new(),
             dump_qp: None,
             world: None,
+            stop: None,
+            lean_records: false,
         }
     }
 }
@@ -96,6 +154,13 @@ pub enum RunError {
     Start(SimError),
     #[error("max_duration_s {0} must be finite and > 0")]
     Duration(f64),
+    /// a push on a link the robot does not have (checked before the run, whatever the backend)
+    #[error("push on link '{link}': the robot '{robot}' has no such link (links: {known})")]
+    PushLink {
+        link: String,
+        robot: String,
+        known: String,
+    },
 }
 
 /// Run `session` on `backend` until the behaviour finishes (or the time limit, a safe stop, a robot
@@ -112,10 +177,13 @@ pub fn run_to_end(
         mut pushes,
         dump_qp,
         world,
+        stop,
+        lean_records,
     } = options;
     if !(max_duration_s.is_finite() && max_duration_s > 0.0) {
         return Err(RunError::Duration(max_duration_s));
     }
+    check_push_links(session.model(), &pushes)?;
     pushes.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     let tick_s = session.tick_s();
     let model = session.model().clone();
@@ -186,9 +254,22 @@ pub fn run_to_end(
         diagnostics.extend(record.diagnostics.iter().map(|d| d.to_string()));
         on_tick(&record);
         let stopped = record.mode == ControlMode::Stopped;
+        if lean_records {
+            // the last record stays whole: a safe stop continues from it
+            if let Some(previous) = records.last_mut() {
+                make_lean(previous);
+            }
+        }
         records.push(record);
         if stopped {
             end_reason = "safe_stop".into();
+            break;
+        }
+        if let Some(signal) = stop.as_ref().and_then(StopRequest::requested) {
+            end_reason = format!("interrupted: {}", signal_name(signal));
+            diagnostics.push(format!("t = {t:.2} s: {end_reason}"));
+            let mut stopping = SafeStop::new(&model, &command, &meas, end_reason.clone());
+            diagnostics.push(stopping.run(backend, tick_s, &mut meas, &mut records, on_tick));
             break;
         }
         // the preparation of the next tick happens before its measurement
@@ -198,6 +279,17 @@ pub fn run_to_end(
             Err(e) => {
                 end_reason = format!("sim_error: {e}");
                 diagnostics.push(format!("t = {t:.2} s: {e}"));
+                if sim_still_answers(&e) {
+                    // the robot is still there: brake it from the last command it took
+                    let mut stopping = SafeStop::new(&model, &command, &meas, e.to_string());
+                    diagnostics.push(stopping.run(
+                        backend,
+                        tick_s,
+                        &mut meas,
+                        &mut records,
+                        on_tick,
+                    ));
+                }
                 break;
             }
         };
@@ -243,11 +335,186 @@ pub fn run_to_end(
             finished_ok,
         )
     });
+    // success means the task: a behaviour that finished content while a task check failed did not succeed
+    if let Some(d) = metrics
+        .door
+        .as_ref()
+        .filter(|d| !d.success && metrics.success)
+    {
+        metrics.success = false;
+        metrics.diagnostics.push(format!(
+            "the behaviour finished but the door check failed (far side {}, closed after {}, unintended contacts {}, joint limits ok {}, within time {})",
+            d.far_side,
+            d.closed_after,
+            d.unintended_contacts.len(),
+            d.joint_limits_ok,
+            d.within_time
+        ));
+    }
     Ok(RunOutcome {
         metrics,
         records,
         task_names: session.task_names().to_vec(),
     })
+}
+
+/// Keep of a record only what the metrics read (`RunOptions::lean_records`).
+fn make_lean(r: &mut TickRecord) {
+    r.predicted_x = Vec::new();
+    r.weights = Vec::new();
+    r.task_costs = Vec::new();
+    r.stage = String::new();
+    r.plan_version = String::new();
+    r.allowed_contacts = Vec::new();
+    r.contacts = Vec::new();
+    r.world_joints = Vec::new();
+    r.diagnostics = Vec::new();
+}
+
+/// Every push's link must be one of the robot's (a kinematic backend would ignore a misspelt one
+/// silently, pybullet would refuse it only when the push is due).
+fn check_push_links(model: &RobotModel, pushes: &[Push]) -> Result<(), RunError> {
+    let tree = model.tree();
+    match pushes.iter().find(|p| tree.link_index(&p.link).is_none()) {
+        Some(p) => Err(RunError::PushLink {
+            link: p.link.clone(),
+            robot: model.name().to_string(),
+            known: tree
+                .links
+                .iter()
+                .map(|l| l.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Errors after which the backend still answers (it refused one command or one state): a safe stop
+/// can still brake the robot. A crash, a hang or a broken protocol leave no robot to brake.
+fn sim_still_answers(e: &SimError) -> bool {
+    matches!(e, SimError::InvalidCommand(_) | SimError::InvalidState(_))
+}
+
+/// The safe stop at the loop's level: the controller's braking ramp (`brake`, its default
+/// deceleration limits) applied to the last command, the arm held at its measured position clamped
+/// into its joint limits (a reference the simulator accepts), one recorded step per tick.
+struct SafeStop {
+    model: Arc<RobotModel>,
+    command: Command,
+    decel: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    why: String,
+}
+
+impl SafeStop {
+    fn new(model: &Arc<RobotModel>, last: &Command, meas: &Measurement, why: String) -> SafeStop {
+        let joints = model.arm_joints();
+        let mut command = last.clone();
+        command.gripper = wbmpc_core::GripperCommand::Hold;
+        let mut stop = SafeStop {
+            model: model.clone(),
+            command,
+            decel: ControllerSettings::for_controls(model.base().n_controls(), model.nu())
+                .stop_decel,
+            lower: joints.iter().map(|j| j.lower).collect(),
+            upper: joints.iter().map(|j| j.upper).collect(),
+            why,
+        };
+        stop.hold_at(&meas.x);
+        stop
+    }
+
+    /// The reference: the measured state, its joints within their limits (a non-finite measurement
+    /// keeps the previous reference).
+    fn hold_at(&mut self, x: &DVector<f64>) {
+        if x.len() != self.command.x_ref.len() || x.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        self.command.x_ref.copy_from(x);
+        for (j, q) in self.command.x_ref.iter_mut().skip(3).enumerate() {
+            if let (Some(lo), Some(hi)) = (self.lower.get(j), self.upper.get(j)) {
+                *q = q.clamp(*lo, *hi);
+            }
+        }
+    }
+
+    /// Brake to rest; returns what happened, for the run's diagnostics.
+    fn run(
+        &mut self,
+        backend: &mut dyn SimBackend,
+        tick_s: f64,
+        meas: &mut Measurement,
+        records: &mut Vec<TickRecord>,
+        on_tick: &mut dyn FnMut(&TickRecord),
+    ) -> String {
+        let t0 = meas.t;
+        let template = records.last().cloned();
+        for k in 0..SAFE_STOP_MAX_TICKS {
+            let moving = brake(&mut self.command.u, &self.decel, tick_s);
+            match backend.step(&self.command, tick_s) {
+                Ok(m) => *meas = m,
+                Err(e) => {
+                    return format!(
+                        "t = {:.2} s: safe stop cut short after {k} ticks: the robot stopped answering: {e}",
+                        meas.t
+                    )
+                }
+            }
+            self.hold_at(&meas.x);
+            if let Some(mut r) = template.clone() {
+                r.t = meas.t;
+                r.x.clear();
+                r.x.extend_from_slice(meas.x.as_slice());
+                if meas.x.len() == self.model.nx() && meas.x.iter().all(|v| v.is_finite()) {
+                    let world_from_ee = self.model.world_from_ee(meas.x.as_slice());
+                    r.ee_position = world_from_ee.translation.vector.into();
+                }
+                r.u.clear();
+                r.u.extend_from_slice(self.command.u.as_slice());
+                r.mode = if moving {
+                    ControlMode::Stopping
+                } else {
+                    ControlMode::Stopped
+                };
+                r.qp_status = None;
+                r.predicted_x.clear();
+                r.contacts.clone_from(&meas.contacts);
+                r.world_joints.clone_from(&meas.world_joints);
+                r.grasped = meas.grasped;
+                (
+                    r.prepare_ms,
+                    r.feedback_ms,
+                    r.solve_ms,
+                    r.qp_ms,
+                    r.qp_iterations,
+                ) = (0.0, 0.0, 0.0, 0.0, 0);
+                r.diagnostics.clear();
+                if k == 0 {
+                    r.diagnostics.push(Diagnostic {
+                        t: t0,
+                        level: Level::Warning,
+                        message: format!("safe stop: {}", self.why),
+                    });
+                }
+                on_tick(&r);
+                records.push(r);
+            }
+            if !moving {
+                return format!(
+                    "t = {:.2} s: safe stop: at rest after {:.2} s ({} ticks)",
+                    meas.t,
+                    meas.t - t0,
+                    k + 1
+                );
+            }
+        }
+        format!(
+            "t = {:.2} s: safe stop gave up after {SAFE_STOP_MAX_TICKS} ticks with the controls still moving",
+            meas.t
+        )
+    }
 }
 
 /// Dump this tick's QP when it failed, or every `every`-th tick; a failed write is a diagnostic.
@@ -283,5 +550,238 @@ fn dump_qp_of(
             level: Level::Warning,
             message: format!("cannot dump the QP: {e}"),
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ReachTarget, SessionSettings};
+    use wbmpc_sim::KinematicSim;
+
+    fn panda() -> Arc<RobotModel> {
+        let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        Arc::new(RobotModel::resolve("panda-diffdrive", &robots).expect("robot"))
+    }
+
+    fn reach(model: &Arc<RobotModel>) -> Session {
+        let source = ReachTarget::new([1.0, 0.4, 0.8], false, 8.0, 0.0, 0.01);
+        Session::with_source(
+            model.clone(),
+            crate::CollisionWorld::empty(),
+            Box::new(source),
+            SessionSettings::default(),
+        )
+        .expect("session")
+    }
+
+    /// The kinematic robot, refusing every command from step `refuse_from` on with `refusal` until
+    /// the controls it is sent are all zero (a simulator that reports an error but still answers).
+    struct Refusing {
+        inner: KinematicSim,
+        steps: usize,
+        refuse_from: usize,
+        refusal: fn() -> SimError,
+        refused: bool,
+        sent: Vec<Vec<f64>>,
+    }
+
+    impl SimBackend for Refusing {
+        fn name(&self) -> &'static str {
+            "refusing"
+        }
+        fn reset(&mut self, x0: &DVector<f64>) -> Result<Measurement, SimError> {
+            self.inner.reset(x0)
+        }
+        fn step(&mut self, cmd: &Command, dt: f64) -> Result<Measurement, SimError> {
+            self.steps += 1;
+            if self.steps > self.refuse_from && !self.refused {
+                self.refused = true;
+                return Err((self.refusal)());
+            }
+            self.sent.push(cmd.u.as_slice().to_vec());
+            self.inner.step(cmd, dt)
+        }
+    }
+
+    fn speed(u: &[f64]) -> f64 {
+        u.iter().fold(0.0_f64, |m, v| m.max(v.abs()))
+    }
+
+    #[test]
+    fn a_stop_request_brakes_to_rest_and_names_the_signal() {
+        let model = panda();
+        let mut session = reach(&model);
+        let mut sim = KinematicSim::new(model.clone(), 10);
+        let stop = StopRequest::new();
+        let on_tick_stop = stop.clone();
+        let mut seen = 0;
+        let out = run_to_end(
+            &mut session,
+            &mut sim,
+            RunOptions {
+                stop: Some(stop.clone()),
+                ..RunOptions::default()
+            },
+            &mut |r| {
+                seen += 1;
+                // mid-reach, the arm moving fast
+                if r.t >= 0.3 {
+                    on_tick_stop.request(15);
+                }
+            },
+        )
+        .expect("run");
+        assert_eq!(out.metrics.end_reason, "interrupted: SIGTERM");
+        assert!(!out.metrics.success);
+        let moving_at_request = out
+            .records
+            .iter()
+            .find(|r| r.t >= 0.3)
+            .map(|r| speed(&r.u))
+            .unwrap();
+        assert!(moving_at_request > 0.1, "{moving_at_request}");
+        let last = out.records.last().unwrap();
+        assert_eq!(last.mode, ControlMode::Stopped);
+        assert_eq!(speed(&last.u), 0.0);
+        // the ramp: no control changes faster than its deceleration limit per tick
+        let decel =
+            ControllerSettings::for_controls(model.base().n_controls(), model.nu()).stop_decel;
+        let stopping: Vec<_> = out.records.iter().filter(|r| r.t >= 0.3).collect();
+        for w in stopping.windows(2) {
+            for (i, (a, b)) in w[0].u.iter().zip(&w[1].u).enumerate() {
+                assert!(
+                    (a - b).abs() <= decel[i] * 0.01 + 1e-12,
+                    "control {i}: {a} -> {b}"
+                );
+            }
+        }
+        assert_eq!(
+            seen,
+            out.records.len(),
+            "every braking tick is handed to the host"
+        );
+        assert!(out.metrics.duration_s < 1.5, "{}", out.metrics.duration_s);
+    }
+
+    #[test]
+    fn a_live_simulators_error_ends_in_the_safe_stop_but_a_dead_ones_does_not() {
+        let model = panda();
+        for (refusal, braked) in [
+            (
+                (|| SimError::InvalidState("joint 'panda_joint4' outside its limits".into()))
+                    as fn() -> SimError,
+                true,
+            ),
+            (|| SimError::InvalidCommand("x_ref refused".into()), true),
+            (
+                || SimError::Timeout {
+                    deadline_ms: 2000,
+                    pid: 1,
+                },
+                false,
+            ),
+        ] {
+            let mut session = reach(&model);
+            let mut sim = Refusing {
+                inner: KinematicSim::new(model.clone(), 10),
+                steps: 0,
+                refuse_from: 30,
+                refusal,
+                refused: false,
+                sent: Vec::new(),
+            };
+            let out = run_to_end(&mut session, &mut sim, RunOptions::default(), &mut |_| {})
+                .expect("run");
+            assert!(
+                out.metrics.end_reason.starts_with("sim_error"),
+                "{}",
+                out.metrics.end_reason
+            );
+            let after: Vec<f64> = sim.sent[30..].iter().map(|u| speed(u)).collect();
+            if braked {
+                assert!(!after.is_empty(), "{}", refusal());
+                assert!(after.windows(2).all(|w| w[1] <= w[0]), "{after:?}");
+                assert_eq!(*after.last().unwrap(), 0.0);
+                assert_eq!(out.records.last().unwrap().mode, ControlMode::Stopped);
+            } else {
+                assert!(
+                    after.is_empty(),
+                    "a dead simulator is not sent anything more"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn lean_records_give_the_same_metrics_without_the_heavy_fields() {
+        let model = panda();
+        let run = |lean: bool| {
+            let mut session = reach(&model);
+            let mut sim = KinematicSim::new(model.clone(), 10);
+            let mut seen_predictions = 0;
+            let out = run_to_end(
+                &mut session,
+                &mut sim,
+                RunOptions {
+                    max_duration_s: 1.0,
+                    lean_records: lean,
+                    ..RunOptions::default()
+                },
+                &mut |r| seen_predictions += usize::from(!r.predicted_x.is_empty()),
+            )
+            .expect("run");
+            (out, seen_predictions)
+        };
+        let ((full, seen_full), (lean, seen_lean)) = (run(false), run(true));
+        // the host sees every record whole either way
+        assert_eq!(seen_full, seen_lean);
+        assert_eq!(seen_full, full.records.len());
+        // all but the last, which a safe stop would continue from
+        let n = lean.records.len();
+        assert!(lean.records[..n - 1]
+            .iter()
+            .all(|r| r.predicted_x.is_empty() && r.weights.is_empty() && r.stage.is_empty()));
+        assert!(!lean.records[n - 1].predicted_x.is_empty());
+        assert!(full.records.iter().all(|r| !r.predicted_x.is_empty()));
+        let key = |m: &RunMetrics| {
+            let mut v = serde_json::to_value(m).unwrap();
+            for timing in [
+                "wall_s",
+                "realtime_factor",
+                "solve_ms",
+                "qp_ms",
+                "feedback_ms",
+                "prepare_ms",
+            ] {
+                v[timing] = serde_json::Value::Null;
+            }
+            v
+        };
+        assert_eq!(key(&full.metrics), key(&lean.metrics));
+    }
+
+    #[test]
+    fn a_push_on_a_link_the_robot_does_not_have_is_refused_before_the_run() {
+        let model = panda();
+        let mut session = reach(&model);
+        let mut sim = KinematicSim::new(model.clone(), 10);
+        let push: Push = "1,base_lnk,0,60,0,0.5".parse().unwrap();
+        let err = run_to_end(
+            &mut session,
+            &mut sim,
+            RunOptions {
+                pushes: vec![push],
+                ..RunOptions::default()
+            },
+            &mut |_| panic!("no tick may run"),
+        )
+        .err()
+        .expect("refused");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("'base_lnk'") && msg.contains("base_link"),
+            "{msg}"
+        );
     }
 }

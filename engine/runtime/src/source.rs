@@ -257,6 +257,8 @@ pub struct ReachTarget {
     current: Option<Isometry3<f64>>,
     stage: &'static str,
     finished: bool,
+    /// with `back`: the EE's closest approach to the target during the reach leg, m
+    reach_leg_best: f64,
 }
 
 impl ReachTarget {
@@ -279,6 +281,7 @@ impl ReachTarget {
             current: None,
             stage: "reach",
             finished: false,
+            reach_leg_best: f64::INFINITY,
         }
     }
     /// Where the leg running at `t` goes (the target, or the start EE pose on the way back).
@@ -346,6 +349,12 @@ impl ParamSource for ReachTarget {
                 t: obs.t,
             });
         }
+        if self.back && self.stage == "reach" && obs.t < self.reach_s {
+            // the way back succeeds only if the target was reached on the way there
+            let there = self.goal_at(obs.t).translation.vector;
+            let d = (obs.world_from_ee.translation.vector - there).norm();
+            self.reach_leg_best = self.reach_leg_best.min(d);
+        }
         if self.back && self.stage == "reach" && obs.t >= self.reach_s {
             self.stage = "back";
             ev.push(SourceEvent::StageStarted {
@@ -363,8 +372,9 @@ impl ParamSource for ReachTarget {
             let err = (obs.world_from_ee.translation.vector
                 - self.goal_at(obs.t).translation.vector)
                 .norm();
+            let reached = !self.back || self.reach_leg_best <= 0.02;
             ev.push(SourceEvent::Finished {
-                success: err <= 0.02,
+                success: err <= 0.02 && reached,
             });
         }
         ev
