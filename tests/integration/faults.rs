@@ -291,7 +291,10 @@ fn a_recorder_that_fails_mid_run_keeps_metrics_json_and_says_what_was_lost() {
     assert!(mcap_bytes <= 300 * 1024, "{mcap_bytes}");
     let m = metrics(&dir);
     assert_eq!(m["success"], true, "{m}");
-    assert_eq!(m["ticks"], 101, "t = 0 .. 1 s, the tick that ends the run included");
+    assert_eq!(
+        m["ticks"], 101,
+        "t = 0 .. 1 s, the tick that ends the run included"
+    );
     assert!(m["diagnostics"].to_string().contains("incomplete"), "{m}");
     // no temporary file is left beside it
     let names: Vec<String> = std::fs::read_dir(&dir)

@@ -158,7 +158,7 @@ fn a_swapped_plan_takes_over_and_one_that_does_not_fit_is_refused() {
         let text = std::fs::read_to_string(root().join("behaviours/reach.rhai")).unwrap();
         let edited = text.replace("vec3(1.3, 0.2, 0.7)", "vec3(1.3, 0.2, 0.8)");
         assert_ne!(edited, text);
-        p.compile(&behaviour("reach_higher", &edited), &robot, &world)
+        p.compile(behaviour("reach_higher", &edited), &robot, &world)
             .unwrap()
     };
     for tick in 0..50 {

@@ -357,7 +357,7 @@ impl Session {
             });
         }
         let first = !self.has_measurement;
-        if !first && !(m.t > self.measured.t) {
+        if !first && m.t.partial_cmp(&self.measured.t) != Some(std::cmp::Ordering::Greater) {
             return Err(SessionError::Measurement {
                 t: m.t,
                 message: format!(

@@ -602,7 +602,7 @@ fn a_reference_within_the_shared_limit_tolerance_is_accepted_and_one_past_it_ref
     sim.step(&cmd, 0.01)
         .expect("a reference within the tolerance is accepted");
     cmd.x_ref[3 + j] = upper + 1.2 * tol;
-    let err = sim.step(&cmd, 0.01).err().expect("refused");
+    let err = sim.step(&cmd, 0.01).expect_err("refused");
     assert!(matches!(err, SimError::InvalidCommand(_)), "{err}");
     assert!(err.to_string().contains("panda_joint4"), "{err}");
     // a refused command leaves the simulator answering (what the loop's safe stop relies on)
