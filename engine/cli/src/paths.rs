@@ -1,7 +1,7 @@
 //! Where the project's data lives, for the CLI: the runtime's `Project` (the folder that holds `sim/`,
 //! `stdlib/` and `behaviours/`), with its errors as anyhow's.
 use anyhow::Result;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use wbmpc_runtime::Project;
 
 /// The project folder (`Project::find`).
@@ -11,12 +11,4 @@ pub fn project() -> Result<Project> {
 
 pub fn project_root() -> Result<PathBuf> {
     Ok(project()?.root().to_path_buf())
-}
-
-pub fn robots_dir(root: &Path) -> PathBuf {
-    root.join("sim/robots")
-}
-
-pub fn worlds_dir(root: &Path) -> PathBuf {
-    root.join("sim/worlds")
 }

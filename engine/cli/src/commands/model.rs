@@ -26,10 +26,9 @@ pub struct ModelArgs {
 }
 
 pub fn load_robot(name_or_path: &str) -> Result<RobotModel> {
-    let root = paths::project_root()?;
     Ok(RobotModel::resolve(
         name_or_path,
-        &paths::robots_dir(&root),
+        &paths::project()?.robots_dir(),
     )?)
 }
 
