@@ -1,7 +1,8 @@
 //! `wbmpc run` under faults: SIGINT / SIGTERM brake the robot and end the run cleanly (metrics.json,
 //! an MCAP with its footer read back by the Python `mcap` package, no simulator left); a second
 //! SIGINT exits at once and the MCAP keeps all but its last second; a recorder that fails mid-run
-//! keeps metrics.json; every bad value exits 2 naming its flag; a failed door check exits 1; a
+//! keeps metrics.json; a signal during `wbmpc experiment` ends it after the run in progress braked and
+//! wrote its metrics.json; every bad value exits 2 naming its flag; a failed door check exits 1; a
 //! simulator that cannot start exits 3.
 use crate::common::{venv_python, wbmpc};
 use serde_json::Value;
@@ -30,8 +31,13 @@ struct Running {
 }
 
 fn start(args: &[&str], out: &Path) -> Running {
+    start_command("run", args, out)
+}
+
+/// `wbmpc COMMAND ARGS --out OUT`, started.
+fn start_command(command: &str, args: &[&str], out: &Path) -> Running {
     let mut child = wbmpc()
-        .arg("run")
+        .arg(command)
         .args(args)
         .arg("--out")
         .arg(out)
@@ -221,6 +227,31 @@ fn sigint_and_sigterm_brake_the_robot_and_end_the_run_cleanly() {
         let m = metrics(&dir);
         assert!(m["duration_s"].as_f64().unwrap() > 0.5, "{m}");
     }
+}
+
+#[test]
+fn a_signal_during_an_experiment_ends_it_with_the_runs_metrics_written() {
+    let dir = tmp("experiment");
+    let mut exp = start_command("experiment", &["transition", "--sim", "kinematic"], &dir);
+    exp.first_tick();
+    std::thread::sleep(Duration::from_millis(300));
+    exp.signal("TERM");
+    let (exit, took) = exp.exit(Duration::from_secs(20));
+    assert_eq!(exit, Some(143), "{:#?}", exp.seen);
+    eprintln!("SIGTERM (experiment): exit 143 {took:?} after the signal");
+    let run = dir.join("transition/runs/wbmpc");
+    let m = metrics(&run);
+    assert_eq!(m["end_reason"], "interrupted: SIGTERM", "{m}");
+    assert_eq!(m["success"], false);
+    assert!(
+        !dir.join("transition/report.md").exists(),
+        "no report from a cut experiment"
+    );
+    let said = exp.seen.join("\n");
+    assert!(
+        said.contains("interrupted by SIGTERM") && said.contains("runs/wbmpc"),
+        "{said}"
+    );
 }
 
 #[test]

@@ -33,14 +33,38 @@ impl std::fmt::Display for EnvironmentError {
 
 impl std::error::Error for EnvironmentError {}
 
+/// A job stopped by a signal (exit 128 + its number): the run in progress braked and wrote its
+/// metrics.json; what the job would have written after it (an experiment's report) is not there.
+#[derive(Debug)]
+pub struct Interrupted {
+    pub signal: usize,
+    pub what: String,
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} interrupted by {}",
+            self.what,
+            wbmpc_runtime::signal_name(self.signal)
+        )
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
 /// `what` failed with the I/O error `e`: an environment error (exit 3).
 pub fn io_error(what: String, e: std::io::Error) -> anyhow::Error {
     EnvironmentError(format!("{what}: {e}")).into()
 }
 
-/// The exit code of a command that failed with `e`: 3 when any cause in its chain is the
-/// environment's, otherwise 2.
+/// The exit code of a command that failed with `e`: 130 / 143 when a signal stopped it, 3 when any
+/// cause in its chain is the environment's, otherwise 2.
 pub fn code_of(e: &anyhow::Error) -> u8 {
+    if let Some(i) = e.chain().find_map(|c| c.downcast_ref::<Interrupted>()) {
+        return interrupted(i.signal);
+    }
     for cause in e.chain() {
         let environment = cause.is::<EnvironmentError>()
             || matches!(

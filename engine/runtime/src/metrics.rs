@@ -3,6 +3,7 @@
 use crate::tick_record::TickRecord;
 use serde::Serialize;
 use wbmpc_core::model::RobotModel;
+use wbmpc_core::solver::ControlMode;
 
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
 pub struct Summary {
@@ -57,18 +58,6 @@ pub struct MaxRmsFinal {
     pub r#final: f64,
 }
 
-impl MaxRmsFinal {
-    /// None for no samples.
-    fn of(errors: &[f64]) -> Option<Self> {
-        let last = *errors.last()?;
-        Some(MaxRmsFinal {
-            max: errors.iter().copied().fold(0.0, f64::max),
-            rms: (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt(),
-            r#final: last,
-        })
-    }
-}
-
 /// One stage of a run in `metrics.json`: its span and how well its EE and base references were
 /// followed (keys present only where the stage has such a reference).
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -83,34 +72,6 @@ pub struct StageMetrics {
     /// base (x, y) against its reference at knot 0, m
     #[serde(skip_serializing_if = "Option::is_none")]
     pub base_position_error_m: Option<MaxRmsFinal>,
-}
-
-impl StageMetrics {
-    /// The figures of `span` from the records whose time falls in it: from its start to before its
-    /// end, or to its end for the `last` stage of a run (a record's stage name is not needed, so the
-    /// lean records of long runs give the same figures).
-    pub fn of(span: &StageSpan, records: &[TickRecord], last: bool) -> Self {
-        let inside = records
-            .iter()
-            .filter(|r| r.t >= span.start_s && (r.t < span.end_s || (last && r.t <= span.end_s)));
-        let (mut ee, mut base) = (Vec::new(), Vec::new());
-        for r in inside {
-            if let Some(e) = r.ee_error_m() {
-                ee.push(e);
-            }
-            if let (Some(b), true) = (r.base_reference, r.x.len() >= 2) {
-                base.push(((r.x[0] - b[0]).powi(2) + (r.x[1] - b[1]).powi(2)).sqrt());
-            }
-        }
-        StageMetrics {
-            name: span.name.clone(),
-            start_s: span.start_s,
-            end_s: span.end_s,
-            duration_s: span.end_s - span.start_s,
-            ee_position_error_m: MaxRmsFinal::of(&ee),
-            base_position_error_m: MaxRmsFinal::of(&base),
-        }
-    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -180,78 +141,242 @@ pub struct RunMetrics {
     pub recording: Option<serde_json::Value>,
 }
 
-#[allow(clippy::too_many_arguments)]
-pub fn summarize_run(
-    behaviour: String,
-    controller: &str,
-    sim: &str,
-    world: String,
-    success: bool,
-    end_reason: String,
-    duration_s: f64,
-    wall_s: f64,
-    stages: Vec<StageSpan>,
-    solver_failures: usize,
-    diagnostics: Vec<String>,
-    model: &RobotModel,
-    s: &[TickRecord],
-) -> RunMetrics {
-    let solve: Vec<f64> = s.iter().map(|t| t.solve_ms).collect();
-    let errs: Vec<f64> = s.iter().filter_map(TickRecord::ee_error_m).collect();
-    let manip: Vec<f64> = s.iter().map(|t| t.manipulability).collect();
-    let mut jl: f64 = 0.0;
-    for t in s {
-        for (j, joint) in model.arm_joints().iter().enumerate() {
-            jl = jl
-                .max(joint.lower - t.x[3 + j])
-                .max(t.x[3 + j] - joint.upper);
+/// What a run was, for the head of its metrics: names, outcome, times.
+#[derive(Clone, Debug, Default)]
+pub struct RunFacts {
+    pub behaviour: String,
+    pub controller: String,
+    pub sim: String,
+    pub world: String,
+    pub success: bool,
+    /// why the run ended: "finished", "time_limit", "safe_stop", "sim_error: ...", "interrupted: ..."
+    pub end_reason: String,
+    /// sim time at the end, s
+    pub duration_s: f64,
+    /// wall-clock time the run took, s
+    pub wall_s: f64,
+    pub diagnostics: Vec<String>,
+}
+
+/// Max, sum of squares, count and last value of an error, gathered tick by tick.
+#[derive(Clone, Debug, Default)]
+struct ErrorTally {
+    max: f64,
+    sum_sq: f64,
+    n: usize,
+    last: f64,
+}
+
+impl ErrorTally {
+    fn add(&mut self, e: f64) {
+        self.max = self.max.max(e);
+        self.sum_sq += e * e;
+        self.n += 1;
+        self.last = e;
+    }
+    /// None for no samples.
+    fn finish(&self) -> Option<MaxRmsFinal> {
+        (self.n > 0).then(|| MaxRmsFinal {
+            max: self.max,
+            rms: (self.sum_sq / self.n as f64).sqrt(),
+            r#final: self.last,
+        })
+    }
+}
+
+/// One stage's span and errors so far.
+#[derive(Clone, Debug)]
+struct StageTally {
+    span: StageSpan,
+    ee: ErrorTally,
+    base: ErrorTally,
+}
+
+/// The figures of `metrics.json` gathered tick by tick: `observe` every record as it is made (in time
+/// order), `finish` at the end. It keeps the stages and one solve time per tick (8 bytes; the
+/// percentiles need them), never the records, so an hour-long run costs a few MB.
+/// A stage starts at the first record with its name and ends at the next stage's first record (or the
+/// end of the run); its errors are those of its own records.
+#[derive(Clone, Debug)]
+pub struct RunTally {
+    n_base_u: usize,
+    base_control_max: Vec<f64>,
+    joint_limits: Vec<(f64, f64)>,
+    ticks: usize,
+    not_tracking: usize,
+    solve_ms: Vec<f64>,
+    ee: ErrorTally,
+    manip_min: f64,
+    manip_sum: f64,
+    manip_last: f64,
+    joint_limit_violation: f64,
+    base_speed_max: f64,
+    clearance_min: f64,
+    chatter: usize,
+    /// the commanded controls of the two ticks before the last one observed (for the chatter)
+    previous_u: [Vec<f64>; 2],
+    base_limit: usize,
+    stages: Vec<StageTally>,
+}
+
+impl RunTally {
+    pub fn new(model: &RobotModel) -> Self {
+        RunTally {
+            n_base_u: model.base().n_controls(),
+            base_control_max: model.base_control_max().to_vec(),
+            joint_limits: model
+                .arm_joints()
+                .iter()
+                .map(|j| (j.lower, j.upper))
+                .collect(),
+            ticks: 0,
+            not_tracking: 0,
+            solve_ms: Vec::new(),
+            ee: ErrorTally::default(),
+            manip_min: f64::INFINITY,
+            manip_sum: 0.0,
+            manip_last: f64::NAN,
+            joint_limit_violation: 0.0,
+            base_speed_max: 0.0,
+            clearance_min: f64::INFINITY,
+            chatter: 0,
+            previous_u: [Vec::new(), Vec::new()],
+            base_limit: 0,
+            stages: Vec::new(),
         }
     }
-    RunMetrics {
-        behaviour,
-        controller: controller.into(),
-        sim: sim.into(),
-        world,
-        success,
-        end_reason,
-        duration_s,
-        ticks: s.len(),
-        stages: stages
-            .iter()
-            .enumerate()
-            .map(|(i, sp)| StageMetrics::of(sp, s, i + 1 == stages.len()))
-            .collect(),
-        solve_ms: summarize(&solve).into(),
-        solver_failures,
-        ee_position_error_m: MaxFinal {
-            max: errs.iter().cloned().fold(0.0, f64::max),
-            r#final: errs.last().copied().unwrap_or(f64::NAN),
-        },
-        manipulability: MinMeanFinal {
-            min: manip.iter().cloned().fold(f64::INFINITY, f64::min),
-            mean: manip.iter().sum::<f64>() / manip.len().max(1) as f64,
-            r#final: manip.last().copied().unwrap_or(f64::NAN),
-        },
-        base_speed_max_mps: s.iter().map(|t| t.base_speed_mps).fold(0.0, f64::max),
-        collision_clearance_min_m: s
-            .iter()
-            .map(|t| t.clearance_m)
-            .fold(f64::INFINITY, f64::min),
-        joint_limit_violation_max: jl.max(0.0),
-        arm_command_chatter_ticks: arm_command_chatter_ticks(s, model.base().n_controls()),
-        base_limit_ticks: base_limit_ticks(
-            s.iter().map(|t| t.u.as_slice()),
-            model.base_control_max(),
-        ),
-        realtime_factor: if wall_s > 0.0 {
-            duration_s / wall_s
-        } else {
-            f64::NAN
-        },
-        plan_versions: Vec::new(),
-        diagnostics,
-        recording: None,
-        door: None,
+
+    /// The tally of `records`, observed in order.
+    pub fn of(model: &RobotModel, records: &[TickRecord]) -> Self {
+        let mut tally = RunTally::new(model);
+        for r in records {
+            tally.observe(r);
+        }
+        tally
+    }
+
+    /// Add one tick's record.
+    pub fn observe(&mut self, r: &TickRecord) {
+        self.ticks += 1;
+        if r.mode != ControlMode::Tracking {
+            self.not_tracking += 1;
+        }
+        self.solve_ms.push(r.solve_ms);
+        if self.stages.last().is_none_or(|s| s.span.name != r.stage) {
+            if let Some(last) = self.stages.last_mut() {
+                last.span.end_s = r.t;
+            }
+            self.stages.push(StageTally {
+                span: StageSpan {
+                    name: r.stage.clone(),
+                    start_s: r.t,
+                    end_s: r.t,
+                },
+                ee: ErrorTally::default(),
+                base: ErrorTally::default(),
+            });
+        }
+        let stage = self.stages.last_mut().expect("a stage was just opened");
+        stage.span.end_s = r.t;
+        if let Some(e) = r.ee_error_m() {
+            self.ee.add(e);
+            stage.ee.add(e);
+        }
+        if let (Some(b), true) = (r.base_reference, r.x.len() >= 2) {
+            stage
+                .base
+                .add(((r.x[0] - b[0]).powi(2) + (r.x[1] - b[1]).powi(2)).sqrt());
+        }
+        self.manip_min = self.manip_min.min(r.manipulability);
+        self.manip_sum += r.manipulability;
+        self.manip_last = r.manipulability;
+        for (j, (lower, upper)) in self.joint_limits.iter().enumerate() {
+            if let Some(q) = r.x.get(3 + j) {
+                self.joint_limit_violation =
+                    self.joint_limit_violation.max(lower - q).max(q - upper);
+            }
+        }
+        self.base_speed_max = self.base_speed_max.max(r.base_speed_mps);
+        self.clearance_min = self.clearance_min.min(r.clearance_m);
+        let [before, last] = &self.previous_u;
+        if !before.is_empty() && is_chatter(before, last, &r.u, self.n_base_u) {
+            self.chatter += 1;
+        }
+        self.base_limit += base_limit_ticks([r.u.as_slice()], &self.base_control_max);
+        self.previous_u.swap(0, 1);
+        self.previous_u[1].clear();
+        self.previous_u[1].extend_from_slice(&r.u);
+    }
+
+    /// Ticks observed so far.
+    pub fn ticks(&self) -> usize {
+        self.ticks
+    }
+
+    /// The metrics; the last stage ends at `facts.duration_s`.
+    pub fn finish(mut self, facts: RunFacts) -> RunMetrics {
+        if let Some(last) = self.stages.last_mut() {
+            last.span.end_s = last.span.end_s.max(facts.duration_s);
+        }
+        let RunFacts {
+            behaviour,
+            controller,
+            sim,
+            world,
+            success,
+            end_reason,
+            duration_s,
+            wall_s,
+            diagnostics,
+        } = facts;
+        let ee = self.ee.finish();
+        RunMetrics {
+            behaviour,
+            controller,
+            sim,
+            world,
+            success,
+            end_reason,
+            duration_s,
+            ticks: self.ticks,
+            stages: self
+                .stages
+                .iter()
+                .map(|s| StageMetrics {
+                    name: s.span.name.clone(),
+                    start_s: s.span.start_s,
+                    end_s: s.span.end_s,
+                    duration_s: s.span.end_s - s.span.start_s,
+                    ee_position_error_m: s.ee.finish(),
+                    base_position_error_m: s.base.finish(),
+                })
+                .collect(),
+            solve_ms: summarize(&self.solve_ms).into(),
+            solver_failures: self.not_tracking,
+            ee_position_error_m: MaxFinal {
+                max: ee.as_ref().map_or(0.0, |e| e.max),
+                r#final: ee.as_ref().map_or(f64::NAN, |e| e.r#final),
+            },
+            manipulability: MinMeanFinal {
+                min: self.manip_min,
+                mean: self.manip_sum / self.ticks.max(1) as f64,
+                r#final: self.manip_last,
+            },
+            base_speed_max_mps: self.base_speed_max,
+            collision_clearance_min_m: self.clearance_min,
+            joint_limit_violation_max: self.joint_limit_violation.max(0.0),
+            arm_command_chatter_ticks: self.chatter,
+            base_limit_ticks: self.base_limit,
+            realtime_factor: if wall_s > 0.0 {
+                duration_s / wall_s
+            } else {
+                f64::NAN
+            },
+            plan_versions: Vec::new(),
+            diagnostics,
+            recording: None,
+            door: None,
+        }
     }
 }
 
@@ -261,11 +386,14 @@ pub fn summarize_run(
 /// branches counts every tick.
 pub fn arm_command_chatter_ticks(s: &[TickRecord], n_base_u: usize) -> usize {
     s.windows(3)
-        .filter(|w| {
-            (n_base_u..w[1].u.len())
-                .any(|j| (w[2].u[j] - 2.0 * w[1].u[j] + w[0].u[j]).abs() > CHATTER_RADPS)
-        })
+        .filter(|w| is_chatter(&w[0].u, &w[1].u, &w[2].u, n_base_u))
         .count()
+}
+
+/// Whether the arm command `u1` turned sharply between `u0` and `u2` (see `arm_command_chatter_ticks`).
+fn is_chatter(u0: &[f64], u1: &[f64], u2: &[f64], n_base_u: usize) -> bool {
+    (n_base_u..u1.len().min(u0.len()).min(u2.len()))
+        .any(|j| (u2[j] - 2.0 * u1[j] + u0[j]).abs() > CHATTER_RADPS)
 }
 
 /// see `arm_command_chatter_ticks`, rad/s
@@ -310,20 +438,61 @@ mod tests {
             rec(1.0, "b", None, Some(0.2)),
             rec(1.5, "b", None, Some(0.1)),
         ];
-        let span = |n: &str, a: f64, b: f64| StageSpan {
-            name: n.into(),
-            start_s: a,
-            end_s: b,
+        let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        let model = RobotModel::resolve("panda-diffdrive", &robots).expect("robot");
+        let m = RunTally::of(&model, &records).finish(RunFacts {
+            duration_s: 2.0,
+            ..RunFacts::default()
+        });
+        assert_eq!(m.ticks, 4);
+        let [a, b] = &m.stages[..] else {
+            panic!("two stages: {:?}", m.stages)
         };
-        let a = StageMetrics::of(&span("a", 0.0, 1.0), &records, false);
+        assert_eq!((a.name.as_str(), a.start_s, a.end_s), ("a", 0.0, 1.0));
         assert_eq!(a.duration_s, 1.0);
-        let e = a.ee_position_error_m.unwrap();
+        let e = a.ee_position_error_m.as_ref().unwrap();
         assert_eq!((e.max, e.r#final), (0.4, 0.4));
         assert!((e.rms - (0.125f64).sqrt()).abs() < 1e-12);
         assert!(a.base_position_error_m.is_none());
-        let b = StageMetrics::of(&span("b", 1.0, 1.5), &records, true);
+        // the last stage lasts to the end of the run
+        assert_eq!((b.start_s, b.end_s), (1.0, 2.0));
         assert!(b.ee_position_error_m.is_none());
-        assert_eq!(b.base_position_error_m.unwrap().r#final, 0.1);
+        assert_eq!(b.base_position_error_m.as_ref().unwrap().r#final, 0.1);
+        // whole-run figures: the EE error's final is the last tick that had an EE reference
+        assert_eq!(
+            (m.ee_position_error_m.max, m.ee_position_error_m.r#final),
+            (0.4, 0.4)
+        );
+    }
+
+    #[test]
+    fn the_tally_counts_chatter_like_the_windowed_count() {
+        let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        let model = RobotModel::resolve("panda-diffdrive", &robots).expect("robot");
+        let n = model.nu();
+        let records: Vec<TickRecord> = (0..40)
+            .map(|k| {
+                let mut u = vec![0.0; n];
+                // a step at tick 10 and a flip every tick from 20 on
+                u[3] = if k >= 20 {
+                    (k % 2) as f64
+                } else if k >= 10 {
+                    0.8
+                } else {
+                    0.0
+                };
+                TickRecord {
+                    t: k as f64 * 0.01,
+                    x: vec![0.0; model.nx()],
+                    u,
+                    ..TickRecord::default()
+                }
+            })
+            .collect();
+        let tally = RunTally::of(&model, &records).finish(RunFacts::default());
+        let windowed = arm_command_chatter_ticks(&records, model.base().n_controls());
+        assert_eq!(tally.arm_command_chatter_ticks, windowed);
+        assert!(windowed > 20, "{windowed}");
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! that still answers (an interruption the host asks for, a refused command, an invalid measured
 //! state) goes through the safe stop: the controls ramp to zero at the controller's deceleration limits.
 use crate::door::DoorTracker;
-use crate::metrics::{summarize_run, RunMetrics, StageSpan};
+use crate::metrics::{RunFacts, RunMetrics, RunTally};
 use crate::session::{Session, SessionError};
 use crate::tick_record::{Diagnostic, Level, TickRecord};
 use nalgebra::DVector;
@@ -115,11 +115,11 @@ pub struct RunOptions {
     pub world: Option<World>,
     /// set by the host to end the run early through the safe stop (Ctrl-C); None: never
     pub stop: Option<StopRequest>,
-    /// keep in `RunOutcome::records` only what the metrics read: each record's predicted path,
-    /// weights, task costs, stage, contacts and diagnostics are dropped once `on_tick` has seen it
-    /// (and the next tick is there), for long runs whose host records them elsewhere (`wbmpc run`);
-    /// default false (the figures need them)
-    pub lean_records: bool,
+    /// keep every tick's record in `RunOutcome::records` (the figures of the experiments need them);
+    /// default true. Without, the run's memory does not grow with its length: the metrics are
+    /// gathered tick by tick (`RunTally`) and `on_tick` sees every record (`wbmpc run`, which
+    /// records them in its MCAP).
+    pub keep_records: bool,
 }
 
 impl Default for RunOptions {
@@ -131,14 +131,15 @@ impl Default for RunOptions {
             dump_qp: None,
             world: None,
             stop: None,
-            lean_records: false,
+            keep_records: true,
         }
     }
 }
 
-/// What a run produced: its metrics and every tick's record.
+/// What a run produced: its metrics and (with `RunOptions::keep_records`) every tick's record.
 pub struct RunOutcome {
     pub metrics: RunMetrics,
+    /// every tick's record, in order; empty unless `RunOptions::keep_records`
     pub records: Vec<TickRecord>,
     pub task_names: Vec<String>,
 }
@@ -178,7 +179,7 @@ pub fn run_to_end(
         dump_qp,
         world,
         stop,
-        lean_records,
+        keep_records,
     } = options;
     if !(max_duration_s.is_finite() && max_duration_s > 0.0) {
         return Err(RunError::Duration(max_duration_s));
@@ -191,31 +192,24 @@ pub fn run_to_end(
         .reset(session.start_state())
         .map_err(RunError::Start)?;
     let mut door = world.as_ref().and_then(|w| DoorTracker::new(&model, w));
-    let mut records: Vec<TickRecord> = Vec::new();
-    let mut stages: Vec<StageSpan> = Vec::new();
+    let mut log = RunLog::new(RunTally::new(&model), keep_records);
     let mut diagnostics: Vec<String> = Vec::new();
     let mut success = false;
     let mut end_reason = "time_limit".to_string();
     let mut next_push = 0;
     let max_ticks = (max_duration_s / tick_s).round() as usize;
     let wall = Instant::now();
-    let t0 = meas.t;
+    let pacer = Pacer {
+        realtime,
+        wall,
+        t0: meas.t,
+    };
     for tick in 0..max_ticks {
         let t = meas.t;
         let out = session.feedback(&meas)?;
         let mut record = out.record.clone();
         let finished = out.finished;
         let command = out.command.clone();
-        if stages.last().is_none_or(|s| s.name != record.stage) {
-            if let Some(last) = stages.last_mut() {
-                last.end_s = t;
-            }
-            stages.push(StageSpan {
-                name: record.stage.clone(),
-                start_s: t,
-                end_s: t,
-            });
-        }
         if let Some(d) = door.as_mut() {
             d.observe(&record);
         }
@@ -223,7 +217,7 @@ pub fn run_to_end(
             // the tick that saw the end is recorded; its command is not sent
             diagnostics.extend(record.diagnostics.iter().map(|d| d.to_string()));
             on_tick(&record);
-            records.push(record);
+            log.push(record);
             success = ok;
             end_reason = "finished".into();
             break;
@@ -254,13 +248,7 @@ pub fn run_to_end(
         diagnostics.extend(record.diagnostics.iter().map(|d| d.to_string()));
         on_tick(&record);
         let stopped = record.mode == ControlMode::Stopped;
-        if lean_records {
-            // the last record stays whole: a safe stop continues from it
-            if let Some(previous) = records.last_mut() {
-                make_lean(previous);
-            }
-        }
-        records.push(record);
+        log.push(record);
         if stopped {
             end_reason = "safe_stop".into();
             break;
@@ -269,7 +257,7 @@ pub fn run_to_end(
             end_reason = format!("interrupted: {}", signal_name(signal));
             diagnostics.push(format!("t = {t:.2} s: {end_reason}"));
             let mut stopping = SafeStop::new(&model, &command, &meas, end_reason.clone());
-            diagnostics.push(stopping.run(backend, tick_s, &mut meas, &mut records, on_tick));
+            diagnostics.push(stopping.run(backend, tick_s, &mut meas, &mut log, &pacer, on_tick));
             break;
         }
         // the preparation of the next tick happens before its measurement
@@ -282,46 +270,27 @@ pub fn run_to_end(
                 if sim_still_answers(&e) {
                     // the robot is still there: brake it from the last command it took
                     let mut stopping = SafeStop::new(&model, &command, &meas, e.to_string());
-                    diagnostics.push(stopping.run(
-                        backend,
-                        tick_s,
-                        &mut meas,
-                        &mut records,
-                        on_tick,
-                    ));
+                    diagnostics
+                        .push(stopping.run(backend, tick_s, &mut meas, &mut log, &pacer, on_tick));
                 }
                 break;
             }
         };
-        if realtime {
-            let ahead = (meas.t - t0) - wall.elapsed().as_secs_f64();
-            if ahead > 0.0 {
-                std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
-            }
-        }
-    }
-    if let Some(last) = stages.last_mut() {
-        last.end_s = meas.t;
+        pacer.wait_for(meas.t);
     }
     let wall_s = wall.elapsed().as_secs_f64();
-    let mut metrics = summarize_run(
-        session.behaviour_name(),
-        session.controller_name(),
-        backend.name(),
-        world.as_ref().map_or_else(String::new, |w| w.name.clone()),
+    let (tally, records) = log.finish();
+    let mut metrics = tally.finish(RunFacts {
+        behaviour: session.behaviour_name(),
+        controller: session.controller_name().to_string(),
+        sim: backend.name().to_string(),
+        world: world.as_ref().map_or_else(String::new, |w| w.name.clone()),
         success,
         end_reason,
-        meas.t,
+        duration_s: meas.t,
         wall_s,
-        stages,
-        records
-            .iter()
-            .filter(|r| r.mode != ControlMode::Tracking)
-            .count(),
         diagnostics,
-        &model,
-        &records,
-    );
+    });
     metrics.plan_versions = session
         .plan_versions()
         .iter()
@@ -358,17 +327,63 @@ pub fn run_to_end(
     })
 }
 
-/// Keep of a record only what the metrics read (`RunOptions::lean_records`).
-fn make_lean(r: &mut TickRecord) {
-    r.predicted_x = Vec::new();
-    r.weights = Vec::new();
-    r.task_costs = Vec::new();
-    r.stage = String::new();
-    r.plan_version = String::new();
-    r.allowed_contacts = Vec::new();
-    r.contacts = Vec::new();
-    r.world_joints = Vec::new();
-    r.diagnostics = Vec::new();
+/// Paces a run to wall-clock time (`RunOptions::realtime`), the safe stop's braking included.
+struct Pacer {
+    realtime: bool,
+    wall: Instant,
+    /// sim time at the start, s
+    t0: f64,
+}
+
+impl Pacer {
+    /// Sleep until the wall clock has caught up with sim time `t` (at once without `realtime`).
+    fn wait_for(&self, t: f64) {
+        if !self.realtime {
+            return;
+        }
+        let ahead = (t - self.t0) - self.wall.elapsed().as_secs_f64();
+        if ahead > 0.0 {
+            std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
+        }
+    }
+}
+
+/// The records of a run as the loop hands them on: every one tallied for the metrics, kept whole
+/// only with `RunOptions::keep_records`, and the last one always (a safe stop continues from it).
+struct RunLog {
+    tally: RunTally,
+    records: Vec<TickRecord>,
+    last: Option<TickRecord>,
+    keep_records: bool,
+}
+
+impl RunLog {
+    fn new(tally: RunTally, keep_records: bool) -> Self {
+        RunLog {
+            tally,
+            records: Vec::new(),
+            last: None,
+            keep_records,
+        }
+    }
+    fn push(&mut self, record: TickRecord) {
+        self.tally.observe(&record);
+        if let Some(previous) = self.last.replace(record) {
+            if self.keep_records {
+                self.records.push(previous);
+            }
+        }
+    }
+    fn last(&self) -> Option<&TickRecord> {
+        self.last.as_ref()
+    }
+    /// The tally and the kept records.
+    fn finish(mut self) -> (RunTally, Vec<TickRecord>) {
+        if self.keep_records {
+            self.records.extend(self.last.take());
+        }
+        (self.tally, self.records)
+    }
 }
 
 /// Every push's link must be one of the robot's (a kinematic backend would ignore a misspelt one
@@ -446,11 +461,12 @@ impl SafeStop {
         backend: &mut dyn SimBackend,
         tick_s: f64,
         meas: &mut Measurement,
-        records: &mut Vec<TickRecord>,
+        log: &mut RunLog,
+        pacer: &Pacer,
         on_tick: &mut dyn FnMut(&TickRecord),
     ) -> String {
         let t0 = meas.t;
-        let template = records.last().cloned();
+        let template = log.last().cloned();
         for k in 0..SAFE_STOP_MAX_TICKS {
             let moving = brake(&mut self.command.u, &self.decel, tick_s);
             match backend.step(&self.command, tick_s) {
@@ -463,6 +479,7 @@ impl SafeStop {
                 }
             }
             self.hold_at(&meas.x);
+            pacer.wait_for(meas.t);
             if let Some(mut r) = template.clone() {
                 r.t = meas.t;
                 r.x.clear();
@@ -499,7 +516,7 @@ impl SafeStop {
                     });
                 }
                 on_tick(&r);
-                records.push(r);
+                log.push(r);
             }
             if !moving {
                 return format!(
@@ -714,9 +731,9 @@ mod tests {
     }
 
     #[test]
-    fn lean_records_give_the_same_metrics_without_the_heavy_fields() {
+    fn a_run_without_kept_records_gives_the_same_metrics() {
         let model = panda();
-        let run = |lean: bool| {
+        let run = |keep_records: bool| {
             let mut session = reach(&model);
             let mut sim = KinematicSim::new(model.clone(), 10);
             let mut seen_predictions = 0;
@@ -725,7 +742,7 @@ mod tests {
                 &mut sim,
                 RunOptions {
                     max_duration_s: 1.0,
-                    lean_records: lean,
+                    keep_records,
                     ..RunOptions::default()
                 },
                 &mut |r| seen_predictions += usize::from(!r.predicted_x.is_empty()),
@@ -733,17 +750,13 @@ mod tests {
             .expect("run");
             (out, seen_predictions)
         };
-        let ((full, seen_full), (lean, seen_lean)) = (run(false), run(true));
+        let ((full, seen_full), (lean, seen_lean)) = (run(true), run(false));
         // the host sees every record whole either way
         assert_eq!(seen_full, seen_lean);
         assert_eq!(seen_full, full.records.len());
-        // all but the last, which a safe stop would continue from
-        let n = lean.records.len();
-        assert!(lean.records[..n - 1]
-            .iter()
-            .all(|r| r.predicted_x.is_empty() && r.weights.is_empty() && r.stage.is_empty()));
-        assert!(!lean.records[n - 1].predicted_x.is_empty());
-        assert!(full.records.iter().all(|r| !r.predicted_x.is_empty()));
+        assert!(lean.records.is_empty());
+        assert_eq!(full.metrics.ticks, full.records.len());
+        assert_eq!(lean.metrics.ticks, full.records.len());
         let key = |m: &RunMetrics| {
             let mut v = serde_json::to_value(m).unwrap();
             for timing in [

@@ -374,17 +374,17 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Build everything from the arguments and run; returns the outcome and the run folder.
 pub fn run_with(args: &RunArgs) -> Result<(RunOutcome, PathBuf)> {
-    run_until(args, None, false)
+    run_until(args, None, true)
 }
 
 /// `run_with`, ended early through the safe stop when `stop` is requested (the signal handlers of
 /// `wbmpc run`). metrics.json is written first, then the recording is finished: a recorder that fails
-/// (a full disk) costs the MCAP, never the metrics. `lean`: the outcome's records keep only what the
-/// metrics read (`RunOptions::lean_records`; the MCAP has everything).
+/// (a full disk) costs the MCAP, never the metrics. `keep_records`: the outcome holds every tick's
+/// record (`RunOptions::keep_records`; off for long runs: the MCAP has them).
 pub fn run_until(
     args: &RunArgs,
     stop: Option<StopRequest>,
-    lean: bool,
+    keep_records: bool,
 ) -> Result<(RunOutcome, PathBuf)> {
     check_numeric_flags(args)?;
     let model = Arc::new(load_robot(&args.robot)?);
@@ -443,7 +443,7 @@ pub fn run_until(
         dump_qp: args.dump_qp.clone().map(|d| (d, args.dump_qp_every)),
         world: Some(world.clone()),
         stop,
-        lean_records: lean,
+        keep_records,
     };
     let run = wbmpc_runtime::run_to_end(&mut session, sim.as_mut(), options, &mut on_tick);
     drop(sim); // reaps the simulator; the camera wrapper holds the video's last frames
@@ -504,7 +504,7 @@ pub fn run_until(
 /// SIGINT and SIGTERM set `StopRequest` (the loop brakes the robot and ends the run cleanly); a
 /// second one while the first is handled exits at once with 130 / 143 (the recorder's chunks on disk
 /// keep all but the last half second of the MCAP readable by a streaming reader).
-fn stop_on_signals() -> Result<StopRequest> {
+pub fn stop_on_signals() -> Result<StopRequest> {
     use signal_hook::consts::{SIGINT, SIGTERM};
     use std::sync::atomic::AtomicBool;
     let stop = StopRequest::new();
@@ -544,7 +544,7 @@ pub fn run_info(session: &Session, world: &World, sim: &str) -> wbmpc_record::Ru
 /// `wbmpc run`: its exit code (`crate::exit`): 0 success, 1 failed, 130 / 143 interrupted.
 pub fn run(args: &RunArgs) -> Result<u8> {
     let stop = stop_on_signals()?;
-    let (outcome, out_dir) = run_until(args, Some(stop.clone()), true)?;
+    let (outcome, out_dir) = run_until(args, Some(stop.clone()), false)?;
     let m = &outcome.metrics;
     println!(
         "{} on {} ({} sim, world '{}'): {} after {:.2} s sim time ({} ticks, {:.1}x real time, end: {})",

@@ -8,10 +8,15 @@ pub mod figures;
 pub mod manipulability;
 pub mod transition;
 
-use crate::commands::run::{run_with, RunArgs, SimChoice};
+use crate::commands::run::{run_until, stop_on_signals, RunArgs, SimChoice};
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
-use wbmpc_runtime::RunOutcome;
+use std::sync::OnceLock;
+use wbmpc_runtime::{RunOutcome, StopRequest};
+
+/// Set by SIGINT / SIGTERM during `wbmpc experiment`: the run in progress brakes and writes its
+/// metrics.json, and the experiment ends there with exit 130 / 143 (a second signal exits at once).
+static STOP: OnceLock<StopRequest> = OnceLock::new();
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ExperimentName {
@@ -57,7 +62,19 @@ pub fn run_one(dir: &Path, label: &str, mut args: RunArgs) -> Result<RunOutcome>
         args.world,
         args.start.as_deref().unwrap_or("the world's")
     );
-    let (outcome, _) = run_with(&args).with_context(|| format!("experiment run '{label}'"))?;
+    let stop = STOP.get().cloned();
+    let (outcome, _) = run_until(&args, stop.clone(), true)
+        .with_context(|| format!("experiment run '{label}'"))?;
+    if let Some(signal) = stop.as_ref().and_then(StopRequest::requested) {
+        return Err(crate::exit::Interrupted {
+            signal,
+            what: format!(
+                "the experiment (run '{label}'; its metrics.json is in {}, the experiment's report is not written)",
+                out.display()
+            ),
+        }
+        .into());
+    }
     let model = crate::commands::model::load_robot(&args.robot)?;
     let info = wbmpc_record::RunInfo {
         robot: model.name().to_string(),
@@ -108,6 +125,9 @@ pub fn write_outputs(dir: &Path, metrics: &serde_json::Value, report: &str) -> R
 }
 
 pub fn run(args: &ExperimentArgs) -> Result<bool> {
+    if STOP.get().is_none() {
+        let _ = STOP.set(stop_on_signals()?);
+    }
     let names = match args.name {
         ExperimentName::All => vec![
             ExperimentName::Manipulability,
