@@ -1,14 +1,17 @@
 // door: open a self-closing pull door and drive through it (the paper's Table II, Fig. 7-8).
-// World: door (sim/worlds/door.toml: a wall with a doorway and a hinged door that swings toward the robot and
-// closes by itself). Robot: panda-diffdrive only, starting in front of the door (the standing points, the
-// block pose and the posture weights below were tuned and measured on it; `requires_robot` says so to `check`).
-//   grasp    the EE reaches the handle along its approach axis while the base goes to a standing point on the
-//            latch side, out of the leaf's swing; the gripper closes
+// World: any world with a [door] (sim/worlds/door.toml: a wall with a doorway and a hinged door that swings toward
+// the robot and closes by itself), leaf 0.8-1.0 m wide, hinged left or right, anywhere and at any yaw, with the
+// robot starting on the swing side. Robot: panda-diffdrive only (the distances from door parts below are the
+// Panda's reach and its base footprint; `requires_robot` says so to `check`).
+//   grasp    the EE reaches the handle along its approach axis while the base goes to a standing point beyond
+//            the latch edge, out of the leaf's swing; the gripper closes
 //   open     the EE follows the arc about the hinge; the base stands still (zero wheel speeds)
 //   block    the EE holds the door while a base task enters at the switching time: a straight line from the
 //            predicted base position to a point where the leaf, let go, comes to rest on the base
 //   release  the gripper opens, the EE goes round the latch edge to the leaf's other face and pushes the door
-//            wide open; the base task becomes the zero wheel-velocity task
+//            wide open; the base holds the blocking point (a position task, not zero wheel speeds: the leaf let
+//            go shoves a base that only holds its wheels still by 3-10 cm, and the arm then works at its reach
+//            limit; docs/tuning.md, "Door behaviour")
 //   exit     the base drives into the doorway while the EE holds the door (sliding along the leaf)
 //   close    the EE lets the door swing shut behind the base as the base drives on
 //   retract  the arm returns to its ready posture; ends when the door is closed and the base is through
@@ -16,7 +19,9 @@
 // task (a standing point, then zero wheel speeds): left free, the base wanders into the leaf's swing.
 // Every stage but retract also keeps the arm's joints near the ready posture at a low weight (arm::centre;
 // why and the measured weight window: docs/tuning.md, "Door behaviour").
-// Every keypoint comes from the world's door frames, so moving or turning the door in the world file moves them.
+// Every keypoint comes from the world's door frames and `door_geometry()` (leaf width, handle placement, hinge
+// side), so resizing, mirroring, moving or turning the door in the world file moves them
+// (`wbmpc experiment door --variants` runs such a set).
 import "door_tools" as door;
 import "arm" as arm;
 
@@ -31,22 +36,31 @@ const HANDLE = door::when_closed(FRAME, frame("door/hinge"), frame("door/handle"
 const LEAF = door::when_closed(FRAME, frame("door/hinge"), frame("door/leaf"));
 const DOORWAY = frame("door/doorway");
 
+const DOOR = door_geometry();    // leaf width, handle placement, hinge side: every distance below is taken from it
 const OPEN = deg(50.0);        // the EE pulls the door this far open
 const REST = deg(45.0);        // where the leaf, let go, rests on the base
 const HELD = deg(85.0);        // the EE pushes it this far open from the other side
 const SHUT = deg(20.0);        // the EE lets go of the closing door here
-const FAR = 0.75;              // where the EE first pushes the leaf, m from the hinge axis
-const NEAR = 0.35;             // where it holds the leaf last, m from the hinge axis
-const HEIGHT = 0.95;           // EE height on the leaf, m
+// Distances that belong to the robot (its base footprint: three 0.3 m circles along its x, its arm's reach),
+// measured from the door part they refer to, so that the door's size and placement move them:
+const STAND_PAST = 0.325;      // the standing point, 6 deg short of OPEN: m past the latch edge (out of the leaf's sweep)
+const STAND_MIN_R = 1.30;      // ... and no nearer the hinge axis than this (the arm's reach: nearer, the wrist runs into
+                               // its joint limits along the arc and a 0.8 m door stalls at 28 deg)
+const BLOCK_PAST = 0.10;       // the blocking point: m past the latch edge of the leaf at REST
+const BLOCK_OFF = 0.29;        // ... and m off the hinge-axis plane on the side the leaf closes towards
+const PUSH_IN = 0.225;         // where the EE first pushes the leaf: m in from the latch edge
+const NEAR = 0.35;             // where it holds the leaf last, m from the hinge axis (the base is then in the doorway)
+const HEIGHT = DOOR.handle_height_m;   // EE height on the leaf, m
 const CENTRE_W = 0.02;         // weight of arm::centre (EE tasks: 100)
 
-let s = door::open_sign(HINGE, HANDLE);
-let stand = door::polar(HINGE, HANDLE, s * deg(44.0), 1.30);   // where the base stands to grasp and open
-let block = door::polar(HINGE, HANDLE, s * deg(30.0), 1.11);   // the leaf, let go, rests on the base
+let s = DOOR.open_sign;
+let stand = door::polar(HINGE, HANDLE, s * (OPEN - deg(6.0)), max(DOOR.latch_edge_m + STAND_PAST, STAND_MIN_R));  // where the base stands to grasp and open
+let block = door::beside_leaf(HINGE, HANDLE, s * REST, DOOR.latch_edge_m + BLOCK_PAST, BLOCK_OFF); // the leaf, let go, rests on the base
+let far = DOOR.latch_edge_m - PUSH_IN;
 let at_rest = door::handle_at(HINGE, HANDLE, s * REST);
 let edge = pose(door::past_edge(HINGE, HANDLE, LEAF, s * REST, 0.15, HEIGHT), door::turned_grip(HINGE, HANDLE, s * REST, deg(90)));
-let push_pre = door::other_side(HINGE, HANDLE, LEAF, s * REST, FAR, 0.12, HEIGHT);
-let push = door::other_side(HINGE, HANDLE, LEAF, s * REST, FAR, 0.0, HEIGHT);
+let push_pre = door::other_side(HINGE, HANDLE, LEAF, s * REST, far, 0.12, HEIGHT);
+let push = door::other_side(HINGE, HANDLE, LEAF, s * REST, far, 0.0, HEIGHT);
 let held_near = door::other_side(HINGE, HANDLE, LEAF, s * HELD, NEAR, 0.0, HEIGHT);
 let entry = door::through(DOORWAY, HINGE, HANDLE, -0.3, 0.04);
 let in_doorway = door::through(DOORWAY, HINGE, HANDLE, 0.25, 0.0);
@@ -75,7 +89,7 @@ b.stage("release", #{
         centre,
         ee_pose(hold().wait(0.3).line_to(approach(at_rest, 0.12), 1.2).line_to(edge, 1.5).line_to(push_pre, 1.5)
             .line_to(push, 1.0).arc_about(HINGE, s * (HELD - REST), 2.5)).weight(100.0),
-        wheel_velocity(0.0).weight(100.0),
+        base_position(previous()).weight(50.0),
     ],
     allow_contact: ["door/leaf"],
 });

@@ -377,3 +377,52 @@ fn door_starting_ajar_still_works() {
     );
     assert_door_success(&m, &text);
 }
+
+/// Doors other than the shipped one (`wbmpc experiment door --variant NAME`, the door world edited through
+/// its geometry): a 0.8 m leaf and the whole scene turned by -135 degrees (the base heading crosses +-pi while
+/// it blocks and exits) are each traversed in pybullet, judged by the same door criteria.
+#[test]
+fn door_variants_are_traversed_in_pybullet() {
+    let dir = out_dir("variants");
+    let out = wbmpc()
+        .args([
+            "experiment",
+            "door",
+            "--variant",
+            "width-0.80",
+            "--variant",
+            "scene-minus-135",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("door-variants/metrics.json"))
+            .unwrap_or_else(|e| panic!("no door-variants/metrics.json ({e}): {text}")),
+    )
+    .unwrap();
+    let runs = m["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2, "{text}");
+    for (run, name) in runs.iter().zip(["width-0.80", "scene-minus-135"]) {
+        assert_eq!(run["variant"]["name"], name);
+        assert_eq!(run["world"], format!("door-{name}"));
+        assert_eq!(run["sim"], "pybullet");
+        assert_door_success(run, &format!("variant {name}: {text}"));
+    }
+    assert!(out.status.success(), "{text}");
+    // an unknown variant is bad input, named with the known ones, before anything runs
+    let out = wbmpc()
+        .args(["experiment", "door", "--variant", "narow", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("narow") && err.contains("width-0.80"), "{err}");
+}

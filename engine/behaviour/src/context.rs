@@ -23,6 +23,11 @@ pub trait FrameSource: Send + Sync {
     fn initial_joints(&self) -> Vec<(String, f64)> {
         self.joint_names().into_iter().map(|n| (n, 0.0)).collect()
     }
+    /// The world's door geometry (leaf, handle, closer), for behaviours that size themselves to the door;
+    /// None when the world has no door.
+    fn door(&self) -> Option<wbmpc_core::world::Door> {
+        None
+    }
 }
 
 /// A fixed table of frames and joint names.
@@ -284,5 +289,8 @@ impl FrameSource for wbmpc_core::world::World {
     }
     fn obstacle_names(&self) -> Vec<String> {
         self.shape_names()
+    }
+    fn door(&self) -> Option<wbmpc_core::world::Door> {
+        self.door.clone()
     }
 }

@@ -9,6 +9,7 @@ pub(crate) mod frames {
     use crate::session::Session;
     use crate::suggest::hint_or_known;
     use rhai::{Array, Dynamic, ImmutableString, NativeCallContext};
+    use wbmpc_core::world::Swing;
 
     /// A world frame (`door/handle`, `door/hinge`) at the world's start, or a robot link at the
     /// robot's start; an unknown name is an error.
@@ -29,6 +30,54 @@ pub(crate) mod frames {
         names.extend(s.ctx.robot.start_frames.keys().cloned());
         let known = hint_or_known(&name, &names, 12);
         Err(rt(format!("unknown frame '{name}'{known}")))
+    }
+
+    /// The world's door as numbers a behaviour can size itself by (m, rad, N m; sim/worlds/door.toml
+    /// describes each): `width_m` (leaf), `doorway_width_m`, `gap_m`, `thickness_m`, `height_m`,
+    /// `handle_height_m`, `handle_offset_m` (bar axis from the latch edge), `handle_standoff_m` (bar
+    /// axis from the leaf face), `handle_along_m` (bar axis from the hinge axis, along the leaf),
+    /// `latch_edge_m` (latch edge from the hinge axis), `hinge_side` ("left" or "right", seen from
+    /// the side the door swings to), `opens` ("ccw" or "cw", seen from above), `open_sign` (+1.0 for
+    /// ccw, -1.0 for cw), `closer_stiffness_nm_per_rad`, `closer_damping_nms_per_rad`,
+    /// `leaf_inertia_kg_m2` (about the hinge). An error in a world without a door.
+    /// ```rhai
+    /// const DOOR = door_geometry();
+    /// let along = DOOR.latch_edge_m - 0.2;
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn door_geometry(ctx: NativeCallContext) -> Res<rhai::Map> {
+        let s = Session::of(&ctx)?;
+        let d = s.ctx.world.door().ok_or_else(|| {
+            rt("door_geometry(): this run's world has no door (pick a world with a [door] table, e.g. --world door)")
+        })?;
+        let mut m = rhai::Map::new();
+        let mut num = |k: &str, v: f64| {
+            m.insert(k.into(), Dynamic::from_float(v));
+        };
+        num("width_m", d.width_m);
+        num("doorway_width_m", d.doorway_width_m());
+        num("gap_m", d.gap_m);
+        num("thickness_m", d.thickness_m);
+        num("height_m", d.height_m);
+        num("handle_height_m", d.handle_height_m);
+        num("handle_offset_m", d.handle_offset_m);
+        num("handle_standoff_m", d.handle_standoff_m);
+        num("handle_along_m", d.hinge_from_handle_position().x);
+        num("latch_edge_m", d.gap_m + d.width_m);
+        num("open_sign", d.opens.sign());
+        num("closer_stiffness_nm_per_rad", d.closer_stiffness_nm_per_rad);
+        num("closer_damping_nms_per_rad", d.closer_damping_nms_per_rad);
+        num("leaf_inertia_kg_m2", d.leaf_inertia_about_hinge());
+        let (opens, hinge_side) = match d.opens {
+            Swing::Ccw => ("ccw", "right"),
+            Swing::Cw => ("cw", "left"),
+        };
+        m.insert("opens".into(), Dynamic::from(ImmutableString::from(opens)));
+        m.insert(
+            "hinge_side".into(),
+            Dynamic::from(ImmutableString::from(hinge_side)),
+        );
+        Ok(m)
     }
 
     /// The robot's end-effector frame (the robot file's `[end_effector]`) at the start state: a

@@ -4,6 +4,7 @@
 //! and `DIR/<name>/report.md`.
 pub mod disturbance;
 pub mod door;
+pub mod door_variants;
 pub mod figures;
 pub mod manipulability;
 pub mod transition;
@@ -40,6 +41,13 @@ pub struct ExperimentArgs {
     /// shortened form for CI: one start point, fewer runs, shorter durations
     #[arg(long)]
     pub quick: bool,
+    /// door only: instead of the perturbed runs, one run on each door variant (leaf 0.8-1.0 m, hinged left,
+    /// moved, turned, the scene at other headings, closers 0.5x and 2x) into DIR/door-variants
+    #[arg(long)]
+    pub variants: bool,
+    /// door only: run just this variant (repeatable; implies --variants; an unknown name lists the known ones)
+    #[arg(long = "variant", value_name = "NAME")]
+    pub variant: Vec<String>,
 }
 
 /// Run one experiment run into `dir/runs/<label>`; prints its command and its result (and the run prints
@@ -117,6 +125,13 @@ pub fn run(args: &ExperimentArgs) -> Result<bool> {
         ],
         n => vec![n],
     };
+    let variants = args.variants || !args.variant.is_empty();
+    if variants {
+        if args.name != ExperimentName::Door {
+            anyhow::bail!("--variants and --variant are options of `wbmpc experiment door`");
+        }
+        return door_variants::run(&args.out.join("door-variants"), args.sim, &args.variant);
+    }
     let mut ok = true;
     for n in names {
         let r = match n {
