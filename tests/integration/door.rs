@@ -262,6 +262,9 @@ b.stage("other", #{ duration: 1.0, tasks: [ee_pose(hold(door::other_side(HINGE, 
 b.stage("polar", #{ duration: 1.0, tasks: [base_position(hold(door::polar(HINGE, HANDLE, s * 0.7, 0.6)))] });
 b.stage("beside", #{ duration: 1.0, tasks: [base_position(hold(door::beside_leaf(HINGE, HANDLE, s * 0.7, 0.5, 0.3)))] });
 b.stage("through", #{ duration: 1.0, tasks: [base_position(hold(door::through(DOORWAY, HINGE, HANDLE, 0.5, 0.1)))] });
+const DOOR = door_geometry();
+let side = if DOOR.hinge_side == "right" { 1.0 } else { -1.0 };
+b.stage("geometry", #{ duration: 1.0, tasks: [ee_pose(hold(pose(vec3(DOOR.latch_edge_m, DOOR.handle_along_m, DOOR.doorway_width_m), rot_axis_angle(vec3(0, 0, 1), side * DOOR.open_sign))))] });
 b
 "#;
     let model = panda();
@@ -344,6 +347,16 @@ b
             (dist(point_of(3)) - (0.3 - door.thickness_m)).abs() < 1e-9,
             "{opens}"
         );
+        // door_geometry(): the numbers of the world file; hinge side and opening sense agree (a door that
+        // opens counter-clockwise, seen from its swing side, has its hinge on the right)
+        let g = pose_of(5);
+        let want = nalgebra::Vector3::new(
+            door.gap_m + door.width_m,
+            door.hinge_from_handle_position().x,
+            door.doorway_width_m(),
+        );
+        assert!((g.translation.vector - want).norm() < 1e-12, "{opens}: {g}");
+        assert!((g.rotation.angle() - 1.0).abs() < 1e-12, "{opens}: {g}");
         // through the doorway: the far side of the wall (the swing side's opposite)
         let t = point_of(4);
         let doorway = door.world_from_doorway();
@@ -353,6 +366,22 @@ b
             "{opens}: {rel}"
         );
     }
+    // a world without a door: the script is told so, at its line
+    let empty = World::load(root().join("sim/worlds/empty.toml")).unwrap();
+    let ctx = wbmpc_runtime::Project::at(root())
+        .unwrap()
+        .script_context(&model, &empty, &[]);
+    let err = BehaviourEngine::new(ctx)
+        .compile_source(
+            &dir.join("no_door.rhai"),
+            "const DOOR = door_geometry();\nbehaviour(\"x\")\n",
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("no_door.rhai:1") && err.contains("has no door"),
+        "{err}"
+    );
 }
 
 /// The door may start ajar (`door.initial_angle_rad`, here 5 degrees, the largest start angle of

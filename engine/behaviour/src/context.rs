@@ -36,6 +36,8 @@ pub struct StaticFrames {
     pub frames: BTreeMap<String, Isometry3<f64>>,
     pub joints: Vec<String>,
     pub obstacles: Vec<String>,
+    /// what `door_geometry()` reports (None: the table has no door)
+    pub door: Option<wbmpc_core::world::Door>,
 }
 
 impl StaticFrames {
@@ -54,6 +56,10 @@ impl StaticFrames {
         self.obstacles.push(name.to_string());
         self
     }
+    pub fn with_door(mut self, door: wbmpc_core::world::Door) -> Self {
+        self.door = Some(door);
+        self
+    }
 }
 
 impl FrameSource for StaticFrames {
@@ -68,6 +74,9 @@ impl FrameSource for StaticFrames {
     }
     fn obstacle_names(&self) -> Vec<String> {
         self.obstacles.clone()
+    }
+    fn door(&self) -> Option<wbmpc_core::world::Door> {
+        self.door.clone()
     }
 }
 

@@ -38,8 +38,17 @@ pub fn door_world() -> Arc<StaticFrames> {
             .with_frame("door/handle", handle)
             .with_joint("door/hinge")
             .with_obstacle("door/leaf")
-            .with_obstacle("wall_left"),
+            .with_obstacle("wall_left")
+            .with_door(shipped_door()),
     )
+}
+
+/// The shipped door world's door geometry (what `door_geometry()` reports in the fixture).
+pub fn shipped_door() -> wbmpc_core::world::Door {
+    wbmpc_core::world::World::load(root().join("sim/worlds/door.toml"))
+        .expect("door world loads")
+        .door
+        .expect("the door world has a door")
 }
 
 pub fn ctx_with(search: Vec<PathBuf>) -> ScriptContext {
