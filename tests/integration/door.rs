@@ -1,7 +1,7 @@
 //! The headline: `behaviours/door.rhai` opens the self-closing door and drives through it in pybullet, judged by
 //! the door metrics of `metrics.json` (base fully through, door closed afterwards, no unintended contact, no joint
 //! limit violated, within 60 s); the metrics themselves fail a run that does not go through.
-use crate::common::{panda, root, wbmpc};
+use crate::common::{output_text, panda, root, wbmpc};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -426,11 +426,7 @@ fn door_variants_are_traversed_in_pybullet() {
         .arg(&dir)
         .output()
         .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = output_text(&out);
     let m: Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("door-variants/metrics.json"))
             .unwrap_or_else(|e| panic!("no door-variants/metrics.json ({e}): {text}")),
