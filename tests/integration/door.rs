@@ -1,7 +1,7 @@
 //! The headline: `behaviours/door.rhai` opens the self-closing door and drives through it in pybullet, judged by
 //! the door metrics of `metrics.json` (base fully through, door closed afterwards, no unintended contact, no joint
 //! limit violated, within 60 s); the metrics themselves fail a run that does not go through.
-use crate::common::{panda, root, wbmpc};
+use crate::common::{output_text, panda, root, wbmpc};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -262,6 +262,9 @@ b.stage("other", #{ duration: 1.0, tasks: [ee_pose(hold(door::other_side(HINGE, 
 b.stage("polar", #{ duration: 1.0, tasks: [base_position(hold(door::polar(HINGE, HANDLE, s * 0.7, 0.6)))] });
 b.stage("beside", #{ duration: 1.0, tasks: [base_position(hold(door::beside_leaf(HINGE, HANDLE, s * 0.7, 0.5, 0.3)))] });
 b.stage("through", #{ duration: 1.0, tasks: [base_position(hold(door::through(DOORWAY, HINGE, HANDLE, 0.5, 0.1)))] });
+const DOOR = door_geometry();
+let side = if DOOR.hinge_side == "right" { 1.0 } else { -1.0 };
+b.stage("geometry", #{ duration: 1.0, tasks: [ee_pose(hold(pose(vec3(DOOR.latch_edge_m, DOOR.handle_along_m, DOOR.doorway_width_m), rot_axis_angle(vec3(0, 0, 1), side * DOOR.open_sign))))] });
 b
 "#;
     let model = panda();
@@ -344,6 +347,16 @@ b
             (dist(point_of(3)) - (0.3 - door.thickness_m)).abs() < 1e-9,
             "{opens}"
         );
+        // door_geometry(): the numbers of the world file; hinge side and opening sense agree (a door that
+        // opens counter-clockwise, seen from its swing side, has its hinge on the right)
+        let g = pose_of(5);
+        let want = nalgebra::Vector3::new(
+            door.gap_m + door.width_m,
+            door.hinge_from_handle_position().x,
+            door.doorway_width_m(),
+        );
+        assert!((g.translation.vector - want).norm() < 1e-12, "{opens}: {g}");
+        assert!((g.rotation.angle() - 1.0).abs() < 1e-12, "{opens}: {g}");
         // through the doorway: the far side of the wall (the swing side's opposite)
         let t = point_of(4);
         let doorway = door.world_from_doorway();
@@ -353,6 +366,22 @@ b
             "{opens}: {rel}"
         );
     }
+    // a world without a door: the script is told so, at its line
+    let empty = World::load(root().join("sim/worlds/empty.toml")).unwrap();
+    let ctx = wbmpc_runtime::Project::at(root())
+        .unwrap()
+        .script_context(&model, &empty, &[]);
+    let err = BehaviourEngine::new(ctx)
+        .compile_source(
+            &dir.join("no_door.rhai"),
+            "const DOOR = door_geometry();\nbehaviour(\"x\")\n",
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("no_door.rhai:1") && err.contains("has no door"),
+        "{err}"
+    );
 }
 
 /// The door may start ajar (`door.initial_angle_rad`, here 5 degrees, the largest start angle of
@@ -376,4 +405,49 @@ fn door_starting_ajar_still_works() {
         "the door starts ajar: {first} rad"
     );
     assert_door_success(&m, &text);
+}
+
+/// Doors other than the shipped one (`wbmpc experiment door --variant NAME`, the door world edited through
+/// its geometry): a 0.8 m leaf and the whole scene turned by -135 degrees (the base heading crosses +-pi while
+/// it blocks and exits) are each traversed in pybullet, judged by the same door criteria.
+#[test]
+fn door_variants_are_traversed_in_pybullet() {
+    let dir = out_dir("variants");
+    let out = wbmpc()
+        .args([
+            "experiment",
+            "door",
+            "--variant",
+            "width-0.80",
+            "--variant",
+            "scene-minus-135",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let text = output_text(&out);
+    let m: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("door-variants/metrics.json"))
+            .unwrap_or_else(|e| panic!("no door-variants/metrics.json ({e}): {text}")),
+    )
+    .unwrap();
+    let runs = m["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2, "{text}");
+    for (run, name) in runs.iter().zip(["width-0.80", "scene-minus-135"]) {
+        assert_eq!(run["variant"]["name"], name);
+        assert_eq!(run["world"], format!("door-{name}"));
+        assert_eq!(run["sim"], "pybullet");
+        assert_door_success(run, &format!("variant {name}: {text}"));
+    }
+    assert!(out.status.success(), "{text}");
+    // an unknown variant is bad input, named with the known ones, before anything runs
+    let out = wbmpc()
+        .args(["experiment", "door", "--variant", "narow", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("narow") && err.contains("width-0.80"), "{err}");
 }

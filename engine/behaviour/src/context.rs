@@ -23,6 +23,11 @@ pub trait FrameSource: Send + Sync {
     fn initial_joints(&self) -> Vec<(String, f64)> {
         self.joint_names().into_iter().map(|n| (n, 0.0)).collect()
     }
+    /// The world's door geometry (leaf, handle, closer), for behaviours that size themselves to the door;
+    /// None when the world has no door.
+    fn door(&self) -> Option<wbmpc_core::world::Door> {
+        None
+    }
 }
 
 /// A fixed table of frames and joint names.
@@ -31,6 +36,8 @@ pub struct StaticFrames {
     pub frames: BTreeMap<String, Isometry3<f64>>,
     pub joints: Vec<String>,
     pub obstacles: Vec<String>,
+    /// what `door_geometry()` reports (None: the table has no door)
+    pub door: Option<wbmpc_core::world::Door>,
 }
 
 impl StaticFrames {
@@ -49,6 +56,10 @@ impl StaticFrames {
         self.obstacles.push(name.to_string());
         self
     }
+    pub fn with_door(mut self, door: wbmpc_core::world::Door) -> Self {
+        self.door = Some(door);
+        self
+    }
 }
 
 impl FrameSource for StaticFrames {
@@ -63,6 +74,9 @@ impl FrameSource for StaticFrames {
     }
     fn obstacle_names(&self) -> Vec<String> {
         self.obstacles.clone()
+    }
+    fn door(&self) -> Option<wbmpc_core::world::Door> {
+        self.door.clone()
     }
 }
 
@@ -284,5 +298,8 @@ impl FrameSource for wbmpc_core::world::World {
     }
     fn obstacle_names(&self) -> Vec<String> {
         self.shape_names()
+    }
+    fn door(&self) -> Option<wbmpc_core::world::Door> {
+        self.door.clone()
     }
 }
