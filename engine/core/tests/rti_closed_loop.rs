@@ -109,3 +109,77 @@ fn structural_zeros_hold_and_violations_are_refused() {
         .to_string()
         .contains("declared structurally zero"));
 }
+
+/// Per-tick QP iterations, held ticks after the jump and the final errors of phase A and B [m] of the
+/// reference closed loop through `MpcController` (failed solves bridged by the held plan).
+fn reference_loop(settings: wbmpc_core::qp::RiccatiSettings) -> (Vec<usize>, usize, f64, f64) {
+    use wbmpc_core::qp::RiccatiBackend;
+    use wbmpc_core::solver::{ControlMode, ControllerSettings, MpcController};
+    let model = panda();
+    let sc = ReferenceScenario::new(model.clone(), 20);
+    let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).unwrap();
+    let mut params = ocp.new_params();
+    let rti = RtiSolver::new(ocp, Box::new(RiccatiBackend::new(settings).unwrap()));
+    let mut cs = ControllerSettings::for_controls(model.base().n_controls(), model.nu());
+    cs.tick_s = sc.tick_s;
+    cs.disturbance_time_constant_s = 0.0;
+    let mut mpc = MpcController::new(rti, cs);
+    let mut ws = Rk4Workspace::new(&model);
+    let mut x = sc.x0.clone();
+    let (mut its, mut held, mut err_a, mut err_b) = (Vec::new(), 0, f64::NAN, f64::NAN);
+    for tick in 0..sc.ticks {
+        sc.params_at(tick, &mut params);
+        let report = mpc.tick(&x, &params, &sc.field);
+        assert!(
+            matches!(report.mode, ControlMode::Tracking | ControlMode::Holding),
+            "tick {tick}: {report:?}"
+        );
+        if tick > 0 {
+            its.push(report.timings.qp_iterations);
+        }
+        held += (report.mode == ControlMode::Holding) as usize;
+        let u = mpc.command().0.clone();
+        x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
+        let err = (model.world_from_ee(x.as_slice()).translation.vector
+            - sc.target(tick).translation.vector)
+            .norm();
+        if tick + 1 == sc.ticks / 2 {
+            err_a = err;
+        }
+        if tick + 1 == sc.ticks {
+            err_b = err;
+        }
+    }
+    (its, held, err_a, err_b)
+}
+
+/// The target jump of phase B: with the RTI's budget every tick stays within 8 iterations, the ticks
+/// after the jump resume their warm starts instead of restarting cold for 10 solves, and the
+/// closed loop ends where the unbudgeted solver ends (issue 16: a bounded worst-case tick).
+#[test]
+fn a_reference_jump_stays_within_the_qp_budget() {
+    use wbmpc_core::qp::RiccatiSettings;
+    let budgeted = RiccatiSettings::rti();
+    let unbudgeted = RiccatiSettings {
+        max_iter: 50,
+        warm_start_cooldown: 10,
+        ..RiccatiSettings::rti()
+    };
+    let (its, held, a, b) = reference_loop(budgeted.clone());
+    let (its_free, held_free, a_free, b_free) = reference_loop(unbudgeted);
+    let after_jump = |v: &[usize]| v[99..120].iter().sum::<usize>();
+    eprintln!(
+        "budgeted: max {}, ticks 100-120 {} iterations, {held} held, errors {a:.3e} / {b:.3e}; \
+         unbudgeted: max {}, {} iterations, {held_free} held, errors {a_free:.3e} / {b_free:.3e}",
+        its.iter().max().unwrap(),
+        after_jump(&its),
+        its_free.iter().max().unwrap(),
+        after_jump(&its_free),
+    );
+    assert!(its.iter().all(|&i| i <= budgeted.max_iter), "{its:?}");
+    assert!(*its_free.iter().max().unwrap() > budgeted.max_iter);
+    assert!(after_jump(&its) < after_jump(&its_free));
+    assert!(held <= 3, "{held} ticks held the plan");
+    assert!((a - a_free).abs() < 5e-4 && (b - b_free).abs() < 5e-4);
+    assert!(a < 1e-3 && b < 1e-3, "final errors {a:e} / {b:e}");
+}

@@ -3,6 +3,7 @@
 use crate::tick_record::TickRecord;
 use serde::Serialize;
 use wbmpc_core::model::RobotModel;
+use wbmpc_core::qp::QpStatus;
 
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
 pub struct Summary {
@@ -143,6 +144,31 @@ impl From<Summary> for SolveMs {
     }
 }
 
+/// Median, p99 and max of the QP iterations per tick.
+#[derive(Clone, Debug, Serialize)]
+pub struct QpIterations {
+    pub median: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl QpIterations {
+    /// Over the records that solved a QP.
+    pub fn of(records: &[TickRecord]) -> Self {
+        let its: Vec<f64> = records
+            .iter()
+            .filter(|r| r.qp_status.is_some())
+            .map(|r| r.qp_iterations as f64)
+            .collect();
+        let s = summarize(&its);
+        QpIterations {
+            median: s.median,
+            p99: s.p99,
+            max: s.max,
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct RunMetrics {
     pub behaviour: String,
@@ -156,6 +182,14 @@ pub struct RunMetrics {
     pub ticks: usize,
     pub stages: Vec<StageMetrics>,
     pub solve_ms: SolveMs,
+    /// QP iterations per tick over the ticks that solved a QP
+    pub qp_iterations: QpIterations,
+    /// ticks whose QP ran out of its budget (`SessionSettings::qp_max_iterations`) at an iterate good
+    /// enough to apply (status `budget_limited`)
+    pub qp_budget_limited_ticks: usize,
+    /// ticks whose QP ran out of its budget at an iterate not good enough (status `max_iterations` or
+    /// `max_time`): the controller held its plan (these count in `solver_failures` too)
+    pub qp_budget_held_ticks: usize,
     pub solver_failures: usize,
     pub ee_position_error_m: MaxFinal,
     pub manipulability: MinMeanFinal,
@@ -222,6 +256,20 @@ pub fn summarize_run(
             .map(|(i, sp)| StageMetrics::of(sp, s, i + 1 == stages.len()))
             .collect(),
         solve_ms: summarize(&solve).into(),
+        qp_iterations: QpIterations::of(s),
+        qp_budget_limited_ticks: s
+            .iter()
+            .filter(|t| t.qp_status == Some(QpStatus::BudgetLimited))
+            .count(),
+        qp_budget_held_ticks: s
+            .iter()
+            .filter(|t| {
+                matches!(
+                    t.qp_status,
+                    Some(QpStatus::MaxIterations | QpStatus::MaxTime)
+                )
+            })
+            .count(),
         solver_failures,
         ee_position_error_m: MaxFinal {
             max: errs.iter().cloned().fold(0.0, f64::max),
@@ -324,6 +372,25 @@ mod tests {
         let b = StageMetrics::of(&span("b", 1.0, 1.5), &records, true);
         assert!(b.ee_position_error_m.is_none());
         assert_eq!(b.base_position_error_m.unwrap().r#final, 0.1);
+    }
+
+    #[test]
+    fn qp_iterations_and_budget_counts_come_from_the_records() {
+        let rec = |status: Option<QpStatus>, its: usize| TickRecord {
+            qp_status: status,
+            qp_iterations: its,
+            x: vec![0.0; 3],
+            ..TickRecord::default()
+        };
+        let records = [
+            rec(Some(QpStatus::Solved), 3),
+            rec(Some(QpStatus::BudgetLimited), 8),
+            rec(Some(QpStatus::MaxIterations), 8),
+            rec(Some(QpStatus::Solved), 4),
+            rec(None, 0), // a safe stop: no QP
+        ];
+        let q = QpIterations::of(&records);
+        assert_eq!((q.median, q.p99, q.max), (6.0, 8.0, 8.0));
     }
 
     #[test]

@@ -163,7 +163,13 @@ impl Session {
                 });
                 cs.tick_s = settings.tick_s;
                 Box::new(MpcController::new(
-                    RtiSolver::new(ocp, settings.qp.build()?),
+                    RtiSolver::new(
+                        ocp,
+                        settings.qp.build_with_budget(
+                            settings.qp_max_iterations,
+                            settings.qp_time_limit_s,
+                        )?,
+                    ),
                     cs,
                 ))
             }

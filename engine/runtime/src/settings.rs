@@ -60,20 +60,49 @@ impl QpSolver {
             QpSolver::Clarabel => "clarabel",
         }
     }
-    /// A new backend of this kind.
+    /// A new backend of this kind with its own budget.
     pub fn build(self) -> Result<Box<dyn QpBackend>, SettingsError> {
-        let bad = |e: &dyn std::fmt::Display| SettingsError::new("qp", e.to_string());
-        Ok(match self {
+        self.build_with_budget(None, None)
+    }
+
+    /// The iteration budget of this kind's own settings.
+    pub fn default_max_iterations(self) -> usize {
+        match self {
+            QpSolver::Clarabel => ClarabelSettings::default().max_iter as usize,
+            QpSolver::Riccati => RiccatiSettings::rti().max_iter,
+            QpSolver::RiccatiFull => RiccatiSettings::default().max_iter,
+        }
+    }
+
+    /// A new backend of this kind with an iteration budget and a time budget (s) per solve in place
+    /// of its own (`None`: its own).
+    pub fn build_with_budget(
+        self,
+        max_iterations: Option<usize>,
+        time_limit_s: Option<f64>,
+    ) -> Result<Box<dyn QpBackend>, SettingsError> {
+        let bad = |field, e: &dyn std::fmt::Display| SettingsError::new(field, e.to_string());
+        let riccati = |mut s: RiccatiSettings| -> Result<Box<dyn QpBackend>, SettingsError> {
+            s.max_iter = max_iterations.unwrap_or(s.max_iter);
+            s.time_limit_s = time_limit_s.unwrap_or(s.time_limit_s);
+            Ok(Box::new(
+                RiccatiBackend::new(s).map_err(|e| bad("qp_max_iterations", &e))?,
+            ))
+        };
+        match self {
             QpSolver::Clarabel => {
-                Box::new(ClarabelBackend::new(ClarabelSettings::default()).map_err(|e| bad(&e))?)
+                let mut s = ClarabelSettings::default();
+                if let Some(n) = max_iterations {
+                    s.max_iter = u32::try_from(n).unwrap_or(u32::MAX);
+                }
+                s.time_limit_s = time_limit_s.unwrap_or(s.time_limit_s);
+                Ok(Box::new(
+                    ClarabelBackend::new(s).map_err(|e| bad("qp_max_iterations", &e))?,
+                ))
             }
-            QpSolver::Riccati => {
-                Box::new(RiccatiBackend::new(RiccatiSettings::rti()).map_err(|e| bad(&e))?)
-            }
-            QpSolver::RiccatiFull => {
-                Box::new(RiccatiBackend::new(RiccatiSettings::default()).map_err(|e| bad(&e))?)
-            }
-        })
+            QpSolver::Riccati => riccati(RiccatiSettings::rti()),
+            QpSolver::RiccatiFull => riccati(RiccatiSettings::default()),
+        }
     }
 }
 
@@ -104,6 +133,9 @@ impl SettingsError {
     }
 }
 
+/// The largest QP iteration budget a session accepts.
+pub const MAX_QP_ITERATIONS: usize = 1000;
+
 /// The largest horizon a session accepts, knots: 30 s of preview at the default 0.1 s spacing; the
 /// solver's work and memory grow linearly with it.
 pub const MAX_HORIZON: usize = 300;
@@ -124,6 +156,16 @@ pub struct SessionSettings {
     /// the IK-WBC baseline's task gain k, 1/s (desired task rate = k x task error); default: the
     /// baseline's own (`IkWbcSettings::task_gain`); only with `ControllerKind::IkWbc`
     pub ik_gain: Option<f64>,
+    /// the MPC's QP iteration budget per tick (a warm start and its cold retry together),
+    /// 1..=`MAX_QP_ITERATIONS`; default: the solver's own (`QpSolver::default_max_iterations`: 8 for
+    /// riccati). A solve out of budget is applied when its iterate is good enough (`budget_limited`),
+    /// else the controller holds its plan (docs/qp_budget.md)
+    #[serde(default)]
+    pub qp_max_iterations: Option<usize>,
+    /// the MPC's QP wall-clock budget per tick, s, finite and > 0; default: none (the iteration budget
+    /// bounds the work, and runs stay reproducible on a busy machine)
+    #[serde(default)]
+    pub qp_time_limit_s: Option<f64>,
 }
 
 impl Default for SessionSettings {
@@ -135,6 +177,8 @@ impl Default for SessionSettings {
             knot_dt_s: None,
             tick_s: 0.01,
             ik_gain: None,
+            qp_max_iterations: None,
+            qp_time_limit_s: None,
         }
     }
 }
@@ -165,6 +209,22 @@ impl SessionSettings {
                 return Err(SettingsError::new(
                     "tick_s",
                     format!("{} s is longer than the knot spacing {dt} s", self.tick_s),
+                ));
+            }
+        }
+        if let Some(n) = self.qp_max_iterations {
+            if n == 0 || n > MAX_QP_ITERATIONS {
+                return Err(SettingsError::new(
+                    "qp_max_iterations",
+                    format!("{n} iterations is outside 1..={MAX_QP_ITERATIONS}"),
+                ));
+            }
+        }
+        if let Some(t) = self.qp_time_limit_s {
+            if !(t.is_finite() && t > 0.0) {
+                return Err(SettingsError::new(
+                    "qp_time_limit_s",
+                    format!("{t} s must be finite and > 0"),
                 ));
             }
         }
@@ -201,6 +261,26 @@ mod tests {
         assert_eq!(bad(|s| s.knot_dt_s = Some(0.0)), "knot_dt_s");
         assert_eq!(bad(|s| s.knot_dt_s = Some(0.005)), "tick_s");
         assert_eq!(bad(|s| s.ik_gain = Some(1.0)), "ik_gain");
+        assert_eq!(bad(|s| s.qp_max_iterations = Some(0)), "qp_max_iterations");
+        assert_eq!(
+            bad(|s| s.qp_max_iterations = Some(MAX_QP_ITERATIONS + 1)),
+            "qp_max_iterations"
+        );
+        assert_eq!(bad(|s| s.qp_time_limit_s = Some(0.0)), "qp_time_limit_s");
+        assert_eq!(
+            bad(|s| s.qp_time_limit_s = Some(f64::INFINITY)),
+            "qp_time_limit_s"
+        );
+        let e = SessionSettings {
+            qp_max_iterations: Some(0),
+            ..SessionSettings::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "setting 'qp_max_iterations': 0 iterations is outside 1..=1000"
+        );
     }
 
     #[test]

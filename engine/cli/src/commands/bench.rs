@@ -13,6 +13,7 @@ use std::sync::Arc;
 use std::time::Instant;
 use wbmpc_behaviour::Observation;
 use wbmpc_core::ocp::{HorizonParams, TaskSpec};
+use wbmpc_core::qp::QpStatus;
 use wbmpc_core::reference_scenario::{ReferenceScenario, COMBINED_RADIUS_M, OBSTACLES};
 use wbmpc_core::solver::ControllerSettings;
 use wbmpc_runtime::metrics::{summarize, Summary};
@@ -30,6 +31,9 @@ pub struct BenchArgs {
     /// QP solver: riccati (default), riccati-full or clarabel
     #[arg(long, default_value = "riccati", value_parser = parse_name::<QpSolver>)]
     pub qp: QpSolver,
+    /// QP iteration budget per tick (1-1000); default: the solver's own (8 for riccati)
+    #[arg(long, value_name = "N")]
+    pub qp_max_iterations: Option<usize>,
     /// robot name or file
     #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
     pub robot: String,
@@ -99,6 +103,7 @@ pub fn run_reference(
     horizon: usize,
     ticks: usize,
     qp: QpSolver,
+    qp_max_iterations: Option<usize>,
 ) -> Result<BenchResult> {
     let model = Arc::new(load_robot(robot)?);
     let sc = ReferenceScenario::new(model.clone(), horizon);
@@ -106,6 +111,7 @@ pub fn run_reference(
     cs.disturbance_time_constant_s = 0.0; // the peers estimate no disturbance (and the plant is exact)
     let settings = SessionSettings {
         qp,
+        qp_max_iterations,
         horizon,
         tick_s: sc.tick_s,
         knot_dt_s: Some(sc.settings.dt),
@@ -212,7 +218,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             args.horizon
         );
     }
-    let r = run_reference(&args.robot, args.horizon, args.ticks, args.qp)?;
+    let r = run_reference(
+        &args.robot,
+        args.horizon,
+        args.ticks,
+        args.qp,
+        args.qp_max_iterations,
+    )?;
     // tick 0 is the initial SQP to convergence (as in the peers), not an RTI tick: reported apart
     let first_tick_ms = r.tick_ms[0];
     let (tick, prep, feedback, qp) = (
@@ -240,9 +252,19 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             s.median, s.p95, s.p99, s.max
         );
     }
+    let budget = args
+        .qp_max_iterations
+        .unwrap_or(args.qp.default_max_iterations());
+    let limited = r
+        .status_counts
+        .iter()
+        .filter(|(k, _)| QpStatus::parse(k).is_some_and(QpStatus::is_budget_limited));
     println!(
-        "  qp iterations  median {:.0}, max {:.0}",
-        it.median, it.max
+        "  qp iterations  median {:.0}, p99 {:.0}, max {:.0} (budget {budget}); out of budget: {} ticks",
+        it.median,
+        it.p99,
+        it.max,
+        limited.map(|(_, v)| v).sum::<usize>()
     );
     println!(
         "  status         {}",
@@ -273,7 +295,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             "prepare_ms": ms(&prep),
             "feedback_ms": ms(&feedback),
             "qp_ms": ms(&qp),
-            "qp_iterations": {"median": it.median, "max": it.max},
+            "qp_iterations": {"median": it.median, "p99": it.p99, "max": it.max, "budget": budget},
             "final_position_error_m": {"A": r.final_error_a, "B": r.final_error_b},
             "max_collision_violation_m": r.max_collision_violation_m.max(0.0),
             "max_joint_limit_violation_rad": r.max_joint_limit_violation_rad.max(0.0),

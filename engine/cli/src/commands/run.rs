@@ -51,6 +51,10 @@ pub struct RunArgs {
     /// QP solver of the MPC: riccati (default), riccati-full or clarabel
     #[arg(long, default_value = "riccati", value_parser = parse_name::<QpSolver>)]
     pub qp: QpSolver,
+    /// QP iteration budget per tick (1-1000); default: the solver's own (8 for riccati). A solve out
+    /// of budget is applied when its iterate is good enough, else the plan is held
+    #[arg(long, value_name = "N")]
+    pub qp_max_iterations: Option<usize>,
     /// --controller ik-wbc: task gain k, 1/s (desired task rate = k * task error); default: the
     /// baseline's own (IkWbcSettings::task_gain)
     #[arg(long, value_name = "PER_S", allow_hyphen_values = true)]
@@ -133,6 +137,7 @@ impl Default for RunArgs {
             robot: crate::commands::model::DEFAULT_ROBOT.into(),
             controller: ControllerKind::Wbmpc,
             qp: QpSolver::Riccati,
+            qp_max_iterations: None,
             ik_gain: None,
             out: None,
             target: "1.0,0.4,0.8".into(),
@@ -265,6 +270,7 @@ pub fn make_session(args: &RunArgs, model: &Arc<RobotModel>, world: &World) -> R
     let settings = SessionSettings {
         controller: args.controller,
         qp: args.qp,
+        qp_max_iterations: args.qp_max_iterations,
         horizon: args.horizon,
         ik_gain: args.ik_gain,
         ..SessionSettings::default()

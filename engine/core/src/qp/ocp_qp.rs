@@ -241,17 +241,20 @@ impl OcpQpSolution {
         }
     }
 
-    /// Shift every trajectory one knot earlier in time (knot k takes knot k+1's values, the last knot keeps
-    /// its value), as a warm start for the next RTI tick. Allocation free.
-    pub fn shift(&mut self) {
-        fn shift_vecs(v: &mut [DVector<f64>]) {
+    /// Move every trajectory `fraction` of a knot earlier in time (knot k takes (1 - a) of its own value
+    /// and a of knot k+1's; the last knot keeps its value; a is clamped to [0, 1]), as the RTI shifts
+    /// its plan, so that a warm start's multipliers stay with the knots they belong to. Knots whose
+    /// sizes differ (general rows that change along the horizon) are left as they are. Allocation free.
+    pub fn shift_by(&mut self, fraction: f64) {
+        let a = fraction.clamp(0.0, 1.0);
+        let shift_vecs = |v: &mut [DVector<f64>]| {
             for k in 1..v.len() {
                 let (head, tail) = v.split_at_mut(k);
                 if head[k - 1].len() == tail[0].len() {
-                    head[k - 1].copy_from(&tail[0]);
+                    head[k - 1].zip_apply(&tail[0], |vk, vk1| *vk = (1.0 - a) * *vk + a * vk1);
                 }
             }
-        }
+        };
         shift_vecs(&mut self.x);
         shift_vecs(&mut self.u);
         shift_vecs(&mut self.pi);

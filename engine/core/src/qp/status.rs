@@ -7,7 +7,14 @@
 pub enum QpStatus {
     Solved,
     ReducedAccuracy,
+    /// the iteration or time budget ran out at an iterate that is feasible and near optimal (the
+    /// backend's acceptance test, e.g. `RiccatiSettings::budget_tol`): usable, and the next solve's
+    /// warm start continues from it
+    BudgetLimited,
+    /// the iteration budget ran out at an iterate that is not good enough: not usable (the controller
+    /// holds its plan); the solution buffer holds the iterate as the next solve's warm start
     MaxIterations,
+    /// as `MaxIterations`, for the time budget
     MaxTime,
     PrimalInfeasible,
     DualInfeasible,
@@ -16,9 +23,10 @@ pub enum QpStatus {
 
 impl QpStatus {
     /// Every status.
-    pub const ALL: [QpStatus; 7] = [
+    pub const ALL: [QpStatus; 8] = [
         QpStatus::Solved,
         QpStatus::ReducedAccuracy,
+        QpStatus::BudgetLimited,
         QpStatus::MaxIterations,
         QpStatus::MaxTime,
         QpStatus::PrimalInfeasible,
@@ -37,7 +45,17 @@ impl QpStatus {
 
     /// Whether the step may be applied.
     pub fn is_usable(self) -> bool {
-        matches!(self, QpStatus::Solved | QpStatus::ReducedAccuracy)
+        matches!(
+            self,
+            QpStatus::Solved | QpStatus::ReducedAccuracy | QpStatus::BudgetLimited
+        )
+    }
+    /// Whether the solve ran out of its iteration or time budget (usable or not).
+    pub fn is_budget_limited(self) -> bool {
+        matches!(
+            self,
+            QpStatus::BudgetLimited | QpStatus::MaxIterations | QpStatus::MaxTime
+        )
     }
     /// The status in snake_case, as serde writes it (e.g. "primal_infeasible"): the one spelling for
     /// logs, records and metrics.
@@ -45,6 +63,7 @@ impl QpStatus {
         match self {
             QpStatus::Solved => "solved",
             QpStatus::ReducedAccuracy => "reduced_accuracy",
+            QpStatus::BudgetLimited => "budget_limited",
             QpStatus::MaxIterations => "max_iterations",
             QpStatus::MaxTime => "max_time",
             QpStatus::PrimalInfeasible => "primal_infeasible",
@@ -56,7 +75,7 @@ impl QpStatus {
     pub fn class(self) -> &'static str {
         match self {
             QpStatus::Solved | QpStatus::ReducedAccuracy => "solved",
-            QpStatus::MaxIterations | QpStatus::MaxTime => "limit",
+            QpStatus::BudgetLimited | QpStatus::MaxIterations | QpStatus::MaxTime => "limit",
             QpStatus::PrimalInfeasible | QpStatus::DualInfeasible => "infeasible",
             QpStatus::NumericalError => "numerical",
         }

@@ -106,8 +106,10 @@ impl RtiSolver {
 
     /// Advance the solution by `fraction` of one shooting interval (tick / dt; 1 in the reference scenario,
     /// 0.1 at 100 Hz with dt = 0.1 s). Call once per tick, before `prepare`.
+    /// The QP's multipliers move with it, so the next warm start finds each at its own knot.
     pub fn shift(&mut self, fraction: f64) {
         self.traj.shift_by(fraction);
+        self.step.shift_by(fraction);
     }
 
     /// Linearise around the current trajectory with this tick's parameters.

@@ -12,12 +12,27 @@ use nalgebra::DVector;
 use std::time::Instant;
 
 impl RiccatiBackend {
-    /// One interior-point solve from `start`; the solution buffer is written only when usable.
-    pub(super) fn run(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution, start: Start) -> QpStatus {
-        let t0 = Instant::now();
+    /// One interior-point attempt from `start` of at most `max_iter` iterations, within the solve's
+    /// time budget counted from `t0`; the solution buffer is written only when usable.
+    pub(super) fn run(
+        &mut self,
+        qp: &OcpQp,
+        sol: &mut OcpQpSolution,
+        start: Start,
+        max_iter: usize,
+        t0: Instant,
+    ) -> QpStatus {
         let s = self.settings.clone();
         let ws = self.ws.as_mut().expect("workspace built");
         load_bounds(ws, qp);
+        // the cold start's stationarity residual, which a warm start must beat to be worth trying
+        let cold_stat = match start {
+            Start::Warm if s.warm_start_residual_ratio.is_finite() => {
+                cold_start(ws, qp);
+                residuals(ws, qp).0
+            }
+            _ => f64::INFINITY,
+        };
         match start {
             Start::Cold => cold_start(ws, qp),
             Start::Warm => warm_start(
@@ -25,7 +40,7 @@ impl RiccatiBackend {
                 qp,
                 sol,
                 s.warm_start_floor,
-                s.warm_start_mu,
+                s.warm_start_mu.max(self.resume_mu),
                 s.warm_start_primal,
             ),
         }
@@ -44,10 +59,6 @@ impl RiccatiBackend {
         let eq_scale = 1.0 + qp.c.iter().map(amax).fold(amax(&qp.x0), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut stalls = 0;
-        let max_iter = match start {
-            Start::Cold => s.max_iter,
-            Start::Warm => s.max_iter.min(s.warm_start_max_iter),
-        };
         for it in 0..max_iter {
             self.info.iterations = it + 1;
             let (res_stat, res_eq, res_ineq, mu) = residuals(ws, qp);
@@ -61,6 +72,12 @@ impl RiccatiBackend {
                 && mu.is_finite())
             {
                 status = QpStatus::NumericalError;
+                break;
+            }
+            if it == 0 && res_stat > s.warm_start_residual_ratio * cold_stat {
+                // the previous multipliers explain too little of the new gradient (a reference
+                // jump): not worth an iteration
+                self.info.iterations = 0;
                 break;
             }
             let done = res_stat <= s.tol * grad_scale
@@ -193,6 +210,14 @@ impl RiccatiBackend {
                 status = QpStatus::Solved;
             } else if ok(s.reduced_tol, s.reduced_tol) && worst_pair <= s.reduced_tol {
                 status = QpStatus::ReducedAccuracy;
+            } else if status != QpStatus::NumericalError
+                && res_eq <= s.reduced_tol * eq_scale
+                && res_ineq <= s.reduced_tol * eq_scale
+                && res_stat <= s.budget_tol * grad_scale
+                && mu <= s.budget_tol
+            {
+                // out of budget at a feasible, nearly optimal iterate (a point near the central path)
+                status = QpStatus::BudgetLimited;
             } else if primal_infeasible(ws, qp) {
                 status = QpStatus::PrimalInfeasible;
             }

@@ -39,6 +39,7 @@ pub use settings::{RiccatiInfo, RiccatiSettings};
 
 use crate::qp::{OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSettingsError, QpStatus};
 use nalgebra::DVector;
+use std::time::Instant;
 use workspace::Workspace;
 
 /// The Riccati interior point behind `QpBackend`.
@@ -49,6 +50,10 @@ pub struct RiccatiBackend {
     last_error: Option<QpDataError>,
     /// solves left to start cold after an abandoned warm start
     cooldown: usize,
+    /// the mean complementarity at which the last solve ran out of its budget (0 after a solve that
+    /// finished): the next warm start is centred at it, so it resumes the interior point where the
+    /// budget stopped it instead of near the boundary
+    resume_mu: f64,
 }
 
 #[derive(Clone, Copy)]
@@ -66,6 +71,7 @@ impl RiccatiBackend {
             info: RiccatiInfo::default(),
             last_error: None,
             cooldown: 0,
+            resume_mu: 0.0,
         })
     }
 
@@ -119,20 +125,44 @@ impl RiccatiBackend {
             self.cooldown -= 1;
             warm = false;
         }
-        let mut status = self.run(qp, sol, if warm { Start::Warm } else { Start::Cold });
+        let t0 = Instant::now();
+        let budget = self.settings.max_iter;
+        let mut status = if warm {
+            let its = budget.min(self.settings.warm_start_max_iter);
+            self.run(qp, sol, Start::Warm, its, t0)
+        } else {
+            self.run(qp, sol, Start::Cold, budget, t0)
+        };
         self.info.warm_started = warm;
         if warm {
             self.info.warm_iterations = self.info.iterations;
         }
-        // a warm start that does not reach full accuracy within its budget is abandoned
-        if warm && status != QpStatus::Solved && status != QpStatus::MaxTime {
+        // a warm start that does not reach full accuracy is abandoned for a cold start with the rest
+        // of the budget; a usable warm answer is kept if the cold one is not
+        let left = budget - self.info.iterations;
+        if warm && status != QpStatus::Solved && status != QpStatus::MaxTime && left > 0 {
             let its = self.info.iterations;
-            status = self.run(qp, sol, Start::Cold);
+            let warm_status = status;
+            status = self.run(qp, sol, Start::Cold, left, t0);
             self.info.iterations += its;
             self.info.warm_started = false;
             self.info.cold_retry = true;
             self.cooldown = self.settings.warm_start_cooldown;
+            if warm_status.is_usable() && !status.is_usable() {
+                // the buffer still holds the warm answer
+                self.info.warm_started = true;
+                status = warm_status;
+            }
         }
+        if matches!(status, QpStatus::MaxIterations | QpStatus::MaxTime) {
+            // out of budget: the last iterate is the next solve's warm start (not to be applied)
+            interior_point::write_solution(self.ws.as_ref().expect("workspace built"), sol);
+        }
+        self.resume_mu = if status.is_budget_limited() && self.info.mu.is_finite() {
+            self.info.mu
+        } else {
+            0.0
+        };
         sol.iterations = self.info.iterations;
         Ok(status)
     }
@@ -168,5 +198,118 @@ impl QpBackend for RiccatiBackend {
                 QpStatus::NumericalError
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::qp::dump::{max_primal_diff, synthetic_next_tick, synthetic_qp, SyntheticSpec};
+
+    /// Worst violation of the dynamics, x_0 and the bounds by `sol`.
+    fn violation(qp: &OcpQp, sol: &OcpQpSolution) -> f64 {
+        let d = &qp.dims;
+        let mut worst: f64 = (&sol.x[0] - &qp.x0).amax();
+        for k in 0..d.n {
+            let next = &qp.a[k] * &sol.x[k] + &qp.b[k] * &sol.u[k] + &qp.c[k];
+            worst = worst.max((next - &sol.x[k + 1]).amax());
+            for i in 0..d.nu {
+                worst = worst
+                    .max(qp.u_lb[k][i] - sol.u[k][i])
+                    .max(sol.u[k][i] - qp.u_ub[k][i]);
+            }
+        }
+        for k in 1..=d.n {
+            for i in 0..d.nx {
+                worst = worst
+                    .max(qp.x_lb[k][i] - sol.x[k][i])
+                    .max(sol.x[k][i] - qp.x_ub[k][i]);
+            }
+            let g = &qp.c_mat[k] * &sol.x[k];
+            for i in 0..d.ng[k] {
+                worst = worst.max(qp.g_lb[k][i] - g[i]).max(g[i] - qp.g_ub[k][i]);
+            }
+        }
+        worst
+    }
+
+    fn budget(max_iter: usize) -> RiccatiBackend {
+        RiccatiBackend::new(RiccatiSettings {
+            max_iter,
+            ..RiccatiSettings::rti()
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_solve_out_of_budget_gives_a_feasible_iterate_or_nothing_to_apply() {
+        let spec = SyntheticSpec::reference(20);
+        let (mut limited, mut held) = (0, 0);
+        for seed in 0..4 {
+            let qp = synthetic_qp(&spec, 500 + seed);
+            let mut full = OcpQpSolution::zeros(&qp.dims);
+            let mut b = budget(50);
+            assert_eq!(b.solve(&qp, &mut full), QpStatus::Solved);
+            let needed = b.info().iterations;
+            assert!(needed > 4, "seed {seed}: {needed} iterations");
+            for max_iter in 1..needed {
+                let mut b = budget(max_iter);
+                let mut sol = OcpQpSolution::zeros(&qp.dims);
+                let st = b.solve(&qp, &mut sol);
+                assert!(b.info().iterations <= max_iter, "{:?}", b.info());
+                match st {
+                    QpStatus::BudgetLimited => {
+                        limited += 1;
+                        let v = violation(&qp, &sol);
+                        assert!(v < 1e-6, "seed {seed}, budget {max_iter}: violation {v:e}");
+                        let d = max_primal_diff(&sol, &full);
+                        assert!(d < 0.1, "seed {seed}, budget {max_iter}: {d:e} off");
+                    }
+                    QpStatus::MaxIterations => {
+                        held += 1;
+                        assert!(!st.is_usable());
+                        // the buffer holds the iterate, as the next solve's warm start
+                        assert!(has_duals(&sol), "seed {seed}, budget {max_iter}");
+                    }
+                    QpStatus::ReducedAccuracy | QpStatus::Solved => {}
+                    other => panic!("seed {seed}, budget {max_iter}: {other:?}"),
+                }
+            }
+            // one iteration from a cold start is never good enough
+            let mut sol = OcpQpSolution::zeros(&qp.dims);
+            assert_eq!(budget(1).solve(&qp, &mut sol), QpStatus::MaxIterations);
+        }
+        assert!(limited > 0 && held > 0, "limited {limited}, held {held}");
+    }
+
+    #[test]
+    fn the_next_solve_resumes_where_the_budget_stopped() {
+        let spec = SyntheticSpec::reference(20);
+        let (mut resumed, mut cold) = (0, 0);
+        for seed in 0..4 {
+            let qp = synthetic_qp(&spec, 600 + seed);
+            let next = synthetic_next_tick(&qp, seed, 0.02);
+            let mut c = budget(50);
+            let mut sol = OcpQpSolution::zeros(&qp.dims);
+            assert_eq!(c.solve(&next, &mut sol), QpStatus::Solved);
+            cold += c.info().iterations;
+            // a solve stopped by its budget halfway, then the next tick's QP
+            let mut b = budget(4);
+            let mut sol = OcpQpSolution::zeros(&qp.dims);
+            let st = b.solve(&qp, &mut sol);
+            assert!(st.is_budget_limited(), "seed {seed}: {st:?}");
+            assert!(b.resume_mu > 0.0);
+            b.set_settings(RiccatiSettings {
+                max_iter: 50,
+                ..RiccatiSettings::rti()
+            })
+            .unwrap();
+            assert_eq!(b.solve(&next, &mut sol), QpStatus::Solved);
+            assert!(b.info().warm_started, "seed {seed}: {:?}", b.info());
+            assert_eq!(b.resume_mu, 0.0);
+            resumed += b.info().iterations;
+        }
+        eprintln!("iterations: resumed {resumed}, cold {cold}");
+        assert!(resumed < cold, "resumed {resumed}, cold {cold}");
     }
 }

@@ -2,13 +2,23 @@
 //! per field and `validate`; and `RiccatiInfo`, what the last solve did.
 use crate::qp::QpSettingsError;
 
+/// The iteration budget of `RiccatiSettings::rti()`.
+pub const RTI_MAX_ITER: usize = 8;
+
 /// Settings of the Riccati interior point, with the default of each field.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RiccatiSettings {
-    /// maximum interior-point iterations (default 50)
+    /// the iteration budget of one solve, a warm-started attempt and its cold retry together
+    /// (default 50; `rti()` 8)
     pub max_iter: usize,
-    /// wall-clock limit per solve in seconds, `f64::INFINITY` for none (default infinity)
+    /// the wall-clock budget of one solve in seconds, both attempts together, `f64::INFINITY` for
+    /// none (default infinity)
     pub time_limit_s: f64,
+    /// a solve that runs out of its budget returns its last iterate as `BudgetLimited` (usable) when
+    /// that iterate satisfies the equalities and bounds to `reduced_tol` and its stationarity residual
+    /// (relative, as `tol`) and mean complementarity are within this; otherwise `MaxIterations` /
+    /// `MaxTime` (default 1e-3; why: docs/qp_budget.md)
+    pub budget_tol: f64,
     /// stop when the stationarity, equality and inequality residuals (inf-norm, relative to
     /// 1 + size of the cost data / of x0 and c) are below this (default 1e-9) ...
     pub tol: f64,
@@ -40,6 +50,11 @@ pub struct RiccatiSettings {
     /// a warm-started solve is abandoned (and repeated cold) as soon as one of its steps is shorter
     /// than this fraction of the Newton step (default 0.3)
     pub warm_start_min_step: f64,
+    /// a warm start is tried only when its stationarity residual is below this fraction of the cold
+    /// start's; otherwise the solve starts cold at once (default 0.5; infinity: always try). After a
+    /// reference jump the previous multipliers explain none of the new gradient, and such a warm
+    /// start only crawls (docs/qp_budget.md)
+    pub warm_start_residual_ratio: f64,
     /// smallest slack of a warm start, which keeps it away from the boundary (default 1e-2)
     pub warm_start_floor: f64,
     /// smallest complementarity lam * t of a warm start: multipliers are raised to at least this over
@@ -52,6 +67,7 @@ impl Default for RiccatiSettings {
         RiccatiSettings {
             max_iter: 50,
             time_limit_s: f64::INFINITY,
+            budget_tol: 1e-3,
             tol: 1e-9,
             tol_comp: 1e-11,
             reduced_tol: 1e-5,
@@ -62,6 +78,7 @@ impl Default for RiccatiSettings {
             warm_start_max_iter: 8,
             warm_start_cooldown: 4,
             warm_start_min_step: 0.3,
+            warm_start_residual_ratio: 0.5,
             refine_steps: 1,
             warm_start_floor: 1e-2,
             warm_start_mu: 1e-4,
@@ -71,15 +88,17 @@ impl Default for RiccatiSettings {
 
 impl RiccatiSettings {
     /// The settings of the RTI controller: residuals 1e-8, mean complementarity 1e-9, no iterative
-    /// refinement, warm starts abandoned after 5 iterations and then not tried for 10 solves (why:
-    /// docs/tuning.md). `Default` is the full accuracy, used for the cross-check against Clarabel.
+    /// refinement, a budget of 8 iterations per solve, warm starts abandoned after 5 iterations and
+    /// then not tried for 1 solve (why: docs/tuning.md, docs/qp_budget.md). `Default` is the full
+    /// accuracy, used for the cross-check against Clarabel.
     pub fn rti() -> Self {
         RiccatiSettings {
+            max_iter: RTI_MAX_ITER,
             tol: 1e-8,
             tol_comp: 1e-9,
             refine_steps: 0,
             warm_start_max_iter: 5,
-            warm_start_cooldown: 10,
+            warm_start_cooldown: 1,
             ..Default::default()
         }
     }
@@ -101,6 +120,7 @@ impl RiccatiSettings {
             ("tol_comp", self.tol_comp),
             ("reduced_tol", self.reduced_tol),
             ("reg_floor", self.reg_floor),
+            ("budget_tol", self.budget_tol),
         ] {
             if !(v.is_finite() && v > 0.0 && v < 1.0) {
                 return bad(name, v, "must be in (0, 1)");
@@ -111,6 +131,13 @@ impl RiccatiSettings {
                 "reduced_tol",
                 self.reduced_tol,
                 "must not be smaller than tol",
+            );
+        }
+        if self.budget_tol < self.reduced_tol {
+            return bad(
+                "budget_tol",
+                self.budget_tol,
+                "must not be smaller than reduced_tol",
             );
         }
         if !(self.fraction_to_boundary > 0.5 && self.fraction_to_boundary < 1.0) {
@@ -125,6 +152,13 @@ impl RiccatiSettings {
                 "warm_start_min_step",
                 self.warm_start_min_step,
                 "must be in [0, 1)",
+            );
+        }
+        if self.warm_start_residual_ratio.is_nan() || self.warm_start_residual_ratio <= 0.0 {
+            return bad(
+                "warm_start_residual_ratio",
+                self.warm_start_residual_ratio,
+                "must be positive (infinity: always try the warm start)",
             );
         }
         if !(self.warm_start_floor.is_finite() && self.warm_start_floor > 0.0) {
