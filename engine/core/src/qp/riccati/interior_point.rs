@@ -25,14 +25,6 @@ impl RiccatiBackend {
         let s = self.settings.clone();
         let ws = self.ws.as_mut().expect("workspace built");
         load_bounds(ws, qp);
-        // the cold start's stationarity residual, which a warm start must beat to be worth trying
-        let cold_stat = match start {
-            Start::Warm if s.warm_start_residual_ratio.is_finite() => {
-                cold_start(ws, qp);
-                residuals(ws, qp).0
-            }
-            _ => f64::INFINITY,
-        };
         match start {
             Start::Cold => cold_start(ws, qp),
             Start::Warm => warm_start(
@@ -74,7 +66,14 @@ impl RiccatiBackend {
                 status = QpStatus::NumericalError;
                 break;
             }
-            if it == 0 && res_stat > s.warm_start_residual_ratio * cold_stat {
+            // a warm start must beat the cold start's stationarity residual to be worth trying; with
+            // the same primal start (the rollout) the two differ only in their multipliers
+            if it == 0
+                && matches!(start, Start::Warm)
+                && !s.warm_start_primal
+                && s.warm_start_residual_ratio.is_finite()
+                && res_stat > s.warm_start_residual_ratio * cold_stationarity(ws, qp)
+            {
                 // the previous multipliers explain too little of the new gradient (a reference
                 // jump): not worth an iteration
                 self.info.iterations = 0;
@@ -227,6 +226,35 @@ impl RiccatiBackend {
         }
         status
     }
+}
+
+/// The stationarity residual of the cold start's multipliers (pi = 0, lam = 1 on every bound side) at
+/// the primal iterate whose cost gradient `residuals` left in the workspace.
+pub(super) fn cold_stationarity(ws: &mut Workspace, qp: &OcpQp) -> f64 {
+    let n = ws.dims.n;
+    let mut r = 0.0f64;
+    for (k, kn) in ws.knots.iter_mut().enumerate() {
+        let nv = kn.v.len();
+        for i in 0..nv {
+            kn.tmp_v[i] = kn.has_u[i] - kn.has_l[i];
+        }
+        copy(&mut kn.tmp_x, &kn.grad_x);
+        copy(&mut kn.tmp_u, &kn.grad_u);
+        map_to_xu(
+            kn.tmp_v.as_slice(),
+            &qp.c_mat[k],
+            &qp.d_mat[k],
+            kn.tmp_x.as_mut_slice(),
+            kn.tmp_u.as_mut_slice(),
+        );
+        if k < n {
+            r = r.max(amax(&kn.tmp_u));
+        }
+        if k >= 1 {
+            r = r.max(amax(&kn.tmp_x));
+        }
+    }
+    r
 }
 
 /// Whether the Newton step in the workspace is finite everywhere.

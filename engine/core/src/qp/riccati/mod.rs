@@ -23,11 +23,18 @@
 //! unbounded QP (singular cost, no bounds) is not detected as `DualInfeasible`: it ends as
 //! `MaxIterations` or `NumericalError` (the RTI QPs have R > 0, so they are bounded).
 //!
+//! Budget (`max_iter`, `time_limit_s`): one solve, its warm-started attempt and its cold retry
+//! together, takes at most `max_iter` iterations. Out of budget, the last iterate is returned as
+//! `BudgetLimited` (usable) when it satisfies the equalities and bounds and is within `budget_tol` of
+//! optimal, else as `MaxIterations` / `MaxTime`; either way the solution buffer holds it and the next
+//! warm start is centred at its complementarity, so the next solve resumes where this one stopped.
+//!
 //! Warm start (`warm_start`): the multipliers in the solution buffer (and the primal values too with
-//! `warm_start_primal`), with slacks and multipliers pushed off the boundary. A warm solve that is not
-//! `Solved` within `warm_start_max_iter` iterations is repeated cold, and the next
-//! `warm_start_cooldown` solves start cold: interior points warm-start poorly while the active set
-//! changes (numbers: docs/tuning.md).
+//! `warm_start_primal`), with slacks and multipliers pushed off the boundary. It is skipped when its
+//! stationarity residual is not below `warm_start_residual_ratio` of the cold start's (a reference
+//! jump), and abandoned for a cold start with the rest of the budget when it is not `Solved` within
+//! `warm_start_max_iter` iterations or takes a step shorter than `warm_start_min_step`; the next
+//! `warm_start_cooldown` solves then start cold (numbers: docs/tuning.md, docs/qp_budget.md).
 mod dense;
 mod infeasibility;
 mod interior_point;
