@@ -3,6 +3,7 @@
 use crate::tick_record::TickRecord;
 use serde::Serialize;
 use wbmpc_core::model::RobotModel;
+use wbmpc_core::qp::QpStatus;
 use wbmpc_core::solver::ControlMode;
 
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
@@ -104,6 +105,26 @@ impl From<Summary> for SolveMs {
     }
 }
 
+/// Median, p99 and max of the QP iterations per tick.
+#[derive(Clone, Debug, Serialize)]
+pub struct QpIterations {
+    pub median: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl QpIterations {
+    /// Of the iteration counts of the ticks that solved a QP.
+    pub fn of(iterations: &[f64]) -> Self {
+        let s = summarize(iterations);
+        QpIterations {
+            median: s.median,
+            p99: s.p99,
+            max: s.max,
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct RunMetrics {
     pub behaviour: String,
@@ -117,6 +138,14 @@ pub struct RunMetrics {
     pub ticks: usize,
     pub stages: Vec<StageMetrics>,
     pub solve_ms: SolveMs,
+    /// QP iterations per tick over the ticks that solved a QP
+    pub qp_iterations: QpIterations,
+    /// ticks whose QP ran out of its budget (`SessionSettings::qp_max_iterations`) at an iterate good
+    /// enough to apply (status `budget_limited`)
+    pub qp_budget_limited_ticks: usize,
+    /// ticks whose QP ran out of its budget at an iterate not good enough (status `max_iterations` or
+    /// `max_time`): the controller held its plan (these count in `solver_failures` too)
+    pub qp_budget_held_ticks: usize,
     pub solver_failures: usize,
     pub ee_position_error_m: MaxFinal,
     pub manipulability: MinMeanFinal,
@@ -193,7 +222,7 @@ struct StageTally {
 }
 
 /// The figures of `metrics.json` gathered tick by tick: `observe` every record as it is made (in time
-/// order), `finish` at the end. It keeps the stages and one solve time per tick (8 bytes; the
+/// order), `finish` at the end. It keeps the stages and one solve time and QP iteration count per tick (16 bytes; the
 /// percentiles need them), never the records, so an hour-long run costs a few MB.
 /// A stage starts at the first record with its name and ends at the next stage's first record (or the
 /// end of the run); its errors are those of its own records.
@@ -205,6 +234,10 @@ pub struct RunTally {
     ticks: usize,
     not_tracking: usize,
     solve_ms: Vec<f64>,
+    /// QP iterations of the ticks that solved a QP
+    qp_iterations: Vec<f64>,
+    qp_budget_limited: usize,
+    qp_budget_held: usize,
     ee: ErrorTally,
     manip_min: f64,
     manip_sum: f64,
@@ -232,6 +265,9 @@ impl RunTally {
             ticks: 0,
             not_tracking: 0,
             solve_ms: Vec::new(),
+            qp_iterations: Vec::new(),
+            qp_budget_limited: 0,
+            qp_budget_held: 0,
             ee: ErrorTally::default(),
             manip_min: f64::INFINITY,
             manip_sum: 0.0,
@@ -262,6 +298,14 @@ impl RunTally {
             self.not_tracking += 1;
         }
         self.solve_ms.push(r.solve_ms);
+        if let Some(status) = r.qp_status {
+            self.qp_iterations.push(r.qp_iterations as f64);
+            match status {
+                QpStatus::BudgetLimited => self.qp_budget_limited += 1,
+                QpStatus::MaxIterations | QpStatus::MaxTime => self.qp_budget_held += 1,
+                _ => {}
+            }
+        }
         if self.stages.last().is_none_or(|s| s.span.name != r.stage) {
             if let Some(last) = self.stages.last_mut() {
                 last.span.end_s = r.t;
@@ -352,6 +396,9 @@ impl RunTally {
                 })
                 .collect(),
             solve_ms: summarize(&self.solve_ms).into(),
+            qp_iterations: QpIterations::of(&self.qp_iterations),
+            qp_budget_limited_ticks: self.qp_budget_limited,
+            qp_budget_held_ticks: self.qp_budget_held,
             solver_failures: self.not_tracking,
             ee_position_error_m: MaxFinal {
                 max: ee.as_ref().map_or(0.0, |e| e.max),
@@ -493,6 +540,29 @@ mod tests {
         let windowed = arm_command_chatter_ticks(&records, model.base().n_controls());
         assert_eq!(tally.arm_command_chatter_ticks, windowed);
         assert!(windowed > 20, "{windowed}");
+    }
+
+    #[test]
+    fn qp_iterations_and_budget_counts_come_from_the_records() {
+        let rec = |status: Option<QpStatus>, its: usize| TickRecord {
+            qp_status: status,
+            qp_iterations: its,
+            x: vec![0.0; 3],
+            ..TickRecord::default()
+        };
+        let records = [
+            rec(Some(QpStatus::Solved), 3),
+            rec(Some(QpStatus::BudgetLimited), 8),
+            rec(Some(QpStatus::MaxIterations), 8),
+            rec(Some(QpStatus::Solved), 4),
+            rec(None, 0), // a safe stop: no QP
+        ];
+        let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        let model = RobotModel::resolve("panda-diffdrive", &robots).expect("robot");
+        let m = RunTally::of(&model, &records).finish(RunFacts::default());
+        let q = &m.qp_iterations;
+        assert_eq!((q.median, q.p99, q.max), (6.0, 8.0, 8.0));
+        assert_eq!((m.qp_budget_limited_ticks, m.qp_budget_held_ticks), (1, 1));
     }
 
     #[test]

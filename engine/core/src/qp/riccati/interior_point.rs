@@ -12,9 +12,16 @@ use nalgebra::DVector;
 use std::time::Instant;
 
 impl RiccatiBackend {
-    /// One interior-point solve from `start`; the solution buffer is written only when usable.
-    pub(super) fn run(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution, start: Start) -> QpStatus {
-        let t0 = Instant::now();
+    /// One interior-point attempt from `start` of at most `max_iter` iterations, within the solve's
+    /// time budget counted from `t0`; the solution buffer is written only when usable.
+    pub(super) fn run(
+        &mut self,
+        qp: &OcpQp,
+        sol: &mut OcpQpSolution,
+        start: Start,
+        max_iter: usize,
+        t0: Instant,
+    ) -> QpStatus {
         let s = self.settings.clone();
         let ws = self.ws.as_mut().expect("workspace built");
         load_bounds(ws, qp);
@@ -25,7 +32,7 @@ impl RiccatiBackend {
                 qp,
                 sol,
                 s.warm_start_floor,
-                s.warm_start_mu,
+                s.warm_start_mu.max(self.resume_mu),
                 s.warm_start_primal,
             ),
         }
@@ -44,10 +51,6 @@ impl RiccatiBackend {
         let eq_scale = 1.0 + qp.c.iter().map(amax).fold(amax(&qp.x0), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut stalls = 0;
-        let max_iter = match start {
-            Start::Cold => s.max_iter,
-            Start::Warm => s.max_iter.min(s.warm_start_max_iter),
-        };
         for it in 0..max_iter {
             self.info.iterations = it + 1;
             let (res_stat, res_eq, res_ineq, mu) = residuals(ws, qp);
@@ -61,6 +64,19 @@ impl RiccatiBackend {
                 && mu.is_finite())
             {
                 status = QpStatus::NumericalError;
+                break;
+            }
+            // a warm start must beat the cold start's stationarity residual to be worth trying; with
+            // the same primal start (the rollout) the two differ only in their multipliers
+            if it == 0
+                && matches!(start, Start::Warm)
+                && !s.warm_start_primal
+                && s.warm_start_residual_ratio.is_finite()
+                && res_stat > s.warm_start_residual_ratio * cold_stationarity(ws, qp)
+            {
+                // the previous multipliers explain too little of the new gradient (a reference
+                // jump): not worth an iteration
+                self.info.iterations = 0;
                 break;
             }
             let done = res_stat <= s.tol * grad_scale
@@ -193,6 +209,14 @@ impl RiccatiBackend {
                 status = QpStatus::Solved;
             } else if ok(s.reduced_tol, s.reduced_tol) && worst_pair <= s.reduced_tol {
                 status = QpStatus::ReducedAccuracy;
+            } else if status != QpStatus::NumericalError
+                && res_eq <= s.reduced_tol * eq_scale
+                && res_ineq <= s.reduced_tol * eq_scale
+                && res_stat <= s.budget_tol * grad_scale
+                && mu <= s.budget_tol
+            {
+                // out of budget at a feasible, nearly optimal iterate (a point near the central path)
+                status = QpStatus::BudgetLimited;
             } else if primal_infeasible(ws, qp) {
                 status = QpStatus::PrimalInfeasible;
             }
@@ -202,6 +226,35 @@ impl RiccatiBackend {
         }
         status
     }
+}
+
+/// The stationarity residual of the cold start's multipliers (pi = 0, lam = 1 on every bound side) at
+/// the primal iterate whose cost gradient `residuals` left in the workspace.
+pub(super) fn cold_stationarity(ws: &mut Workspace, qp: &OcpQp) -> f64 {
+    let n = ws.dims.n;
+    let mut r = 0.0f64;
+    for (k, kn) in ws.knots.iter_mut().enumerate() {
+        let nv = kn.v.len();
+        for i in 0..nv {
+            kn.tmp_v[i] = kn.has_u[i] - kn.has_l[i];
+        }
+        copy(&mut kn.tmp_x, &kn.grad_x);
+        copy(&mut kn.tmp_u, &kn.grad_u);
+        map_to_xu(
+            kn.tmp_v.as_slice(),
+            &qp.c_mat[k],
+            &qp.d_mat[k],
+            kn.tmp_x.as_mut_slice(),
+            kn.tmp_u.as_mut_slice(),
+        );
+        if k < n {
+            r = r.max(amax(&kn.tmp_u));
+        }
+        if k >= 1 {
+            r = r.max(amax(&kn.tmp_x));
+        }
+    }
+    r
 }
 
 /// Whether the Newton step in the workspace is finite everywhere.
