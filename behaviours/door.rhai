@@ -1,7 +1,7 @@
 // door: open a self-closing pull door and drive through it (the paper's Table II, Fig. 7-8).
-// World: any world with a [door] (sim/worlds/door.toml: a wall with a doorway and a hinged door that swings toward
-// the robot and closes by itself), leaf 0.8-1.0 m wide, hinged left or right, anywhere and at any yaw, with the
-// robot starting on the swing side. Robot: panda-diffdrive only (the distances from door parts below are the
+// World: door (sim/worlds/door.toml: a wall with a doorway and a hinged door that swings toward the robot and
+// closes by itself), or any world with such a [door]: leaf 0.8-1.0 m wide, hinged left or right, anywhere and at
+// any yaw, with the robot starting on the swing side. Robot: panda-diffdrive only (the distances from door parts below are the
 // Panda's reach and its base footprint; `requires_robot` says so to `check`).
 //   grasp    the EE reaches the handle along its approach axis while the base goes to a standing point beyond
 //            the latch edge, out of the leaf's swing; the gripper closes
