@@ -7,14 +7,16 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-const PER_TICK: [&str; 7] = [
-    "/robot/joint_states",
-    "/robot/tracking",
-    "/tf",
-    "/mpc/solution",
-    "/mpc/weights",
-    "/mpc/task_costs",
-    "/behaviour/stage",
+const PER_TICK: [&str; 9] = wbmpc_record::schema::PER_TICK;
+/// The channels in Foxglove's schemas, protobuf-encoded (decoded in Python by foxglove-schemas-protobuf).
+const FOXGLOVE: [(&str, &str); 7] = [
+    ("/tf", "foxglove.FrameTransforms"),
+    ("/tf_static", "foxglove.FrameTransforms"),
+    ("/joint_states", "foxglove.JointStates"),
+    ("/world/scene", "foxglove.SceneUpdate"),
+    ("/mpc/plan", "foxglove.SceneUpdate"),
+    ("/diagnostics", "foxglove.Log"),
+    ("/camera/chase", "foxglove.CompressedImage"),
 ];
 
 fn tmp(name: &str) -> PathBuf {
@@ -79,9 +81,6 @@ fn a_short_kinematic_run_is_read_back_by_the_python_mcap_package() {
     for topic in PER_TICK {
         let t = &topics[topic];
         assert_eq!(t["count"].as_u64(), Some(ticks), "{topic}: {t}");
-        assert_eq!(t["schema_encoding"], "jsonschema", "{topic}");
-        assert_eq!(t["message_encoding"], "json", "{topic}");
-        assert_eq!(t["schema"], t["schema_json_title"], "{topic}");
         // the summary section (what Foxglove reads first) agrees with the messages
         assert_eq!(
             s["summary_channel_counts"][topic].as_u64(),
@@ -89,51 +88,171 @@ fn a_short_kinematic_run_is_read_back_by_the_python_mcap_package() {
             "{topic}"
         );
     }
+    for (topic, schema) in FOXGLOVE {
+        if topic == "/camera/chase" {
+            continue; // only with --video
+        }
+        let t = &topics[topic];
+        assert_eq!(t["schema"], schema, "{topic}");
+        assert_eq!(t["schema_encoding"], "protobuf", "{topic}");
+        assert_eq!(t["message_encoding"], "protobuf", "{topic}");
+    }
     let names: Vec<(&str, &str)> = [
         ("/robot/joint_states", "wbmpc.JointStates"),
-        ("/tf", "foxglove.FrameTransforms"),
+        ("/robot_description", "std_msgs/String"),
         ("/mpc/solution", "wbmpc.MpcSolution"),
         ("/mpc/weights", "wbmpc.Weights"),
         ("/mpc/task_costs", "wbmpc.TaskCosts"),
         ("/behaviour/stage", "wbmpc.Stage"),
-        ("/diagnostics", "foxglove.Log"),
         ("/run/info", "wbmpc.RunInfo"),
         ("/run/summary", "wbmpc.RunSummary"),
     ]
     .into();
     for (topic, schema) in names {
         assert_eq!(topics[topic]["schema"], schema, "{topic}");
+        assert_eq!(topics[topic]["schema_encoding"], "jsonschema", "{topic}");
+        assert_eq!(topics[topic]["message_encoding"], "json", "{topic}");
     }
-    assert_eq!(topics["/run/info"]["count"], 1);
+    for topic in wbmpc_record::schema::AT_START {
+        assert_eq!(topics[topic]["count"], 1, "{topic}");
+    }
     assert_eq!(topics["/run/summary"]["count"], 1);
     // "recording started" + "run ended", and one per diagnostic of the run
     let n_diag = m["diagnostics"].as_array().unwrap().len() as u64;
     assert_eq!(topics["/diagnostics"]["count"].as_u64(), Some(2 + n_diag));
-    let total: u64 = 7 * ticks + 2 + 2 + n_diag;
+    let total: u64 = 9 * ticks + 4 + 1 + 2 + n_diag;
     assert_eq!(s["message_count"].as_u64(), Some(total));
+    // every protobuf message decoded by Foxglove's Python classes, to the same bytes
+    let protobuf: u64 = FOXGLOVE
+        .iter()
+        .filter_map(|(t, _)| topics[*t]["count"].as_u64())
+        .sum();
+    assert_eq!(s["protobuf_decoded"].as_u64(), Some(protobuf));
     assert_eq!(s["library"], format!("wbmpc {}", env!("CARGO_PKG_VERSION")));
     assert_eq!(s["joint_states_monotonic"], true);
+    assert_eq!(
+        s["urdf_chars"].as_u64(),
+        Some(std::fs::read_to_string(panda().urdf_path()).unwrap().len() as u64),
+        "a URDF of primitives is published as it is"
+    );
 
-    // /tf: world -> base_link, then every link from its parent, the EE frame and its reference
+    // /tf: world -> base_link, then every movable joint, the EE reference; /tf_static: the fixed
+    // joints and the EE frame. Together: every link from its parent.
     let model = panda();
-    let tf = s["first_tf"]["transforms"].as_array().unwrap();
-    assert_eq!(tf.len(), model.n_frames() + 2);
+    let tf = s["first"]["/tf"]["transforms"].as_array().unwrap();
+    let statics = s["first"]["/tf_static"]["transforms"].as_array().unwrap();
+    assert_eq!(tf.len() + statics.len(), model.n_frames() + 2);
     assert_eq!(tf[0]["parent_frame_id"], "world");
     assert_eq!(tf[0]["child_frame_id"], model.tree().links[0].name.as_str());
-    for t in tf {
-        for k in ["x", "y", "z", "w"] {
-            assert!(t["rotation"][k].is_number(), "{t}");
-        }
+    let fixed = model
+        .tree()
+        .joints
+        .iter()
+        .filter(|j| !j.kind.is_movable())
+        .count();
+    assert_eq!(statics.len(), fixed + 1);
+    for t in tf.iter().chain(statics) {
         let q = &t["rotation"];
         let norm: f64 = ["x", "y", "z", "w"]
             .iter()
-            .map(|k| q[k].as_f64().unwrap().powi(2))
+            .map(|k| q[k].as_f64().unwrap_or(0.0).powi(2))
             .sum();
-        assert!((norm - 1.0).abs() < 1e-5, "{t}");
-        assert!(t["timestamp"]["sec"].is_u64() && t["timestamp"]["nsec"].is_u64());
+        assert!((norm - 1.0).abs() < 1e-9, "{t}");
     }
-    let ee = tf.iter().find(|t| t["child_frame_id"] == "ee").unwrap();
+    let ee = statics
+        .iter()
+        .find(|t| t["child_frame_id"] == "ee")
+        .unwrap();
     assert_eq!(ee["parent_frame_id"], model.ee_link());
+    let joints = s["first"]["/joint_states"]["joints"].as_array().unwrap();
+    for (j, info) in joints.iter().zip(model.arm_joints()) {
+        assert_eq!(j["name"], info.name.as_str());
+    }
+    // the plan: 21 knots of predicted EE positions, and the reach's EE reference at every knot
+    let plan = s["first"]["/mpc/plan"]["entities"].as_array().unwrap();
+    let line = |id: &str| {
+        plan.iter().find(|e| e["id"] == id).unwrap()["lines"][0]["points"]
+            .as_array()
+            .map_or(0, Vec::len)
+    };
+    assert_eq!(line("plan/ee/predicted"), 21);
+    assert_eq!(line("plan/ee/reference"), 21);
+    assert_eq!(line("plan/base/predicted"), 21);
+}
+
+/// A kinematic run in the door world: the scene has the wall, the leaf in the hinge frame and the
+/// handle; the hinge is a transform on /tf, the door frame a static one.
+#[test]
+fn a_door_world_recording_has_the_door_in_its_scene_and_the_hinge_on_tf() {
+    let dir = tmp("door-scene");
+    let out = wbmpc()
+        .args([
+            "run",
+            "reach",
+            "--reach-s",
+            "0.2",
+            "--world",
+            "door",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(matches!(out.status.code(), Some(0) | Some(1)), "{out:?}");
+    let s = python_summary(&dir.join("run.mcap"));
+    let scene = s["first"]["/world/scene"]["entities"].as_array().unwrap();
+    let ids: Vec<&str> = scene.iter().map(|e| e["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, ["door/wall", "door/leaf", "door/handle"]);
+    assert_eq!(scene[1]["frame_id"], "door/hinge");
+    assert_eq!(scene[1]["frame_locked"], true);
+    assert_eq!(scene[0]["cubes"].as_array().unwrap().len(), 2);
+    let pair = |t: &Value| {
+        (
+            t["parent_frame_id"].as_str().unwrap().to_string(),
+            t["child_frame_id"].as_str().unwrap().to_string(),
+        )
+    };
+    let tf: Vec<_> = s["first"]["/tf"]["transforms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(pair)
+        .collect();
+    assert!(
+        tf.contains(&("door/frame".into(), "door/hinge".into())),
+        "{tf:?}"
+    );
+    let statics: Vec<_> = s["first"]["/tf_static"]["transforms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(pair)
+        .collect();
+    assert!(statics.contains(&("world".into(), "door/frame".into())));
+}
+
+/// A file of the first recording format (all JSON, written by the wbmpc before the Foxglove protobuf
+/// channels: `wbmpc run reach --reach-s 0.05` at 603f6b6) still reads, plots and replays (a newer
+/// format than this wbmpc knows is refused: the reader's unit tests).
+#[test]
+fn format_1_recordings_still_read_and_newer_formats_are_refused_clearly() {
+    let old = root().join("tests/data/format1-reach.mcap");
+    let rec = wbmpc_record::read_mcap(&old).unwrap();
+    assert_eq!(rec.format, 1);
+    assert_eq!(rec.data.ticks.len(), 6);
+    assert_eq!(rec.diagnostics.len(), 2, "{:?}", rec.diagnostics);
+    let out = wbmpc_ok([OsStr::new("replay"), old.as_os_str()]);
+    assert!(out.contains("6 ticks") && out.contains("format 1"), "{out}");
+
+    // plot too
+    let figs = tmp("format1-figs");
+    wbmpc_ok([
+        OsStr::new("plot"),
+        old.as_os_str(),
+        "--out".as_ref(),
+        figs.as_os_str(),
+    ]);
+    assert_png(&figs.join("ee_tracking.png"));
 }
 
 #[test]
@@ -258,14 +377,16 @@ fn a_slow_consumer_drops_ticks_and_counts_them_without_holding_the_loop() {
     let path = dir.join("slow.mcap");
     let (release, hold) = std::sync::mpsc::channel();
     let capacity = 8;
+    let world = wbmpc_core::world::World::load(root().join("sim/worlds/empty.toml")).unwrap();
     let mut rec = wbmpc_record::Recorder::create(
-        &path,
+        Some(&path),
         panda(),
+        &world,
         src.data.info.clone(),
         wbmpc_record::RecorderOptions {
             capacity,
             hold_consumer: Some(hold),
-            consumer_delay: None,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -545,5 +666,114 @@ fn figures_from_an_in_memory_run_match_those_from_its_recording() {
             continue; // its predicted states are rounded to 1e-6 in the file
         }
         assert_eq!(sa, sb, "{}", a.display());
+    }
+}
+
+/// `wbmpc run --live 0`: a Foxglove WebSocket client (the Python `websockets` package speaking
+/// foxglove.websocket.v1, sim/tests/foxglove_live_client.py) connects to 127.0.0.1 while the run goes,
+/// subscribes to /tf and /robot_description and decodes what arrives with Foxglove's protobuf classes.
+#[test]
+fn the_live_view_serves_tf_to_a_foxglove_websocket_client_while_the_run_goes() {
+    use std::io::BufRead;
+    let dir = tmp("live");
+    let mut run = wbmpc()
+        .args([
+            "run",
+            "reach",
+            "--reach-s",
+            "4",
+            "--realtime",
+            "--live",
+            "0",
+            "--no-record",
+            "--out",
+        ])
+        .arg(&dir)
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stderr = run.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    // read every line (the run must never block on a full pipe), hand over the live view's address
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if let Some(at) = line.find("ws://127.0.0.1:") {
+                let url: String = line[at..].split_whitespace().next().unwrap().into();
+                let _ = tx.send(url);
+            }
+        }
+    });
+    let url = rx
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .expect("the run prints its live view address");
+    let client = |topic: &str, n: &str| -> Value {
+        let out = std::process::Command::new(venv_python())
+            .arg(root().join("sim/tests/foxglove_live_client.py"))
+            .args([url.as_str(), topic, n])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "live client: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let tf = client("/tf", "20");
+    let urdf = client("/robot_description", "1");
+    let status = run.wait().unwrap();
+    assert!(matches!(status.code(), Some(0) | Some(1)), "{status:?}");
+    assert_eq!(
+        tf["channels"]["/tf"],
+        serde_json::json!({"schemaName": "foxglove.FrameTransforms", "encoding": "protobuf", "schemaEncoding": "protobuf"})
+    );
+    assert!(tf["received"]["/tf"].as_u64().unwrap() >= 20, "{tf}");
+    let first = &tf["first"]["/tf"]["transforms"][0];
+    assert_eq!(first["parent_frame_id"], "world");
+    assert_eq!(first["child_frame_id"], "base_link");
+    assert!(tf["time_ns"].as_u64().is_some(), "the server's clock: {tf}");
+    let caps = tf["server_info"]["capabilities"].to_string();
+    assert!(caps.contains("time"), "{caps}");
+    // sent once at the start and again every second: a client that connects later still gets it
+    assert!(
+        urdf["first"]["/robot_description"]["data"]
+            .as_str()
+            .unwrap()
+            .contains("<robot name=\"panda_diffdrive\">"),
+        "{urdf}"
+    );
+}
+
+/// The shipped Foxglove layout draws only topics a recording has.
+#[test]
+fn the_foxglove_layout_names_only_recorded_topics() {
+    let layout: Value = serde_json::from_str(
+        &std::fs::read_to_string(root().join("docs/foxglove-layout.json")).unwrap(),
+    )
+    .unwrap();
+    let s = python_summary(&recorded_run().join("run.mcap"));
+    let mut named = Vec::new();
+    for (id, config) in layout["configById"].as_object().unwrap() {
+        for (topic, _) in config["topics"].as_object().into_iter().flatten() {
+            named.push((id.clone(), topic.clone()));
+        }
+        for p in config["paths"].as_array().into_iter().flatten() {
+            let path = p["value"].as_str().unwrap();
+            named.push((id.clone(), path.split('.').next().unwrap().to_string()));
+        }
+        if let Some(t) = config["topicToRender"].as_str() {
+            named.push((id.clone(), t.to_string()));
+        }
+    }
+    assert!(named.len() > 10, "{named:?}");
+    for (panel, topic) in named {
+        assert!(
+            s["topics"][&topic].is_object(),
+            "{panel}: {topic} is not in a recording"
+        );
     }
 }

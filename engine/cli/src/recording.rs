@@ -82,6 +82,7 @@ impl RunRecording {
     pub fn start(
         path: Option<&Path>,
         model: Arc<RobotModel>,
+        world: &World,
         info: RunInfo,
         max_duration_s: f64,
         mut options: RecorderOptions,
@@ -102,16 +103,23 @@ impl RunRecording {
         if let Some(ms) = knob("WBMPC_RECORDER_DELAY_MS")? {
             options.consumer_delay = Some(std::time::Duration::from_millis(ms));
         }
-        let recorder = match path {
-            Some(p) => {
-                if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir).map_err(|e| {
-                        crate::exit::io_error(format!("cannot create {}", dir.display()), e)
-                    })?;
-                }
-                Some(Recorder::create(p, model, info, options)?)
+        if let Some(dir) = path
+            .and_then(Path::parent)
+            .filter(|d| !d.as_os_str().is_empty())
+        {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                crate::exit::io_error(format!("cannot create {}", dir.display()), e)
+            })?;
+        }
+        let recorder = if path.is_some() || options.live.is_some() {
+            let r = Recorder::create(path, model, world, info, options)?;
+            if let Some(port) = r.live_port() {
+                // the test harness and the user read this line to connect
+                eprintln!("[run] live view: ws://127.0.0.1:{port} (Foxglove: open connection > Foxglove WebSocket)");
             }
-            None => None,
+            Some(r)
+        } else {
+            None
         };
         let progress = if std::io::stdout().is_terminal() {
             let pb = ProgressBar::with_draw_target(
@@ -185,6 +193,31 @@ impl RunRecording {
             None => Ok(None),
         }
     }
+}
+
+/// Folders where a robot's URDF meshes are looked for after the URDF's own: pybullet_data in the
+/// simulator's venv (WBMPC_VENV_PYTHON's, else sim/setup_venv.sh's default), where the shipped
+/// robots' `package://` meshes come from. Folders that do not exist are left out.
+pub fn mesh_search() -> Vec<PathBuf> {
+    let venv = match std::env::var_os("WBMPC_VENV_PYTHON") {
+        Some(py) => PathBuf::from(py)
+            .parent()
+            .and_then(Path::parent)
+            .map(Path::to_path_buf),
+        None => std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/wbmpc/venv-py311")),
+    };
+    let Some(lib) = venv.map(|v| v.join("lib")) else {
+        return Vec::new();
+    };
+    let mut out: Vec<PathBuf> = std::fs::read_dir(&lib)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path().join("site-packages/pybullet_data"))
+        .filter(|p| p.is_dir())
+        .collect();
+    out.sort();
+    out
 }
 
 /// The pybullet simulator with the chase camera feeding `sink` (for `wbmpc run --video`).

@@ -1,13 +1,20 @@
-//! The MCAP recorder: a logging thread fed by a bounded channel. The control loop only ever calls
-//! `try_send`; when the channel is full the tick is dropped and counted, never waited for. Frames for `/tf`
-//! (forward kinematics of every link) and the predicted EE path are computed here, on the logging thread.
+//! The recorder: a logging thread fed by a bounded channel, writing an MCAP file and/or serving the
+//! live view (`live`). The control loop only ever calls `try_send`; when the channel is full the tick is
+//! dropped and counted, never waited for. Everything else happens on the logging thread: the frames
+//! for `/tf` (forward kinematics of every link), the predicted EE path and the plan's scene, the
+//! JSON and protobuf encoding.
+use crate::convert::{nanos, timestamp};
 use crate::data::RunInfo;
+use crate::frames::Frames;
+use crate::live::LiveServer;
+use crate::robot_description::robot_description;
+use crate::scene::{plan_scene, world_scene};
 use crate::schema;
 use crate::RecordError;
-use base64::Engine as _;
+use foxglove::messages::{CompressedImage, Log};
+use foxglove::Encode;
 use mcap::records::MessageHeader;
 use mcap::{WriteOptions, Writer};
-use nalgebra::{Isometry3, Point3};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -17,7 +24,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use wbmpc_core::model::{world_from_base, KinematicsData, RobotModel};
+use wbmpc_core::model::RobotModel;
+use wbmpc_core::world::World;
 use wbmpc_runtime::TickRecord;
 
 /// The logging thread closes its chunk and flushes the file this often (wall time).
@@ -33,6 +41,11 @@ pub struct RecorderOptions {
     pub hold_consumer: Option<Receiver<()>>,
     /// testing hook: the logging thread sleeps this long after every message (a slow disk, a busy core)
     pub consumer_delay: Option<std::time::Duration>,
+    /// serve the channels live over the Foxglove WebSocket protocol on 127.0.0.1 at this port (0: any
+    /// free port) as well (default: none)
+    pub live: Option<u16>,
+    /// folders where the URDF's mesh files are looked for after the URDF's own (default: none)
+    pub mesh_search: Vec<PathBuf>,
 }
 
 impl Default for RecorderOptions {
@@ -41,6 +54,8 @@ impl Default for RecorderOptions {
             capacity: 1024,
             hold_consumer: None,
             consumer_delay: None,
+            live: None,
+            mesh_search: Vec::new(),
         }
     }
 }
@@ -76,10 +91,12 @@ enum Msg {
     Finish(Box<Value>),
 }
 
-/// Records a run into an MCAP file. Create it before the loop, call [`Recorder::record`] once per tick, and
-/// [`Recorder::finish`] after it (dropping it finishes the file too, without a summary).
+/// Records a run into an MCAP file and/or serves it live. Create it before the loop, call
+/// [`Recorder::record`] once per tick, and [`Recorder::finish`] after it (dropping it finishes the file
+/// too, without a summary).
 pub struct Recorder {
     tx: Option<SyncSender<Msg>>,
+    live_port: Option<u16>,
     recycled: Receiver<Box<TickRecord>>,
     /// a tick buffer kept from a refused send
     spare: Option<Box<TickRecord>>,
@@ -110,53 +127,79 @@ impl ImageSink {
 }
 
 impl Recorder {
-    /// Open `path` (its folder must exist), write the header and the channels, start the logging thread.
+    /// Open `path` (its folder must exist; None: no file) and write the header and the channels, start
+    /// the live server when `options.live` asks for one, start the logging thread. `world` is the world
+    /// of the run (its solids go into the scene).
     pub fn create(
-        path: &Path,
+        path: Option<&Path>,
         model: Arc<RobotModel>,
+        world: &World,
         info: RunInfo,
         options: RecorderOptions,
     ) -> Result<Recorder, RecordError> {
+        let shown = path.map_or_else(|| PathBuf::from("(live only)"), Path::to_path_buf);
         let werr = |m: String| RecordError::Write {
-            path: path.to_path_buf(),
+            path: shown.clone(),
             message: m,
         };
-        let file = File::create(path).map_err(|e| werr(e.to_string()))?;
-        let mut writer = WriteOptions::new()
-            .compression(None)
-            .library(format!("wbmpc {}", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::new(file))
-            .map_err(|e| werr(e.to_string()))?;
+        let channels = schema::channels();
+        let mut writer = None;
         let mut ids = BTreeMap::new();
-        for (topic, name, schema) in schema::channels() {
-            let data = serde_json::to_vec(&schema).map_err(|e| werr(e.to_string()))?;
-            let sid = writer
-                .add_schema(name, "jsonschema", &data)
+        if let Some(path) = path {
+            let file = File::create(path).map_err(|e| werr(e.to_string()))?;
+            let mut w = WriteOptions::new()
+                .compression(None)
+                .library(format!("wbmpc {}", env!("CARGO_PKG_VERSION")))
+                .create(BufWriter::new(file))
                 .map_err(|e| werr(e.to_string()))?;
-            let cid = writer
-                .add_channel(sid, topic, "json", &BTreeMap::new())
-                .map_err(|e| werr(e.to_string()))?;
-            ids.insert(topic, cid);
+            for c in &channels {
+                let sid = w
+                    .add_schema(&c.schema_name, &c.schema_encoding, &c.schema_data)
+                    .map_err(|e| werr(e.to_string()))?;
+                let cid = w
+                    .add_channel(sid, c.topic, &c.message_encoding, &BTreeMap::new())
+                    .map_err(|e| werr(e.to_string()))?;
+                ids.insert(c.topic, cid);
+            }
+            writer = Some(w);
         }
+        let live = match options.live {
+            Some(port) => Some(LiveServer::start(
+                port,
+                &channels,
+                &format!("wbmpc: {} on {}", info.behaviour, info.robot),
+            )?),
+            None => None,
+        };
+        let live_port = live.as_ref().map(LiveServer::port);
+        let description =
+            robot_description(model.urdf_path(), &options.mesh_search).map_err(|e| {
+                werr(format!(
+                    "cannot read the URDF {}: {e}",
+                    model.urdf_path().display()
+                ))
+            })?;
         let (tx, rx) = mpsc::sync_channel(options.capacity.max(1));
         // written ticks come back for reuse, so a steady recording allocates nothing on the loop's side
         let (recycle_tx, recycle_rx) = mpsc::sync_channel(options.capacity.max(1) + 1);
         let mut logger = Logger {
             writer,
+            live,
             recycle: recycle_tx,
-            delay: None,
+            delay: options.consumer_delay,
             plan_version: String::new(),
             ids,
             sequence: 0,
             written: 0,
-            kin: KinematicsData::new(&model),
-            links: LinkTree::new(&model),
+            buf: Vec::with_capacity(64 * 1024),
+            frames: Frames::new(model.clone(), world),
+            description,
+            scene: world_scene(world),
             model,
             info,
-            path: path.to_path_buf(),
+            path: path.map(Path::to_path_buf),
         };
         let hold = options.hold_consumer;
-        logger.delay = options.consumer_delay;
         let handle = std::thread::Builder::new()
             .name("wbmpc-recorder".into())
             .spawn(move || {
@@ -168,15 +211,21 @@ impl Recorder {
             .map_err(|e| RecordError::Thread(e.to_string()))?;
         Ok(Recorder {
             tx: Some(tx),
+            live_port,
             recycled: recycle_rx,
             spare: None,
-            path: path.to_path_buf(),
+            path: shown,
             offered: 0,
             dropped: 0,
             diagnostics_dropped: 0,
             images_dropped: Arc::default(),
             handle: Some(handle),
         })
+    }
+
+    /// The port of the live view (None without `RecorderOptions::live`).
+    pub fn live_port(&self) -> Option<u16> {
+        self.live_port
     }
 
     /// Hand one tick to the logging thread without waiting; false if it was dropped (channel full or the
@@ -302,86 +351,35 @@ impl Drop for Recorder {
     }
 }
 
-/// Parent of every link and the names, resolved once.
-struct LinkTree {
-    names: Vec<String>,
-    parent: Vec<Option<usize>>,
-}
-
-impl LinkTree {
-    fn new(model: &RobotModel) -> Self {
-        let tree = model.tree();
-        LinkTree {
-            names: tree.links.iter().map(|l| l.name.clone()).collect(),
-            parent: tree
-                .links
-                .iter()
-                .map(|l| l.parent_joint.map(|j| tree.joints[j].parent_link))
-                .collect(),
-        }
-    }
-}
-
 struct Logger {
-    writer: Writer<BufWriter<File>>,
+    writer: Option<Writer<BufWriter<File>>>,
+    live: Option<LiveServer>,
     recycle: SyncSender<Box<TickRecord>>,
     delay: Option<std::time::Duration>,
     plan_version: String,
     ids: BTreeMap<&'static str, u16>,
     sequence: u32,
     written: u64,
-    kin: KinematicsData,
-    links: LinkTree,
+    /// the protobuf encoding buffer, reused
+    buf: Vec<u8>,
+    frames: Frames,
+    description: crate::robot_description::RobotDescription,
+    scene: foxglove::messages::SceneUpdate,
     model: Arc<RobotModel>,
     info: RunInfo,
-    path: PathBuf,
+    path: Option<PathBuf>,
 }
 
-fn stamp(t: f64) -> Value {
-    let t = t.max(0.0);
-    let sec = t.floor();
-    let nsec = ((t - sec) * 1e9).round().min(999_999_999.0);
-    json!({"sec": sec as u64, "nsec": nsec as u64})
-}
-
-fn nanos(t: f64) -> u64 {
-    (t.max(0.0) * 1e9).round() as u64
-}
-
-/// Rounded to 1e-6 (um, urad): enough to look at, and half the bytes of a full-precision number.
-fn r6(v: f64) -> f64 {
-    (v * 1e6).round() / 1e6
-}
-
-fn v3(p: &[f64; 3]) -> Value {
-    json!({"x": p[0], "y": p[1], "z": p[2]})
-}
-
-fn transform(t: &Value, parent: &str, child: &str, iso: &Isometry3<f64>) -> Value {
-    let p = iso.translation.vector;
-    let q = iso.rotation.coords; // [x, y, z, w]
-    json!({
-        "timestamp": t,
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": {"x": r6(p.x), "y": r6(p.y), "z": r6(p.z)},
-        "rotation": {"x": r6(q[0]), "y": r6(q[1]), "z": r6(q[2]), "w": r6(q[3])},
-    })
-}
+/// `name` of the foxglove.Log messages raised in a tick (the reader files them under that tick) and of
+/// those that belong to the run as a whole.
+pub const LOG_NAME_TICK: &str = "wbmpc.tick";
+pub const LOG_NAME_RUN: &str = "wbmpc";
 
 impl Logger {
     fn run(&mut self, rx: Receiver<Msg>) -> Result<(u64, u64), RecordError> {
         let mut first_error: Option<String> = None;
-        let info = serde_json::to_value(&self.info).unwrap_or(Value::Null);
-        if let Err(e) = self.put(schema::RUN_INFO, 0.0, &info) {
+        if let Err(e) = self.start() {
             first_error = Some(e);
-        }
-        let started = format!(
-            "recording {} on {} ({} sim, world '{}')",
-            self.info.behaviour, self.info.robot, self.info.sim, self.info.world
-        );
-        if let Err(e) = self.log(0.0, None, schema::LOG_INFO, &started) {
-            first_error.get_or_insert(e);
         }
         let mut last_t = 0.0;
         let mut flushed = std::time::Instant::now();
@@ -394,17 +392,20 @@ impl Logger {
                     last_t = tick.t;
                     let r = self.tick(&tick);
                     let _ = self.recycle.try_send(tick);
+                    if let Some(live) = self.live.as_mut() {
+                        live.tick(nanos(last_t));
+                    }
                     r
                 }
-                Msg::Diagnostic { t, level, message } => self.log(t, None, level, &message),
+                Msg::Diagnostic { t, level, message } => self.log(t, LOG_NAME_RUN, level, &message),
                 Msg::Image { t, png } => {
-                    let v = json!({
-                        "timestamp": stamp(t),
-                        "frame_id": "chase_camera",
-                        "format": "png",
-                        "data": base64::engine::general_purpose::STANDARD.encode(&png),
-                    });
-                    self.put(schema::CAMERA, t, &v)
+                    let image = CompressedImage {
+                        timestamp: Some(timestamp(t)),
+                        frame_id: "chase_camera".into(),
+                        data: png.into(),
+                        format: "png".into(),
+                    };
+                    self.put_proto(schema::CAMERA, t, &image)
                 }
                 Msg::Finish(summary) => {
                     let end = match summary["metrics"]["end_reason"].as_str() {
@@ -422,10 +423,10 @@ impl Logger {
                     } else {
                         end
                     };
-                    if let Err(e) = self.log(last_t, None, level, &end) {
+                    if let Err(e) = self.log(last_t, LOG_NAME_RUN, level, &end) {
                         first_error.get_or_insert(e);
                     }
-                    let r = self.put(schema::RUN_SUMMARY, last_t, &summary);
+                    let r = self.put_json(schema::RUN_SUMMARY, last_t, &summary);
                     if let (Err(e), None) = (r, &first_error) {
                         first_error = Some(e);
                     }
@@ -433,64 +434,129 @@ impl Logger {
                 }
             };
             if let (Err(e), None) = (r, &first_error) {
-                tracing::warn!("recording {}: {e}", self.path.display());
+                tracing::warn!("recording {}: {e}", self.shown());
                 first_error = Some(e);
             }
             // a closed chunk on disk at least every FLUSH_EVERY: a process killed before `finish`
             // (a second Ctrl-C) leaves a file whose chunks a streaming reader still reads
             if flushed.elapsed() >= FLUSH_EVERY {
                 flushed = std::time::Instant::now();
-                if let (Err(e), None) = (self.writer.flush(), &first_error) {
-                    first_error = Some(e.to_string());
+                if let Some(w) = self.writer.as_mut() {
+                    if let (Err(e), None) = (w.flush(), &first_error) {
+                        first_error = Some(e.to_string());
+                    }
                 }
             }
         }
-        let finish = self.writer.finish().map_err(|e| e.to_string());
-        if let (Err(e), None) = (finish, &first_error) {
-            first_error = Some(e);
+        if let Some(live) = self.live.as_mut() {
+            live.stop();
+        }
+        if let Some(w) = self.writer.as_mut() {
+            let finish = w.finish().map_err(|e| e.to_string());
+            if let (Err(e), None) = (finish, &first_error) {
+                first_error = Some(e);
+            }
         }
         if let Some(message) = first_error {
             return Err(RecordError::Write {
-                path: self.path.clone(),
+                path: PathBuf::from(self.shown()),
                 message,
             });
         }
-        let bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
+        let bytes = self
+            .path
+            .as_ref()
+            .and_then(|p| std::fs::metadata(p).ok())
+            .map_or(0, |m| m.len());
         Ok((self.written, bytes))
     }
 
-    fn put(&mut self, topic: &'static str, t: f64, v: &Value) -> Result<(), String> {
-        let data = serde_json::to_vec(v).map_err(|e| e.to_string())?;
-        let channel_id = self.ids[topic];
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(
+    fn shown(&self) -> String {
+        self.path
+            .as_ref()
+            .map_or_else(|| "(live only)".to_string(), |p| p.display().to_string())
+    }
+
+    /// What is written once: the run's description, the URDF, the static transforms, the world.
+    fn start(&mut self) -> Result<(), String> {
+        let mut info = serde_json::to_value(&self.info).unwrap_or(Value::Null);
+        info["format"] = json!(schema::RECORDING_FORMAT);
+        self.put_json(schema::RUN_INFO, 0.0, &info)?;
+        let urdf = json!({"data": self.description.urdf});
+        self.put_json(schema::ROBOT_DESCRIPTION, 0.0, &urdf)?;
+        let statics = self.frames.static_transforms();
+        self.put_proto(schema::TF_STATIC, 0.0, &statics)?;
+        let scene = std::mem::take(&mut self.scene);
+        let r = self.put_proto(schema::WORLD_SCENE, 0.0, &scene);
+        self.scene = scene;
+        r?;
+        let started = format!(
+            "recording {} on {} ({} sim, world '{}')",
+            self.info.behaviour, self.info.robot, self.info.sim, self.info.world
+        );
+        self.log(0.0, LOG_NAME_RUN, schema::LOG_INFO, &started)?;
+        if !self.description.unresolved.is_empty() {
+            let missing = format!(
+                "/robot_description: {} mesh file(s) of {} were not found next to the URDF or in the \
+                 search folders and keep their references (a viewer that cannot resolve them draws \
+                 those links without geometry): {}",
+                self.description.unresolved.len(),
+                self.model.urdf_path().display(),
+                self.description.unresolved.join(", ")
+            );
+            self.log(0.0, LOG_NAME_RUN, schema::LOG_WARNING, &missing)?;
+        }
+        Ok(())
+    }
+
+    /// One message on `topic` (already encoded as its channel says) to the file and the live view.
+    fn put(&mut self, topic: &'static str, t: f64, data: &[u8]) -> Result<(), String> {
+        if let Some(live) = self.live.as_mut() {
+            live.publish(topic, data, nanos(t));
+        }
+        if let Some(w) = self.writer.as_mut() {
+            self.sequence = self.sequence.wrapping_add(1);
+            w.write_to_known_channel(
                 &MessageHeader {
-                    channel_id,
+                    channel_id: self.ids[topic],
                     sequence: self.sequence,
                     log_time: nanos(t),
                     publish_time: nanos(t),
                 },
-                &data,
+                data,
             )
             .map_err(|e| e.to_string())?;
+        }
         self.written += 1;
         Ok(())
     }
 
-    fn log(&mut self, t: f64, tick: Option<u64>, level: u8, message: &str) -> Result<(), String> {
-        let mut v = json!({
-            "timestamp": stamp(t),
-            "level": level,
-            "message": message,
-            "name": "wbmpc",
-            "file": "",
-            "line": 0,
-        });
-        if let Some(k) = tick {
-            v["tick"] = json!(k);
-        }
-        self.put(schema::DIAGNOSTICS, t, &v)
+    fn put_json(&mut self, topic: &'static str, t: f64, v: &Value) -> Result<(), String> {
+        let data = serde_json::to_vec(v).map_err(|e| e.to_string())?;
+        self.put(topic, t, &data)
+    }
+
+    fn put_proto(&mut self, topic: &'static str, t: f64, m: &impl Encode) -> Result<(), String> {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        let r = m
+            .encode(&mut buf)
+            .map_err(|e| e.to_string())
+            .and_then(|()| self.put(topic, t, &buf));
+        self.buf = buf;
+        r
+    }
+
+    fn log(&mut self, t: f64, name: &str, level: u8, message: &str) -> Result<(), String> {
+        let log = Log {
+            timestamp: Some(timestamp(t)),
+            level: i32::from(level),
+            message: message.to_string(),
+            name: name.to_string(),
+            file: String::new(),
+            line: 0,
+        };
+        self.put_proto(schema::DIAGNOSTICS, t, &log)
     }
 
     fn tick(&mut self, s: &TickRecord) -> Result<(), String> {
@@ -505,7 +571,7 @@ impl Logger {
             "command_name": self.info.control_names, "command": s.u,
             "world_joint_name": wj_names, "world_joint_position": wj_pos,
         });
-        self.put(schema::JOINT_STATES, s.t, &joint_states)?;
+        self.put_json(schema::JOINT_STATES, s.t, &joint_states)?;
 
         let mut tracking = json!({
             "timestamp": ts, "tick": k, "t": s.t,
@@ -520,10 +586,27 @@ impl Logger {
         if let Some(b) = &s.base_reference {
             tracking["base_reference"] = json!({"x": b[0], "y": b[1]});
         }
-        self.put(schema::TRACKING, s.t, &tracking)?;
+        self.put_json(schema::TRACKING, s.t, &tracking)?;
 
-        let tf = self.frames(s, &ts);
-        self.put(schema::TF, s.t, &tf)?;
+        let tf = self.frames.transforms(s);
+        self.put_proto(schema::TF, s.t, &tf)?;
+        let joints = self.frames.joint_states(s);
+        self.put_proto(schema::FOXGLOVE_JOINT_STATES, s.t, &joints)?;
+
+        let predicted_ee = if nx == self.model.nx() {
+            self.frames.predicted_ee(&s.predicted_x)
+        } else {
+            Vec::new()
+        };
+        let predicted_base = s.predicted_x.chunks_exact(nx.max(2)).map(|x| [x[0], x[1]]);
+        let plan = plan_scene(
+            s.t,
+            &predicted_ee,
+            &s.ee_reference_path,
+            predicted_base,
+            &s.base_reference_path,
+        );
+        self.put_proto(schema::MPC_PLAN, s.t, &plan)?;
 
         let predicted: Vec<Vec<f64>> = if nx > 0 {
             s.predicted_x
@@ -533,17 +616,9 @@ impl Logger {
         } else {
             Vec::new()
         };
-        let predicted_ee: Vec<[f64; 3]> = predicted
+        let predicted_ee: Vec<[f64; 3]> = predicted_ee
             .iter()
-            .filter(|x| x.len() == self.model.nx())
-            .map(|x| {
-                self.model.forward_kinematics(&x[3..], &mut self.kin);
-                let p = world_from_base(x[0], x[1], x[2])
-                    * self.kin.base_from_link[self.model.ee_frame().0]
-                    * self.model.link_from_ee()
-                    * Point3::origin();
-                [r6(p.x), r6(p.y), r6(p.z)]
-            })
+            .map(|p| [r6(p[0]), r6(p[1]), r6(p[2])])
             .collect();
         let solution = json!({
             "timestamp": ts, "tick": k, "t": s.t,
@@ -553,7 +628,7 @@ impl Logger {
             "knot_dt_s": self.info.knot_dt_s,
             "predicted_x": predicted, "predicted_ee": predicted_ee,
         });
-        self.put(schema::MPC_SOLUTION, s.t, &solution)?;
+        self.put_json(schema::MPC_SOLUTION, s.t, &solution)?;
 
         let nk = self.info.n_knots.max(1);
         let rows: Vec<&[f64]> = s.weights.chunks(nk).collect();
@@ -563,66 +638,47 @@ impl Logger {
             "tasks": self.info.task_names, "n_knots": self.info.n_knots,
             "w": rows, "w0": w0,
         });
-        self.put(schema::MPC_WEIGHTS, s.t, &weights)?;
+        self.put_json(schema::MPC_WEIGHTS, s.t, &weights)?;
 
         let costs = json!({
             "timestamp": ts, "tick": k, "t": s.t,
             "tasks": self.info.task_names, "cost": s.task_costs,
         });
-        self.put(schema::MPC_TASK_COSTS, s.t, &costs)?;
+        self.put_json(schema::MPC_TASK_COSTS, s.t, &costs)?;
 
         let stage = json!({
             "timestamp": ts, "tick": k, "t": s.t,
             "stage": s.stage, "plan_version": s.plan_version,
         });
-        self.put(schema::STAGE, s.t, &stage)?;
+        self.put_json(schema::STAGE, s.t, &stage)?;
 
         if s.plan_version != self.plan_version {
             if !self.plan_version.is_empty() {
                 let msg = format!("t = {:.2} s: plan {} takes over", s.t, s.plan_version);
-                self.log(s.t, Some(k), schema::LOG_INFO, &msg)?;
+                self.log(s.t, LOG_NAME_TICK, schema::LOG_INFO, &msg)?;
             }
             self.plan_version.clone_from(&s.plan_version);
         }
         for d in &s.diagnostics {
-            self.log(d.t, Some(k), d.level.foxglove(), &d.message)?;
+            self.log(d.t, LOG_NAME_TICK, d.level.foxglove(), &d.message)?;
         }
         Ok(())
     }
+}
 
-    /// world -> root link (the base), every link from its parent link, the EE frame and its reference.
-    fn frames(&mut self, s: &TickRecord, ts: &Value) -> Value {
-        let mut out = Vec::with_capacity(self.links.names.len() + 3);
-        if s.x.len() == self.model.nx() {
-            self.model.forward_kinematics(&s.x[3..], &mut self.kin);
-            let world_from_root = world_from_base(s.x[0], s.x[1], s.x[2]);
-            out.push(transform(
-                ts,
-                "world",
-                &self.links.names[0],
-                &world_from_root,
-            ));
-            for (li, parent) in self.links.parent.iter().enumerate() {
-                if let Some(p) = *parent {
-                    let parent_from_child =
-                        self.kin.base_from_link[p].inverse() * self.kin.base_from_link[li];
-                    out.push(transform(
-                        ts,
-                        &self.links.names[p],
-                        &self.links.names[li],
-                        &parent_from_child,
-                    ));
-                }
-            }
-            let ee_link = &self.links.names[self.model.ee_frame().0];
-            out.push(transform(ts, ee_link, "ee", self.model.link_from_ee()));
-        }
-        if let Some(r) = &s.ee_reference {
-            let iso = Isometry3::translation(r[0], r[1], r[2]);
-            out.push(transform(ts, "world", "ee_reference", &iso));
-        }
-        json!({ "transforms": out })
-    }
+/// A JSON timestamp of wbmpc's own channels: {sec, nsec}.
+fn stamp(t: f64) -> Value {
+    let ts = timestamp(t);
+    json!({"sec": ts.sec(), "nsec": ts.nsec()})
+}
+
+/// Rounded to 1e-6 (um, urad): enough to look at, and half the bytes of a full-precision number.
+fn r6(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+fn v3(p: &[f64; 3]) -> Value {
+    json!({"x": p[0], "y": p[1], "z": p[2]})
 }
 
 #[cfg(test)]
@@ -630,9 +686,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn timestamps_split_seconds_and_nanoseconds() {
+    fn json_timestamps_split_seconds_and_nanoseconds() {
         assert_eq!(stamp(1.25), json!({"sec": 1, "nsec": 250_000_000}));
         assert_eq!(stamp(-1.0), json!({"sec": 0, "nsec": 0}));
-        assert_eq!(nanos(2.5), 2_500_000_000);
     }
 }

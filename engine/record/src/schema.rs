@@ -1,11 +1,24 @@
-//! Topic and schema names of a wbmpc recording, and their JSON schemas. `/tf` and `/diagnostics` use the
-//! Foxglove schemas (`foxglove.FrameTransforms`, `foxglove.Log`) so Foxglove's 3-D and Log panels read them
-//! as they are; the rest are wbmpc's own (`wbmpc.*`), plain JSON that the Plot and Raw Messages panels show.
+//! Topic and schema names of a wbmpc recording and what each channel holds. The Foxglove channels
+//! (`/tf`, `/tf_static`, `/joint_states`, `/world/scene`, `/mpc/plan`, `/diagnostics`, `/camera/chase`) use
+//! the Foxglove schemas encoded as protobuf (the `foxglove` crate's), which Foxglove's 3-D, Log and Image
+//! panels and Rerun's MCAP import decode; `/robot_description` is a `std_msgs/String` in JSON (the URDF,
+//! which Foxglove's 3-D panel draws); the rest are wbmpc's own (`wbmpc.*`), plain JSON that the Plot and
+//! Raw Messages panels show.
+use foxglove::Encode;
 use serde_json::{json, Value};
+
+/// The layout of a recording's channels. 1: every channel JSON (before the Foxglove protobuf channels,
+/// `/robot_description` and the scene); 2: this one. Written in `/run/info` as `format`.
+pub const RECORDING_FORMAT: u64 = 2;
 
 pub const JOINT_STATES: &str = "/robot/joint_states";
 pub const TRACKING: &str = "/robot/tracking";
 pub const TF: &str = "/tf";
+pub const TF_STATIC: &str = "/tf_static";
+pub const FOXGLOVE_JOINT_STATES: &str = "/joint_states";
+pub const ROBOT_DESCRIPTION: &str = "/robot_description";
+pub const WORLD_SCENE: &str = "/world/scene";
+pub const MPC_PLAN: &str = "/mpc/plan";
 pub const MPC_SOLUTION: &str = "/mpc/solution";
 pub const MPC_WEIGHTS: &str = "/mpc/weights";
 pub const MPC_TASK_COSTS: &str = "/mpc/task_costs";
@@ -16,40 +29,98 @@ pub const RUN_INFO: &str = "/run/info";
 pub const RUN_SUMMARY: &str = "/run/summary";
 
 /// Channels written once per recorded tick.
-pub const PER_TICK: [&str; 7] = [
+pub const PER_TICK: [&str; 9] = [
     JOINT_STATES,
     TRACKING,
     TF,
+    FOXGLOVE_JOINT_STATES,
+    MPC_PLAN,
     MPC_SOLUTION,
     MPC_WEIGHTS,
     MPC_TASK_COSTS,
     STAGE,
 ];
 
+/// Channels written once, at the start (Foxglove's "latched" topics).
+pub const AT_START: [&str; 4] = [RUN_INFO, ROBOT_DESCRIPTION, TF_STATIC, WORLD_SCENE];
+
 pub const FRAME_TRANSFORMS: &str = "foxglove.FrameTransforms";
 pub const LOG: &str = "foxglove.Log";
 pub const COMPRESSED_IMAGE: &str = "foxglove.CompressedImage";
+pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
+pub const FOXGLOVE_JOINT_STATES_SCHEMA: &str = "foxglove.JointStates";
+/// the schema name Foxglove's 3-D panel looks for on a `.../robot_description` topic
+pub const STD_STRING: &str = "std_msgs/String";
 
 /// foxglove.Log levels
 pub const LOG_INFO: u8 = 2;
 pub const LOG_WARNING: u8 = 3;
 pub const LOG_ERROR: u8 = 4;
 
-/// (topic, schema name, JSON schema) of every channel, in the order they are registered.
-pub fn channels() -> Vec<(&'static str, &'static str, Value)> {
+/// One channel: its topic, schema (name, encoding, data) and message encoding.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelSpec {
+    pub topic: &'static str,
+    pub schema_name: String,
+    /// "jsonschema" or "protobuf" (a serialized FileDescriptorSet)
+    pub schema_encoding: String,
+    pub schema_data: Vec<u8>,
+    /// "json" or "protobuf"
+    pub message_encoding: String,
+}
+
+fn json_channel(topic: &'static str, name: &str, schema: Value) -> ChannelSpec {
+    ChannelSpec {
+        topic,
+        schema_name: name.to_string(),
+        schema_encoding: "jsonschema".into(),
+        schema_data: serde_json::to_vec(&schema).unwrap_or_default(),
+        message_encoding: "json".into(),
+    }
+}
+
+/// A channel of a Foxglove schema, protobuf-encoded (the schema from the `foxglove` crate).
+fn foxglove_channel<T: Encode>(topic: &'static str) -> ChannelSpec {
+    let schema = T::get_schema().expect("every foxglove message type has a schema");
+    ChannelSpec {
+        topic,
+        schema_name: schema.name,
+        schema_encoding: schema.encoding,
+        schema_data: schema.data.into_owned(),
+        message_encoding: T::get_message_encoding(),
+    }
+}
+
+/// Every channel of a recording, in the order they are registered.
+pub fn channels() -> Vec<ChannelSpec> {
+    use foxglove::messages as fx;
     vec![
-        (RUN_INFO, "wbmpc.RunInfo", run_info()),
-        (JOINT_STATES, "wbmpc.JointStates", joint_states()),
-        (TRACKING, "wbmpc.Tracking", tracking()),
-        (TF, FRAME_TRANSFORMS, frame_transforms()),
-        (MPC_SOLUTION, "wbmpc.MpcSolution", mpc_solution()),
-        (MPC_WEIGHTS, "wbmpc.Weights", weights()),
-        (MPC_TASK_COSTS, "wbmpc.TaskCosts", task_costs()),
-        (STAGE, "wbmpc.Stage", stage()),
-        (DIAGNOSTICS, LOG, log()),
-        (CAMERA, COMPRESSED_IMAGE, compressed_image()),
-        (RUN_SUMMARY, "wbmpc.RunSummary", run_summary()),
+        json_channel(RUN_INFO, "wbmpc.RunInfo", run_info()),
+        json_channel(ROBOT_DESCRIPTION, STD_STRING, std_string()),
+        foxglove_channel::<fx::FrameTransforms>(TF_STATIC),
+        foxglove_channel::<fx::SceneUpdate>(WORLD_SCENE),
+        json_channel(JOINT_STATES, "wbmpc.JointStates", joint_states()),
+        json_channel(TRACKING, "wbmpc.Tracking", tracking()),
+        foxglove_channel::<fx::FrameTransforms>(TF),
+        foxglove_channel::<fx::JointStates>(FOXGLOVE_JOINT_STATES),
+        foxglove_channel::<fx::SceneUpdate>(MPC_PLAN),
+        json_channel(MPC_SOLUTION, "wbmpc.MpcSolution", mpc_solution()),
+        json_channel(MPC_WEIGHTS, "wbmpc.Weights", weights()),
+        json_channel(MPC_TASK_COSTS, "wbmpc.TaskCosts", task_costs()),
+        json_channel(STAGE, "wbmpc.Stage", stage()),
+        foxglove_channel::<fx::Log>(DIAGNOSTICS),
+        foxglove_channel::<fx::CompressedImage>(CAMERA),
+        json_channel(RUN_SUMMARY, "wbmpc.RunSummary", run_summary()),
     ]
+}
+
+fn std_string() -> Value {
+    json!({
+        "title": STD_STRING,
+        "description": "A string (here the robot's URDF)",
+        "type": "object",
+        "properties": {"data": {"type": "string"}}
+    })
 }
 
 fn time() -> Value {
@@ -80,86 +151,6 @@ fn vector3(title: &str, description: &str) -> Value {
             "x": {"type": "number", "description": "x coordinate length"},
             "y": {"type": "number", "description": "y coordinate length"},
             "z": {"type": "number", "description": "z coordinate length"}
-        }
-    })
-}
-
-/// The published foxglove.FrameTransforms JSON schema (same fields, types and titles).
-pub fn frame_transforms() -> Value {
-    let mut ts = time();
-    ts["description"] = json!("Timestamp of transform");
-    json!({
-        "title": FRAME_TRANSFORMS,
-        "description": "An array of FrameTransform messages",
-        "type": "object",
-        "properties": {
-            "transforms": {
-                "type": "array",
-                "description": "Array of transforms",
-                "items": {
-                    "title": "foxglove.FrameTransform",
-                    "description": "A transform between two reference frames in 3D space",
-                    "type": "object",
-                    "properties": {
-                        "timestamp": ts,
-                        "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
-                        "child_frame_id": {"type": "string", "description": "Name of the child frame"},
-                        "translation": vector3("foxglove.Vector3", "Translation component of the transform"),
-                        "rotation": {
-                            "title": "foxglove.Quaternion",
-                            "description": "Rotation component of the transform",
-                            "type": "object",
-                            "properties": {
-                                "x": {"type": "number", "description": "x value"},
-                                "y": {"type": "number", "description": "y value"},
-                                "z": {"type": "number", "description": "z value"},
-                                "w": {"type": "number", "description": "w value"}
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// The published foxglove.Log JSON schema.
-pub fn log() -> Value {
-    let mut ts = time();
-    ts["description"] = json!("Timestamp of log message");
-    let levels: Vec<Value> = ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"]
-        .iter()
-        .enumerate()
-        .map(|(i, t)| json!({"title": t, "const": i}))
-        .collect();
-    json!({
-        "title": LOG,
-        "description": "A log message",
-        "type": "object",
-        "properties": {
-            "timestamp": ts,
-            "level": {"title": "foxglove.LogLevel", "description": "Log level", "oneOf": levels},
-            "message": {"type": "string", "description": "Log message"},
-            "name": {"type": "string", "description": "Process or node name"},
-            "file": {"type": "string", "description": "Filename"},
-            "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"}
-        }
-    })
-}
-
-/// The published foxglove.CompressedImage JSON schema (with frame_id, as in current Foxglove schemas).
-pub fn compressed_image() -> Value {
-    let mut ts = time();
-    ts["description"] = json!("Timestamp of image");
-    json!({
-        "title": COMPRESSED_IMAGE,
-        "description": "A compressed image",
-        "type": "object",
-        "properties": {
-            "timestamp": ts,
-            "frame_id": {"type": "string", "description": "Frame of reference for the image"},
-            "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
-            "format": {"type": "string", "description": "Image format"}
         }
     })
 }
@@ -267,7 +258,8 @@ fn run_info() -> Value {
             "n_knots": {"type": "integer"},
             "state_names": strings(""),
             "control_names": strings(""),
-            "task_names": strings("")
+            "task_names": strings(""),
+            "format": {"type": "integer", "description": "the recording's channel layout (schema::RECORDING_FORMAT); absent in format 1"}
         }
     })
 }

@@ -58,6 +58,11 @@ fn counted(f: impl FnOnce()) -> u64 {
     n
 }
 
+fn empty_world() -> wbmpc_core::world::World {
+    let worlds = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/worlds");
+    wbmpc_core::world::World::load(worlds.join("empty.toml")).unwrap()
+}
+
 fn setup() -> (Arc<wbmpc_core::model::RobotModel>, RunInfo, Tick) {
     let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
     let model =
@@ -100,13 +105,14 @@ fn dropping_ticks_allocates_nothing() {
     let (release, hold) = std::sync::mpsc::channel();
     let capacity = 16;
     let mut rec = Recorder::create(
-        &path,
+        Some(&path),
         model,
+        &empty_world(),
         info,
         RecorderOptions {
             capacity,
             hold_consumer: Some(hold),
-            consumer_delay: None,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -133,7 +139,14 @@ fn dropping_ticks_allocates_nothing() {
 fn steady_recording_reuses_buffers() {
     let (model, info, src) = setup();
     let path = std::env::temp_dir().join(format!("wbmpc-noalloc-run-{}.mcap", std::process::id()));
-    let mut rec = Recorder::create(&path, model, info, RecorderOptions::default()).unwrap();
+    let mut rec = Recorder::create(
+        Some(&path),
+        model,
+        &empty_world(),
+        info,
+        RecorderOptions::default(),
+    )
+    .unwrap();
     for k in 0..100 {
         rec.record_with(sample(k, &src));
         std::thread::sleep(std::time::Duration::from_millis(1));

@@ -489,6 +489,11 @@ impl Session {
             .ee_reference()
             .map(|p| p.translation.vector.into());
         r.base_reference = base_reference(&self.params);
+        reference_paths(
+            &self.params,
+            &mut r.ee_reference_path,
+            &mut r.base_reference_path,
+        );
         r.manipulability = self
             .model
             .manipulability(&m.x.as_slice()[3..], 0.0, &mut self.kin);
@@ -537,6 +542,35 @@ impl Session {
     pub fn tick(&mut self, m: &Measurement) -> Result<TickOutput<'_>, SessionError> {
         self.prepare(m.t);
         self.feedback(m)
+    }
+}
+
+/// The references over the horizon of the first EE-pose task and the first base-position task that
+/// are weighted at some knot (into reused buffers: cleared, then one entry per knot).
+fn reference_paths(params: &HorizonParams, ee: &mut Vec<[f64; 3]>, base: &mut Vec<[f64; 2]>) {
+    ee.clear();
+    base.clear();
+    for (i, refs) in params.refs.iter().enumerate() {
+        if !params.weights.row(TaskId(i)).iter().any(|w| *w > 0.0) {
+            continue;
+        }
+        match refs.first() {
+            Some(TaskReference::Pose(_)) if ee.is_empty() => {
+                ee.extend(refs.iter().filter_map(|r| match r {
+                    TaskReference::Pose(p) => {
+                        Some([p.translation.x, p.translation.y, p.translation.z])
+                    }
+                    _ => None,
+                }))
+            }
+            Some(TaskReference::Position2(_)) if base.is_empty() => {
+                base.extend(refs.iter().filter_map(|r| match r {
+                    TaskReference::Position2(p) => Some([p.x, p.y]),
+                    _ => None,
+                }))
+            }
+            _ => {}
+        }
     }
 }
 

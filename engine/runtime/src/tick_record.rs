@@ -75,6 +75,12 @@ pub struct TickRecord {
     pub ee_reference: Option<[f64; 3]>,
     /// base (x, y) reference at knot 0, when a base-position task is weighted there
     pub base_reference: Option<[f64; 2]>,
+    /// the EE position reference at every knot 0..N of the first EE task weighted anywhere on the
+    /// horizon (empty without one), world frame, m
+    pub ee_reference_path: Vec<[f64; 3]>,
+    /// the base (x, y) reference at every knot of the first base-position task weighted anywhere on
+    /// the horizon (empty without one), m
+    pub base_reference_path: Vec<[f64; 2]>,
     pub manipulability: f64,
     pub base_speed_mps: f64,
     /// smallest distance between the robot's collision shapes and the world's obstacles, m (+inf
@@ -123,6 +129,8 @@ impl Default for TickRecord {
             ee_position: [0.0; 3],
             ee_reference: None,
             base_reference: None,
+            ee_reference_path: Vec::new(),
+            base_reference_path: Vec::new(),
             manipulability: f64::NAN,
             base_speed_mps: 0.0,
             clearance_m: f64::INFINITY,

@@ -40,13 +40,19 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let i = &d.info;
     let (t0, t1) = (d.ticks[0].t, d.ticks[d.ticks.len() - 1].t);
     say!(
-        "{}: {} on robot {} ({} sim, world '{}'), {} ticks from {t0:.2} s to {t1:.2} s",
+        "{}: {} on robot {} ({} sim, world '{}'), {} ticks from {t0:.2} s to {t1:.2} s (recording format {}{})",
         file.display(),
         i.behaviour,
         i.robot,
         i.sim,
         i.world,
-        d.ticks.len()
+        d.ticks.len(),
+        rec.format,
+        if rec.format < wbmpc_record::schema::RECORDING_FORMAT {
+            ": an older one, all JSON, without the 3-D scene; read as it is"
+        } else {
+            ""
+        }
     );
     say!("channels:");
     for c in &rec.channels {

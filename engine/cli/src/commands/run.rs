@@ -114,6 +114,11 @@ pub struct RunArgs {
     /// do not record the run
     #[arg(long, conflicts_with = "record")]
     pub no_record: bool,
+    /// serve the run live to Foxglove (open connection > Foxglove WebSocket > ws://127.0.0.1:PORT) while
+    /// it goes: the recording's channels over the Foxglove WebSocket protocol on 127.0.0.1 (default port
+    /// 8765, 0: any free port); add --realtime to watch a kinematic run at real speed
+    #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "8765")]
+    pub live: Option<u16>,
     /// save a chase-camera GIF of the run as run.gif in the run folder (needs --sim pybullet)
     #[arg(long)]
     pub video: bool,
@@ -153,6 +158,7 @@ impl Default for RunArgs {
             gui: false,
             record: None,
             no_record: false,
+            live: None,
             video: false,
             video_fps: 10.0,
         }
@@ -402,9 +408,14 @@ pub fn run_until(
     let mut recording = crate::recording::RunRecording::start(
         crate::recording::record_path(args, &out_dir).as_deref(),
         model.clone(),
+        &world,
         record_info,
         args.max_duration_s,
-        wbmpc_record::RecorderOptions::default(),
+        wbmpc_record::RecorderOptions {
+            live: args.live,
+            mesh_search: crate::recording::mesh_search(),
+            ..Default::default()
+        },
     )?;
     if let Some(sink) = &video {
         // the GIF, and the same frames as PNG on the recording's /camera/chase
