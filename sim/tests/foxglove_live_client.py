@@ -1,5 +1,6 @@
 """A client of wbmpc's live view (`wbmpc run --live`), written against the Foxglove WebSocket protocol
-(foxglove.websocket.v1) with the `websockets` package, and decoding with Foxglove's own protobuf classes.
+(subprotocol foxglove.sdk.v1, the protocol formerly named
+foxglove.websocket.v1) with the `websockets` package, and decoding with Foxglove's own protobuf classes.
 
 `python foxglove_live_client.py ws://127.0.0.1:PORT [TOPIC [N]]` connects, subscribes to TOPIC (default /tf)
 and prints a JSON summary once N messages (default 20) arrived: the advertised channels, the server's
@@ -25,9 +26,9 @@ import websockets
 from google.protobuf.json_format import MessageToDict
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_mcap_reader import ROOT, _wbmpc_binary, foxglove_class  # noqa: E402
+from test_mcap_reader import ROOT, _wbmpc_binary, cdr_string, foxglove_class  # noqa: E402
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+SUBPROTOCOL = "foxglove.sdk.v1"  # the foxglove crate 0.30 speaks this name of the protocol (foxglove.websocket.v1 before)
 MESSAGE_DATA, TIME = 0x01, 0x02
 
 
@@ -71,6 +72,8 @@ async def _receive(url: str, topics: list[str], n: int, timeout_s: float) -> dic
                     m = foxglove_class(ch["schemaName"])()
                     m.ParseFromString(payload)
                     decoded = MessageToDict(m, preserving_proto_field_name=True)
+                elif ch["encoding"] == "cdr":
+                    decoded = {"data": cdr_string(payload)}
                 else:
                     decoded = json.loads(payload)
                 topic = ch["topic"]

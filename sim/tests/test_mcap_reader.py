@@ -2,7 +2,7 @@
 (`foxglove-schemas-protobuf`), not the Rust crates that wrote them.
 
 `python test_mcap_reader.py FILE.mcap` prints a JSON summary (per topic: schema name and encoding, message
-encoding, message count; the summary section's own counts; every JSON message parsed, every foxglove.*
+encoding, message count; the summary section's own counts; every JSON message parsed, the CDR URDF read, every foxglove.*
 message decoded by the class of its schema and checked to re-encode to the same bytes; the first /tf,
 /tf_static, /world/scene and /mpc/plan messages and the URDF's size), which the Rust integration test
 tests/integration/record.rs checks. As a pytest module it records short kinematic runs with the wbmpc binary
@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import struct
 import subprocess
 import sys
 import tempfile
@@ -36,6 +37,14 @@ def foxglove_class(schema_name: str):
     return getattr(importlib.import_module(f"foxglove_schemas_protobuf.{name}_pb2"), name)
 
 
+def cdr_string(data: bytes) -> str:
+    """The text of a ROS 2 std_msgs/msg/String in little-endian CDR (encapsulation header, length with NUL)."""
+    assert data[:4] == b"\x00\x01\x00\x00", data[:4]
+    (n,) = struct.unpack_from("<I", data, 4)
+    assert len(data) == 8 + n and data[-1] == 0
+    return data[8:8 + n - 1].decode()
+
+
 def summarize(path: str | os.PathLike) -> dict:
     topics: dict[str, dict] = {}
     first: dict[str, dict] = {}
@@ -57,10 +66,13 @@ def summarize(path: str | os.PathLike) -> dict:
             })
             t["count"] += 1
             if channel.message_encoding == "json":
-                payload = json.loads(message.data)  # every JSON message must parse
-                if channel.topic == "/robot_description":
-                    urdf_chars = len(payload["data"])
-                    assert payload["data"].lstrip().startswith("<?xml") and "<robot" in payload["data"]
+                json.loads(message.data)  # every JSON message must parse
+            elif channel.message_encoding == "cdr":
+                assert (channel.topic, schema.name, schema.encoding) == ("/robot_description", "std_msgs/msg/String",
+                                                                          "ros2msg")
+                urdf = cdr_string(message.data)
+                urdf_chars = len(urdf)
+                assert urdf.lstrip().startswith("<?xml") and "<robot" in urdf
             else:
                 assert channel.message_encoding == "protobuf", channel.message_encoding
                 assert schema.name.startswith("foxglove."), schema.name
@@ -121,7 +133,8 @@ def test_a_short_kinematic_run_reads_back_with_every_channel():
         assert s["topics"][topic]["message_encoding"] == "protobuf", topic
     for topic in ["/robot/joint_states", "/mpc/solution", "/run/info"]:
         assert s["topics"][topic]["message_encoding"] == "json"
-    assert s["topics"]["/robot_description"]["schema"] == "std_msgs/String"
+    assert s["topics"]["/robot_description"]["schema"] == "std_msgs/msg/String"
+    assert s["topics"]["/robot_description"]["message_encoding"] == "cdr"
     assert s["urdf_chars"] > 1000
     assert s["topics"]["/run/summary"]["count"] == 1
     assert s["summary_channel_counts"]["/tf"] == ticks

@@ -99,7 +99,6 @@ fn a_short_kinematic_run_is_read_back_by_the_python_mcap_package() {
     }
     let names: Vec<(&str, &str)> = [
         ("/robot/joint_states", "wbmpc.JointStates"),
-        ("/robot_description", "std_msgs/String"),
         ("/mpc/solution", "wbmpc.MpcSolution"),
         ("/mpc/weights", "wbmpc.Weights"),
         ("/mpc/task_costs", "wbmpc.TaskCosts"),
@@ -113,6 +112,10 @@ fn a_short_kinematic_run_is_read_back_by_the_python_mcap_package() {
         assert_eq!(topics[topic]["schema_encoding"], "jsonschema", "{topic}");
         assert_eq!(topics[topic]["message_encoding"], "json", "{topic}");
     }
+    let urdf = &topics["/robot_description"];
+    assert_eq!(urdf["schema"], "std_msgs/msg/String");
+    assert_eq!(urdf["schema_encoding"], "ros2msg");
+    assert_eq!(urdf["message_encoding"], "cdr");
     for topic in wbmpc_record::schema::AT_START {
         assert_eq!(topics[topic]["count"], 1, "{topic}");
     }

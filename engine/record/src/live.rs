@@ -21,6 +21,8 @@ pub const DEFAULT_PORT: u16 = 8765;
 
 /// A running live server and its channels.
 pub struct LiveServer {
+    /// owns the channels: they close when it is dropped
+    _context: Arc<Context>,
     handle: Option<foxglove::WebSocketServerHandle>,
     port: u16,
     channels: BTreeMap<&'static str, Arc<RawChannel>>,
@@ -60,6 +62,7 @@ impl LiveServer {
             .start_blocking()
             .map_err(|e| err(e.to_string()))?;
         Ok(LiveServer {
+            _context: ctx,
             port: handle.port(),
             handle: Some(handle),
             channels: by_topic,

@@ -140,6 +140,12 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
             }
             continue;
         }
+        if m.channel.message_encoding == "cdr" && topic == schema::ROBOT_DESCRIPTION {
+            rec.scene.urdf = schema::cdr_string_text(&m.data)
+                .ok_or_else(|| bad("is not a std_msgs/msg/String"))?
+                .to_string();
+            continue;
+        }
         if m.channel.message_encoding != "json" {
             continue;
         }
@@ -160,9 +166,6 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                 rec.data.info = serde_json::from_value::<RunInfo>(v)
                     .map_err(|e| rerr(format!("{topic}: {e}")))?;
                 has_info = true;
-            }
-            schema::ROBOT_DESCRIPTION => {
-                rec.scene.urdf = v["data"].as_str().unwrap_or_default().to_string();
             }
             schema::RUN_SUMMARY => {
                 if !v["metrics"].is_null() {

@@ -482,8 +482,8 @@ impl Logger {
         let mut info = serde_json::to_value(&self.info).unwrap_or(Value::Null);
         info["format"] = json!(schema::RECORDING_FORMAT);
         self.put_json(schema::RUN_INFO, 0.0, &info)?;
-        let urdf = json!({"data": self.description.urdf});
-        self.put_json(schema::ROBOT_DESCRIPTION, 0.0, &urdf)?;
+        let urdf = schema::cdr_string(&self.description.urdf);
+        self.put(schema::ROBOT_DESCRIPTION, 0.0, &urdf)?;
         let statics = self.frames.static_transforms();
         self.put_proto(schema::TF_STATIC, 0.0, &statics)?;
         let scene = std::mem::take(&mut self.scene);

@@ -1,8 +1,8 @@
 //! Topic and schema names of a wbmpc recording and what each channel holds. The Foxglove channels
 //! (`/tf`, `/tf_static`, `/joint_states`, `/world/scene`, `/mpc/plan`, `/diagnostics`, `/camera/chase`) use
 //! the Foxglove schemas encoded as protobuf (the `foxglove` crate's), which Foxglove's 3-D, Log and Image
-//! panels and Rerun's MCAP import decode; `/robot_description` is a `std_msgs/String` in JSON (the URDF,
-//! which Foxglove's 3-D panel draws); the rest are wbmpc's own (`wbmpc.*`), plain JSON that the Plot and
+//! panels and Rerun's MCAP import decode; `/robot_description` is a ROS 2 `std_msgs/msg/String` in CDR
+//! (the URDF, which Foxglove's 3-D panel and Rerun's MCAP importer turn into the robot); the rest are wbmpc's own (`wbmpc.*`), plain JSON that the Plot and
 //! Raw Messages panels show.
 use foxglove::Encode;
 use serde_json::{json, Value};
@@ -49,8 +49,9 @@ pub const LOG: &str = "foxglove.Log";
 pub const COMPRESSED_IMAGE: &str = "foxglove.CompressedImage";
 pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
 pub const FOXGLOVE_JOINT_STATES_SCHEMA: &str = "foxglove.JointStates";
-/// the schema name Foxglove's 3-D panel looks for on a `.../robot_description` topic
-pub const STD_STRING: &str = "std_msgs/String";
+/// the schema of a `.../robot_description` topic that Foxglove's 3-D panel and Rerun's MCAP importer
+/// both read (Rerun: only in ROS 2's CDR encoding)
+pub const STD_STRING: &str = "std_msgs/msg/String";
 
 /// foxglove.Log levels
 pub const LOG_INFO: u8 = 2;
@@ -96,7 +97,13 @@ pub fn channels() -> Vec<ChannelSpec> {
     use foxglove::messages as fx;
     vec![
         json_channel(RUN_INFO, "wbmpc.RunInfo", run_info()),
-        json_channel(ROBOT_DESCRIPTION, STD_STRING, std_string()),
+        ChannelSpec {
+            topic: ROBOT_DESCRIPTION,
+            schema_name: STD_STRING.into(),
+            schema_encoding: "ros2msg".into(),
+            schema_data: b"string data".to_vec(),
+            message_encoding: "cdr".into(),
+        },
         foxglove_channel::<fx::FrameTransforms>(TF_STATIC),
         foxglove_channel::<fx::SceneUpdate>(WORLD_SCENE),
         json_channel(JOINT_STATES, "wbmpc.JointStates", joint_states()),
@@ -114,13 +121,34 @@ pub fn channels() -> Vec<ChannelSpec> {
     ]
 }
 
-fn std_string() -> Value {
-    json!({
-        "title": STD_STRING,
-        "description": "A string (here the robot's URDF)",
-        "type": "object",
-        "properties": {"data": {"type": "string"}}
-    })
+/// A ROS 2 `std_msgs/msg/String` in CDR (little endian): the encapsulation header, the length with the
+/// terminating NUL, the bytes, the NUL.
+pub fn cdr_string(text: &str) -> Vec<u8> {
+    let mut out = Vec::with_capacity(text.len() + 9);
+    out.extend_from_slice(&[0, 1, 0, 0]);
+    out.extend_from_slice(&(text.len() as u32 + 1).to_le_bytes());
+    out.extend_from_slice(text.as_bytes());
+    out.push(0);
+    out
+}
+
+/// The text of a CDR `std_msgs/msg/String` (None if it is not one).
+pub fn cdr_string_text(data: &[u8]) -> Option<&str> {
+    let len = u32::from_le_bytes(data.get(4..8)?.try_into().ok()?) as usize;
+    let bytes = data.get(8..8 + len.checked_sub(1)?)?;
+    std::str::from_utf8(bytes).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cdr_strings_round_trip() {
+        let data = super::cdr_string("<robot/>");
+        assert_eq!(&data[..8], &[0, 1, 0, 0, 9, 0, 0, 0]);
+        assert_eq!(*data.last().unwrap(), 0);
+        assert_eq!(super::cdr_string_text(&data), Some("<robot/>"));
+        assert_eq!(super::cdr_string_text(&data[..6]), None);
+    }
 }
 
 fn time() -> Value {
