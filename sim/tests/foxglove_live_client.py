@@ -2,8 +2,8 @@
 (subprotocol foxglove.sdk.v1, the protocol formerly named
 foxglove.websocket.v1) with the `websockets` package, and decoding with Foxglove's own protobuf classes.
 
-`python foxglove_live_client.py ws://127.0.0.1:PORT [TOPIC [N]]` connects, subscribes to TOPIC (default /tf)
-and prints a JSON summary once N messages (default 20) arrived: the advertised channels, the server's
+`python foxglove_live_client.py ws://127.0.0.1:PORT [TOPIC:N,...]` connects, subscribes to each TOPIC (default
+/tf:20) and prints a JSON summary once N messages of each arrived (or after 20 s): the advertised channels, the server's
 capabilities, the messages received per topic, the first one decoded, and the server time seen. The Rust
 test tests/integration/record.rs runs it against a live run; as a pytest module it starts one itself.
 """
@@ -32,7 +32,8 @@ SUBPROTOCOL = "foxglove.sdk.v1"  # the foxglove crate 0.30 speaks this name of t
 MESSAGE_DATA, TIME = 0x01, 0x02
 
 
-async def _receive(url: str, topics: list[str], n: int, timeout_s: float) -> dict:
+async def _receive(url: str, wanted: dict[str, int], timeout_s: float) -> dict:
+    topics = list(wanted)
     out = {"server_info": None, "channels": {}, "received": {}, "first": {}, "time_ns": None, "error": None}
     async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=timeout_s) as ws:
         assert ws.subprotocol == SUBPROTOCOL, ws.subprotocol
@@ -79,13 +80,14 @@ async def _receive(url: str, topics: list[str], n: int, timeout_s: float) -> dic
                 topic = ch["topic"]
                 out["received"][topic] = out["received"].get(topic, 0) + 1
                 out["first"].setdefault(topic, decoded)
-                if all(out["received"].get(t, 0) >= n for t in topics):
+                if all(out["received"].get(t, 0) >= n for t, n in wanted.items()):
                     break
     return out
 
 
-def receive(url: str, topics: list[str], n: int = 20, timeout_s: float = 20.0) -> dict:
-    return asyncio.run(_receive(url, topics, n, timeout_s))
+def receive(url: str, wanted: dict[str, int], timeout_s: float = 20.0) -> dict:
+    """Subscribe to the topics of `wanted` and read until each has its count of messages."""
+    return asyncio.run(_receive(url, wanted, timeout_s))
 
 
 def test_a_live_run_serves_tf_to_a_foxglove_websocket_client(tmp_path):
@@ -104,8 +106,7 @@ def test_a_live_run_serves_tf_to_a_foxglove_websocket_client(tmp_path):
         assert url, "no live view line on stderr"
         # keep reading stderr so that the run never blocks on a full pipe
         threading.Thread(target=run.stderr.read, daemon=True).start()
-        s = receive(url, ["/tf", "/robot_description"], n=1)
-        s2 = receive(url, ["/tf"], n=20)
+        s = receive(url, {"/tf": 20, "/robot_description": 1})
     finally:
         run.wait(timeout=60)
     assert "time" in [c.lower() for c in s["server_info"]["capabilities"]]
@@ -114,9 +115,9 @@ def test_a_live_run_serves_tf_to_a_foxglove_websocket_client(tmp_path):
     tf = s["first"]["/tf"]["transforms"]
     assert (tf[0]["parent_frame_id"], tf[0]["child_frame_id"]) == ("world", "base_link")
     assert "<robot" in s["first"]["/robot_description"]["data"]
-    assert s2["received"]["/tf"] >= 20
+    assert s["received"]["/tf"] >= 20
 
 
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    print(json.dumps(receive(args[0], [args[1] if len(args) > 1 else "/tf"], int(args[2]) if len(args) > 2 else 20)))
+    spec = sys.argv[2] if len(sys.argv) > 2 else "/tf:20"
+    print(json.dumps(receive(sys.argv[1], {t: int(n) for t, n in (w.rsplit(":", 1) for w in spec.split(","))})))

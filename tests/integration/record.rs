@@ -306,7 +306,9 @@ fn plot_renders_every_figure_from_a_run_folder_as_png_and_svg() {
         png_dir.as_os_str(),
     ]);
     let listed: Vec<&str> = stdout.lines().collect();
-    assert_eq!(listed.len(), 7);
+    assert_eq!(listed.len(), 8, "7 figures and the 3-D view: {stdout}");
+    let scene = std::fs::read(png_dir.join("scene.png")).unwrap();
+    assert!(scene.len() > 20_000, "scene.png is {} bytes", scene.len());
     for name in [
         "ee_tracking",
         "base_tracking",
@@ -713,21 +715,18 @@ fn the_live_view_serves_tf_to_a_foxglove_websocket_client_while_the_run_goes() {
     let url = rx
         .recv_timeout(std::time::Duration::from_secs(60))
         .expect("the run prints its live view address");
-    let client = |topic: &str, n: &str| -> Value {
-        let out = std::process::Command::new(venv_python())
-            .arg(root().join("sim/tests/foxglove_live_client.py"))
-            .args([url.as_str(), topic, n])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "live client: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        serde_json::from_slice(&out.stdout).unwrap()
-    };
-    let tf = client("/tf", "20");
-    let urdf = client("/robot_description", "1");
+    let out = std::process::Command::new(venv_python())
+        .arg(root().join("sim/tests/foxglove_live_client.py"))
+        .args([url.as_str(), "/tf:20,/robot_description:1"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "live client: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let tf: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let urdf = &tf;
     let status = run.wait().unwrap();
     assert!(matches!(status.code(), Some(0) | Some(1)), "{status:?}");
     assert_eq!(
