@@ -109,12 +109,29 @@ fn box_faces(at: &Isometry3<f64>, size: [f64; 3], rgb: [f64; 3], out: &mut Vec<F
             (1., -1., -1.),
         ],
     ];
+    // large faces in tiles of at most TILE_M, so that sorting by depth stays right next to small ones
     for q in quads {
-        out.push(Face {
-            points: q.iter().map(|&(x, y, z)| corner(x, y, z)).collect(),
-            rgb,
-        });
+        let [a, b, _, d] = q.map(|(x, y, z)| corner(x, y, z));
+        let (u, v) = (b - a, d - a);
+        let (nu, nv) = (tiles(u.norm()), tiles(v.norm()));
+        for i in 0..nu {
+            for j in 0..nv {
+                let at = |di: usize, dj: usize| {
+                    a + u * ((i + di) as f64 / nu as f64) + v * ((j + dj) as f64 / nv as f64)
+                };
+                out.push(Face {
+                    points: vec![at(0, 0), at(1, 0), at(1, 1), at(0, 1)],
+                    rgb,
+                });
+            }
+        }
     }
+}
+
+/// Tiles of a box face edge of `len` m.
+fn tiles(len: f64) -> usize {
+    const TILE_M: f64 = 0.25;
+    ((len / TILE_M).ceil() as usize).clamp(1, 40)
 }
 
 /// A cylinder along its z axis (`radius_xy` per axis), centred at `at`, as a 16-sided prism.
@@ -315,16 +332,35 @@ pub fn draw_scene(
     let meshes = robot_faces(&scene.urdf, &poses, &mut faces).map_err(perr)?;
     scene_faces(&scene.world, &poses, &mut faces);
 
-    // look at the robot from behind its left shoulder, 30 degrees above
+    // look down at the robot and what it works on (the door, if any) from behind its right shoulder
     let base = poses.get("base_link").copied().unwrap_or_else(|| {
         edges
             .first()
             .and_then(|e| poses.get(&e.child_frame_id).copied())
             .unwrap_or_else(Isometry3::identity)
     });
-    let target = base * Point3::new(0.9, 0.0, 0.6);
-    let yaw = base.rotation.euler_angles().2 + 2.35;
-    let (dist, elev) = (4.6, 0.5_f64);
+    let ahead = base * Point3::new(0.8, 0.0, 0.5);
+    let target = match poses.get("door/frame") {
+        Some(door) => Point3::from(
+            (ahead.coords + door.translation.vector) * 0.5 + Vector3::new(0.0, 0.0, 0.25),
+        ),
+        None => ahead,
+    };
+    // from the side the robot started on (a door's swing side), 35 degrees off that line
+    let start = scene
+        .tf
+        .values()
+        .next()
+        .and_then(|f| f.transforms.first())
+        .map(|t| iso(t).translation.vector);
+    let back = start
+        .map(|s| s - target.coords)
+        .filter(|d| d.xy().norm() > 0.3);
+    let yaw = match back {
+        Some(d) => d.y.atan2(d.x) - 0.6,
+        None => base.rotation.euler_angles().2 + std::f64::consts::PI - 0.6,
+    };
+    let (dist, elev) = (6.5, 0.7_f64);
     let eye =
         target + Vector3::new(yaw.cos() * elev.cos(), yaw.sin() * elev.cos(), elev.sin()) * dist;
     let cam = Camera::new(eye, target);
