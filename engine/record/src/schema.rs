@@ -139,18 +139,6 @@ pub fn cdr_string_text(data: &[u8]) -> Option<&str> {
     std::str::from_utf8(bytes).ok()
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn cdr_strings_round_trip() {
-        let data = super::cdr_string("<robot/>");
-        assert_eq!(&data[..8], &[0, 1, 0, 0, 9, 0, 0, 0]);
-        assert_eq!(*data.last().unwrap(), 0);
-        assert_eq!(super::cdr_string_text(&data), Some("<robot/>"));
-        assert_eq!(super::cdr_string_text(&data[..6]), None);
-    }
-}
-
 fn time() -> Value {
     json!({
         "type": "object",
@@ -310,4 +298,16 @@ fn run_summary() -> Value {
             }
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cdr_strings_round_trip() {
+        let data = super::cdr_string("<robot/>");
+        assert_eq!(&data[..8], &[0, 1, 0, 0, 9, 0, 0, 0]);
+        assert_eq!(*data.last().unwrap(), 0);
+        assert_eq!(super::cdr_string_text(&data), Some("<robot/>"));
+        assert_eq!(super::cdr_string_text(&data[..6]), None);
+    }
 }
