@@ -105,6 +105,37 @@ def test_grasp_far_from_the_handle_does_not_grasp(make_sim):
     assert max(states[-1]["gripper_m"]) < 0.002  # the fingers closed on nothing
 
 
+def test_the_fingers_report_moving_then_at_rest_and_a_held_handle(make_sim):
+    """The state's "gripper" is "closing" while the fingers move and "closed" once they stop on the bar; the handle
+    is held; opening lets go at once and reports "opening" until the fingers are open again."""
+    sim = make_sim("door")
+    ik = ArmIk(sim, rest=SEED)
+    d = sim.world.door
+    hp, hq = d.world_from_handle(0.0)
+    st = _grasp_at(sim, ik, 0.0)  # closes at its first tick, then 0.59 s
+    assert st["gripper"] == "closed" and st["grasped"]
+    states = [track(sim, ik, st, hp, hq, gripper="open")]
+    for _ in range(100):
+        states.append(track(sim, ik, states[-1], hp, hq))
+    assert not states[0]["grasped"], "opening releases the handle at once"
+    kinds = [s["gripper"] for s in states]
+    assert kinds[0] == "opening" and kinds[-1] == "open", kinds
+    opened_at = kinds.index("open")
+    assert 3 <= opened_at < 80, kinds
+    assert min(states[opened_at]["gripper_m"]) > 0.035  # at rest because open, not stuck
+    ik.close()
+
+
+def test_closing_on_nothing_holds_nothing_but_the_fingers_come_to_rest(make_sim):
+    sim = make_sim("door")
+    x = [0.0, 0.0, 0.0] + SEED
+    sim.reset(x)
+    states = _hold(sim, x, 80, gripper="close")
+    kinds = [s["gripper"] for s in states]
+    assert kinds[0] == "closing" and kinds[-1] == "closed", kinds
+    assert not any(s["grasped"] for s in states)
+
+
 def test_hand_scripted_opening_then_self_closing(make_sim):
     sim = make_sim("door")
     ik = ArmIk(sim, rest=SEED)

@@ -44,6 +44,10 @@ OMNI_TWIST_MAX = 5.0  # m/s and rad/s: far beyond any mobile base; refuses garba
 CONTACT_DISTANCE_M = 5e-4  # contact points farther apart than this (and carrying no force) are not reported
 GRASP_WINDOW_S = 0.6  # after a close command, grasp as soon as the EE is within tolerance for this long
 GRASP_MAX_FORCE_N = 2000.0
+# The fingers are at rest once every one moves slower than this (m/s or rad/s) for FINGER_REST_S after a command:
+# at their target, or stopped on what they close on. The engine's `gripper_open()` / `gripper_closed()` wait for it.
+FINGER_REST_SPEED = 0.005
+FINGER_REST_S = 0.02
 # slack on command validation: references may sit this far outside a limit (the engine's plan starts at
 # a measured state, which the engine accepts up to JOINT_LIMIT_TOLERANCE_RAD past a soft limit; the
 # engine passes that value at start, this is the default for Python callers)
@@ -266,6 +270,7 @@ class Sim:
         self._grasp_constraint = None
         self._grasp_window_steps = 0
         self._gripper_target = robot.gripper_open
+        self._finger_rest_steps = 0  # physics steps the fingers have been at rest since the last command
         self._wall_clock = None
 
     # ---- construction
@@ -512,6 +517,7 @@ class Sim:
         for w in self.wheels:
             c.resetJointState(self.robot, w.index, 0.0, 0.0)
         self._gripper_target = self.robot_file.gripper_open
+        self._finger_rest_steps = round(FINGER_REST_S / DT_PHYSICS)
         for f in self.fingers:
             c.resetJointState(self.robot, f.index, self._gripper_target, 0.0)
         if self.door is not None:
@@ -547,11 +553,43 @@ class Sim:
             "base_velocity": list(v_lin) + list(v_ang),
             "world_joints": {DOOR_HINGE: self.door_angle()} if self.door is not None else {},
             "world_joint_rates": {DOOR_HINGE: self.door_rate()} if self.door is not None else {},
-            "grasped": self._grasp_constraint is not None,
+            "grasped": self.holds_object(),
+            "gripper": self.gripper_state(),
             "gripper_m": [s[0] for s in c.getJointStates(self.robot, self._finger_idx)] if self.fingers else [],
             "contacts": self.contacts(),
         }
         return out
+
+    def gripper_state(self) -> str:
+        """"open" / "closed" once the fingers are at rest after a command, "opening" / "closing" while they move."""
+        closing = self.fingers and self._gripper_target == self.robot_file.gripper_closed
+        at_rest = self._finger_rest_steps >= round(FINGER_REST_S / DT_PHYSICS)
+        if closing:
+            return "closed" if at_rest else "closing"
+        return "open" if at_rest else "opening"
+
+    def holds_object(self) -> bool:
+        """An object is held: the grasp constraint on the door handle, or the closed fingers each touching the same
+        body other than the robot and the floor."""
+        if self._grasp_constraint is not None:
+            return True
+        if not self.fingers or self._gripper_target != self.robot_file.gripper_closed:
+            return False
+        touched = []
+        for f in self._finger_idx:
+            bodies = set()
+            for cp in self.c.getContactPoints(bodyA=self.robot, linkIndexA=f):
+                if cp[2] not in (self.robot, self.floor) and (cp[8] <= CONTACT_DISTANCE_M or cp[9] > 0.0):
+                    bodies.add(cp[2])
+            touched.append(bodies)
+        return bool(set.intersection(*touched))
+
+    def _track_fingers(self):
+        if not self._finger_idx:
+            self._finger_rest_steps += 1
+            return
+        speeds = [abs(st[1]) for st in self.c.getJointStates(self.robot, self._finger_idx)]
+        self._finger_rest_steps = self._finger_rest_steps + 1 if max(speeds) < FINGER_REST_SPEED else 0
 
     def contacts(self) -> list[dict]:
         """Robot links touching anything, summed normal force per (link, other). Wheels and casters on the floor
@@ -622,10 +660,14 @@ class Sim:
             raise CommandError(f"dt = {dt} s must be a multiple of {DT_PHYSICS} s between 1 and 1000 steps")
         c = self.c
         if gripper == "close":
+            if self._gripper_target != self.robot_file.gripper_closed:
+                self._finger_rest_steps = 0
             self._gripper_target = self.robot_file.gripper_closed
             self._grasp_window_steps = round(GRASP_WINDOW_S / DT_PHYSICS)
         elif gripper == "open":
             self.release()
+            if self._gripper_target != self.robot_file.gripper_open:
+                self._finger_rest_steps = 0
             self._gripper_target = self.robot_file.gripper_open
         self._apply_fingers()
         nb = self.nu - self.nq
@@ -712,6 +754,7 @@ class Sim:
                 item[2] -= 1
             self._pending_forces = [f for f in self._pending_forces if f[2] > 0]
         c.stepSimulation()
+        self._track_fingers()
         self._steps += 1
         self.t = self._steps * DT_PHYSICS
         if self.realtime:

@@ -1,4 +1,5 @@
 //! Integration tests of wbmpc: one binary, one module per concern.
+mod behaviour_language;
 mod behaviour_reload;
 mod common;
 mod controller;

@@ -4,7 +4,7 @@
 use crate::compile::BehaviourEngine;
 use crate::context::ScriptContext;
 use crate::error::{Origin, ScriptError, ScriptErrorKind};
-use crate::plan::{EndRule, GripperCommand, Plan};
+use crate::plan::{short, EndRule, GripperCommand, Plan};
 use crate::runner::{Observation, PlanRunner, StageEvent};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -40,6 +40,8 @@ pub struct CheckReport {
     pub duration_s: Option<f64>,
     /// horizons sampled and checked
     pub horizons_checked: usize,
+    /// what the compile warned about (a library folder without library.toml)
+    pub warnings: Vec<String>,
 }
 
 impl fmt::Display for CheckReport {
@@ -53,10 +55,15 @@ impl fmt::Display for CheckReport {
             self.tasks.len()
         )?;
         for t in &self.tasks {
-            writeln!(f, "  task {:<16} Q = {:?}", t.name, t.q_diag)?;
+            let q: Vec<String> = t.q_diag.iter().map(|q| short(*q)).collect();
+            writeln!(f, "  task {:<16} Q = [{}]", t.name, q.join(", "))?;
         }
         for s in &self.stages {
-            let tasks: Vec<String> = s.tasks.iter().map(|(n, w)| format!("{n} x{w}")).collect();
+            let tasks: Vec<String> = s
+                .tasks
+                .iter()
+                .map(|(n, w)| format!("{n} x{}", short(*w)))
+                .collect();
             let start = match (s.conditional_start, s.start_s.is_finite()) {
                 (false, true) => format!("{:>7.2} s", s.start_s),
                 (true, true) => format!(">= {:.2} s", s.start_s),
@@ -73,7 +80,7 @@ impl fmt::Display for CheckReport {
         match self.duration_s {
             Some(d) => writeln!(
                 f,
-                "  ends at {d:.2} s (dry run: conditions assumed to hold as early as allowed)"
+                "  ends at {d:.2} s (dry run: conditions assumed to hold as early as allowed, once the stage's tracks are done)"
             )?,
             None => writeln!(f, "  the last stage runs until stopped")?,
         }
@@ -81,7 +88,11 @@ impl fmt::Display for CheckReport {
             f,
             "  {} horizons sampled, all weights and references finite",
             self.horizons_checked
-        )
+        )?;
+        for w in &self.warnings {
+            write!(f, "\n  warning: {w}")?;
+        }
+        Ok(())
     }
 }
 
@@ -106,7 +117,9 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
         .map(|s| match &s.end {
             EndRule::Never => 1.0,
             EndRule::After(d) => *d,
-            EndRule::When { earliest, .. } => earliest + 1.0,
+            EndRule::When {
+                earliest, timeout, ..
+            } => earliest.max(timeout.min(s.tasks.iter().map(|t| t.reference.duration()).fold(0.0, f64::max))) + 1.0,
         })
         .sum();
     let names: Vec<String> = plan.tasks().iter().map(|t| t.name.clone()).collect();
@@ -216,12 +229,13 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
         stages,
         duration_s: duration,
         horizons_checked: horizons,
+        warnings: plan.warnings().to_vec(),
     })
 }
 
 fn reference_is_finite(r: &TaskReference) -> bool {
     match r {
-        TaskReference::Pose(p) => p
+        TaskReference::Pose(p) | TaskReference::PoseInBase(p) => p
             .translation
             .vector
             .iter()
@@ -235,13 +249,7 @@ fn reference_is_finite(r: &TaskReference) -> bool {
 
 /// Seconds as a person writes them: at most 3 decimals, no trailing zeros (24, 0.5, 1.125).
 fn seconds(s: f64) -> String {
-    let r = format!("{s:.3}");
-    let r = r.trim_end_matches('0').trim_end_matches('.');
-    if r == "-0" {
-        "0".into()
-    } else {
-        r.into()
-    }
+    short((s * 1000.0).round() / 1000.0)
 }
 
 #[cfg(test)]

@@ -87,6 +87,7 @@ impl BehaviourEngine {
         }
         plan.version = h;
         plan.files = files.into_iter().map(|(p, _)| p).collect();
+        plan.warnings = session.warnings();
         Ok(plan)
     }
 
@@ -487,6 +488,7 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
         files: Vec::new(),
         n_arm,
         n_base_u,
+        warnings: Vec::new(),
     })
 }
 
@@ -503,6 +505,10 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
         _ => None,
     });
     for t in tasks {
+        if let Reference::PoseInBase(track) = &t.reference {
+            check_reach_in_base(st, t, track, ctx)?;
+            continue;
+        }
         let Reference::Pose(track) = &t.reference else {
             continue;
         };
@@ -514,10 +520,11 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
                 return Err(validation(
                     at.clone(),
                     format!(
-                        "keypoint ({:.3}, {:.3}, {:.3}) at {time} s in stage '{}' is out of reach: {:.3} m {} the shoulder (at {:.3} m); the arm reaches {:.3} m",
+                        "keypoint ({:.3}, {:.3}, {:.3}) at {} s in stage '{}' is out of reach: {:.3} m {} the shoulder (at {:.3} m); the arm reaches {:.3} m",
                         p.x,
                         p.y,
                         p.z,
+                        short(time),
                         st.name,
                         dz.abs(),
                         if dz > 0.0 { "above" } else { "below" },
@@ -535,13 +542,37 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
                         return Err(validation(
                             at,
                             format!(
-                                "keypoint ({:.3}, {:.3}, {:.3}) at {time} s in stage '{}' is out of reach: {:.3} m from the base reference ({:.3}, {:.3}); the arm reaches {:.3} m there",
-                                p.x, p.y, p.z, st.name, horizontal + shoulder.xy().norm(), b.x, b.y, allowed + shoulder.xy().norm()
+                                "keypoint ({:.3}, {:.3}, {:.3}) at {} s in stage '{}' is out of reach: {:.3} m from the base reference ({:.3}, {:.3}); the arm reaches {:.3} m there",
+                                p.x, p.y, p.z, short(time), st.name, horizontal + shoulder.xy().norm(), b.x, b.y, allowed + shoulder.xy().norm()
                             ),
                         ));
                     }
                 }
             }
+        }
+    }
+    Ok(())
+}
+
+/// Base-relative EE keypoints are checked against the reach sphere itself: the base moves with them.
+fn check_reach_in_base(
+    st: &StageDef,
+    t: &StageTask,
+    track: &Track<nalgebra::Isometry3<f64>>,
+    ctx: &ScriptContext,
+) -> Result<(), ScriptError> {
+    let robot = &ctx.robot;
+    for (time, pose) in track.keypoints() {
+        let p = pose.translation.vector;
+        let d = (p - robot.base_from_shoulder).norm();
+        if d > robot.reach_m + 1e-9 {
+            return Err(validation(
+                t.origin.clone(),
+                format!(
+                    "keypoint ({:.3}, {:.3}, {:.3}) in the base frame at {} s in stage '{}' is out of reach: {:.3} m from the shoulder; the arm reaches {:.3} m",
+                    p.x, p.y, p.z, short(time), st.name, d, robot.reach_m
+                ),
+            ));
         }
     }
     Ok(())

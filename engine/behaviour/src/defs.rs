@@ -13,6 +13,8 @@ pub enum KeyValue {
     Vec3(Vector3<f64>),
     Vec2(Vector2<f64>),
     Num(f64),
+    /// one angle per arm joint (a posture)
+    Joints(Vec<f64>),
 }
 
 impl KeyValue {
@@ -22,6 +24,16 @@ impl KeyValue {
             KeyValue::Vec3(_) => "Vec3",
             KeyValue::Vec2(_) => "Vec2",
             KeyValue::Num(_) => "number",
+            KeyValue::Joints(_) => "joint array",
+        }
+    }
+    /// The position a keypoint stands for (for timing a path by speed), if it has one.
+    pub fn position(&self) -> Option<Vector3<f64>> {
+        match self {
+            KeyValue::Pose(p) => Some(p.translation.vector),
+            KeyValue::Vec3(v) => Some(*v),
+            KeyValue::Vec2(v) => Some(Vector3::new(v.x, v.y, 0.0)),
+            KeyValue::Num(_) | KeyValue::Joints(_) => None,
         }
     }
 }
@@ -36,14 +48,22 @@ pub enum SegDef {
         axis: Unit<Vector3<f64>>,
         angle: f64,
     },
+    /// the position turns about the axis, the orientation stays
+    Circle {
+        point: Vector3<f64>,
+        axis: Unit<Vector3<f64>>,
+        angle: f64,
+    },
     Wait,
 }
 
-/// `Track` in scripts: a start (None = measured at stage start) and timed segments.
+/// `Track` in scripts: a start (None = measured at stage start) and timed segments; `in_base`:
+/// the values are relative to the robot's base and move with it (EE tasks only).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackDef {
     pub start: Option<KeyValue>,
     pub segments: Vec<(f64, SegDef)>,
+    pub in_base: bool,
 }
 
 /// The marker returned by `previous()`: continue the previous stage's reference of the same task.

@@ -15,6 +15,8 @@ pub struct Plan {
     pub(crate) files: Vec<PathBuf>,
     pub(crate) n_arm: usize,
     pub(crate) n_base_u: usize,
+    /// what the compile warned about (a library without a manifest)
+    pub(crate) warnings: Vec<String>,
 }
 
 impl Plan {
@@ -46,6 +48,10 @@ impl Plan {
     }
     pub fn n_arm(&self) -> usize {
         self.n_arm
+    }
+    /// What the compile warned about (each also logged at WARN when it was compiled).
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
     }
     /// A reference of the right variant and size for `task` (to preallocate `HorizonParams`).
     pub fn placeholder_reference(&self, task: &TaskSpec) -> TaskReference {
@@ -174,26 +180,30 @@ impl WeightSchedule {
 /// The reference of one task in one stage.
 #[derive(Clone, Debug)]
 pub enum Reference {
-    /// EE pose (EePose, EePosition)
+    /// EE pose in the world (EePose, EePosition)
     Pose(Track<Isometry3<f64>>),
+    /// EE pose relative to the base, `base_from_ee`: it moves with the base (a carry pose, an
+    /// arm-only skill); a measured start is the EE measured relative to the base
+    PoseInBase(Track<Isometry3<f64>>),
     /// base (x, y)
     Position2(Track<Vector2<f64>>),
     /// base heading
     Heading(Track<f64>),
     /// constant wheel speeds / base velocities
     Velocity(DVector<f64>),
-    /// arm posture: fixed, or the one measured at stage start
-    Posture(Option<DVector<f64>>),
+    /// arm posture: a track of joint arrays (held, or lines between postures)
+    Posture(PostureTrack),
 }
 
 impl Reference {
     /// How long the reference moves after its anchor's start, s (0 for constant references).
     pub fn duration(&self) -> f64 {
         match self {
-            Reference::Pose(t) => t.duration(),
+            Reference::Pose(t) | Reference::PoseInBase(t) => t.duration(),
             Reference::Position2(t) => t.duration(),
             Reference::Heading(t) => t.duration(),
-            Reference::Velocity(_) | Reference::Posture(_) => 0.0,
+            Reference::Posture(t) => t.duration(),
+            Reference::Velocity(_) => 0.0,
         }
     }
 }
@@ -205,6 +215,60 @@ pub struct Track<V> {
     /// None = the value measured at the anchor stage's start
     pub start: Option<V>,
     pub segments: Vec<Segment<V>>,
+}
+
+/// An arm posture over time: a start (fixed, or None = measured at the anchor stage's start) and
+/// timed segments, each a straight line in joint space to a posture (`Some`) or a wait (`None`);
+/// after the last segment it holds its end. Joint arrays are not `Copy`, so it writes in place.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PostureTrack {
+    pub start: Option<DVector<f64>>,
+    pub segments: Vec<(f64, Option<DVector<f64>>)>,
+}
+
+impl PostureTrack {
+    /// Hold one posture (None: the one measured at the stage start).
+    pub fn hold(q: Option<DVector<f64>>) -> Self {
+        PostureTrack {
+            start: q,
+            segments: Vec::new(),
+        }
+    }
+    /// Total duration of the segments, s.
+    pub fn duration(&self) -> f64 {
+        self.segments.iter().map(|(d, _)| d).sum()
+    }
+    /// Write the posture `s` seconds after the anchor's start into `out` (same length as
+    /// `measured`, the posture measured then). No allocation.
+    pub fn write_at(&self, s: f64, measured: &DVector<f64>, out: &mut DVector<f64>) {
+        let mut from = self.start.as_ref().unwrap_or(measured);
+        let mut t0 = 0.0;
+        for (duration, to) in &self.segments {
+            let Some(to) = to else {
+                t0 += duration;
+                if s < t0 {
+                    break;
+                }
+                continue;
+            };
+            if s < t0 + duration {
+                let frac = if *duration > 0.0 {
+                    ((s - t0) / duration).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                for i in 0..out.len().min(from.len()).min(to.len()) {
+                    out[i] = from[i] + (to[i] - from[i]) * frac;
+                }
+                return;
+            }
+            from = to;
+            t0 += duration;
+        }
+        if out.len() == from.len() {
+            out.copy_from(from);
+        }
+    }
 }
 
 /// One piece of a track, `duration` seconds long.
@@ -226,6 +290,13 @@ pub enum SegmentKind<V> {
         axis: Unit<Vector3<f64>>,
         angle: f64,
     },
+    /// the position turns by `angle` about the axis through `point` along `axis`, the orientation
+    /// stays (a wipe along a circle)
+    Circle {
+        point: Vector3<f64>,
+        axis: Unit<Vector3<f64>>,
+        angle: f64,
+    },
     /// stay put
     Wait,
 }
@@ -235,6 +306,8 @@ pub trait TrackValue: Copy {
     fn lerp(&self, other: &Self, s: f64) -> Self;
     fn displaced(&self, d: &Vector3<f64>) -> Self;
     fn rotated_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self;
+    /// The position turned about the axis, the orientation (if any) kept.
+    fn circled_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self;
     fn is_finite(&self) -> bool;
 }
 
@@ -262,6 +335,11 @@ impl TrackValue for Isometry3<f64> {
         let p = point + r * (self.translation.vector - point);
         Isometry3::from_parts(Translation3::from(p), r * self.rotation)
     }
+    fn circled_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
+        let r = UnitQuaternion::from_axis_angle(axis, angle);
+        let p = point + r * (self.translation.vector - point);
+        Isometry3::from_parts(Translation3::from(p), self.rotation)
+    }
     fn is_finite(&self) -> bool {
         self.translation.vector.iter().all(|v| v.is_finite())
             && self.rotation.coords.iter().all(|v| v.is_finite())
@@ -281,6 +359,9 @@ impl TrackValue for Vector2<f64> {
         let q = point + r * (p.coords - point);
         q.xy()
     }
+    fn circled_about(&self, point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
+        self.rotated_about(point, axis, angle)
+    }
     fn is_finite(&self) -> bool {
         self.x.is_finite() && self.y.is_finite()
     }
@@ -296,6 +377,9 @@ impl TrackValue for f64 {
     fn rotated_about(&self, _point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
         self + angle * axis.z
     }
+    fn circled_about(&self, _point: &Vector3<f64>, _axis: &Unit<Vector3<f64>>, _angle: f64) -> Self {
+        *self
+    }
     fn is_finite(&self) -> bool {
         f64::is_finite(*self)
     }
@@ -308,6 +392,9 @@ impl<V: TrackValue> SegmentKind<V> {
             SegmentKind::LineTo(to) => from.lerp(to, s),
             SegmentKind::LineBy(d) => from.displaced(&(d * s)),
             SegmentKind::Arc { point, axis, angle } => from.rotated_about(point, axis, angle * s),
+            SegmentKind::Circle { point, axis, angle } => {
+                from.circled_about(point, axis, angle * s)
+            }
             SegmentKind::Wait => *from,
         }
     }
@@ -401,8 +488,12 @@ pub enum Condition {
         point: Vector2<f64>,
         normal: Vector2<f64>,
     },
-    /// the gripper holds something (true) or nothing (false)
-    Grasped(bool),
+    /// the gripper holds an object
+    Grasped,
+    /// the gripper holds nothing and its fingers have finished opening
+    Released,
+    /// the fingers have finished opening (`Open`) or closing (`Closed`, on an object or not)
+    Gripper(wbmpc_core::GripperState),
     /// two bodies touch (either order)
     Contact(String, String),
     /// at least this many seconds into the stage
@@ -428,28 +519,32 @@ impl Condition {
                     "ee error to the target"
                 };
                 if rotation_rad.is_finite() {
-                    format!("{what} < {position_m} m, {rotation_rad} rad")
+                    format!("{what} < {} m, {} rad", short(*position_m), short(*rotation_rad))
                 } else {
-                    format!("{what} < {position_m} m")
+                    format!("{what} < {} m", short(*position_m))
                 }
             }
-            Condition::BaseError { m, .. } => format!("base error to the target < {m} m"),
+            Condition::BaseError { m, .. } => format!("base error to the target < {} m", short(*m)),
             Condition::TrackDone => "the stage's tracks are done".into(),
-            Condition::WorldJointAbove { joint, value } => format!("{joint} > {value}"),
-            Condition::WorldJointBelow { joint, value } => format!("{joint} < {value}"),
+            Condition::WorldJointAbove { joint, value } => format!("{joint} > {}", short(*value)),
+            Condition::WorldJointBelow { joint, value } => format!("{joint} < {}", short(*value)),
             Condition::BaseNear { point, tolerance_m } => {
-                format!("base within {tolerance_m} m of ({}, {})", point.x, point.y)
+                format!("base within {} m of ({}, {})", short(*tolerance_m), short(point.x), short(point.y))
             }
             Condition::BaseBeyond { point, normal } => {
                 format!(
                     "base beyond ({}, {}) towards ({}, {})",
-                    point.x, point.y, normal.x, normal.y
+                    short(point.x),
+                    short(point.y),
+                    short(normal.x),
+                    short(normal.y)
                 )
             }
-            Condition::Grasped(true) => "grasped".into(),
-            Condition::Grasped(false) => "not grasped".into(),
+            Condition::Grasped => "grasped".into(),
+            Condition::Released => "released".into(),
+            Condition::Gripper(state) => format!("gripper {}", state.as_str()),
             Condition::Contact(a, b) => format!("contact {a} / {b}"),
-            Condition::Elapsed(s) => format!("{s} s elapsed"),
+            Condition::Elapsed(s) => format!("{} s elapsed", short(*s)),
             Condition::All(cs) => cs
                 .iter()
                 .map(|c| c.describe())
@@ -531,5 +626,20 @@ mod tests {
         assert_eq!(w.at(1.0), 50.0);
         assert_eq!(w.at(5.0), 100.0);
         assert_eq!(WeightSchedule::constant(3.0).at(0.0), 3.0);
+    }
+}
+
+/// A number as a person reads it in a report: at most 4 decimals, no trailing zeros and no float
+/// noise (`1.0471975511965976` -> `1.0472`, `23.999999999999996` -> `24`, `0.005` -> `0.005`).
+pub fn short(v: f64) -> String {
+    if !v.is_finite() {
+        return format!("{v}");
+    }
+    let r = format!("{v:.4}");
+    let r = r.trim_end_matches('0').trim_end_matches('.');
+    if r == "-0" {
+        "0".into()
+    } else {
+        r.into()
     }
 }

@@ -64,6 +64,17 @@ impl ConfinedResolver {
             .unwrap_or_else(|| Origin::new(self.session.main_file.clone(), 0, 0))
     }
 
+    /// A file beside the behaviour itself (a local import, not a library folder).
+    fn is_local(&self, path: &Path) -> bool {
+        let main_dir = self
+            .session
+            .main_file
+            .canonicalize()
+            .ok()
+            .and_then(|m| m.parent().map(Path::to_path_buf));
+        main_dir.is_some() && path.parent().map(Path::to_path_buf) == main_dir
+    }
+
     fn locate(&self, name: &str) -> Result<(PathBuf, Option<(PathBuf, Manifest)>), ScriptError> {
         let at = self.import_origin(name);
         let err = |msg: String| ScriptError::new(ScriptErrorKind::Import, at.clone(), msg);
@@ -215,6 +226,18 @@ impl ConfinedResolver {
             .compile(&text)
             .map_err(|e| self.fail(parse_error(&path, &e)))?;
         ast.set_source(id.as_str());
+        let functions = ast.iter_functions().map(|f| f.name.to_string()).collect();
+        self.session.add_library(name, functions);
+        if manifest.is_none() && !self.is_local(&path) {
+            let folder = path.parent().unwrap_or(Path::new("."));
+            let message = format!(
+                "library \"{name}\" ({}) has no library.toml in {}: add one with name, version and api = {API_VERSION}, so that an engine with another behaviour API refuses it instead of failing inside it",
+                path.display(),
+                folder.display()
+            );
+            tracing::warn!("{message}");
+            self.session.warn(message);
+        }
         let mut module = Module::eval_ast_as_new(Scope::new(), &ast, engine).map_err(|e| {
             let err = self
                 .session

@@ -7,7 +7,8 @@ use crate::plan::{Condition, EndRule, GripperCommand, OnTimeout, Plan, Reference
 use nalgebra::{DVector, Isometry3, Vector2};
 use std::sync::Arc;
 use wbmpc_core::ocp::{HorizonParams, TaskId, TaskKind, TaskReference, TaskSpec};
-use wbmpc_core::Measurement;
+use wbmpc_core::model::world_from_base;
+use wbmpc_core::{GripperState, Measurement};
 
 /// What the runner sees each tick: the robot's measurement and the EE pose derived from it (the
 /// host has the robot model; the runner does not). A view: nothing is copied.
@@ -89,6 +90,8 @@ pub enum SwapMode {
 struct Snapshot {
     t_start: f64,
     ee: Isometry3<f64>,
+    /// the EE relative to the base (`base_from_ee`)
+    ee_in_base: Isometry3<f64>,
     base: Vector2<f64>,
     heading: f64,
     posture: DVector<f64>,
@@ -99,6 +102,7 @@ impl Snapshot {
         Snapshot {
             t_start: 0.0,
             ee: Isometry3::identity(),
+            ee_in_base: Isometry3::identity(),
             base: Vector2::zeros(),
             heading: 0.0,
             posture: DVector::zeros(n_arm),
@@ -114,10 +118,15 @@ impl Snapshot {
         for (i, q) in self.posture.iter_mut().enumerate() {
             *q = get(3 + i);
         }
+        self.ee_in_base = self.world_from_base().inverse() * self.ee;
+    }
+    fn world_from_base(&self) -> Isometry3<f64> {
+        world_from_base(self.base.x, self.base.y, self.heading)
     }
     fn copy_from(&mut self, other: &Snapshot) {
         self.t_start = other.t_start;
         self.ee = other.ee;
+        self.ee_in_base = other.ee_in_base;
         self.base = other.base;
         self.heading = other.heading;
         self.posture.copy_from(&other.posture);
@@ -203,7 +212,8 @@ impl PlanRunner {
         }
     }
 
-    /// For dry runs (`wbmpc check`): treat every end / start condition as holding as soon as it may.
+    /// For dry runs (`wbmpc check`): treat every end / start condition as holding as soon as it may
+    /// and the stage's tracks have reached their ends (a robot that follows them exactly).
     pub fn assume_conditions_hold(&mut self, yes: bool) {
         self.assume_conditions = yes;
     }
@@ -364,7 +374,14 @@ impl PlanRunner {
                     on_timeout,
                 } => {
                     let holds = if elapsed >= *earliest && self.assume_conditions {
-                        true
+                        // a robot that follows its references exactly: done when the tracks are
+                        // (or at its timeout, the latest it may end)
+                        let since = |a: usize| obs.t - self.snaps[a].t_start;
+                        elapsed + 1e-9 >= *timeout
+                            || stage
+                                .tasks
+                                .iter()
+                                .all(|st| since(st.anchor) + 1e-9 >= st.reference.duration())
                     } else if elapsed >= *earliest {
                         match eval(condition, obs, stage, &self.snaps, elapsed) {
                             Ok(h) => h,
@@ -567,6 +584,8 @@ impl PlanRunner {
                 &self.active.plan
             };
             let stage = &plan.stages()[prev.stage];
+            // which EE value the stage steers (the other follows from it and the base at the end)
+            let (mut ee_world, mut ee_base) = (false, false);
             for st in &stage.tasks {
                 if st.weight.at(at - self.timeline[j - 1].start) <= 0.0 {
                     continue;
@@ -578,23 +597,36 @@ impl PlanRunner {
                     prev.pending,
                     st.anchor,
                 );
+                let s = at - anchor.t_start;
                 match (&st.reference, plan.tasks()[st.task.0].kind) {
                     (Reference::Pose(tr), TaskKind::EePose { .. }) => {
-                        target.ee = tr.at(at - anchor.t_start, &anchor.ee)
+                        target.ee = tr.at(s, &anchor.ee);
+                        ee_world = true;
                     }
                     (Reference::Pose(tr), TaskKind::EePosition) => {
-                        target.ee.translation = tr.at(at - anchor.t_start, &anchor.ee).translation;
+                        target.ee.translation = tr.at(s, &anchor.ee).translation;
+                        ee_world = true;
                     }
-                    (Reference::Position2(tr), _) => {
-                        target.base = tr.at(at - anchor.t_start, &anchor.base)
+                    (Reference::PoseInBase(tr), TaskKind::EePose { .. }) => {
+                        target.ee_in_base = tr.at(s, &anchor.ee_in_base);
+                        ee_base = true;
                     }
-                    (Reference::Heading(tr), _) => {
-                        target.heading = tr.at(at - anchor.t_start, &anchor.heading)
+                    (Reference::PoseInBase(tr), TaskKind::EePosition) => {
+                        target.ee_in_base.translation = tr.at(s, &anchor.ee_in_base).translation;
+                        ee_base = true;
                     }
-                    (Reference::Posture(Some(q)), _) => target.posture.copy_from(q),
-                    (Reference::Posture(None), _) => target.posture.copy_from(&anchor.posture),
+                    (Reference::Position2(tr), _) => target.base = tr.at(s, &anchor.base),
+                    (Reference::Heading(tr), _) => target.heading = tr.at(s, &anchor.heading),
+                    (Reference::Posture(tr), _) => {
+                        tr.write_at(s, &anchor.posture, &mut target.posture)
+                    }
                     _ => {}
                 }
+            }
+            if ee_base && !ee_world {
+                target.ee = target.world_from_base() * target.ee_in_base;
+            } else {
+                target.ee_in_base = target.world_from_base().inverse() * target.ee;
             }
         }
         // the knots
@@ -690,11 +722,21 @@ fn anchor_snapshot<'a>(
 fn write_reference(slot: &mut TaskReference, r: &Reference, s: f64, snap: &Snapshot) {
     match r {
         Reference::Pose(tr) => *slot = TaskReference::Pose(tr.at(s, &snap.ee)),
+        Reference::PoseInBase(tr) => {
+            *slot = TaskReference::PoseInBase(tr.at(s, &snap.ee_in_base))
+        }
         Reference::Position2(tr) => *slot = TaskReference::Position2(tr.at(s, &snap.base)),
         Reference::Heading(tr) => *slot = TaskReference::Heading(tr.at(s, &snap.heading)),
         Reference::Velocity(v) => write_vector(slot, v, true),
-        Reference::Posture(Some(q)) => write_vector(slot, q, false),
-        Reference::Posture(None) => write_vector(slot, &snap.posture, false),
+        Reference::Posture(tr) => {
+            if !matches!(slot, TaskReference::Posture(d) if d.len() == snap.posture.len()) {
+                // only when the params were not made by `new_params` (allocates once, then reuses)
+                *slot = TaskReference::Posture(snap.posture.clone());
+            }
+            if let TaskReference::Posture(d) = slot {
+                tr.write_at(s, &snap.posture, d);
+            }
+        }
     }
 }
 
@@ -751,18 +793,26 @@ fn eval(
             let Some(st) = stage.task(*task) else {
                 return Err("the stage has no EE task".into());
             };
-            let Reference::Pose(tr) = &st.reference else {
-                return Err("the EE task has no pose reference".into());
-            };
             let anchor = &snaps[st.anchor];
+            // the reference and the measured EE, both in the world or both relative to the base
+            let (tr, start, ee) = match &st.reference {
+                Reference::Pose(tr) => (tr, &anchor.ee, obs.world_from_ee),
+                Reference::PoseInBase(tr) => {
+                    let x = &obs.x;
+                    let get = |i: usize| x.get(i).copied().unwrap_or(0.0);
+                    let base = world_from_base(get(0), get(1), get(2));
+                    (tr, &anchor.ee_in_base, base.inverse() * obs.world_from_ee)
+                }
+                _ => return Err("the EE task has no pose reference".into()),
+            };
             let s = if *moving {
                 obs.t - anchor.t_start
             } else {
                 tr.duration()
             };
-            let reference = tr.at(s, &anchor.ee);
-            let dp = (obs.world_from_ee.translation.vector - reference.translation.vector).norm();
-            let dr = (reference.rotation.inverse() * obs.world_from_ee.rotation).angle();
+            let reference = tr.at(s, start);
+            let dp = (ee.translation.vector - reference.translation.vector).norm();
+            let dr = (reference.rotation.inverse() * ee.rotation).angle();
             dp < *position_m && (rotation_rad.is_infinite() || dr < *rotation_rad)
         }
         Condition::BaseError { m, task } => {
@@ -784,7 +834,9 @@ fn eval(
         Condition::WorldJointBelow { joint, value } => world_joint(obs, joint)? < *value,
         Condition::BaseNear { point, tolerance_m } => (base_of(obs) - point).norm() < *tolerance_m,
         Condition::BaseBeyond { point, normal } => (base_of(obs) - point).dot(normal) > 0.0,
-        Condition::Grasped(want) => obs.grasped == *want,
+        Condition::Grasped => obs.grasped,
+        Condition::Released => !obs.grasped && obs.gripper == GripperState::Open,
+        Condition::Gripper(state) => obs.gripper == *state,
         Condition::Contact(a, b) => obs.contacts.iter().any(|c| {
             let (x, y) = (&c.robot_link, &c.other);
             (x == a && y == b) || (x == b && y == a)

@@ -23,6 +23,10 @@ pub(crate) struct Session {
     files: Mutex<Vec<(PathBuf, String)>>,
     import_error: Mutex<Option<ScriptError>>,
     deadline: Mutex<Instant>,
+    /// per imported library (its import name): the functions it defines, for "did you mean"
+    libraries: Mutex<Vec<(String, Vec<String>)>>,
+    /// what the compile warns about (a library without a manifest); the plan carries them
+    warnings: Mutex<Vec<String>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -44,6 +48,8 @@ impl Session {
             files: Mutex::new(Vec::new()),
             import_error: Mutex::new(None),
             deadline: Mutex::new(Instant::now()),
+            libraries: Mutex::new(Vec::new()),
+            warnings: Mutex::new(Vec::new()),
         })
     }
 
@@ -93,6 +99,28 @@ impl Session {
     /// Every file read so far (the behaviour first), with its text.
     pub(crate) fn files(&self) -> Vec<(PathBuf, String)> {
         lock(&self.files).clone()
+    }
+    /// Record the functions library `name` defines.
+    pub(crate) fn add_library(&self, name: &str, functions: Vec<String>) {
+        lock(&self.libraries).push((name.to_string(), functions));
+    }
+    /// Record a warning (logged once by the compile, carried by the plan).
+    pub(crate) fn warn(&self, message: String) {
+        let mut w = lock(&self.warnings);
+        if !w.contains(&message) {
+            w.push(message);
+        }
+    }
+    pub(crate) fn warnings(&self) -> Vec<String> {
+        lock(&self.warnings).clone()
+    }
+    /// The library imported `as alias` in any source loaded so far, and the functions it defines.
+    fn library_of_alias(&self, alias: &str) -> Option<(String, Vec<String>)> {
+        let texts = lock(&self.texts);
+        let name = texts.values().find_map(|t| imported_as(t, alias))?;
+        let libs = lock(&self.libraries);
+        let functions = libs.iter().find(|(n, _)| *n == name)?.1.clone();
+        Some((name, functions))
     }
     /// Start the wall-clock budget of the next run.
     pub(crate) fn arm_deadline(&self) {
@@ -205,11 +233,34 @@ impl Session {
             ),
             EvalAltResult::ErrorFunctionNotFound(sig, _) => {
                 let name = sig.split([' ', '(']).next().unwrap_or(sig);
-                let names = self.api_functions.iter().map(|s| s.as_str());
-                let hint = if self.api_functions.iter().any(|n| n == name) {
-                    String::new()
-                } else {
-                    did_you_mean(name, names)
+                let hint = match name.rsplit_once("::") {
+                    // a library function: the functions of the library imported under that alias
+                    Some((alias, f)) => match self.library_of_alias(alias) {
+                        Some((library, functions)) if functions.iter().any(|n| n == f) => {
+                            format!(" (library \"{library}\" has {f}, with other arguments)")
+                        }
+                        Some((library, functions)) => {
+                            let hint = did_you_mean(f, functions.iter().map(|s| s.as_str()));
+                            match hint.strip_prefix(" (did you mean '") {
+                                Some(rest) => format!(" (did you mean '{alias}::{rest}"),
+                                None => {
+                                    let mut known = functions.clone();
+                                    known.sort();
+                                    format!(
+                                        " (library \"{library}\" has {})",
+                                        if known.is_empty() {
+                                            "no functions".to_string()
+                                        } else {
+                                            known.join(", ")
+                                        }
+                                    )
+                                }
+                            }
+                        }
+                        None => String::new(),
+                    },
+                    None if self.api_functions.iter().any(|n| n == name) => String::new(),
+                    None => did_you_mean(name, self.api_functions.iter().map(|s| s.as_str())),
                 };
                 (ScriptErrorKind::Runtime, format!("no function {sig}{hint}"))
             }
@@ -226,6 +277,32 @@ impl Session {
         out.context = calls;
         out
     }
+}
+
+/// The library name of `import "name" as alias` in `text`, if the script has that statement.
+fn imported_as(text: &str, alias: &str) -> Option<String> {
+    for (at, _) in text.match_indices("import") {
+        let rest = text[at + "import".len()..].trim_start();
+        let Some(rest) = rest.strip_prefix('"') else {
+            continue;
+        };
+        let Some(end) = rest.find('"') else {
+            continue;
+        };
+        let (name, rest) = (&rest[..end], rest[end + 1..].trim_start());
+        let Some(rest) = rest.strip_prefix("as") else {
+            continue;
+        };
+        let ident: String = rest
+            .trim_start()
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        if ident == alias {
+            return Some(name.to_string());
+        }
+    }
+    None
 }
 
 /// The byte offset of `key:` among the top-level keys of the map literal `#{ ... }` that follows

@@ -24,6 +24,8 @@ enum Msg {
 pub struct PlanWatcher {
     tx: Sender<Msg>,
     thread: Option<JoinHandle<()>>,
+    files: Vec<PathBuf>,
+    folders: Vec<PathBuf>,
 }
 
 /// Changes closer together than this are one edit.
@@ -51,8 +53,18 @@ fn relevant(ev: &notify::Event, files: &BTreeSet<PathBuf>, after_error: bool) ->
 }
 
 impl PlanWatcher {
+    /// The files of the plan watched at the start (the behaviour, then its imports).
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+    /// The folders watched at the start (those of the files, and the library roots).
+    pub fn folders(&self) -> &[PathBuf] {
+        &self.folders
+    }
+
     /// Watch the files of `plan` (compiled from `plan.files()[0]`). Plans identical to the last one
-    /// delivered (same content hash) are not sent again.
+    /// delivered (same content hash) are not sent again, unless a failed compile came between: an
+    /// edit that undoes a broken one is delivered, so that the run can say it is fixed.
     pub fn start(
         engine: BehaviourEngine,
         plan: &Plan,
@@ -93,6 +105,8 @@ impl PlanWatcher {
         }
         let mut last_version = plan.version();
         let main_path = main.clone();
+        let watched_files: Vec<PathBuf> = plan.files().to_vec();
+        let watched_folders: Vec<PathBuf> = dirs.iter().cloned().collect();
         let thread = std::thread::Builder::new()
             .name("behaviour-watch".into())
             .spawn(move || {
@@ -115,9 +129,10 @@ impl PlanWatcher {
                         }
                     }
                     let result = engine.compile_file(&main_path);
+                    let was_broken = after_error;
                     after_error = result.is_err();
                     if let Ok(p) = &result {
-                        if p.version() == last_version {
+                        if p.version() == last_version && !was_broken {
                             continue;
                         }
                         last_version = p.version();
@@ -140,6 +155,8 @@ impl PlanWatcher {
             PlanWatcher {
                 tx,
                 thread: Some(thread),
+                files: watched_files,
+                folders: watched_folders,
             },
             out_rx,
         ))

@@ -56,13 +56,16 @@ fn exit_quietly_when_stdout_closes() {
 fn main() -> ExitCode {
     exit_quietly_when_stdout_closes();
     let cli = Cli::parse();
-    // logs on stderr, level from RUST_LOG (default: warnings and errors, and script `print`)
+    // logs on stderr, level from RUST_LOG (default: warnings and errors, script `print` and the
+    // run's own notes such as hot reloads); colours only on a terminal
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,script=info")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,script=info,run=info")),
         )
         .with_writer(wbmpc::recording::LogWriter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
         .init();
     let ok = |done: bool| {

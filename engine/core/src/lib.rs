@@ -12,4 +12,4 @@ pub mod solver;
 pub mod world;
 
 pub use command::{Command, GripperCommand};
-pub use measurement::{Contact, Measurement};
+pub use measurement::{Contact, GripperState, Measurement};

@@ -11,6 +11,34 @@ pub struct Contact {
     pub normal_force_n: f64,
 }
 
+/// Where the gripper's fingers are: at rest open or closed (closed on an object counts: the fingers
+/// have stopped), or on their way after a command.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GripperState {
+    /// at rest, open (also the state of a robot without a gripper)
+    #[default]
+    Open,
+    /// at rest after a close command: fully closed, or stopped on what they hold
+    Closed,
+    /// moving after an open command
+    Opening,
+    /// moving after a close command
+    Closing,
+}
+
+impl GripperState {
+    /// "open", "closed", "opening" or "closing"
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GripperState::Open => "open",
+            GripperState::Closed => "closed",
+            GripperState::Opening => "opening",
+            GripperState::Closing => "closing",
+        }
+    }
+}
+
 /// The measured state at time `t`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Measurement {
@@ -20,19 +48,22 @@ pub struct Measurement {
     pub x: DVector<f64>,
     /// joint angles of world objects by name, e.g. "door/hinge" -> rad
     pub world_joints: Vec<(String, f64)>,
-    /// true while the gripper holds something
+    /// true while the gripper holds an object (the fingers closed on it, or a grasp constraint)
     pub grasped: bool,
+    /// the fingers: at rest open / closed, or moving
+    pub gripper: GripperState,
     pub contacts: Vec<Contact>,
 }
 
 impl Measurement {
-    /// A robot at state `x` at time `t`: no world joints, nothing grasped, no contacts.
+    /// A robot at state `x` at time `t`: no world joints, gripper open, nothing grasped, no contacts.
     pub fn new(t: f64, x: DVector<f64>) -> Self {
         Measurement {
             t,
             x,
             world_joints: Vec::new(),
             grasped: false,
+            gripper: GripperState::Open,
             contacts: Vec::new(),
         }
     }
@@ -56,6 +87,7 @@ impl Measurement {
             }
         }
         self.grasped = other.grasped;
+        self.gripper = other.gripper;
         self.contacts.clone_from(&other.contacts);
     }
 }

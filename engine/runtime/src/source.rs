@@ -114,19 +114,26 @@ impl PlanSource {
     fn offer(&mut self, plan: Plan, mode: SwapMode, t: f64) -> Result<(), String> {
         let hex = plan.version_hex();
         let same = hex == self.runner.plan().version_hex() && !self.runner.has_pending_swap();
+        if same {
+            // an edit that undoes a broken one: nothing to swap
+            if std::mem::take(&mut self.last_reload_failed) {
+                self.events.push(SourceEvent::Diagnostic(Diagnostic {
+                    t,
+                    level: Level::Info,
+                    message: format!("hot reload: fixed, running plan unchanged (plan {hex})"),
+                }));
+            }
+            return Ok(());
+        }
         match self.runner.swap(Arc::new(plan), mode) {
             Ok(()) => {
-                let message = if same && self.last_reload_failed {
-                    format!("hot reload: plan {hex} fixed, the running plan is unchanged")
-                } else {
-                    format!(
-                        "hot reload: plan {hex} accepted ({})",
-                        match mode {
-                            SwapMode::AtStageBoundary => "takes over at the next stage boundary",
-                            SwapMode::Immediately => "takes over now",
-                        }
-                    )
-                };
+                let message = format!(
+                    "hot reload: plan {hex} accepted ({})",
+                    match mode {
+                        SwapMode::AtStageBoundary => "takes over at the next stage boundary",
+                        SwapMode::Immediately => "takes over now",
+                    }
+                );
                 self.last_reload_failed = false;
                 self.events.push(SourceEvent::Diagnostic(Diagnostic {
                     t,
@@ -204,10 +211,20 @@ impl ParamSource for PlanSource {
                         message: format!("stage '{stage}': {message}"),
                     }))
                 }
-                StageEvent::PlanSwapped { version, t } => out.push(SourceEvent::PlanVersion {
-                    version: format!("{version:016x}"),
-                    t,
-                }),
+                StageEvent::PlanSwapped { version, t } => {
+                    let (_, stage) = self.runner.current_stage();
+                    out.push(SourceEvent::Diagnostic(Diagnostic {
+                        t,
+                        level: Level::Info,
+                        message: format!(
+                            "hot reload: plan {version:016x} takes over at t = {t:.2} s in stage '{stage}'"
+                        ),
+                    }));
+                    out.push(SourceEvent::PlanVersion {
+                        version: format!("{version:016x}"),
+                        t,
+                    })
+                }
                 _ => {}
             }
         }
@@ -223,10 +240,9 @@ impl ParamSource for PlanSource {
             .sample(obs.t, dt, obs, params)
             .map_err(|e| e.to_string())?;
         self.ee_ref = self.ee_task.and_then(|i| {
-            match (&params.refs[i][0], params.weights.get(TaskId(i), 0) > 0.0) {
-                (TaskReference::Pose(p), true) => Some(*p),
-                _ => None,
-            }
+            (params.weights.get(TaskId(i), 0) > 0.0)
+                .then(|| params.refs[i][0].world_pose(obs.x.as_slice()))
+                .flatten()
         });
         Ok(())
     }

@@ -2,7 +2,7 @@
 //! measurement types are the core's (`wbmpc_core::{Command, Measurement}`), shared by every host.
 use nalgebra::DVector;
 
-pub use wbmpc_core::{Command, Contact, GripperCommand, Measurement};
+pub use wbmpc_core::{Command, Contact, GripperCommand, GripperState, Measurement};
 
 /// The former name of [`Measurement`] (the same type).
 pub type MeasuredState = Measurement;

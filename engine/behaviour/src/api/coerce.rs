@@ -128,6 +128,9 @@ pub(crate) fn key_value(d: &Dynamic) -> Option<KeyValue> {
         Some(KeyValue::Vec3(v))
     } else if let Some(v) = d.clone().try_cast::<Vec2>() {
         Some(KeyValue::Vec2(v))
+    } else if let Some(arr) = d.clone().try_cast::<rhai::Array>() {
+        let q: Option<Vec<f64>> = arr.iter().map(|x| num(x, "").ok()).collect();
+        q.map(KeyValue::Joints)
     } else {
         num(d, "").ok().map(KeyValue::Num)
     }
@@ -136,7 +139,7 @@ pub(crate) fn key_value(d: &Dynamic) -> Option<KeyValue> {
 pub(crate) fn key_value_or_err(d: &Dynamic, what: &str) -> Res<KeyValue> {
     let v = key_value(d).ok_or_else(|| {
         rt(format!(
-            "{what} must be a Pose, Vec3, Vec2 or number, got {}",
+            "{what} must be a Pose, Vec3, Vec2, number or joint array, got {}",
             type_of(d)
         ))
     })?;
@@ -150,6 +153,7 @@ pub(crate) fn key_value_or_err(d: &Dynamic, what: &str) -> Res<KeyValue> {
         KeyValue::Vec3(p) => p.iter().all(|x| x.is_finite()),
         KeyValue::Vec2(p) => p.iter().all(|x| x.is_finite()),
         KeyValue::Num(x) => x.is_finite(),
+        KeyValue::Joints(q) => q.iter().all(|x| x.is_finite()),
     };
     if ok {
         Ok(v)
@@ -171,8 +175,9 @@ pub(crate) fn point2_of(d: &Dynamic, what: &str) -> Res<Vec2> {
         KeyValue::Vec2(v) => Ok(v),
         KeyValue::Vec3(v) => Ok(v.xy()),
         KeyValue::Pose(p) => Ok(p.translation.vector.xy()),
-        KeyValue::Num(_) => Err(rt(format!(
-            "{what} must be a Vec2, Vec3 or Pose, got a number"
+        other => Err(rt(format!(
+            "{what} must be a Vec2, Vec3 or Pose, got a {}",
+            other.type_name()
         ))),
     }
 }

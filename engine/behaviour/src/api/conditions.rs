@@ -127,19 +127,47 @@ pub(crate) mod conditions {
         let (joint, value) = world_joint_value(&ctx, &world_joint, &value)?;
         Ok(CondDef::Plain(Check::WorldJointBelow { joint, value }))
     }
-    /// The gripper holds an object.
+    /// The gripper holds an object: its fingers closed on one (in pybullet both fingers touch it,
+    /// or the door handle is grasped; the kinematic simulator holds an object of its world, such as
+    /// the door handle, that is within tolerance of the EE as the fingers finish closing). Closing on
+    /// nothing is not a grasp.
     /// ```rhai
     /// end_when: grasped()
     /// ```
-    pub fn grasped() -> Condition {
-        CondDef::Plain(Check::Grasped(true))
+    #[rhai_fn(return_raw)]
+    pub fn grasped(ctx: NativeCallContext) -> Res<Condition> {
+        super::needs_gripper(&ctx, "grasped()")?;
+        Ok(CondDef::Plain(Check::Grasped))
     }
-    /// The gripper holds nothing.
+    /// The gripper has let go: it holds nothing and its fingers have finished opening (so it is not
+    /// true the moment an open command is sent).
     /// ```rhai
     /// end_when: released()
     /// ```
-    pub fn released() -> Condition {
-        CondDef::Plain(Check::Grasped(false))
+    #[rhai_fn(return_raw)]
+    pub fn released(ctx: NativeCallContext) -> Res<Condition> {
+        super::needs_gripper(&ctx, "released()")?;
+        Ok(CondDef::Plain(Check::Released))
+    }
+    /// The gripper's fingers have finished opening.
+    /// ```rhai
+    /// end_when: gripper_open()
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn gripper_open(ctx: NativeCallContext) -> Res<Condition> {
+        super::needs_gripper(&ctx, "gripper_open()")?;
+        Ok(CondDef::Plain(Check::Gripper(wbmpc_core::GripperState::Open)))
+    }
+    /// The gripper's fingers have finished closing: fully closed, or stopped on what they hold.
+    /// ```rhai
+    /// end_when: gripper_closed()
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn gripper_closed(ctx: NativeCallContext) -> Res<Condition> {
+        super::needs_gripper(&ctx, "gripper_closed()")?;
+        Ok(CondDef::Plain(Check::Gripper(
+            wbmpc_core::GripperState::Closed,
+        )))
     }
     /// Two bodies touch.
     /// ```rhai
@@ -209,7 +237,18 @@ pub(crate) mod conditions {
     }
 }
 
-/// A script value that must be a condition.
+/// Gripper conditions need a robot with a gripper.
+fn needs_gripper(ctx: &NativeCallContext, what: &str) -> Res<()> {
+    let s = Session::of(ctx)?;
+    if s.ctx.robot.gripper_joints.is_empty() {
+        return Err(rt(format!(
+            "{what}: robot '{}' has no gripper (its robot file has no [gripper] section)",
+            s.ctx.robot.name
+        )));
+    }
+    Ok(())
+}
+
 /// A body name `contact` can see: a robot link (`robot/<link>` when the other side is the robot
 /// too), a world obstacle, or the floor; anything else is an error with the nearest names.
 fn contact_body(ctx: &NativeCallContext, name: &str) -> Res<()> {
@@ -226,6 +265,7 @@ fn contact_body(ctx: &NativeCallContext, name: &str) -> Res<()> {
     Err(rt(format!("contact: unknown body '{name}'{hint}")))
 }
 
+/// A script value that must be a condition.
 pub(crate) fn cond_of(d: &Dynamic, what: &str) -> Res<CondDef> {
     d.clone().try_cast::<CondDef>().ok_or_else(|| {
         rt(format!(

@@ -13,7 +13,7 @@ use wbmpc_core::ocp::TaskKind;
 /// Tasks.
 #[export_module]
 pub(crate) mod tasks {
-    use super::{posture_vector, reference_arg, task};
+    use super::{ee_reference, posture_vector, reference_arg, task, world_only};
     use crate::api::coerce::{finite, non_negative, positive, rt, Res, Task};
     use crate::api::tracks::{convert_track, to_heading, to_point2, to_pose, to_position_pose};
     use crate::defs::{PreviousRef, RefDef};
@@ -33,7 +33,8 @@ pub(crate) mod tasks {
             orientation: OrientationError::RotationVector,
         };
         let rf = reference_arg(&reference, "ee_pose", |t| {
-            Ok(Reference::Pose(convert_track(t, "ee_pose", to_pose, true)?))
+            let track = convert_track(t, "ee_pose", to_pose, true)?;
+            Ok(ee_reference(t, track))
         })?;
         task(&ctx, kind, "ee_pose", rf)
     }
@@ -45,7 +46,7 @@ pub(crate) mod tasks {
     pub fn ee_position(ctx: NativeCallContext, reference: Dynamic) -> Res<Task> {
         let rf = reference_arg(&reference, "ee_position", |t| {
             let track = convert_track(t, "ee_position", to_position_pose, true)?;
-            Ok(Reference::Pose(track))
+            Ok(ee_reference(t, track))
         })?;
         task(&ctx, TaskKind::EePosition, "ee_position", rf)
     }
@@ -56,6 +57,7 @@ pub(crate) mod tasks {
     #[rhai_fn(return_raw)]
     pub fn base_position(ctx: NativeCallContext, reference: Dynamic) -> Res<Task> {
         let rf = reference_arg(&reference, "base_position", |t| {
+            world_only(t, "base_position")?;
             let track = convert_track(t, "base_position", to_point2, true)?;
             Ok(Reference::Position2(track))
         })?;
@@ -68,6 +70,7 @@ pub(crate) mod tasks {
     #[rhai_fn(return_raw)]
     pub fn base_heading(ctx: NativeCallContext, reference: Dynamic) -> Res<Task> {
         let rf = reference_arg(&reference, "base_heading", |t| {
+            world_only(t, "base_heading")?;
             let track = convert_track(t, "base_heading", to_heading, false)?;
             Ok(Reference::Heading(track))
         })?;
@@ -96,17 +99,28 @@ pub(crate) mod tasks {
         let rf = RefDef::Ref(Reference::Velocity(speeds));
         task(&ctx, TaskKind::WheelVelocity, "wheel_velocity", rf)
     }
-    /// The arm joint posture task (Q = 10 I): `"ready"`, an array of joint angles or `previous()`.
+    /// The arm joint posture task (Q = 10 I): `"ready"`, an array of joint angles, a track of joint
+    /// arrays (`line_to([...], s)`, from the posture measured at the stage start) or `previous()`.
     /// ```rhai
     /// posture("ready").weight(0.1)
     /// ```
+    /// ```rhai
+    /// posture(line_to([0, -0.5, 0, -2.0, 0, 1.6, 0.8], 3.0)).weight(10)
+    /// ```
     #[rhai_fn(return_raw)]
     pub fn posture(ctx: NativeCallContext, posture: Dynamic) -> Res<Task> {
+        let s = Session::of(&ctx)?;
         let rf = if posture.is::<PreviousRef>() {
             RefDef::Previous
+        } else if let Some(t) = posture.clone().try_cast::<crate::defs::TrackDef>() {
+            world_only(&t, "posture")?;
+            let track = crate::api::tracks::convert_posture_track(&t, |q, what| {
+                super::posture_angles(&s, q, what)
+            })?;
+            RefDef::Ref(Reference::Posture(track))
         } else {
-            let s = Session::of(&ctx)?;
-            RefDef::Ref(Reference::Posture(Some(posture_vector(&s, &posture)?)))
+            let q = posture_vector(&s, &posture)?;
+            RefDef::Ref(Reference::Posture(crate::plan::PostureTrack::hold(Some(q))))
         };
         task(&ctx, TaskKind::Posture, "posture", rf)
     }
@@ -116,7 +130,7 @@ pub(crate) mod tasks {
     /// ```
     #[rhai_fn(return_raw)]
     pub fn posture_hold(ctx: NativeCallContext) -> Res<Task> {
-        let rf = RefDef::Ref(Reference::Posture(None));
+        let rf = RefDef::Ref(Reference::Posture(crate::plan::PostureTrack::hold(None)));
         task(&ctx, TaskKind::Posture, "posture", rf)
     }
 
@@ -238,6 +252,53 @@ fn reference_arg(
         ))
     })?;
     make(&t).map(RefDef::Ref)
+}
+
+/// An EE track as the plan's reference: in the world, or relative to the base (`.in_base()`).
+fn ee_reference(t: &TrackDef, track: crate::plan::Track<nalgebra::Isometry3<f64>>) -> Reference {
+    if t.in_base {
+        Reference::PoseInBase(track)
+    } else {
+        Reference::Pose(track)
+    }
+}
+
+/// `.in_base()` is for EE references.
+fn world_only(t: &TrackDef, task: &str) -> Res<()> {
+    if t.in_base {
+        return Err(rt(format!(
+            "{task}: .in_base() makes an EE reference move with the base; {task} references are in the world"
+        )));
+    }
+    Ok(())
+}
+
+/// One angle per arm joint, each within its limits (`what` names the array in messages).
+fn posture_angles(session: &Session, angles: &[f64], what: &str) -> Res<DVector<f64>> {
+    let robot = &session.ctx.robot;
+    if angles.len() != robot.n_arm() {
+        return Err(rt(format!(
+            "posture: {what} has {} joint angles; the arm has {} ({})",
+            angles.len(),
+            robot.n_arm(),
+            robot.arm_joints.join(", ")
+        )));
+    }
+    let q = DVector::from_column_slice(angles);
+    for (i, joint) in robot.arm_joints.iter().enumerate() {
+        if !q[i].is_finite() {
+            return Err(rt(format!("posture angle of {joint} is {}: it must be finite", q[i])));
+        }
+        if let (Some(lo), Some(hi)) = (robot.joint_lower.get(i), robot.joint_upper.get(i)) {
+            if q[i] < *lo || q[i] > *hi {
+                return Err(rt(format!(
+                    "posture angle of {joint} is {} rad, outside its limits [{lo}, {hi}]",
+                    q[i]
+                )));
+            }
+        }
+    }
+    Ok(q)
 }
 
 /// `"ready"` or one angle per arm joint, within the joint limits.

@@ -41,6 +41,17 @@ pub(crate) mod frames {
         Ok(Session::of(&ctx)?.ctx.robot.world_from_ee_start)
     }
 
+    /// The robot's EE frame relative to its base at the start state: a keypoint for references
+    /// that move with the base (`.in_base()`).
+    /// ```rhai
+    /// let carry = ee_in_base().moved(vec3(0, 0, 0.1));
+    /// ```
+    #[rhai_fn(return_raw)]
+    pub fn ee_in_base(ctx: NativeCallContext) -> Res<Pose> {
+        let robot = &Session::of(&ctx)?.ctx.robot;
+        Ok(robot.world_from_base_start.inverse() * robot.world_from_ee_start)
+    }
+
     /// The robot's base frame (on the floor) at the start state.
     /// ```rhai
     /// let ahead = base() * vec3(1, 0, 0);

@@ -84,9 +84,12 @@ pub struct RunArgs {
     /// solve time grow without a better plan)
     #[arg(long, default_value_t = 20)]
     pub horizon: usize,
-    /// pace the run to wall-clock time
+    /// pace the run to wall-clock time (the default with --watch)
     #[arg(long)]
     pub realtime: bool,
+    /// with --watch: run as fast as the machine can instead of in real time
+    #[arg(long, requires = "watch", conflicts_with = "realtime")]
+    pub fast: bool,
     /// external push t_s,link,fx_n,fy_n,fz_n,duration_s (pybullet; repeatable), e.g. 5,base_link,0,60,0,0.5
     #[arg(long, allow_hyphen_values = true)]
     pub push: Vec<Push>,
@@ -97,6 +100,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub dump_qp_every: Option<usize>,
     /// watch the behaviour file and its imports; recompile and swap in the new plan on every save
+    /// (paced in real time, so that there is time to edit; --fast runs faster)
     #[arg(long)]
     pub watch: bool,
     /// with --watch: swap an edited plan in immediately instead of at the next stage boundary
@@ -122,6 +126,13 @@ pub struct RunArgs {
     pub video_fps: f64,
 }
 
+impl RunArgs {
+    /// Whether the run is paced to wall-clock time: --realtime, or --watch without --fast.
+    pub fn paced(&self) -> bool {
+        self.realtime || (self.watch && !self.fast)
+    }
+}
+
 /// The command line's defaults (`wbmpc run` with no options), for hosts that build the arguments in
 /// code (the experiments); a test keeps them equal to clap's.
 impl Default for RunArgs {
@@ -144,6 +155,7 @@ impl Default for RunArgs {
             max_duration_s: 60.0,
             horizon: 20,
             realtime: false,
+            fast: false,
             push: Vec::new(),
             dump_qp: None,
             dump_qp_every: None,
@@ -183,15 +195,15 @@ pub fn make_sim(
     Ok(match args.sim {
         SimChoice::Kinematic => {
             let mut s = KinematicSim::new(model.clone(), 10);
-            // not simulated here: the world joints stay where the world file starts them
-            s.set_world_joints(world.initial_joints().as_slice().to_vec());
+            // world joints stay where the world file starts them; the door handle can be held
+            s.set_world(world);
             Box::new(s)
         }
         SimChoice::Pybullet => {
             let root = paths::project_root()?;
             let config = wbmpc_sim::pybullet::PybulletConfig::new(root.join("sim"), &world.path)
                 .gui(args.gui)
-                .realtime(args.realtime);
+                .realtime(args.paced());
             Box::new(wbmpc_sim::pybullet::PybulletSim::start(
                 model.clone(),
                 &config,
@@ -253,6 +265,28 @@ pub fn make_source(
     } else {
         SwapMode::AtStageBoundary
     };
+    let list = |paths: &[PathBuf]| {
+        paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    eprintln!(
+        "[watch] watching {} (folders {}); each save recompiles, the new plan takes over {}; {}",
+        list(watcher.files()),
+        list(watcher.folders()),
+        if args.swap_now {
+            "at once"
+        } else {
+            "at the next stage boundary"
+        },
+        if args.paced() {
+            "running in real time (--fast for faster)"
+        } else {
+            "running faster than real time (--fast)"
+        }
+    );
     Ok(Box::new(PlanSource::new(plan).watch(watcher, events, mode)))
 }
 
@@ -425,20 +459,21 @@ pub fn run_until(
             next_progress_s =
                 ((s.t + 1e-9) / PROGRESS_EVERY_S).floor() * PROGRESS_EVERY_S + PROGRESS_EVERY_S;
         }
+        // target "run": shown from info up by default (hot reloads, pushes)
         for d in &s.diagnostics {
             match d.level {
-                wbmpc_runtime::Level::Error => tracing::error!("{d}"),
-                wbmpc_runtime::Level::Warning => tracing::warn!("{d}"),
-                wbmpc_runtime::Level::Info => tracing::info!("{d}"),
-                wbmpc_runtime::Level::Debug => tracing::debug!("{d}"),
+                wbmpc_runtime::Level::Error => tracing::error!(target: "run", "{d}"),
+                wbmpc_runtime::Level::Warning => tracing::warn!(target: "run", "{d}"),
+                wbmpc_runtime::Level::Info => tracing::info!(target: "run", "{d}"),
+                wbmpc_runtime::Level::Debug => tracing::debug!(target: "run", "{d}"),
             }
         }
         recording.on_tick(s)
     };
     let options = RunOptions {
         max_duration_s: args.max_duration_s,
-        // pybullet paces itself in --realtime mode
-        realtime: args.realtime && args.sim == SimChoice::Kinematic,
+        // pybullet paces itself in real time
+        realtime: args.paced() && args.sim == SimChoice::Kinematic,
         pushes: args.push.clone(),
         dump_qp: args.dump_qp.clone().map(|d| (d, args.dump_qp_every)),
         world: Some(world.clone()),
@@ -558,10 +593,7 @@ pub fn run(args: &RunArgs) -> Result<u8> {
         m.realtime_factor,
         m.end_reason
     );
-    println!(
-        "  EE error final {:.4} m (max {:.3} m), manipulability min/mean/final {:.4}/{:.4}/{:.4}, solve median {:.2} ms p95 {:.2} ms, solver failures {}",
-        m.ee_position_error_m.r#final, m.ee_position_error_m.max, m.manipulability.min, m.manipulability.mean, m.manipulability.r#final, m.solve_ms.median, m.solve_ms.p95, m.solver_failures
-    );
+    println!("  {}", summary_figures(m));
     if let Some(d) = &m.door {
         println!(
             "  door: {} (far side {}, closed after {}, unintended contacts {}, joint limits ok {}, within time {})",
@@ -598,6 +630,43 @@ pub fn run(args: &RunArgs) -> Result<u8> {
         _ if m.success => crate::exit::SUCCESS,
         _ => crate::exit::JOB_FAILED,
     })
+}
+
+/// The summary line's figures: only those the run has (no EE task: no EE error; a run without a
+/// solve: no solve times), a max and its final with the same decimals.
+fn summary_figures(m: &wbmpc_runtime::RunMetrics) -> String {
+    let mut parts = Vec::new();
+    let ee = &m.ee_position_error_m;
+    if ee.r#final.is_finite() && ee.max.is_finite() {
+        parts.push(format!(
+            "EE error final {:.4} m (max {:.4} m)",
+            ee.r#final, ee.max
+        ));
+    }
+    let base: Vec<f64> = m
+        .stages
+        .iter()
+        .filter_map(|s| s.base_position_error_m.as_ref().map(|e| e.max))
+        .filter(|v| v.is_finite())
+        .collect();
+    if let Some(max) = base.iter().copied().reduce(f64::max) {
+        parts.push(format!("base error max {max:.4} m"));
+    }
+    let mm = &m.manipulability;
+    if [mm.min, mm.mean, mm.r#final].iter().all(|v| v.is_finite()) {
+        parts.push(format!(
+            "manipulability min/mean/final {:.4}/{:.4}/{:.4}",
+            mm.min, mm.mean, mm.r#final
+        ));
+    }
+    if m.solve_ms.median.is_finite() && m.solve_ms.p95.is_finite() {
+        parts.push(format!(
+            "solve median {:.2} ms p95 {:.2} ms",
+            m.solve_ms.median, m.solve_ms.p95
+        ));
+    }
+    parts.push(format!("solver failures {}", m.solver_failures));
+    parts.join(", ")
 }
 
 #[cfg(test)]

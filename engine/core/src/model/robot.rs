@@ -63,6 +63,15 @@ pub struct Gripper {
     pub closed: f64,
     /// the link the fingers hang from (their joints' common parent): what a push on "the hand" pushes
     pub hand_link: String,
+    /// the slowest finger joint's URDF velocity limit, m/s (or rad/s); infinite when the URDF gives none
+    pub speed: f64,
+}
+
+impl Gripper {
+    /// How long the fingers take from open to closed at their velocity limit, s.
+    pub fn travel_time_s(&self) -> f64 {
+        (self.open - self.closed).abs() / self.speed
+    }
 }
 
 fn check_gripper(
@@ -79,6 +88,7 @@ fn check_gripper(
     }
     let mut kinds = Vec::new();
     let mut parents = Vec::new();
+    let mut speed = f64::INFINITY;
     for (i, name) in g.joints.iter().enumerate() {
         if g.joints[..i].contains(name) {
             return Err(format!("[gripper] joints lists '{name}' twice"));
@@ -105,6 +115,9 @@ fn check_gripper(
         }
         kinds.push(tj.kind);
         parents.push(tj.parent_link);
+        if tj.velocity > 0.0 {
+            speed = speed.min(tj.velocity);
+        }
     }
     let prismatic = kinds[0] == JointKind::Prismatic;
     if kinds
@@ -159,6 +172,7 @@ fn check_gripper(
         open,
         closed,
         hand_link: tree.links[hand].name.clone(),
+        speed,
     })
 }
 

@@ -70,6 +70,18 @@ pub fn evaluate(
     out.jx.fill(0.0);
     out.ju.fill(0.0);
     let nx = kin.x.len();
+    // a base-relative reference turns with the base: d(ref)/d(x, y, theta) enters the Jacobian
+    let on_base = matches!(reference, TaskReference::PoseInBase(_));
+    let base_relative;
+    let reference = match reference {
+        TaskReference::PoseInBase(base_from_ref) => {
+            base_relative = TaskReference::Pose(
+                crate::model::world_from_base(kin.x[0], kin.x[1], kin.x[2]) * base_from_ref,
+            );
+            &base_relative
+        }
+        other => other,
+    };
     match (kind, reference) {
         (TaskKind::EePose { .. } | TaskKind::EePosition, TaskReference::Pose(world_from_ref)) => {
             let p = kin.world_from_ee.translation.vector;
@@ -79,6 +91,14 @@ pub fn evaluate(
                 for c in 0..nx {
                     out.jx[(i, c)] = kin.ee_jacobian[(i, c)];
                 }
+            }
+            if on_base {
+                // ref = b + R(theta) r: d/dx = e_x, d/dy = e_y, d/dtheta = z x (ref - b)
+                let arm = world_from_ref.translation.vector - Vector3::new(kin.x[0], kin.x[1], 0.0);
+                out.jx[(0, 0)] -= 1.0;
+                out.jx[(1, 1)] -= 1.0;
+                out.jx[(0, 2)] += arm.y;
+                out.jx[(1, 2)] -= arm.x;
             }
             let r = kin.world_from_ee.rotation.to_rotation_matrix().into_inner();
             let r_ref = world_from_ref.rotation.to_rotation_matrix().into_inner();
@@ -102,6 +122,10 @@ pub fn evaluate(
                         );
                         out.jx[(3, c)] = -0.5 * w.dot(&a);
                     }
+                    if on_base {
+                        // the reference turns at z theta_dot: d e = -0.5 (w - z theta_dot) . a
+                        out.jx[(3, 2)] += 0.5 * a.z;
+                    }
                 }
                 TaskKind::EePose {
                     orientation: OrientationError::RotationVector,
@@ -124,6 +148,12 @@ pub fn evaluate(
                         let d = jinv * w;
                         for i in 0..3 {
                             out.jx[(3 + i, c)] = d[i];
+                        }
+                    }
+                    if on_base {
+                        let d = jinv * Vector3::z();
+                        for i in 0..3 {
+                            out.jx[(3 + i, 2)] -= d[i];
                         }
                     }
                 }
@@ -170,7 +200,10 @@ pub fn reference_matches(
     n_base_u: usize,
 ) -> bool {
     match (kind, reference) {
-        (TaskKind::EePose { .. } | TaskKind::EePosition, TaskReference::Pose(p)) => {
+        (
+            TaskKind::EePose { .. } | TaskKind::EePosition,
+            TaskReference::Pose(p) | TaskReference::PoseInBase(p),
+        ) => {
             p.translation.vector.iter().all(|v| v.is_finite())
                 && p.rotation.coords.iter().all(|v| v.is_finite())
         }
@@ -274,6 +307,19 @@ mod tests {
                     TaskReference::Pose(target),
                 ),
                 (TaskKind::EePosition, TaskReference::Pose(target)),
+                (
+                    TaskKind::EePose {
+                        orientation: OrientationError::Trace,
+                    },
+                    TaskReference::PoseInBase(target),
+                ),
+                (
+                    TaskKind::EePose {
+                        orientation: OrientationError::RotationVector,
+                    },
+                    TaskReference::PoseInBase(target),
+                ),
+                (TaskKind::EePosition, TaskReference::PoseInBase(target)),
                 (
                     TaskKind::BasePosition,
                     TaskReference::Position2(Vector2::new(0.3, -0.2)),

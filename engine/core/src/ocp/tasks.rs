@@ -68,6 +68,9 @@ pub struct TaskSpec {
 pub enum TaskReference {
     /// EE pose in the world (`EePose`, `EePosition` use its translation only)
     Pose(Isometry3<f64>),
+    /// EE pose relative to the base (`base_from_ref`): it moves with the base, so the residual
+    /// depends on the base state too (a carry pose, an arm-only skill)
+    PoseInBase(Isometry3<f64>),
     /// base position in the world
     Position2(Vector2<f64>),
     /// base heading, rad
@@ -76,6 +79,21 @@ pub enum TaskReference {
     Velocity(DVector<f64>),
     /// arm joint positions
     Posture(DVector<f64>),
+}
+
+impl TaskReference {
+    /// The world pose of an EE reference for the whole-body state `x` (x, y, theta, q...): the pose
+    /// itself, or a base-relative one placed on the base at `x`. None for other references.
+    pub fn world_pose(&self, x: &[f64]) -> Option<Isometry3<f64>> {
+        match self {
+            TaskReference::Pose(p) => Some(*p),
+            TaskReference::PoseInBase(p) => {
+                let get = |i: usize| x.get(i).copied().unwrap_or(0.0);
+                Some(crate::model::world_from_base(get(0), get(1), get(2)) * p)
+            }
+            _ => None,
+        }
+    }
 }
 
 /// A finite reference of the right variant for `kind` (used to preallocate parameters).

@@ -6,7 +6,7 @@ use std::sync::mpsc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::backend::{Contact, GripperCommand};
+use crate::backend::{Contact, GripperCommand, GripperState};
 
 /// Protocol version this client speaks (sim/wbmpc_sim/protocol.py).
 pub const PROTOCOL_VERSION: u32 = 1;
@@ -78,6 +78,9 @@ pub(super) struct StateMsg {
     pub(super) x: Vec<f64>,
     pub(super) world_joints: BTreeMap<String, f64>,
     pub(super) grasped: bool,
+    /// the fingers: at rest open / closed, or moving (older servers do not send it: open)
+    #[serde(default)]
+    pub(super) gripper: GripperState,
     pub(super) contacts: Vec<Contact>,
 }
 
@@ -202,6 +205,7 @@ mod tests {
         .unwrap();
         let Reply::State(s) = r else { panic!() };
         assert!(s.grasped && s.contacts[0].other == "door/leaf");
+        assert_eq!(s.gripper, GripperState::Open, "absent: open");
         assert!(serde_json::from_str::<Reply>(r#"{"type":"surprise"}"#).is_err());
     }
 

@@ -185,6 +185,7 @@ pub(super) fn validate_state(model: &RobotModel, s: StateMsg) -> Result<Measured
         x: DVector::from_vec(s.x),
         world_joints: s.world_joints.into_iter().collect(),
         grasped: s.grasped,
+        gripper: s.gripper,
         contacts: s.contacts,
     })
 }
@@ -207,6 +208,7 @@ mod tests {
             x,
             world_joints: BTreeMap::new(),
             grasped: false,
+            gripper: Default::default(),
             contacts: Vec::new(),
         }
     }
