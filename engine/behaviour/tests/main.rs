@@ -6,6 +6,7 @@ mod behaviours;
 mod common;
 mod errors;
 mod imports;
+mod language;
 mod runner;
 mod sampling;
 mod stdlib;

@@ -123,7 +123,8 @@ pub fn evaluate(
                         out.jx[(3, c)] = -0.5 * w.dot(&a);
                     }
                     if on_base {
-                        // the reference turns at z theta_dot: d e = -0.5 (w - z theta_dot) . a
+                        // the reference turns at z theta_dot: d e = -0.5 (w - M z theta_dot) . a,
+                        // and M z . a = z . a (a is M's axis)
                         out.jx[(3, 2)] += 0.5 * a.z;
                     }
                 }
@@ -151,7 +152,9 @@ pub fn evaluate(
                         }
                     }
                     if on_base {
-                        let d = jinv * Vector3::z();
+                        // d(R Rref^T) = ([w] - [M z theta_dot]) M with M = R Rref^T
+                        let m = kin.world_from_ee.rotation * world_from_ref.rotation.inverse();
+                        let d = jinv * (m * Vector3::z());
                         for i in 0..3 {
                             out.jx[(3 + i, 2)] -= d[i];
                         }
