@@ -64,15 +64,16 @@ fn an_edit_takes_over_at_the_stage_boundary_and_a_broken_edit_is_rejected() {
         .args([
             "run",
             file.to_str().unwrap(),
+            // paced in real time by default: there is time to edit
             "--watch",
-            "--realtime",
             "--max-duration-s",
             "20",
             "--out",
             out.to_str().unwrap(),
         ])
-        // script `print` is logged with target "script": the test follows the compiles through it
-        .env("RUST_LOG", "warn,script=info")
+        // script `print` is logged with target "script": the test follows the compiles through it;
+        // the run's notes (hot reloads) are on by default, as here
+        .env("RUST_LOG", "warn,script=info,run=info")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -100,7 +101,28 @@ fn an_edit_takes_over_at_the_stage_boundary_and_a_broken_edit_is_rejected() {
     std::thread::sleep(Duration::from_millis(300));
     // a broken edit: rejected, the run goes on with the plan it has
     save(&file, "let b = behaviour(\"reload\");\nb.stage(\"hold\", #{ duraton: 3, tasks: [ee_pose(hold())] });\nb\n");
+    wait_for(&lines, "hot reload rejected", &mut log);
+    // undoing the broken edit restores the running plan: said so, nothing swapped
+    save(&file, &behaviour("v2", "second_v2"));
+    wait_for(&lines, "fixed, running plan unchanged", &mut log);
+    wait_for(
+        &lines,
+        "takes over at t = 3.50 s in stage 'second_v2'",
+        &mut log,
+    );
     let status = child.wait().unwrap();
+    log.extend(lines.try_iter());
+    let text = log.join("\n");
+    assert!(text.contains("[watch] watching"), "{text}");
+    assert!(text.contains("running in real time"), "{text}");
+    assert!(
+        text.contains(&format!("hot reload: plan {v2} accepted")),
+        "{text}"
+    );
+    assert!(
+        !text.contains('\u{1b}'),
+        "ANSI codes in piped output:\n{text}"
+    );
     let printed = stdout_thread.join().unwrap();
     assert!(
         status.success(),
@@ -111,6 +133,11 @@ fn an_edit_takes_over_at_the_stage_boundary_and_a_broken_edit_is_rejected() {
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(m["success"], true, "{m}");
     assert_eq!(m["end_reason"], "finished");
+    let pace = m["realtime_factor"].as_f64().unwrap();
+    assert!(
+        (0.8..1.1).contains(&pace),
+        "--watch ran at {pace}x real time"
+    );
     let stages: Vec<(String, f64)> = m["stages"]
         .as_array()
         .unwrap()

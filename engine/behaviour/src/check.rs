@@ -119,7 +119,16 @@ pub(crate) fn dry_run(plan: Arc<Plan>, ctx: &ScriptContext) -> Result<CheckRepor
             EndRule::After(d) => *d,
             EndRule::When {
                 earliest, timeout, ..
-            } => earliest.max(timeout.min(s.tasks.iter().map(|t| t.reference.duration()).fold(0.0, f64::max))) + 1.0,
+            } => {
+                earliest.max(
+                    timeout.min(
+                        s.tasks
+                            .iter()
+                            .map(|t| t.reference.duration())
+                            .fold(0.0, f64::max),
+                    ),
+                ) + 1.0
+            }
         })
         .sum();
     let names: Vec<String> = plan.tasks().iter().map(|t| t.name.clone()).collect();

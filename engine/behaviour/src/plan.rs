@@ -377,7 +377,12 @@ impl TrackValue for f64 {
     fn rotated_about(&self, _point: &Vector3<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
         self + angle * axis.z
     }
-    fn circled_about(&self, _point: &Vector3<f64>, _axis: &Unit<Vector3<f64>>, _angle: f64) -> Self {
+    fn circled_about(
+        &self,
+        _point: &Vector3<f64>,
+        _axis: &Unit<Vector3<f64>>,
+        _angle: f64,
+    ) -> Self {
         *self
     }
     fn is_finite(&self) -> bool {
@@ -519,7 +524,11 @@ impl Condition {
                     "ee error to the target"
                 };
                 if rotation_rad.is_finite() {
-                    format!("{what} < {} m, {} rad", short(*position_m), short(*rotation_rad))
+                    format!(
+                        "{what} < {} m, {} rad",
+                        short(*position_m),
+                        short(*rotation_rad)
+                    )
                 } else {
                     format!("{what} < {} m", short(*position_m))
                 }
@@ -529,7 +538,12 @@ impl Condition {
             Condition::WorldJointAbove { joint, value } => format!("{joint} > {}", short(*value)),
             Condition::WorldJointBelow { joint, value } => format!("{joint} < {}", short(*value)),
             Condition::BaseNear { point, tolerance_m } => {
-                format!("base within {} m of ({}, {})", short(*tolerance_m), short(point.x), short(point.y))
+                format!(
+                    "base within {} m of ({}, {})",
+                    short(*tolerance_m),
+                    short(point.x),
+                    short(point.y)
+                )
             }
             Condition::BaseBeyond { point, normal } => {
                 format!(
@@ -557,6 +571,21 @@ impl Condition {
                 .join(" or "),
             Condition::Not(c) => format!("not ({})", c.describe()),
         }
+    }
+}
+
+/// A number as a person reads it in a report: at most 4 decimals, no trailing zeros and no float
+/// noise (`1.0471975511965976` -> `1.0472`, `23.999999999999996` -> `24`, `0.005` -> `0.005`).
+pub fn short(v: f64) -> String {
+    if !v.is_finite() {
+        return format!("{v}");
+    }
+    let r = format!("{v:.4}");
+    let r = r.trim_end_matches('0').trim_end_matches('.');
+    if r == "-0" {
+        "0".into()
+    } else {
+        r.into()
     }
 }
 
@@ -626,20 +655,5 @@ mod tests {
         assert_eq!(w.at(1.0), 50.0);
         assert_eq!(w.at(5.0), 100.0);
         assert_eq!(WeightSchedule::constant(3.0).at(0.0), 3.0);
-    }
-}
-
-/// A number as a person reads it in a report: at most 4 decimals, no trailing zeros and no float
-/// noise (`1.0471975511965976` -> `1.0472`, `23.999999999999996` -> `24`, `0.005` -> `0.005`).
-pub fn short(v: f64) -> String {
-    if !v.is_finite() {
-        return format!("{v}");
-    }
-    let r = format!("{v:.4}");
-    let r = r.trim_end_matches('0').trim_end_matches('.');
-    if r == "-0" {
-        "0".into()
-    } else {
-        r.into()
     }
 }

@@ -6,8 +6,8 @@ use crate::error::{Origin, ScriptError, ScriptErrorKind};
 use crate::plan::{Condition, EndRule, GripperCommand, OnTimeout, Plan, Reference, Stage};
 use nalgebra::{DVector, Isometry3, Vector2};
 use std::sync::Arc;
-use wbmpc_core::ocp::{HorizonParams, TaskId, TaskKind, TaskReference, TaskSpec};
 use wbmpc_core::model::world_from_base;
+use wbmpc_core::ocp::{HorizonParams, TaskId, TaskKind, TaskReference, TaskSpec};
 use wbmpc_core::{GripperState, Measurement};
 
 /// What the runner sees each tick: the robot's measurement and the EE pose derived from it (the
@@ -228,6 +228,10 @@ impl PlanRunner {
     /// Whether a swap waits for the current stage's end.
     pub fn has_pending_swap(&self) -> bool {
         self.pending.is_some()
+    }
+    /// The content hash of the plan waiting for the current stage's end, if any.
+    pub fn pending_version(&self) -> Option<u64> {
+        self.pending.as_ref().map(|p| p.plan.version())
     }
     /// The current stage's index and name.
     pub fn current_stage(&self) -> (usize, &str) {
@@ -722,9 +726,7 @@ fn anchor_snapshot<'a>(
 fn write_reference(slot: &mut TaskReference, r: &Reference, s: f64, snap: &Snapshot) {
     match r {
         Reference::Pose(tr) => *slot = TaskReference::Pose(tr.at(s, &snap.ee)),
-        Reference::PoseInBase(tr) => {
-            *slot = TaskReference::PoseInBase(tr.at(s, &snap.ee_in_base))
-        }
+        Reference::PoseInBase(tr) => *slot = TaskReference::PoseInBase(tr.at(s, &snap.ee_in_base)),
         Reference::Position2(tr) => *slot = TaskReference::Position2(tr.at(s, &snap.base)),
         Reference::Heading(tr) => *slot = TaskReference::Heading(tr.at(s, &snap.heading)),
         Reference::Velocity(v) => write_vector(slot, v, true),

@@ -70,7 +70,10 @@ fn a_path_after_a_measured_start_needs_a_fixed_point_first() {
         "zero_leg.rhai",
         "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [ee_position(path([vec3(1, 0, 0.6), vec3(1, 0, 0.6)], 0.1))] });\nb\n",
     );
-    assert!(e.contains("path point 1 is where the path already is"), "{e}");
+    assert!(
+        e.contains("path point 1 is where the path already is"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -152,8 +155,9 @@ b
     // the base has driven 0.5 m, the arm did not move: the reference is the start EE on the base
     let mut moved = observation(2.0, &r);
     moved.m.x[0] += 0.5;
-    moved.world_from_ee = Isometry3::from_parts(Translation3::new(0.5, 0.0, 0.0), Default::default())
-        * r.world_from_ee_start;
+    moved.world_from_ee =
+        Isometry3::from_parts(Translation3::new(0.5, 0.0, 0.0), Default::default())
+            * r.world_from_ee_start;
     runner.sample(2.0, DT, &moved.view(), &mut params).unwrap();
     let base_from_ee = r.world_from_base_start.inverse() * r.world_from_ee_start;
     match &params.refs[0][0] {
@@ -175,7 +179,10 @@ b
         "base_in_base.rhai",
         "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [base_position(hold().in_base())] });\nb\n",
     );
-    assert!(e.contains("base_position references are in the world"), "{e}");
+    assert!(
+        e.contains("base_position references are in the world"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -211,7 +218,11 @@ b
     obs.m.t = 0.4;
     obs.m.grasped = false;
     obs.m.gripper = GripperState::Opening;
-    assert_eq!(stage_at(&mut runner, &obs), "open", "released() waits for the fingers");
+    assert_eq!(
+        stage_at(&mut runner, &obs),
+        "open",
+        "released() waits for the fingers"
+    );
     obs.m.t = 0.5;
     obs.m.gripper = GripperState::Open;
     assert_eq!(stage_at(&mut runner, &obs), "end");
@@ -228,7 +239,10 @@ fn a_misspelt_library_function_gets_the_librarys_name() {
         "far.rhai",
         "import \"arm\" as arm;\nlet b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [arm::zzzzzzzz(1)] });\nb\n",
     );
-    assert!(e.contains("library \"arm\" has ") && e.contains("reach"), "{e}");
+    assert!(
+        e.contains("library \"arm\" has ") && e.contains("reach"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -61,8 +61,9 @@ fn main() -> ExitCode {
     use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,script=info,run=info")),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new("warn,script=info,run=info")
+            }),
         )
         .with_writer(wbmpc::recording::LogWriter)
         .with_ansi(std::io::stderr().is_terminal())

@@ -113,14 +113,25 @@ impl PlanSource {
 
     fn offer(&mut self, plan: Plan, mode: SwapMode, t: f64) -> Result<(), String> {
         let hex = plan.version_hex();
-        let same = hex == self.runner.plan().version_hex() && !self.runner.has_pending_swap();
-        if same {
+        // the plan the run is heading for: the one waiting to take over, else the running one
+        let current = self
+            .runner
+            .pending_version()
+            .unwrap_or(self.runner.plan().version());
+        if plan.version() == current {
             // an edit that undoes a broken one: nothing to swap
             if std::mem::take(&mut self.last_reload_failed) {
+                let waiting = if self.runner.has_pending_swap() {
+                    ", it still takes over at the next stage boundary"
+                } else {
+                    ""
+                };
                 self.events.push(SourceEvent::Diagnostic(Diagnostic {
                     t,
                     level: Level::Info,
-                    message: format!("hot reload: fixed, running plan unchanged (plan {hex})"),
+                    message: format!(
+                        "hot reload: fixed, running plan unchanged (plan {hex}{waiting})"
+                    ),
                 }));
             }
             return Ok(());

@@ -98,11 +98,15 @@ impl KinematicSim {
             return;
         };
         match command {
-            GripperCommand::Close if !matches!(self.gripper, GripperState::Closed | GripperState::Closing) => {
+            GripperCommand::Close
+                if !matches!(self.gripper, GripperState::Closed | GripperState::Closing) =>
+            {
                 self.gripper = GripperState::Closing;
                 self.finger_travel_s = travel;
             }
-            GripperCommand::Open if !matches!(self.gripper, GripperState::Open | GripperState::Opening) => {
+            GripperCommand::Open
+                if !matches!(self.gripper, GripperState::Open | GripperState::Opening) =>
+            {
                 self.gripper = GripperState::Opening;
                 self.finger_travel_s = travel;
                 self.grasped = false;
@@ -115,7 +119,11 @@ impl KinematicSim {
                 self.finger_travel_s = 0.0;
                 if self.gripper == GripperState::Closing {
                     self.gripper = GripperState::Closed;
-                    let ee = self.model.world_from_ee(self.x.as_slice()).translation.vector;
+                    let ee = self
+                        .model
+                        .world_from_ee(self.x.as_slice())
+                        .translation
+                        .vector;
                     self.grasped = self
                         .graspables
                         .iter()
@@ -207,7 +215,12 @@ mod tests {
 
     /// Steps `cmd` once with `first` as its gripper command, then with Hold, for `seconds`; the
     /// gripper states seen and the time the fingers came to rest.
-    fn run(sim: &mut KinematicSim, x0: &DVector<f64>, first: GripperCommand, seconds: f64) -> (Vec<GripperState>, bool) {
+    fn run(
+        sim: &mut KinematicSim,
+        x0: &DVector<f64>,
+        first: GripperCommand,
+        seconds: f64,
+    ) -> (Vec<GripperState>, bool) {
         let mut cmd = Command::hold_at(x0, sim.model.nu());
         cmd.gripper = first;
         let mut seen = Vec::new();
@@ -253,7 +266,10 @@ mod tests {
         assert!(grasped);
         let (seen, grasped) = run(&mut sim, &x0, GripperCommand::Open, 0.5);
         assert!(!grasped, "opening lets go at once");
-        assert_eq!(seen.iter().filter(|s| **s == GripperState::Opening).count(), 19);
+        assert_eq!(
+            seen.iter().filter(|s| **s == GripperState::Opening).count(),
+            19
+        );
         assert_eq!(*seen.last().unwrap(), GripperState::Open);
     }
 

@@ -5,7 +5,8 @@ pub mod kinematic;
 pub mod pybullet;
 
 pub use backend::{
-    Command, Contact, GripperCommand, GripperState, MeasuredState, Measurement, SimBackend, SimError,
+    Command, Contact, GripperCommand, GripperState, MeasuredState, Measurement, SimBackend,
+    SimError,
 };
 pub use kinematic::{Graspable, KinematicSim};
 pub use pybullet::{PybulletConfig, PybulletSim};

@@ -156,7 +156,9 @@ pub(crate) mod conditions {
     #[rhai_fn(return_raw)]
     pub fn gripper_open(ctx: NativeCallContext) -> Res<Condition> {
         super::needs_gripper(&ctx, "gripper_open()")?;
-        Ok(CondDef::Plain(Check::Gripper(wbmpc_core::GripperState::Open)))
+        Ok(CondDef::Plain(Check::Gripper(
+            wbmpc_core::GripperState::Open,
+        )))
     }
     /// The gripper's fingers have finished closing: fully closed, or stopped on what they hold.
     /// ```rhai

@@ -287,7 +287,10 @@ fn posture_angles(session: &Session, angles: &[f64], what: &str) -> Res<DVector<
     let q = DVector::from_column_slice(angles);
     for (i, joint) in robot.arm_joints.iter().enumerate() {
         if !q[i].is_finite() {
-            return Err(rt(format!("posture angle of {joint} is {}: it must be finite", q[i])));
+            return Err(rt(format!(
+                "posture angle of {joint} is {}: it must be finite",
+                q[i]
+            )));
         }
         if let (Some(lo), Some(hi)) = (robot.joint_lower.get(i), robot.joint_upper.get(i)) {
             if q[i] < *lo || q[i] > *hi {

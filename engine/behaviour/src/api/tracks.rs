@@ -160,7 +160,9 @@ pub(crate) mod tracks {
             return Err(rt("path([]) needs at least two points"));
         };
         if points.len() < 2 {
-            return Err(rt("path needs at least two points (one point: hold(point))"));
+            return Err(rt(
+                "path needs at least two points (one point: hold(point))",
+            ));
         }
         let first = key_value_or_err(first, "path point 1")?;
         let mut track = start(Some(first));
@@ -222,9 +224,12 @@ fn last_point(t: &TrackDef) -> Option<KeyValue> {
 /// The legs of a path from `from` through `points` at `speed` m/s: (seconds, point) each.
 fn path_legs(from: &KeyValue, points: &[Dynamic], speed: &Dynamic) -> Res<Vec<(f64, KeyValue)>> {
     let speed = positive(speed, "path speed (m/s)")?;
-    let mut at = from
-        .position()
-        .ok_or_else(|| rt(format!("a path is timed by distance: it cannot start from a {}", from.type_name())))?;
+    let mut at = from.position().ok_or_else(|| {
+        rt(format!(
+            "a path is timed by distance: it cannot start from a {}",
+            from.type_name()
+        ))
+    })?;
     let mut legs = Vec::with_capacity(points.len());
     for (i, p) in points.iter().enumerate() {
         let v = crate::api::coerce::key_value_or_err(p, &format!("path point {}", i + 1))?;
