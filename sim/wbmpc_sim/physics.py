@@ -349,6 +349,7 @@ class Sim:
             by_name[jname] = JointRow(jname, j, info[8], info[9], info[11], info[10])
             self.robot_links[j] = info[12].decode()
         self.link_index = {v: k for k, v in self.robot_links.items()}
+        self._self_pairs = self._self_contact_pairs()
 
         def rows(names, what):
             out = []
@@ -553,8 +554,33 @@ class Sim:
         }
         return out
 
+    def _self_contact_pairs(self) -> list[tuple[int, int]]:
+        """Robot link pairs whose self-contacts are reported: both with collision geometry, not parent and child
+        (pybullet's own self-collision is off, so these overlaps exert no force: they are only measured)."""
+        c = self.c
+        links = [k for k in sorted(self.robot_links) if c.getCollisionShapeData(self.robot, k)]
+        parent = {j: c.getJointInfo(self.robot, j)[16] for j in range(c.getNumJoints(self.robot))}
+        return [(a, b) for i, a in enumerate(links) for b in links[i + 1:] if parent.get(b) != a and parent.get(a) != b]
+
+    def _self_contacts(self) -> list[tuple[int, int]]:
+        """Pairs of `_self_pairs` whose collision shapes overlap now (bounding boxes first: ~0.2 ms per call)."""
+        c = self.c
+        boxes = {}
+        out = []
+        for a, b in self._self_pairs:
+            for k in (a, b):
+                if k not in boxes:
+                    boxes[k] = c.getAABB(self.robot, k)
+            (la, ha), (lb, hb) = boxes[a], boxes[b]
+            if not all(la[i] <= hb[i] and lb[i] <= ha[i] for i in range(3)):
+                continue
+            if any(p[8] < 0.0 for p in c.getClosestPoints(self.robot, self.robot, 0.0, linkIndexA=a, linkIndexB=b)):
+                out.append((a, b))
+        return out
+
     def contacts(self) -> list[dict]:
-        """Robot links touching anything, summed normal force per (link, other). Wheels and casters on the floor
+        """Robot links touching anything, summed normal force per (link, other), and robot links overlapping
+        each other (other = "robot/<link>", force 0: see `_self_contact_pairs`). Wheels and casters on the floor
         are expected and left out."""
         c = self.c
         sums: dict[tuple[str, str], float] = {}
@@ -571,6 +597,9 @@ class Sim:
                 continue
             key = (robot_link, other)
             sums[key] = sums.get(key, 0.0) + force
+        for a, b in self._self_contacts():
+            key = (self.robot_links[a], "robot/" + self.robot_links[b])
+            sums[key] = sums.get(key, 0.0)
         return [{"robot_link": k[0], "other": k[1], "normal_force_n": v} for k, v in sorted(sums.items())]
 
     # ---- commands

@@ -2,7 +2,8 @@
 //! hold-then-stop path on forced QP failures, and the errors for bad weights, Q and states.
 use crate::common::{panda, wbmpc};
 use nalgebra::DVector;
-use wbmpc_core::ocp::{EmptyField, Ocp, OcpSettings, OrientationError, TaskId, TaskKind, TaskSpec};
+use wbmpc_core::collision::Obstacles;
+use wbmpc_core::ocp::{Ocp, OcpSettings, OrientationError, TaskId, TaskKind, TaskSpec};
 use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus,
 };
@@ -128,7 +129,7 @@ fn forced_qp_failure_holds_the_plan_then_stops_safely() {
     let mut modes = Vec::new();
     let mut prev_u: DVector<f64> = DVector::zeros(model.nu());
     for tick in 0..200 {
-        let r = ctl.tick(&x, &params, &EmptyField);
+        let r = ctl.tick(&x, &params, &Obstacles::default());
         modes.push(r.mode);
         let (u, _) = ctl.command();
         if r.mode == ControlMode::Stopping || r.mode == ControlMode::Stopped {
@@ -236,7 +237,7 @@ fn bad_weights_q_and_states_are_refused_with_names() {
         ),
         ControllerSettings::for_controls(2, model.nu()),
     );
-    let r = ctl.tick(&x, &ctl_params(&model), &EmptyField);
+    let r = ctl.tick(&x, &ctl_params(&model), &Obstacles::default());
     assert_ne!(r.mode, ControlMode::Tracking);
     assert!(r.fault.unwrap().contains("panda_joint4"));
 }
@@ -273,7 +274,7 @@ fn a_joint_velocity_deficit_is_estimated_and_compensated() {
         let mut ws = wbmpc_core::model::Rk4Workspace::new(&model);
         for _ in 0..300 {
             assert_eq!(
-                ctl.tick(&x, &params, &EmptyField).mode,
+                ctl.tick(&x, &params, &Obstacles::default()).mode,
                 ControlMode::Tracking
             );
             let mut u = ctl.command().0.clone();
@@ -286,12 +287,12 @@ fn a_joint_velocity_deficit_is_estimated_and_compensated() {
         let mut bad = x.clone();
         bad[4] = f64::NAN;
         assert_ne!(
-            ctl.tick(&bad, &params, &EmptyField).mode,
+            ctl.tick(&bad, &params, &Obstacles::default()).mode,
             ControlMode::Tracking
         );
         assert!(ctl.velocity_offset().iter().all(|v| v.is_finite()));
         // the failed tick held the plan; the estimate survives it
-        ctl.tick(&x, &params, &EmptyField);
+        ctl.tick(&x, &params, &Obstacles::default());
         assert!(
             (ctl.velocity_offset()[1] - offset).abs() < 0.02,
             "after a held tick: {} rad/s",
@@ -300,11 +301,11 @@ fn a_joint_velocity_deficit_is_estimated_and_compensated() {
         // a state of the wrong length is refused, not a panic
         let short = DVector::zeros(3);
         assert_ne!(
-            ctl.tick(&short, &params, &EmptyField).mode,
+            ctl.tick(&short, &params, &Obstacles::default()).mode,
             ControlMode::Tracking
         );
         params.reject_disturbances = false;
-        ctl.tick(&x, &params, &EmptyField);
+        ctl.tick(&x, &params, &Obstacles::default());
         assert!(ctl.velocity_offset().iter().all(|v| *v == 0.0));
         ((p - hold.translation.vector).norm(), offset)
     };

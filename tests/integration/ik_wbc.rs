@@ -3,9 +3,10 @@
 //! collision circles off the obstacles, and refuses bad weights and states by name.
 use crate::common::{panda, wbmpc};
 use nalgebra::DVector;
+use wbmpc_core::collision::Obstacles;
 use wbmpc_core::ik_wbc::{IkWbcController, IkWbcSettings};
 use wbmpc_core::ocp::{
-    EmptyField, HorizonParams, OrientationError, TaskId, TaskKind, TaskReference, TaskSpec,
+    HorizonParams, OrientationError, TaskId, TaskKind, TaskReference, TaskSpec,
 };
 use wbmpc_core::solver::ControlMode;
 use wbmpc_runtime::Controller;
@@ -138,14 +139,14 @@ fn ik_wbc_refuses_bad_weights_and_states_naming_them() {
     params.refs[0][0] = TaskReference::Pose(model.world_from_ee(x.as_slice()));
     params.weights.fill_row(TaskId(0), 1.0);
     params.weights.set(TaskId(1), 12, -0.5);
-    let r = ctl.feedback(&x, &params, &EmptyField);
+    let r = ctl.feedback(&x, &params, &Obstacles::default());
     assert_eq!(r.mode, ControlMode::Holding);
     assert_eq!(
         r.fault.as_deref(),
         Some("weight of task 'base' at knot 12 is -0.5: weights must be finite and >= 0")
     );
     params.weights.set(TaskId(1), 12, f64::NAN);
-    let r = ctl.feedback(&x, &params, &EmptyField);
+    let r = ctl.feedback(&x, &params, &Obstacles::default());
     assert_eq!(
         r.fault.as_deref(),
         Some("weight of task 'base' at knot 12 is NaN: weights must be finite and >= 0")
@@ -153,12 +154,12 @@ fn ik_wbc_refuses_bad_weights_and_states_naming_them() {
     params.weights.set(TaskId(1), 12, 0.0);
     let mut bad_x = x.clone();
     bad_x[6] = f64::NAN;
-    let r = ctl.feedback(&bad_x, &params, &EmptyField);
+    let r = ctl.feedback(&bad_x, &params, &Obstacles::default());
     assert_eq!(
         r.fault.as_deref(),
         Some("measured state entry 6 (panda_joint4) is NaN: not finite")
     );
-    let r = ctl.feedback(&x, &params, &EmptyField);
+    let r = ctl.feedback(&x, &params, &Obstacles::default());
     assert_eq!((r.mode, r.fault), (ControlMode::Tracking, None));
     // holding still at the start pose: the command is (close to) zero
     assert!(ctl.command().0.amax() < 1e-3, "{}", ctl.command().0);

@@ -3,13 +3,15 @@
 //! origin in the ready pose, EE position target A for ticks 0-99 then B for ticks 100-199 (orientation =
 //! the start orientation), Q = 10 I4, stage weight 1, terminal weight 10, manipulability weight 0.01,
 //! R = diag(1e-3, 1e-3, 1e-2 x 7), two circular obstacles the base must keep 0.55 m from.
-use crate::model::{CollisionCircle, RobotModel};
+//! In 3-D: a sphere of radius 0.3 m on the base (at the height of the obstacles) against two low
+//! cylinders (0.35 m tall, below the arm), which is the peers' floor-plane constraint exactly, and the
+//! robot file's arm shapes with their self pairs (arm against the base sphere and against itself).
+use crate::collision::{Obstacles, RobotShape, RobotShapeKind, Solid, SolidKind};
+use crate::model::RobotModel;
 use crate::ocp::{
-    HorizonParams, OcpSettings, OrientationError, ShapeField, TaskId, TaskKind, TaskReference,
-    TaskSpec,
+    HorizonParams, OcpSettings, OrientationError, TaskId, TaskKind, TaskReference, TaskSpec,
 };
-use crate::world::Shape2;
-use nalgebra::{DVector, Isometry3, Point2, Translation3, Vector3};
+use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::sync::Arc;
 
 pub const TARGET_A: [f64; 3] = [1.3, 0.2, 0.7];
@@ -18,6 +20,8 @@ pub const TARGET_B: [f64; 3] = [0.4, 1.3, 0.6];
 pub const OBSTACLES: [[f64; 2]; 2] = [[0.7, -0.5], [1.0, 0.9]];
 pub const COMBINED_RADIUS_M: f64 = 0.55;
 const BASE_CIRCLE_RADIUS_M: f64 = 0.3;
+/// height of the obstacles; the base sphere's centre is at half of it
+const OBSTACLE_HEIGHT_M: f64 = 0.35;
 
 pub struct ReferenceScenario {
     pub model: Arc<RobotModel>,
@@ -25,7 +29,7 @@ pub struct ReferenceScenario {
     pub settings: OcpSettings,
     pub x0: DVector<f64>,
     pub world_from_start_ee: Isometry3<f64>,
-    pub field: ShapeField,
+    pub obstacles: Obstacles,
     pub ticks: usize,
     /// control period = dt (one RTI iteration per shooting interval, as in the peer)
     pub tick_s: f64,
@@ -40,12 +44,24 @@ impl ReferenceScenario {
         settings.n = n;
         settings.control_rate_cost = vec![0.0; model.nu()]; // the peers have no control-rate cost
         settings.lm_damping_max = settings.lm_damping; // the peers' regularisation is fixed
-        settings.collision_circles = vec![CollisionCircle {
-            link: model.frame_id(model.base_link()).expect("base link"),
+        let base = model.frame_id(model.base_link()).expect("base link");
+        let mut shapes = vec![RobotShape {
+            link: base,
             link_name: model.base_link().to_string(),
-            offset: Vector3::zeros(),
+            kind: RobotShapeKind::Sphere {
+                center: Vector3::new(0.0, 0.0, 0.5 * OBSTACLE_HEIGHT_M),
+            },
             radius: BASE_CIRCLE_RADIUS_M,
         }];
+        shapes.extend(
+            model
+                .collision()
+                .shapes
+                .iter()
+                .filter(|s| s.link != base)
+                .cloned(),
+        );
+        settings.collision = model.collision_geometry_with(shapes);
         let tasks = vec![TaskSpec {
             name: "ee_pose".into(),
             kind: TaskKind::EePose {
@@ -55,12 +71,18 @@ impl ReferenceScenario {
         }];
         let x0 = model.default_state();
         let world_from_start_ee = model.world_from_ee(x0.as_slice());
-        let field = ShapeField::new(
+        let obstacles = Obstacles::new(
             OBSTACLES
                 .iter()
-                .map(|c| Shape2::Circle {
-                    center: Point2::new(c[0], c[1]),
-                    radius: COMBINED_RADIUS_M - BASE_CIRCLE_RADIUS_M,
+                .map(|c| Solid {
+                    kind: SolidKind::Cylinder {
+                        radius: COMBINED_RADIUS_M - BASE_CIRCLE_RADIUS_M,
+                        half_height: 0.5 * OBSTACLE_HEIGHT_M,
+                    },
+                    world_from_solid: Isometry3::from_parts(
+                        Translation3::new(c[0], c[1], 0.5 * OBSTACLE_HEIGHT_M),
+                        UnitQuaternion::identity(),
+                    ),
                 })
                 .collect(),
         );
@@ -70,7 +92,7 @@ impl ReferenceScenario {
             settings,
             x0,
             world_from_start_ee,
-            field,
+            obstacles,
             ticks: 200,
             tick_s: 0.1,
             stage_weight: 1.0,

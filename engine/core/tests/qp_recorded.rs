@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use wbmpc_core::model::{Rk4Workspace, RobotModel};
-use wbmpc_core::ocp::{DistanceField, Ocp};
+use wbmpc_core::ocp::Ocp;
 use wbmpc_core::qp::dump::{max_primal_diff, QpDump};
 use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend,
@@ -70,7 +70,7 @@ fn closed_loop(backend: Box<dyn QpBackend>, ticks: usize) -> LoopResult {
     let mut statuses = Vec::new();
     for tick in 0..ticks {
         sc.params_at(tick, &mut params);
-        let report = ctl.tick(&x, &params, &sc.field as &dyn DistanceField);
+        let report = ctl.tick(&x, &params, &sc.obstacles);
         statuses.push(report.qp_status);
         let (u, _) = ctl.command();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);

@@ -3,7 +3,8 @@
 //! measurement).
 use nalgebra::DVector;
 use wbmpc_core::ik_wbc::IkWbcController;
-use wbmpc_core::ocp::{DistanceField, HorizonParams, Trajectory};
+use wbmpc_core::collision::Obstacles;
+use wbmpc_core::ocp::{HorizonParams, Trajectory};
 use wbmpc_core::qp::OcpQp;
 use wbmpc_core::solver::{MpcController, TickReport};
 
@@ -13,13 +14,13 @@ pub trait Controller: Send {
     /// Work that needs no measurement, done before it arrives (the MPC linearises around its shifted
     /// plan). Called again in the same tick when the parameters change after the measurement (a stage
     /// switch), it must not advance the plan twice.
-    fn prepare(&mut self, params: &HorizonParams, field: &dyn DistanceField);
+    fn prepare(&mut self, params: &HorizonParams, obstacles: &Obstacles);
     /// The measured state is here: compute this tick's command.
     fn feedback(
         &mut self,
         x: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> TickReport;
     /// After the command has gone out, with this tick's parameters (the MPC adapts its damping).
     fn finish(&mut self, _params: &HorizonParams) {}
@@ -42,16 +43,16 @@ impl Controller for MpcController {
     fn name(&self) -> &'static str {
         "wbmpc"
     }
-    fn prepare(&mut self, params: &HorizonParams, field: &dyn DistanceField) {
-        MpcController::prepare(self, params, field)
+    fn prepare(&mut self, params: &HorizonParams, obstacles: &Obstacles) {
+        MpcController::prepare(self, params, obstacles)
     }
     fn feedback(
         &mut self,
         x: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> TickReport {
-        MpcController::feedback(self, x, params, field)
+        MpcController::feedback(self, x, params, obstacles)
     }
     fn finish(&mut self, params: &HorizonParams) {
         MpcController::finish(self, params)
@@ -78,14 +79,14 @@ impl Controller for IkWbcController {
         "ik-wbc"
     }
     /// the baseline is myopic: nothing to prepare
-    fn prepare(&mut self, _params: &HorizonParams, _field: &dyn DistanceField) {}
+    fn prepare(&mut self, _params: &HorizonParams, _obstacles: &Obstacles) {}
     fn feedback(
         &mut self,
         x: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> TickReport {
-        IkWbcController::tick(self, x, params, field)
+        IkWbcController::tick(self, x, params, obstacles)
     }
     fn command(&self) -> (&DVector<f64>, &DVector<f64>) {
         IkWbcController::command(self)

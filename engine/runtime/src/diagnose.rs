@@ -2,7 +2,8 @@
 //! fails: a constraint x0 already violates (a collision circle inside an obstacle, a joint outside
 //! its limits or its margin) or task weights far enough apart to make the QP ill-conditioned.
 use crate::collision::CollisionWorld;
-use nalgebra::{DVector, Point2};
+use nalgebra::DVector;
+use wbmpc_core::collision::{CollisionRows, PairRef};
 use wbmpc_core::model::{KinematicsData, RobotModel};
 use wbmpc_core::ocp::problem::RobotBounds;
 use wbmpc_core::ocp::{HorizonParams, TaskId};
@@ -34,30 +35,26 @@ pub fn likely_causes(
         ));
         return causes;
     }
-    // collision circles already inside an obstacle: the constraint d >= radius cannot hold at knot 0
+    // collision shapes already closer than the margin: the constraint d >= margin cannot hold at knot 0
     model.forward_kinematics(&x.as_slice()[3..], kin);
-    let mut per_link: Vec<(&str, usize)> = Vec::new();
-    for (i, c) in model.collision_circles().iter().enumerate() {
-        let k = match per_link.iter_mut().find(|(l, _)| *l == c.link_name) {
-            Some((_, n)) => {
-                *n += 1;
-                *n - 1
-            }
-            None => {
-                per_link.push((&c.link_name, 1));
-                0
-            }
+    let g = model.collision();
+    let mut rows = CollisionRows::new(model.nx(), 2 * (g.shapes.len() + g.self_pairs.len()).max(1));
+    let obstacles = collision.obstacles();
+    let near = rows.evaluate(model, g, x.as_slice(), kin, obstacles, g.margin_m);
+    for row in near.iter().filter(|r| r.distance < g.margin_m) {
+        let depth = -row.distance;
+        let (what, other) = match row.pair {
+            PairRef::World { shape, solid } => (g.label(shape), format!("'{}'", collision.obstacle_name(solid))),
+            PairRef::Robot { a, b } => (g.label(a), format!("the robot's own {}", g.label(b))),
         };
-        let p = model.collision_circle_center(x.as_slice(), i, kin);
-        for (name, shape) in collision.named_shapes() {
-            let depth = c.radius - shape.signed_distance(&Point2::new(p.x, p.y));
-            if depth > 0.0 {
-                causes.push(format!(
-                    "collision shape {}[{k}] is {depth:.3} m inside '{name}' at the start",
-                    c.link_name
-                ));
-            }
-        }
+        causes.push(if depth > 0.0 {
+            format!("collision shape {what} is {depth:.3} m inside {other} at the start")
+        } else {
+            format!(
+                "collision shape {what} is {:.3} m from {other} at the start, within the margin {} m",
+                row.distance, g.margin_m
+            )
+        });
     }
     let bounds = RobotBounds::of(model);
     for (j, joint) in model.arm_joints().iter().enumerate() {

@@ -71,8 +71,9 @@ pub struct DoorTracker {
     gripper_links: Vec<String>,
     /// the base and what rides on it below the arm (wheels, casters)
     base_links: Vec<String>,
-    /// base collision circles: offset in the base frame (x, y) and radius
-    base_circles: Vec<(f64, f64, f64)>,
+    /// the base's collision shapes' end points in the base frame (x, y) and radius (a sphere's
+    /// centre twice)
+    base_shapes: Vec<[f64; 5]>,
     unintended: Vec<ContactSpan>,
     intended: Vec<ContactSpan>,
     timeline: Vec<DoorSample>,
@@ -158,17 +159,21 @@ impl DoorTracker {
     pub fn new(model: &RobotModel, world: &World) -> Option<Self> {
         let door = world.door.clone()?;
         let base_link = model.base_link().to_string();
-        let base_circles = model
-            .collision_circles()
+        let base_shapes = model
+            .collision()
+            .shapes
             .iter()
             .filter(|c| c.link_name == base_link)
-            .map(|c| (c.offset.x, c.offset.y, c.radius))
+            .map(|c| {
+                let (a, b) = c.segment();
+                [a.x, a.y, b.x, b.y, c.radius]
+            })
             .collect();
         Some(DoorTracker {
             door,
             gripper_links: gripper_links(model),
             base_links: base_links(model),
-            base_circles,
+            base_shapes,
             unintended: Vec::new(),
             intended: Vec::new(),
             timeline: Vec::new(),
@@ -232,13 +237,14 @@ impl DoorTracker {
         let n = frame.rotation * nalgebra::Vector3::y() * (-self.door.opens.sign());
         let o = frame.translation.vector;
         let (s, c) = x[2].sin_cos();
-        self.base_circles
+        let beyond = |ox: f64, oy: f64, r: f64| {
+            let px = x[0] + c * ox - s * oy - o.x;
+            let py = x[1] + s * ox + c * oy - o.y;
+            px * n.x + py * n.y - r - self.door.wall_thickness_m
+        };
+        self.base_shapes
             .iter()
-            .map(|&(ox, oy, r)| {
-                let px = x[0] + c * ox - s * oy - o.x;
-                let py = x[1] + s * ox + c * oy - o.y;
-                px * n.x + py * n.y - r - self.door.wall_thickness_m
-            })
+            .map(|&[ax, ay, bx, by, r]| beyond(ax, ay, r).min(beyond(bx, by, r)))
             .fold(f64::INFINITY, f64::min)
     }
 

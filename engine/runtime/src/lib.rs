@@ -9,6 +9,7 @@
 //! [`run_to_end`] is that loop over a [`SimBackend`](wbmpc_sim::SimBackend), shared by the CLI, the
 //! experiments, the tests and the examples. [`RunMetrics`] summarise a run's records.
 pub mod collision;
+pub mod contacts;
 pub mod controller;
 pub mod diagnose;
 pub mod door;

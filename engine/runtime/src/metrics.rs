@@ -160,7 +160,14 @@ pub struct RunMetrics {
     pub ee_position_error_m: MaxFinal,
     pub manipulability: MinMeanFinal,
     pub base_speed_max_mps: f64,
+    /// smallest signed distance between the robot's collision shapes and the obstacles the
+    /// constraints saw, or between two of its self-checked shapes (3-D), m
     pub collision_clearance_min_m: f64,
+    /// contact events (robot against the world or itself, reported by the simulator) that no stage
+    /// allows (`contacts::ContactTracker`); 0 in a simulator without contacts
+    pub unintended_contacts: usize,
+    /// those contacts per (link, other, stage)
+    pub unintended_contact_spans: Vec<crate::door::ContactSpan>,
     pub joint_limit_violation_max: f64,
     /// ticks at which some arm joint's commanded velocity has a second difference
     /// |u[t+1] - 2 u[t] + u[t-1]| above 0.5 rad/s (`run::arm_command_chatter_ticks`): a few at stage
@@ -237,6 +244,8 @@ pub fn summarize_run(
             .iter()
             .map(|t| t.clearance_m)
             .fold(f64::INFINITY, f64::min),
+        unintended_contacts: 0,
+        unintended_contact_spans: Vec::new(),
         joint_limit_violation_max: jl.max(0.0),
         arm_command_chatter_ticks: arm_command_chatter_ticks(s, model.base().n_controls()),
         base_limit_ticks: base_limit_ticks(

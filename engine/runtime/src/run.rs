@@ -191,6 +191,7 @@ pub fn run_to_end(
         .reset(session.start_state())
         .map_err(RunError::Start)?;
     let mut door = world.as_ref().and_then(|w| DoorTracker::new(&model, w));
+    let mut contacts = crate::contacts::ContactTracker::new(&model);
     let mut records: Vec<TickRecord> = Vec::new();
     let mut stages: Vec<StageSpan> = Vec::new();
     let mut diagnostics: Vec<String> = Vec::new();
@@ -219,6 +220,7 @@ pub fn run_to_end(
         if let Some(d) = door.as_mut() {
             d.observe(&record);
         }
+        contacts.observe(&record);
         if let Some(ok) = finished {
             // the tick that saw the end is recorded; its command is not sent
             diagnostics.extend(record.diagnostics.iter().map(|d| d.to_string()));
@@ -322,6 +324,9 @@ pub fn run_to_end(
         &model,
         &records,
     );
+    let contacts = contacts.finish();
+    metrics.unintended_contacts = contacts.events;
+    metrics.unintended_contact_spans = contacts.spans;
     metrics.plan_versions = session
         .plan_versions()
         .iter()

@@ -335,7 +335,7 @@ impl Session {
             });
         }
         self.controller
-            .prepare(&self.params, self.collision.field());
+            .prepare(&self.params, self.collision.obstacles());
     }
 
     /// The measurement is here: run the stage bookkeeping on it, solve at the measured state and
@@ -423,7 +423,7 @@ impl Session {
         self.prepare_ms = 0.0;
         let report =
             self.controller
-                .feedback(&self.measured.x, &self.params, self.collision.field());
+                .feedback(&self.measured.x, &self.params, self.collision.obstacles());
         {
             let (u, x_ref) = self.controller.command();
             self.command.u.copy_from(u);
@@ -493,7 +493,7 @@ impl Session {
             .model
             .manipulability(&m.x.as_slice()[3..], 0.0, &mut self.kin);
         r.base_speed_mps = base_speed;
-        r.clearance_m = self.collision.clearance(&self.model, &m.x, &mut self.kin);
+        r.clearance_m = self.collision.clearance(&self.model, &m.x, &mut self.kin).0;
         r.prepare_ms = prepare_ms;
         r.feedback_ms = feedback_ms;
         r.solve_ms =

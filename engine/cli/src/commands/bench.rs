@@ -111,17 +111,17 @@ pub fn run_reference(
         knot_dt_s: Some(sc.settings.dt),
         ..SessionSettings::default()
     };
-    let (x0, tick_s, field, ocp_settings) = (
+    let (x0, tick_s, obstacles, ocp_settings) = (
         sc.x0.clone(),
         sc.tick_s,
-        sc.field.clone(),
+        sc.obstacles.clone(),
         sc.settings.clone(),
     );
     let target = |tick: usize| sc.target(tick).translation.vector;
     let targets: Vec<_> = (0..ticks).map(target).collect();
     let mut session = Session::with_problem(
         model.clone(),
-        CollisionWorld::fixed(field),
+        CollisionWorld::fixed(obstacles),
         Box::new(ReferenceSource { sc, tick: 0 }),
         settings,
         Some(ocp_settings),

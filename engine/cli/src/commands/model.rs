@@ -23,6 +23,38 @@ pub struct ModelArgs {
     /// exit 2 on an error that stops it loading
     #[arg(long, value_name = "FILE")]
     pub check: Option<String>,
+    /// print collision shapes for the robot file (TOML to paste), proposed from its URDF's collision
+    /// geometry; works on a robot file that does not load yet (only its `urdf` key is read)
+    #[arg(long)]
+    pub collision: bool,
+}
+
+/// `--collision`: the URDF named by the robot file, proposals as TOML on stdout.
+fn propose(name_or_path: &str) -> Result<()> {
+    let robots = paths::project()?.robots_dir();
+    let p = std::path::Path::new(name_or_path);
+    let toml_path = if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
+        p.to_path_buf()
+    } else {
+        robots.join(format!("{name_or_path}.toml"))
+    };
+    let text = std::fs::read_to_string(&toml_path)
+        .with_context(|| format!("cannot read robot file {}", toml_path.display()))?;
+    let value: toml::Value = toml::from_str(&text)
+        .with_context(|| format!("{}: not valid TOML", toml_path.display()))?;
+    let Some(urdf) = value.get("urdf").and_then(|u| u.as_str()) else {
+        bail!("{}: no `urdf = \"...\"` key", toml_path.display());
+    };
+    let urdf_path = toml_path.parent().unwrap_or(std::path::Path::new(".")).join(urdf);
+    let shapes = wbmpc_core::model::propose_collision_shapes(&urdf_path)?;
+    println!(
+        "# collision shapes proposed from {} ({} shapes; each covers its URDF primitive: check and tighten,\n\
+         # then replace the robot file's collision shapes with them; `wbmpc model --check` tests the result)",
+        urdf_path.display(),
+        shapes.len()
+    );
+    print!("{}", wbmpc_core::model::proposals_toml(&shapes));
+    Ok(())
 }
 
 pub fn load_robot(name_or_path: &str) -> Result<RobotModel> {
@@ -80,6 +112,9 @@ fn pose_json(t: &Isometry3<f64>) -> Value {
 }
 
 pub fn run(args: &ModelArgs) -> Result<()> {
+    if args.collision {
+        return propose(args.check.as_deref().unwrap_or(&args.robot));
+    }
     let model = load_robot(args.check.as_deref().unwrap_or(&args.robot))?;
     let x = match &args.state {
         Some(s) => parse_state(&model, s)?,
@@ -91,6 +126,7 @@ pub fn run(args: &ModelArgs) -> Result<()> {
     let world_from_base = world_from_base(x[0], x[1], x[2]);
     let manip = model.manipulability(&x[3..], 0.0, &mut data);
     model.forward_kinematics(&x[3..], &mut data);
+    let self_clearance = self_clearance(&model, &x, &data);
     let base = match model.base() {
         BaseKind::DiffDrive {
             wheel_radius,
@@ -148,7 +184,13 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         "jacobian": jac_rows,
         "manipulability": manip,
         "frames": frames,
-        "collision_circles": model.collision_circles().iter().map(|c| json!({"link": c.link_name, "offset_m": [c.offset.x, c.offset.y, c.offset.z], "radius_m": c.radius})).collect::<Vec<_>>(),
+        "collision": {
+            "margin_m": model.collision().margin_m,
+            "shapes": model.collision().shapes.iter().map(shape_json).collect::<Vec<_>>(),
+            "self_pairs": model.collision().self_pairs.len(),
+            "self_clearance_m": self_clearance.0,
+            "self_clearance_pair": self_clearance.1,
+        },
         "limits": {"position_margin_rad": model.position_margin(), "velocity_scale": model.velocity_scale(), "base_control_max": model.base_control_max()},
         "findings": findings,
     });
@@ -236,12 +278,25 @@ pub fn run(args: &ModelArgs) -> Result<()> {
                 .join(" ")
         );
     }
-    println!("\ncollision circles: {}", model.collision_circles().len());
-    for c in model.collision_circles() {
-        println!(
-            "  {:<14} offset ({:.2}, {:.2}, {:.2}) m  radius {:.2} m",
-            c.link_name, c.offset.x, c.offset.y, c.offset.z, c.radius
-        );
+    let g = model.collision();
+    println!(
+        "\ncollision shapes: {} ({} self pairs checked, margin {} m; self clearance at this state {:.3} m{})",
+        g.shapes.len(),
+        g.self_pairs.len(),
+        g.margin_m,
+        self_clearance.0,
+        self_clearance
+            .1
+            .as_ref()
+            .map_or(String::new(), |p| format!(", {p}"))
+    );
+    for s in &g.shapes {
+        let (a, b) = s.segment();
+        let v = |p: nalgebra::Vector3<f64>| format!("({:.3}, {:.3}, {:.3})", p.x, p.y, p.z);
+        match s.kind_name() {
+            "sphere" => println!("  {:<18} sphere  centre {} m  radius {:.3} m", s.link_name, v(a), s.radius),
+            _ => println!("  {:<18} capsule {} - {} m  radius {:.3} m", s.link_name, v(a), v(b), s.radius),
+        }
     }
     if args.check.is_some() {
         println!(
@@ -253,4 +308,21 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn shape_json(s: &wbmpc_core::collision::RobotShape) -> Value {
+    let (a, b) = s.segment();
+    json!({"link": s.link_name, "kind": s.kind_name(), "a_m": [a.x, a.y, a.z], "b_m": [b.x, b.y, b.z], "radius_m": s.radius})
+}
+
+/// The smallest distance between two self-checked shapes at `x` and which ones ("a / b").
+fn self_clearance(model: &RobotModel, x: &[f64], kin: &KinematicsData) -> (f64, Option<String>) {
+    let g = model.collision();
+    let mut rows = wbmpc_core::collision::CollisionRows::new(model.nx(), 0);
+    let (d, pair) = rows.clearance(g, x, kin, &wbmpc_core::collision::Obstacles::default());
+    let names = pair.map(|p| match p {
+        wbmpc_core::collision::PairRef::Robot { a, b } => format!("{} / {}", g.label(a), g.label(b)),
+        wbmpc_core::collision::PairRef::World { shape, .. } => g.label(shape),
+    });
+    (d, names)
 }

@@ -3,8 +3,9 @@
 //! rows of the QP (the formulation is in the module doc of `ik_wbc`).
 use super::{IkWbcController, IkWbcSettings};
 use crate::ocp::residuals::{evaluate, KnotKinematics};
-use crate::ocp::{DistanceField, HorizonParams, OcpError, TaskKind};
-use nalgebra::{DVector, Point2, Point3};
+use crate::collision::Obstacles;
+use crate::ocp::{HorizonParams, OcpError, TaskKind};
+use nalgebra::DVector;
 
 /// Haviland's error-adaptive task stiffness (his slack cost 1/e): max(1, e_s / |e|), capped. Near the
 /// target a state task grows stiffer, so the linear manipulability and heading terms cannot hold the EE
@@ -32,7 +33,7 @@ impl IkWbcController {
         &mut self,
         x: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) {
         let xs = x.as_slice();
         let (nu, nc) = (self.qp.nu, self.qp.nc);
@@ -148,14 +149,22 @@ impl IkWbcController {
             self.qp.b[i] = ub;
             self.qp.b[nu + i] = -lb;
         }
-        // collision circles: d_dot + s >= -xi_c (clearance - d_s) / (d_i - d_s)
+        // collision rows: d_dot + s >= -xi_c (d - margin - d_s) / (d_i - d_s), with d_dot = grad^T G u
         // (ee_jacobian and manipulability_gradient left the forward kinematics of q in self.kin)
         let (d_i, d_s, xi_c) = (
             s.collision_influence_m,
             s.collision_stop_m,
             s.collision_damper_gain,
         );
-        for (c, circle) in s.collision_circles.iter().enumerate() {
+        let rows = self.collision_rows.evaluate(
+            &self.model,
+            &s.collision,
+            xs,
+            &self.kin,
+            obstacles,
+            d_i + s.collision.margin_m,
+        );
+        for c in 0..nc {
             let row = 2 * nu + c;
             for j in 0..nu {
                 self.qp.a[(row, j)] = 0.0;
@@ -164,26 +173,14 @@ impl IkWbcController {
             self.qp.b[2 * nu + nc + c] = 0.0;
             self.qp.h[(nu + c, nu + c)] = 2.0 * s.slack_quadratic;
             self.qp.g[nu + c] = s.slack_linear;
-            let base_p = self.kin.base_from_link[circle.link.0] * Point3::from(circle.offset);
-            let world_p = crate::model::world_from_base(xs[0], xs[1], xs[2]) * base_p;
-            let (d, grad) = field.distance_and_gradient(&Point2::new(world_p.x, world_p.y));
-            let clearance = d - circle.radius;
-            if !clearance.is_finite() || clearance >= d_i {
+            let Some(r) = rows.get(c) else {
                 continue;
-            }
-            self.model.point_jacobian_with_fk(
-                xs,
-                circle.link,
-                &base_p.coords,
-                &self.kin,
-                &mut self.point_jac,
-            );
-            // d_dot = grad^T J_xy G u
+            };
+            let clearance = r.distance - s.collision.margin_m;
             for j in 0..nu {
                 let mut v = 0.0;
                 for k in 0..self.g_mat.nrows() {
-                    v += (grad.x * self.point_jac[(0, k)] + grad.y * self.point_jac[(1, k)])
-                        * self.g_mat[(k, j)];
+                    v += r.gradient[k] * self.g_mat[(k, j)];
                 }
                 self.qp.a[(row, j)] = -v;
             }
@@ -206,11 +203,11 @@ impl IkWbcController {
         &mut self,
         x: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> Result<(), OcpError> {
         self.validate_state(x)?;
         self.validate_params(params)?;
-        self.assemble(x, params, field);
+        self.assemble(x, params, obstacles);
         Ok(())
     }
 }

@@ -4,7 +4,8 @@ use super::qp::Qp;
 use super::IkWbcSettings;
 use crate::model::{KinematicsData, RobotModel};
 use crate::ocp::residuals::{reference_matches, ResidualBlock};
-use crate::ocp::{DistanceField, HorizonParams, OcpError, TaskSpec};
+use crate::collision::Obstacles;
+use crate::ocp::{HorizonParams, OcpError, TaskSpec};
 use crate::qp::QpStatus;
 use crate::solver::{ControlMode, FaultLadder, RtiTimings, TickReport};
 use nalgebra::{DMatrix, DVector};
@@ -24,7 +25,7 @@ pub struct IkWbcController {
     // workspace
     pub(super) kin: KinematicsData,
     pub(super) ee_jac: DMatrix<f64>,
-    pub(super) point_jac: DMatrix<f64>,
+    pub(super) collision_rows: crate::collision::CollisionRows,
     /// G = d xdot / d u (nx x nu)
     pub(super) g_mat: DMatrix<f64>,
     pub(super) unit_u: DVector<f64>,
@@ -67,13 +68,17 @@ impl IkWbcController {
         crate::ocp::problem::validate_tasks(&tasks, na, nb)?;
         let crate::ocp::problem::RobotBounds { q_lo, q_hi, u_max } =
             crate::ocp::problem::RobotBounds::of(&model);
-        let nc = settings.collision_circles.len();
+        let nc = if settings.collision.shapes.is_empty() {
+            0
+        } else {
+            settings.collision_rows
+        };
         let qp = Qp::new(nu, nc, settings.qp_max_iter)?;
         let dims: Vec<usize> = tasks.iter().map(|t| t.kind.residual_dim(na, nb)).collect();
         Ok(IkWbcController {
             kin: KinematicsData::new(&model),
             ee_jac: DMatrix::zeros(6, nx),
-            point_jac: DMatrix::zeros(6, nx),
+            collision_rows: crate::collision::CollisionRows::new(nx, nc),
             g_mat: DMatrix::zeros(nx, nu),
             unit_u: DVector::zeros(nu),
             zero_u: DVector::zeros(nu),
@@ -219,7 +224,7 @@ impl IkWbcController {
         &mut self,
         x: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> TickReport {
         if self.ladder.is_stopping() {
             self.decelerate(x);
@@ -232,7 +237,7 @@ impl IkWbcController {
             return self.fail(x, None, Some(e));
         }
         let start = Instant::now();
-        self.assemble(x, params, field);
+        self.assemble(x, params, obstacles);
         self.timings.prepare_s = start.elapsed().as_secs_f64();
         let start = Instant::now();
         let (status, iterations) = self.qp.solve();

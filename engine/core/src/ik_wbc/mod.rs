@@ -1,6 +1,6 @@
 //! The IK-based whole-body controller: the paper's baseline (IV.B), after Haviland et al. 2022, "A holistic
 //! approach to reactive mobile manipulation". One QP per tick over the controls u (wheel speeds, joint
-//! velocities) and one slack per collision circle; no horizon, so it is myopic by design.
+//! velocities) and one slack per collision row; no horizon, so it is myopic by design.
 //!
 //! The QP, with xdot = G(x) u the whole-body model (diff-drive: (v cos th, v sin th, omega) from the
 //! wheels) and, for every task i active at knot 0, its residual e_i and Jacobian J_i from `ocp::residuals`:
@@ -10,9 +10,11 @@
 //!           +  sum_c (rho s_c^2 + sigma s_c)
 //! s.t.      -u_max <= u <= u_max
 //!           qdot_j >= -xi (q_j - q_lo_j - rho_s) / (rho_i - rho_s)     when q_j - q_lo_j < rho_i   (same at q_hi)
-//!           d_c_dot + s_c >= -xi_c (d_c - r_c - d_s) / (d_i - d_s)       when d_c - r_c < d_i,  s_c >= 0
+//!           d_c_dot + s_c >= -xi_c (d_c - m - d_s) / (d_i - d_s)         when d_c - m < d_i,  s_c >= 0
 //! ```
-//! with d/dt(w_m / m) = -(w_m / m^2) grad m^T qdot: Haviland's manipulability gradient ascent, weighted
+//! with d_c the signed distance of a collision pair (robot shape against an obstacle or another robot
+//! shape, `collision::CollisionRows`, at most `collision_rows` of the closest), m the robot's margin, and
+//! d/dt(w_m / m) = -(w_m / m^2) grad m^T qdot: Haviland's manipulability gradient ascent, weighted
 //! so that it is the rate of the MPC's own manipulability cost w_m / m (paper eq. 9); k_eps theta_eps omega
 //! is Haviland's term turning the base toward the arm. A task on the controls themselves (the wheel-velocity task) is tracked directly: w ||e(x, u)||^2_Q.
 //!

@@ -1,5 +1,6 @@
 //! `IkWbcSettings`: the baseline's gains and limits, fixed when it is built, and their validation.
-use crate::model::{CollisionCircle, RobotModel};
+use crate::collision::RobotGeometry;
+use crate::model::RobotModel;
 use crate::ocp::OcpError;
 
 /// Gains and limits of the baseline, fixed when it is built, with the default of each field (tuned on
@@ -37,7 +38,7 @@ pub struct IkWbcSettings {
     pub joint_stop_rad: f64,
     /// xi: joint damper gain, 1/s; default 1.0
     pub joint_damper_gain: f64,
-    /// d_i: a collision damper is active when a circle's clearance is below this, m; default 0.3
+    /// d_i: a collision damper is active when a pair's signed distance is below this, m; default 0.3
     pub collision_influence_m: f64,
     /// d_s: clearance the collision damper keeps, m; default 0.03
     pub collision_stop_m: f64,
@@ -46,8 +47,10 @@ pub struct IkWbcSettings {
     /// rho (quadratic) and sigma (linear) cost of the collision slacks; defaults 1e4 and 1e2
     pub slack_quadratic: f64,
     pub slack_linear: f64,
-    /// circles kept away from the distance field; default: the robot file's
-    pub collision_circles: Vec<CollisionCircle>,
+    /// the robot's collision shapes, self pairs and margin; default: the robot file's
+    pub collision: RobotGeometry,
+    /// collision rows at most (the closest pairs within `collision_influence_m`); default 8
+    pub collision_rows: usize,
     /// failed QPs bridged by braking before a latched safe stop; default 10 (0.1 s at 100 Hz)
     pub max_hold_ticks: usize,
     /// deceleration limits while braking, per control; default 20 for base controls, 5 for joints
@@ -79,7 +82,8 @@ impl IkWbcSettings {
             collision_damper_gain: 1.0,
             slack_quadratic: 1e4,
             slack_linear: 1e2,
-            collision_circles: model.collision_circles().to_vec(),
+            collision: model.collision().clone(),
+            collision_rows: 8,
             max_hold_ticks: 10,
             stop_decel: (0..model.nu())
                 .map(|i| if i < nb { 20.0 } else { 5.0 })
@@ -139,8 +143,8 @@ impl IkWbcSettings {
                 self.task_stiffening_max
             ));
         }
-        if self.slack_quadratic <= 0.0 && !self.collision_circles.is_empty() {
-            return bad("slack_quadratic must be > 0 when there are collision circles".into());
+        if self.slack_quadratic <= 0.0 && !self.collision.shapes.is_empty() {
+            return bad("slack_quadratic must be > 0 when there are collision shapes".into());
         }
         if self.control_cost.len() != nu
             || self

@@ -3,12 +3,12 @@
 use super::*;
 use crate::model::{KinematicsData, Rk4Workspace, RobotModel};
 use crate::ocp::residuals::{evaluate, KnotKinematics, ResidualBlock};
-use crate::ocp::{DistanceField, HorizonParams, TaskKind, TaskSpec};
-use crate::ocp::{EmptyField, OrientationError, ShapeField, TaskId, TaskReference};
+use crate::collision::{CollisionRows, Obstacles, Solid, SolidKind};
+use crate::ocp::{HorizonParams, TaskKind, TaskSpec};
+use crate::ocp::{OrientationError, TaskId, TaskReference};
 use crate::qp::QpStatus;
 use crate::solver::{ControlMode, TickReport};
-use crate::world::Shape2;
-use nalgebra::{DMatrix, DVector, Point2};
+use nalgebra::{DMatrix, DVector};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -193,7 +193,7 @@ fn qp_objective_gradient_matches_finite_differences_of_the_cost() {
                 p.weights.set(TaskId(i), 0, if on { *w } else { 0.0 });
             }
             p.manipulability_weight[0] = if only.is_none() { 0.05 } else { 0.0 };
-            c.assemble_only(&x, &p, &EmptyField).unwrap();
+            c.assemble_only(&x, &p, &Obstacles::default()).unwrap();
             let (_, grad) = c.qp_objective(&u);
             let h = 1e-3; // the cost is quadratic in u up to O(1e-8) terms
             for j in 0..m.nu() {
@@ -224,7 +224,7 @@ fn task_rate_cap_scales_the_desired_rate_to_its_maximum() {
     let mut p = params_for(&c, 1);
     p.weights.set(TaskId(0), 0, 1.0);
     p.refs[0][0] = TaskReference::Position2(Vector2::new(3.0, 4.0)); // e = (-3, -4), |k e| = 10
-    c.assemble_only(&m.default_state(), &p, &EmptyField)
+    c.assemble_only(&m.default_state(), &p, &Obstacles::default())
         .unwrap();
     assert!((c.offsets[0][0] + 0.3).abs() < 1e-12 && (c.offsets[0][1] + 0.4).abs() < 1e-12);
 }
@@ -243,7 +243,7 @@ fn tasks_stiffen_near_their_target_up_to_the_cap() {
 fn simulate(
     c: &mut IkWbcController,
     p: &HorizonParams,
-    field: &dyn DistanceField,
+    obstacles: &Obstacles,
     x0: DVector<f64>,
     ticks: usize,
     mut each: impl FnMut(&DVector<f64>, &TickReport),
@@ -252,7 +252,7 @@ fn simulate(
     let mut ws = Rk4Workspace::new(&m);
     let mut x = x0;
     for _ in 0..ticks {
-        let r = c.tick(&x, p, field);
+        let r = c.tick(&x, p, obstacles);
         each(&x, &r);
         let (u, _) = c.command();
         x = m.integrate(x.as_slice(), u.as_slice(), 0.01, 2, &mut ws);
@@ -283,7 +283,7 @@ fn joint_dampers_keep_every_joint_inside_its_limits() {
         .collect();
     p.refs[0][0] = TaskReference::Posture(DVector::from_vec(target));
     let mut worst: f64 = f64::INFINITY;
-    let x = simulate(&mut c, &p, &EmptyField, m.default_state(), 800, |x, r| {
+    let x = simulate(&mut c, &p, &Obstacles::default(), m.default_state(), 800, |x, r| {
         assert_eq!(r.mode, ControlMode::Tracking, "{:?}", r);
         for j in 0..q_lo.len() {
             worst = worst.min(x[3 + j] - q_lo[j]).min(q_hi[j] - x[3 + j]);
@@ -313,21 +313,20 @@ fn collision_dampers_keep_the_base_off_a_wall() {
     let mut p = params_for(&c, 21);
     p.weights.fill_row(TaskId(0), 10.0);
     p.refs[0][0] = TaskReference::Position2(Vector2::new(4.0, 0.0)); // behind the wall
-    let wall = ShapeField::new(vec![Shape2::Box {
-        center: Point2::new(2.0, 0.0),
-        half_extents: Vector2::new(0.1, 2.0),
-        yaw: 0.0,
+    let wall = Obstacles::new(vec![Solid {
+        kind: SolidKind::Cuboid {
+            half_extents: nalgebra::Vector3::new(0.1, 2.0, 1.0),
+        },
+        world_from_solid: nalgebra::Isometry3::translation(2.0, 0.0, 1.0),
     }]);
     let mut kin = KinematicsData::new(&m);
+    let mut rows = CollisionRows::new(m.nx(), 0);
     let mut min_clear = f64::INFINITY;
     simulate(&mut c, &p, &wall, m.default_state(), 1500, |x, r| {
         assert_eq!(r.mode, ControlMode::Tracking);
         m.forward_kinematics(&x.as_slice()[3..], &mut kin);
-        for (i, circle) in m.collision_circles().iter().enumerate() {
-            let w = m.collision_circle_center(x.as_slice(), i, &kin);
-            let (d, _) = wall.distance_and_gradient(&Point2::new(w.x, w.y));
-            min_clear = min_clear.min(d - circle.radius);
-        }
+        let (d, _) = rows.clearance(m.collision(), x.as_slice(), &kin, &wall);
+        min_clear = min_clear.min(d - m.collision().margin_m);
     });
     assert!(min_clear >= 0.0, "collision: clearance {min_clear} m");
     assert!(
@@ -346,7 +345,7 @@ fn bad_weights_are_refused_naming_task_and_knot() {
     let mut c = IkWbcController::new(m.clone(), tasks, IkWbcSettings::for_robot(&m)).unwrap();
     let mut p = params_for(&c, 21);
     p.weights.set(TaskId(1), 3, f64::NAN);
-    let r = c.tick(&m.default_state(), &p, &EmptyField);
+    let r = c.tick(&m.default_state(), &p, &Obstacles::default());
     assert_eq!(r.mode, ControlMode::Holding);
     assert_eq!(
         r.fault.as_deref(),
@@ -355,20 +354,20 @@ fn bad_weights_are_refused_naming_task_and_knot() {
     assert!(c.command().0.iter().all(|v| *v == 0.0));
     p.weights.set(TaskId(1), 3, 1.0);
     p.weights.set(TaskId(0), 0, -2.0);
-    let r = c.tick(&m.default_state(), &p, &EmptyField);
+    let r = c.tick(&m.default_state(), &p, &Obstacles::default());
     assert_eq!(
         r.fault.as_deref(),
         Some("weight of task 'ee' at knot 0 is -2: weights must be finite and >= 0")
     );
     p.weights.set(TaskId(0), 0, 1.0);
     p.manipulability_weight[5] = f64::INFINITY;
-    let r = c.tick(&m.default_state(), &p, &EmptyField);
+    let r = c.tick(&m.default_state(), &p, &Obstacles::default());
     assert_eq!(
         r.fault.as_deref(),
         Some("manipulability weight at knot 5 is inf: weights must be finite and >= 0")
     );
     p.manipulability_weight[5] = 0.0;
-    let r = c.tick(&m.default_state(), &p, &EmptyField);
+    let r = c.tick(&m.default_state(), &p, &Obstacles::default());
     assert_eq!((r.mode, r.fault), (ControlMode::Tracking, None));
     // a bad Q is refused when the controller is built
     let mut bad = task("ee", TaskKind::EePosition, 10.0, &m);
@@ -396,7 +395,7 @@ fn failed_qps_brake_then_latch_a_safe_stop() {
     p.weights.set(TaskId(0), 0, 10.0);
     p.refs[0][0] = TaskReference::Position2(Vector2::new(3.0, 0.0));
     let x = m.default_state();
-    assert_eq!(c.tick(&x, &p, &EmptyField).mode, ControlMode::Tracking);
+    assert_eq!(c.tick(&x, &p, &Obstacles::default()).mode, ControlMode::Tracking);
     let u_good = c.command().0.clone();
     assert!(u_good[0] > 1.0, "drives forward: {u_good}");
     // one interior-point iteration cannot solve the QP: every tick now fails
@@ -406,7 +405,7 @@ fn failed_qps_brake_then_latch_a_safe_stop() {
     f.u.copy_from(&u_good);
     let mut modes = Vec::new();
     for i in 0..200 {
-        let r = f.tick(&x, &p, &EmptyField);
+        let r = f.tick(&x, &p, &Obstacles::default());
         // the QP is retried while braking (and reported), then the stop is latched: no more QPs
         assert_eq!(
             r.qp_status,

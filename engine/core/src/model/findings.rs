@@ -26,10 +26,11 @@ pub(crate) fn findings(
              singular or a self-colliding pose; give the arm's usual home pose)",
         ));
     }
-    if file.collision_circles.is_empty() {
+    if file.collision_spheres.is_empty() && file.collision_capsules.is_empty() {
         out.push(finding(
-            "collision_circles",
-            "none: obstacle avoidance does not see the robot (give circles covering the base and the arm)",
+            "collision_spheres",
+            "none: obstacle and self-collision avoidance do not see the robot (give spheres or capsules \
+             covering the base and the arm; `wbmpc model --collision` proposes them)",
         ));
     }
     if file.gripper.is_none() {

@@ -5,7 +5,7 @@
 use super::robot::{FrameId, RobotModel};
 use super::urdf::JointKind;
 use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3,
+    DMatrix, DVector, Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3,
 };
 
 /// Buffers for kinematics calls, owned by the caller (one per thread).
@@ -251,18 +251,6 @@ impl RobotModel {
             t.translation.vector,
             j.kind,
         )
-    }
-
-    /// World position of collision circle `i` (centre, before projection on the floor).
-    pub fn collision_circle_center(
-        &self,
-        x: &[f64],
-        i: usize,
-        data: &KinematicsData,
-    ) -> Point3<f64> {
-        let c = &self.collision_circles[i];
-        let base_p = data.base_from_link[c.link.0] * Point3::from(c.offset);
-        world_from_base(x[0], x[1], x[2]) * base_p
     }
 }
 

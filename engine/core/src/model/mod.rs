@@ -1,4 +1,6 @@
 //! The robot: URDF loading and validation, the robot TOML file, kinematics, and the whole-body model.
+mod collision_proposal;
+mod collision_shapes;
 mod dynamics;
 mod error;
 mod findings;
@@ -7,6 +9,8 @@ mod robot;
 mod robot_file;
 pub mod urdf;
 
+pub use collision_proposal::{proposals_toml, propose_collision_shapes, ProposedShape};
+pub use collision_shapes::CIRCLES_MIGRATION;
 pub use dynamics::Rk4Workspace;
 
 /// How far past a joint's limit a state may lie, rad: measured states the engine accepts from a
@@ -16,7 +20,7 @@ pub use dynamics::Rk4Workspace;
 pub const JOINT_LIMIT_TOLERANCE_RAD: f64 = 0.05;
 pub use error::ModelError;
 pub use kinematics::{world_from_base, KinematicsData};
-pub use robot::{BaseKind, CollisionCircle, Finding, FrameId, Gripper, JointInfo, RobotModel};
+pub use robot::{BaseKind, Finding, FrameId, Gripper, JointInfo, RobotModel};
 
 #[cfg(test)]
 mod tests;

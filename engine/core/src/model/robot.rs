@@ -5,7 +5,8 @@ use super::error::ModelError;
 use super::robot_file::GripperSection;
 use super::robot_file::RobotFile;
 use super::urdf::{load_urdf, CollisionShape, JointKind, KinematicTree};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use crate::collision::RobotGeometry;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use std::path::{Path, PathBuf};
 
 /// A wheel's URDF radius may differ from `wheel_radius_m` by this much (odometry 1 % off at R = 0.1 m).
@@ -43,16 +44,6 @@ pub struct JointInfo {
     /// rad/s (or m/s)
     pub velocity: f64,
     pub effort: f64,
-}
-
-/// A circle (on the floor plane) approximating part of the robot for obstacle avoidance.
-#[derive(Clone, Debug, PartialEq)]
-pub struct CollisionCircle {
-    pub link: FrameId,
-    pub link_name: String,
-    /// centre in the link frame
-    pub offset: Vector3<f64>,
-    pub radius: f64,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -242,7 +233,7 @@ pub struct RobotModel {
     pub(crate) position_margin: f64,
     pub(crate) velocity_scale: f64,
     pub(crate) ready_pose: Vec<f64>,
-    pub(crate) collision_circles: Vec<CollisionCircle>,
+    pub(crate) collision: RobotGeometry,
     pub(crate) gripper: Option<Gripper>,
     /// what `wbmpc model --check` lists as missing or suspicious (the file loads regardless)
     pub(crate) findings: Vec<Finding>,
@@ -601,31 +592,15 @@ impl RobotModel {
                 })
                 .collect(),
         };
-        let mut collision_circles = Vec::new();
-        for (i, c) in file.collision_circles.iter().enumerate() {
-            let l = link(&c.link, &format!("collision circle #{}", i + 1))?;
-            let finite_offset = c.offset_m.iter().all(|v| v.is_finite());
-            if !(c.radius_m.is_finite() && c.radius_m > 0.0 && finite_offset) {
-                return Err(err(format!(
-                    "collision circle #{} on '{}' needs a finite offset and radius_m > 0",
-                    i + 1,
-                    c.link
-                )));
-            }
-            collision_circles.push(CollisionCircle {
-                link: FrameId(l),
-                link_name: c.link.clone(),
-                offset: Vector3::from(c.offset_m),
-                radius: c.radius_m,
-            });
-        }
+        let collision = super::collision_shapes::from_file(&file, &tree, &link_arm_ancestors, urdf_path)
+            .map_err(err)?;
         let gripper = match &file.gripper {
             Some(g) => Some(check_gripper(g, &file, &tree, urdf_path).map_err(err)?),
             None => None,
         };
         check_sim(&file, &tree, &wheel_joints, urdf_path).map_err(err)?;
         let findings = super::findings::findings(&file, &tree, &arm, urdf_path);
-        Ok(RobotModel {
+        let model = RobotModel {
             findings,
             name: file.name,
             toml_path: toml_path.to_path_buf(),
@@ -642,9 +617,11 @@ impl RobotModel {
             position_margin: lim.position_margin_rad,
             velocity_scale: lim.velocity_scale,
             ready_pose,
-            collision_circles,
+            collision,
             gripper,
-        })
+        };
+        super::collision_shapes::check_ready_pose(&model).map_err(err)?;
+        Ok(model)
     }
 
     pub fn name(&self) -> &str {
@@ -705,8 +682,10 @@ impl RobotModel {
     pub fn ready_pose(&self) -> &[f64] {
         &self.ready_pose
     }
-    pub fn collision_circles(&self) -> &[CollisionCircle] {
-        &self.collision_circles
+    /// The collision shapes, the self pairs and the margin (robot file `[[collision_spheres]]`,
+    /// `[[collision_capsules]]`, `[collision]`).
+    pub fn collision(&self) -> &RobotGeometry {
+        &self.collision
     }
     pub fn gripper(&self) -> Option<&Gripper> {
         self.gripper.as_ref()

@@ -1,5 +1,5 @@
 //! The robot TOML file: what the URDF cannot say (base kind, arm joints, end effector, margins,
-//! collision circles). Unknown keys are errors.
+//! collision shapes). Unknown keys are errors.
 use serde::Deserialize;
 
 #[derive(Debug, Clone, Deserialize)]
@@ -18,8 +18,15 @@ pub struct RobotFile {
     pub gripper: Option<GripperSection>,
     #[serde(default)]
     pub limits: LimitsSection,
+    /// the floor circles of robot files before 3-D collision: refused with what to write instead
     #[serde(default)]
-    pub collision_circles: Vec<CollisionCircleSection>,
+    pub collision_circles: Option<toml::Value>,
+    #[serde(default)]
+    pub collision_spheres: Vec<CollisionSphereSection>,
+    #[serde(default)]
+    pub collision_capsules: Vec<CollisionCapsuleSection>,
+    #[serde(default)]
+    pub collision: CollisionSection,
     /// what only the pybullet simulator uses (every key optional, defaults derived from the URDF)
     #[serde(default)]
     pub sim: SimSection,
@@ -96,11 +103,36 @@ fn one() -> f64 {
     1.0
 }
 
+/// `[[collision_spheres]]`: a ball fixed to a link.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct CollisionCircleSection {
+pub struct CollisionSphereSection {
     pub link: String,
+    /// centre in the link frame, m
     #[serde(default)]
-    pub offset_m: [f64; 3],
+    pub center_m: [f64; 3],
     pub radius_m: f64,
+}
+
+/// `[[collision_capsules]]`: the points within `radius_m` of the segment a-b, fixed to a link.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionCapsuleSection {
+    pub link: String,
+    /// segment end points in the link frame, m
+    pub a_m: [f64; 3],
+    pub b_m: [f64; 3],
+    pub radius_m: f64,
+}
+
+/// `[collision]`: what the shapes keep from obstacles and from each other.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionSection {
+    /// the signed distance every shape keeps from obstacles and from the robot's other shapes, m; default 0
+    #[serde(default)]
+    pub margin_m: f64,
+    /// link pairs never checked against each other (beyond the links joined by one joint, never checked)
+    #[serde(default)]
+    pub allowed_pairs: Vec<[String; 2]>,
 }

@@ -1,14 +1,14 @@
 //! The whole-body OCP (paper eq. 1, 5-11) and its Gauss-Newton linearisation into an `OcpQp`:
 //! multiple shooting over the RK4 model, x_0 fixed, a weighted sum of task residuals plus the
 //! manipulability term 1/m(q) plus ||u||^2_R at every knot, box bounds on joints and controls, and
-//! collision circles against a distance field. Everything per tick is preallocated here.
-use super::distance_field::DistanceField;
+//! collision constraints (signed distance >= margin, robot shapes against obstacles and each other). Everything per tick is preallocated here.
 use super::horizon::HorizonParams;
 use super::residuals::{evaluate, reference_matches, KnotKinematics, ResidualBlock};
 use super::tasks::{TaskId, TaskSpec};
-use crate::model::{CollisionCircle, KinematicsData, Rk4Workspace, RobotModel};
+use crate::collision::{CollisionRows, Obstacles, RobotGeometry};
+use crate::model::{KinematicsData, Rk4Workspace, RobotModel};
 use crate::qp::{OcpDims, OcpQp, QpSparsity};
-use nalgebra::{DMatrix, DVector, Point2};
+use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
 
 /// Settings of the OCP, fixed when the controller is built. Defaults are the paper's / reference scenario's.
@@ -28,8 +28,12 @@ pub struct OcpSettings {
     pub manipulability_eps: f64,
     /// diagonal of R (one entry per control); default 1e-3 for base controls, 1e-2 for joints
     pub control_cost: Vec<f64>,
-    /// circles constrained against the distance field; default: the robot file's
-    pub collision_circles: Vec<CollisionCircle>,
+    /// the robot's collision shapes, self pairs and margin; default: the robot file's
+    pub collision: RobotGeometry,
+    /// collision rows per knot at most (the closest pairs); default 8
+    pub collision_rows_per_knot: usize,
+    /// pairs farther apart than this get no row, m; default 0.3
+    pub collision_activation_m: f64,
     /// diagonal of R_d in ||u_0 - u_prev||^2_Rd, the change of control from the last applied command
     /// (one entry per control); default 1e-2 for base controls, 1e-3 for joints (why: docs/tuning.md)
     pub control_rate_cost: Vec<f64>,
@@ -47,7 +51,9 @@ impl OcpSettings {
             control_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-3 } else { 1e-2 })
                 .collect(),
-            collision_circles: model.collision_circles().to_vec(),
+            collision: model.collision().clone(),
+            collision_rows_per_knot: 8,
+            collision_activation_m: 0.3,
             control_rate_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-2 } else { 1e-3 })
                 .collect(),
@@ -205,14 +211,14 @@ pub struct Ocp {
     // workspace
     kin: KinematicsData,
     ee_jac: DMatrix<f64>,
-    point_jac: DMatrix<f64>,
+    collision_rows: CollisionRows,
     rk4: Rk4Workspace,
     blocks: Vec<ResidualBlock>,
     manip_grad: DVector<f64>,
     x_next: DVector<f64>,
     /// sum over knots of w e^T Q e per task at the last linearisation (for logs)
     task_costs: Vec<f64>,
-    /// min over knots >= 1 and circles of d - r at the last linearisation, m
+    /// min over knots >= 1 and collision rows of the signed distance at the last linearisation, m
     min_clearance: f64,
     /// the control applied in the last tick, for the control-rate cost (None: first tick)
     u_prev: Option<DVector<f64>>,
@@ -284,7 +290,14 @@ impl Ocp {
         }
         validate_tasks(&tasks, na, nb)?;
         let RobotBounds { q_lo, q_hi, u_max } = RobotBounds::of(&model);
-        let nc = settings.collision_circles.len();
+        if !(settings.collision_activation_m.is_finite() && settings.collision_activation_m >= 0.0) {
+            return Err(OcpError::Settings(format!(
+                "collision_activation_m = {} must be finite and >= 0",
+                settings.collision_activation_m
+            )));
+        }
+        let has_pairs = !settings.collision.shapes.is_empty();
+        let nc = if has_pairs { settings.collision_rows_per_knot } else { 0 };
         let mut ng = vec![nc; settings.n + 1];
         ng[0] = 0;
         let dims = OcpDims {
@@ -300,7 +313,7 @@ impl Ocp {
         Ok(Ocp {
             kin: KinematicsData::new(&model),
             ee_jac: DMatrix::zeros(6, nx),
-            point_jac: DMatrix::zeros(6, nx),
+            collision_rows: CollisionRows::new(nx, nc),
             rk4: Rk4Workspace::new(&model),
             blocks,
             manip_grad: DVector::zeros(na),
@@ -483,7 +496,7 @@ impl Ocp {
         &mut self,
         traj: &Trajectory,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
         qp: &mut OcpQp,
     ) {
         let (n, nx, nu) = (self.dims.n, self.dims.nx, self.dims.nu);
@@ -589,35 +602,35 @@ impl Ocp {
                     qp.x_lb[k][3 + j] = self.q_lo[j] - x[3 + j];
                     qp.x_ub[k][3 + j] = self.q_hi[j] - x[3 + j];
                 }
-                // collision circles: d(p) + grad^T Jp dx >= r
-                if !self.settings.collision_circles.is_empty() {
-                    self.model.forward_kinematics(&x[3..], &mut self.kin);
-                    for (ci, circle) in self.settings.collision_circles.iter().enumerate() {
-                        let base_p = self.kin.base_from_link[circle.link.0]
-                            * nalgebra::Point3::from(circle.offset);
-                        let world_p = crate::model::world_from_base(x[0], x[1], x[2]) * base_p;
-                        let (d, g) =
-                            field.distance_and_gradient(&Point2::new(world_p.x, world_p.y));
-                        self.model.point_jacobian_with_fk(
-                            x,
-                            circle.link,
-                            &base_p.coords,
-                            &self.kin,
-                            &mut self.point_jac,
-                        );
-                        let row = &mut qp.c_mat[k];
-                        for c in 0..nx {
-                            row[(ci, c)] =
-                                g.x * self.point_jac[(0, c)] + g.y * self.point_jac[(1, c)];
+                // collision: d + grad^T dx >= margin for the closest pairs (evaluate_tasks left the
+                // forward kinematics of x_k in self.kin); unused rows are free
+                let n_rows = self.collision_rows.max_rows();
+                if n_rows > 0 {
+                    let rows = self.collision_rows.evaluate(
+                        &self.model,
+                        &self.settings.collision,
+                        x,
+                        &self.kin,
+                        obstacles,
+                        self.settings.collision_activation_m,
+                    );
+                    let margin = self.settings.collision.margin_m;
+                    for r in 0..n_rows {
+                        qp.d_mat[k].row_mut(r).fill(0.0);
+                        qp.g_ub[k][r] = f64::INFINITY;
+                        match rows.get(r) {
+                            Some(row) => {
+                                for c in 0..nx {
+                                    qp.c_mat[k][(r, c)] = row.gradient[c];
+                                }
+                                qp.g_lb[k][r] = margin - row.distance;
+                                self.min_clearance = self.min_clearance.min(row.distance);
+                            }
+                            None => {
+                                qp.c_mat[k].row_mut(r).fill(0.0);
+                                qp.g_lb[k][r] = f64::NEG_INFINITY;
+                            }
                         }
-                        qp.d_mat[k].row_mut(ci).fill(0.0);
-                        qp.g_lb[k][ci] = if d.is_finite() {
-                            circle.radius - d
-                        } else {
-                            f64::NEG_INFINITY
-                        };
-                        qp.g_ub[k][ci] = f64::INFINITY;
-                        self.min_clearance = self.min_clearance.min(d - circle.radius);
                     }
                 }
             }

@@ -5,7 +5,8 @@
 use super::fault::FaultLadder;
 pub use super::fault::{brake, ControlMode};
 use super::rti::{RtiSolver, RtiTimings};
-use crate::ocp::{DistanceField, HorizonParams, OcpError};
+use crate::collision::Obstacles;
+use crate::ocp::{HorizonParams, OcpError};
 use crate::qp::QpStatus;
 use nalgebra::DVector;
 
@@ -133,10 +134,10 @@ impl MpcController {
         &mut self,
         x_meas: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> TickReport {
-        self.prepare(params, field);
-        let mut report = self.feedback(x_meas, params, field);
+        self.prepare(params, obstacles);
+        let mut report = self.feedback(x_meas, params, obstacles);
         self.finish(params);
         report.timings = self.rti.timings();
         report
@@ -146,7 +147,7 @@ impl MpcController {
     /// around it with `params`; the QP is then ready but for its initial state. Calling it again in the
     /// same tick (new parameters after a stage switch) linearises again without shifting twice. A
     /// no-op before the first measurement and while stopping.
-    pub fn prepare(&mut self, params: &HorizonParams, field: &dyn DistanceField) {
+    pub fn prepare(&mut self, params: &HorizonParams, obstacles: &Obstacles) {
         self.prepared = None;
         if self.first || self.ladder.is_stopping() || !self.rti.is_initialized() {
             return;
@@ -161,7 +162,7 @@ impl MpcController {
         if !params.reject_disturbances && self.offset.iter().any(|v| *v != 0.0) {
             self.clear_offset();
         }
-        self.prepared = Some(self.rti.prepare(params, field));
+        self.prepared = Some(self.rti.prepare(params, obstacles));
     }
 
     /// The RTI feedback, once the measurement is there: solve the prepared QP at the measured state and
@@ -171,7 +172,7 @@ impl MpcController {
         &mut self,
         x_meas: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> TickReport {
         if self.ladder.is_stopping() {
             self.decelerate(x_meas);
@@ -201,13 +202,13 @@ impl MpcController {
         }
         if !self.first && self.prepared.is_none() {
             // the host skipped `prepare` this tick (or it could not linearise yet): do it now
-            self.prepare(params, field);
+            self.prepare(params, obstacles);
         }
         let result = if self.first {
             self.rti.ocp_mut().set_previous_control(None);
             let iterations = self.settings.init_iterations.max(1);
             self.rti
-                .converge(x_meas, params, field, iterations, 1e-4)
+                .converge(x_meas, params, obstacles, iterations, 1e-4)
                 .map(|(_, s)| s)
         } else {
             match self.prepared.take() {

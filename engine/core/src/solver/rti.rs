@@ -2,7 +2,8 @@
 //! (linearise around the shifted previous solution, before the new state arrives) and `feedback`
 //! (insert the measured x0, solve the QP, take the full step), then `adapt_damping` (compare the cost
 //! of the new plan with the QP's prediction and adapt the Levenberg-Marquardt term).
-use crate::ocp::{DistanceField, HorizonParams, Ocp, OcpError, Trajectory};
+use crate::collision::Obstacles;
+use crate::ocp::{HorizonParams, Ocp, OcpError, Trajectory};
 use crate::qp::{OcpQp, OcpQpSolution, QpBackend, QpStatus};
 use nalgebra::DVector;
 use std::time::Instant;
@@ -114,11 +115,11 @@ impl RtiSolver {
     pub fn prepare(
         &mut self,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
     ) -> Result<(), OcpError> {
         let start = Instant::now();
         self.ocp.validate_params(params)?;
-        self.ocp.linearize(&self.traj, params, field, &mut self.qp);
+        self.ocp.linearize(&self.traj, params, obstacles, &mut self.qp);
         self.prepared = true;
         self.timings.prepare_s = start.elapsed().as_secs_f64();
         Ok(())
@@ -197,13 +198,13 @@ impl RtiSolver {
         &mut self,
         x_meas: &DVector<f64>,
         params: &HorizonParams,
-        field: &dyn DistanceField,
+        obstacles: &Obstacles,
         max_iter: usize,
         tol: f64,
     ) -> Result<(usize, QpStatus), OcpError> {
         let mut status = QpStatus::Solved;
         for it in 1..=max_iter {
-            self.prepare(params, field)?;
+            self.prepare(params, obstacles)?;
             status = self.feedback(x_meas)?;
             if !status.is_usable() {
                 return Ok((it, status));

@@ -4,13 +4,14 @@
 //! from, both as functions of the world's joint angles. The geometry formulas mirror world.py exactly.
 //!
 //! One file per concept: `World` and its objects here, the file schema and its validation in `schema`,
-//! the door in `door`, the joint angles in `joints`, the floor-plane shapes in `shape`, the error in
-//! `error`.
+//! the door in `door`, the joint angles in `joints`, the floor-plane shapes in `shape` (figures), the 3-D
+//! solids the collision constraints see in `solids`, the error in `error`.
 mod door;
 mod error;
 mod joints;
 mod schema;
 mod shape;
+mod solids;
 
 pub use door::{Door, Swing, DOOR_HINGE};
 pub use error::WorldError;

@@ -1,0 +1,141 @@
+//! The robot file's collision shapes (`[[collision_spheres]]`, `[[collision_capsules]]`, `[collision]`):
+//! validated into a `RobotGeometry` with its self pairs, the old floor circles refused with what to
+//! write instead, and no two checked shapes overlapping at the ready pose.
+use super::robot::{FrameId, RobotModel};
+use super::robot_file::RobotFile;
+use super::urdf::KinematicTree;
+use super::KinematicsData;
+use crate::collision::{self_pairs, CollisionRows, Obstacles, PairRef, RobotGeometry, RobotShape, RobotShapeKind};
+use nalgebra::Vector3;
+use std::path::Path;
+
+/// What a robot file with `[[collision_circles]]` is told.
+pub const CIRCLES_MIGRATION: &str = "[[collision_circles]] (floor circles) were replaced by 3-D shapes: write \
+[[collision_spheres]] with link, center_m and radius_m (a circle's offset_m becomes center_m, with z at the \
+height of the part it covers) or [[collision_capsules]] with link, a_m, b_m and radius_m; \
+`wbmpc model --robot FILE --collision` proposes them from the URDF's collision geometry (docs/robots.md)";
+
+pub(super) fn from_file(
+    file: &RobotFile,
+    tree: &KinematicTree,
+    link_arm_ancestors: &[Vec<(usize, usize)>],
+    urdf_path: &Path,
+) -> Result<RobotGeometry, String> {
+    if file.collision_circles.is_some() {
+        return Err(CIRCLES_MIGRATION.to_string());
+    }
+    let link = |name: &str, what: &str| {
+        tree.link_index(name).map(FrameId).ok_or_else(|| {
+            format!("{what}: link '{name}' is not in {}", urdf_path.display())
+        })
+    };
+    let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite());
+    let mut shapes = Vec::new();
+    for (i, s) in file.collision_spheres.iter().enumerate() {
+        let what = format!("collision sphere #{} on '{}'", i + 1, s.link);
+        if !(finite(&s.center_m) && s.radius_m.is_finite() && s.radius_m > 0.0) {
+            return Err(format!("{what} needs a finite center_m and radius_m > 0"));
+        }
+        shapes.push(RobotShape {
+            link: link(&s.link, &what)?,
+            link_name: s.link.clone(),
+            kind: RobotShapeKind::Sphere {
+                center: Vector3::from(s.center_m),
+            },
+            radius: s.radius_m,
+        });
+    }
+    for (i, c) in file.collision_capsules.iter().enumerate() {
+        let what = format!("collision capsule #{} on '{}'", i + 1, c.link);
+        if !(finite(&c.a_m) && finite(&c.b_m) && c.radius_m.is_finite() && c.radius_m > 0.0) {
+            return Err(format!("{what} needs finite a_m, b_m and radius_m > 0"));
+        }
+        shapes.push(RobotShape {
+            link: link(&c.link, &what)?,
+            link_name: c.link.clone(),
+            kind: RobotShapeKind::Capsule {
+                a: Vector3::from(c.a_m),
+                b: Vector3::from(c.b_m),
+            },
+            radius: c.radius_m,
+        });
+    }
+    let margin = file.collision.margin_m;
+    if !(margin.is_finite() && margin >= 0.0) {
+        return Err(format!("collision.margin_m = {margin} must be finite and >= 0"));
+    }
+    for (i, [a, b]) in file.collision.allowed_pairs.iter().enumerate() {
+        let what = format!("collision.allowed_pairs #{}", i + 1);
+        link(a, &what)?;
+        link(b, &what)?;
+    }
+    let moved_by_arm: Vec<bool> = link_arm_ancestors.iter().map(|a| !a.is_empty()).collect();
+    let self_pairs = self_pairs(tree, &shapes, &moved_by_arm, &file.collision.allowed_pairs);
+    Ok(RobotGeometry {
+        shapes,
+        self_pairs,
+        margin_m: margin,
+        allowed_pairs: file.collision.allowed_pairs.clone(),
+    })
+}
+
+impl RobotModel {
+    /// Does self-collision keep links `a` and `b` apart (by name)? False for links joined by one joint or
+    /// fixed together, for links no arm joint moves, for `collision.allowed_pairs` and unknown names.
+    pub fn checks_self_pair(&self, a: &str, b: &str) -> bool {
+        let (Some(la), Some(lb)) = (self.tree.link_index(a), self.tree.link_index(b)) else {
+            return false;
+        };
+        let probe = |l: usize| RobotShape {
+            link: FrameId(l),
+            link_name: self.tree.links[l].name.clone(),
+            kind: RobotShapeKind::Sphere {
+                center: Vector3::zeros(),
+            },
+            radius: 1.0,
+        };
+        let moved_by_arm: Vec<bool> = self.link_arm_ancestors.iter().map(|a| !a.is_empty()).collect();
+        !self_pairs(&self.tree, &[probe(la), probe(lb)], &moved_by_arm, &self.collision().allowed_pairs)
+            .is_empty()
+    }
+
+    /// This robot's collision geometry with other shapes (a benchmark's own): the self pairs are found
+    /// again, with the robot file's margin and allowed pairs.
+    pub fn collision_geometry_with(&self, shapes: Vec<RobotShape>) -> RobotGeometry {
+        let moved_by_arm: Vec<bool> = self.link_arm_ancestors.iter().map(|a| !a.is_empty()).collect();
+        let g = self.collision();
+        RobotGeometry {
+            self_pairs: self_pairs(&self.tree, &shapes, &moved_by_arm, &g.allowed_pairs),
+            shapes,
+            margin_m: g.margin_m,
+            allowed_pairs: g.allowed_pairs.clone(),
+        }
+    }
+}
+
+/// Refuse shapes that are already closer than the margin at the ready pose: the self-collision
+/// constraints could not hold from the start.
+pub(super) fn check_ready_pose(model: &RobotModel) -> Result<(), String> {
+    let g = model.collision();
+    if g.self_pairs.is_empty() {
+        return Ok(());
+    }
+    let x = model.default_state();
+    let mut kin = KinematicsData::new(model);
+    model.forward_kinematics(&x.as_slice()[3..], &mut kin);
+    let mut rows = CollisionRows::new(model.nx(), 0);
+    let (d, pair) = rows.clearance(g, x.as_slice(), &kin, &Obstacles::default());
+    if let (true, Some(PairRef::Robot { a, b })) = (d < g.margin_m, pair) {
+        return Err(format!(
+            "collision shapes {} and {} are {:.3} m apart at the ready pose (margin {} m): shrink or move \
+             them, or add [\"{}\", \"{}\"] to collision.allowed_pairs",
+            g.label(a),
+            g.label(b),
+            d,
+            g.margin_m,
+            g.shapes[a].link_name,
+            g.shapes[b].link_name
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,133 @@
+//! `ContactTracker`: the contact events of a run that no stage allows (`unintended_contacts` in
+//! metrics.json). A contact the robot reports (its link against a world object, the floor or another of
+//! its links) is allowed when the running stage's `allow_contact` names the object, or, against the robot
+//! itself, when the robot file never checks that pair (links joined by one joint or fixed together,
+//! `collision.allowed_pairs`). An event is one (link, other) pair in contact over consecutive ticks.
+use crate::door::ContactSpan;
+use crate::tick_record::TickRecord;
+use serde::Serialize;
+use wbmpc_core::model::RobotModel;
+
+/// What metrics.json says about unintended contacts.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct ContactSummary {
+    /// contact events no stage allows
+    pub events: usize,
+    /// the same contacts grouped per (link, other, stage), with their first and last times
+    pub spans: Vec<ContactSpan>,
+}
+
+pub struct ContactTracker {
+    /// for every pair of robot links, by link names: may they touch (not a checked self pair)?
+    self_allowed: Box<dyn Fn(&str, &str) -> bool + Send>,
+    /// (link, other) pairs in unintended contact at the last tick
+    touching: Vec<(String, String)>,
+    now: Vec<(String, String)>,
+    summary: ContactSummary,
+}
+
+impl ContactTracker {
+    pub fn new(model: &RobotModel) -> Self {
+        let model = model.clone();
+        ContactTracker {
+            self_allowed: Box::new(move |a, b| !model.checks_self_pair(a, b)),
+            touching: Vec::new(),
+            now: Vec::new(),
+            summary: ContactSummary::default(),
+        }
+    }
+
+    /// Is the contact of `link` with `other` allowed while `allowed` (the stage's `allow_contact`) holds?
+    pub fn allowed(&self, link: &str, other: &str, allowed: &[String]) -> bool {
+        match other.strip_prefix("robot/") {
+            Some(own) => (self.self_allowed)(link, own),
+            None => allowed.iter().any(|a| a == other),
+        }
+    }
+
+    /// Take one tick's record into account.
+    pub fn observe(&mut self, r: &TickRecord) {
+        self.now.clear();
+        for c in &r.contacts {
+            if self.allowed(&c.robot_link, &c.other, &r.allowed_contacts) {
+                continue;
+            }
+            let key = (c.robot_link.clone(), c.other.clone());
+            if self.now.contains(&key) {
+                continue;
+            }
+            if !self.touching.contains(&key) {
+                self.summary.events += 1;
+            }
+            match self.summary.spans.iter_mut().find(|s| {
+                s.robot_link == key.0 && s.other == key.1 && s.stage == r.stage
+            }) {
+                Some(s) => {
+                    s.last_s = r.t;
+                    s.ticks += 1;
+                }
+                None => self.summary.spans.push(ContactSpan {
+                    robot_link: key.0.clone(),
+                    other: key.1.clone(),
+                    stage: r.stage.clone(),
+                    first_s: r.t,
+                    last_s: r.t,
+                    ticks: 1,
+                }),
+            }
+            self.now.push(key);
+        }
+        std::mem::swap(&mut self.touching, &mut self.now);
+    }
+
+    pub fn finish(self) -> ContactSummary {
+        self.summary
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wbmpc_core::Contact;
+
+    fn panda() -> RobotModel {
+        let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sim/robots");
+        RobotModel::resolve("panda-diffdrive", &robots).expect("robot")
+    }
+
+    fn tick(t: f64, contacts: &[(&str, &str)], allowed: &[&str]) -> TickRecord {
+        TickRecord {
+            t,
+            stage: "s".into(),
+            contacts: contacts
+                .iter()
+                .map(|(l, o)| Contact {
+                    robot_link: l.to_string(),
+                    other: o.to_string(),
+                    normal_force_n: 1.0,
+                })
+                .collect(),
+            allowed_contacts: allowed.iter().map(|s| s.to_string()).collect(),
+            ..TickRecord::default()
+        }
+    }
+
+    #[test]
+    fn events_count_what_no_stage_allows() {
+        let mut c = ContactTracker::new(&panda());
+        // a table touched for two ticks, let go, touched again: two events
+        c.observe(&tick(0.0, &[("panda_hand", "table")], &[]));
+        c.observe(&tick(0.01, &[("panda_hand", "table")], &[]));
+        c.observe(&tick(0.02, &[], &[]));
+        c.observe(&tick(0.03, &[("panda_hand", "table")], &[]));
+        // allowed by the stage, or a self contact of neighbours: none
+        c.observe(&tick(0.04, &[("panda_hand", "door/leaf")], &["door/leaf"]));
+        c.observe(&tick(0.05, &[("panda_link7", "robot/panda_hand")], &[]));
+        // the forearm on the base: a checked self pair
+        c.observe(&tick(0.06, &[("panda_link5", "robot/base_link")], &[]));
+        let s = c.finish();
+        assert_eq!(s.events, 3, "{s:?}");
+        assert_eq!(s.spans.len(), 2);
+        assert_eq!(s.spans[0].ticks, 3);
+    }
+}
