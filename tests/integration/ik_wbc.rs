@@ -5,9 +5,7 @@ use crate::common::{panda, wbmpc};
 use nalgebra::DVector;
 use wbmpc_core::collision::Obstacles;
 use wbmpc_core::ik_wbc::{IkWbcController, IkWbcSettings};
-use wbmpc_core::ocp::{
-    HorizonParams, OrientationError, TaskId, TaskKind, TaskReference, TaskSpec,
-};
+use wbmpc_core::ocp::{HorizonParams, OrientationError, TaskId, TaskKind, TaskReference, TaskSpec};
 use wbmpc_core::solver::ControlMode;
 use wbmpc_runtime::Controller;
 

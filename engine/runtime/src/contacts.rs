@@ -59,9 +59,12 @@ impl ContactTracker {
             if !self.touching.contains(&key) {
                 self.summary.events += 1;
             }
-            match self.summary.spans.iter_mut().find(|s| {
-                s.robot_link == key.0 && s.other == key.1 && s.stage == r.stage
-            }) {
+            match self
+                .summary
+                .spans
+                .iter_mut()
+                .find(|s| s.robot_link == key.0 && s.other == key.1 && s.stage == r.stage)
+            {
                 Some(s) => {
                     s.last_s = r.t;
                     s.ticks += 1;

@@ -2,8 +2,8 @@
 //! prepared before the measurement) and the IK-WBC baseline (no horizon: all its work comes after the
 //! measurement).
 use nalgebra::DVector;
-use wbmpc_core::ik_wbc::IkWbcController;
 use wbmpc_core::collision::Obstacles;
+use wbmpc_core::ik_wbc::IkWbcController;
 use wbmpc_core::ocp::{HorizonParams, Trajectory};
 use wbmpc_core::qp::OcpQp;
 use wbmpc_core::solver::{MpcController, TickReport};

@@ -44,7 +44,10 @@ pub fn likely_causes(
     for row in near.iter().filter(|r| r.distance < g.margin_m) {
         let depth = -row.distance;
         let (what, other) = match row.pair {
-            PairRef::World { shape, solid } => (g.label(shape), format!("'{}'", collision.obstacle_name(solid))),
+            PairRef::World { shape, solid } => (
+                g.label(shape),
+                format!("'{}'", collision.obstacle_name(solid)),
+            ),
             PairRef::Robot { a, b } => (g.label(a), format!("the robot's own {}", g.label(b))),
         };
         causes.push(if depth > 0.0 {

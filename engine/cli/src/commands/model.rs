@@ -45,7 +45,10 @@ fn propose(name_or_path: &str) -> Result<()> {
     let Some(urdf) = value.get("urdf").and_then(|u| u.as_str()) else {
         bail!("{}: no `urdf = \"...\"` key", toml_path.display());
     };
-    let urdf_path = toml_path.parent().unwrap_or(std::path::Path::new(".")).join(urdf);
+    let urdf_path = toml_path
+        .parent()
+        .unwrap_or(std::path::Path::new("."))
+        .join(urdf);
     let shapes = wbmpc_core::model::propose_collision_shapes(&urdf_path)?;
     println!(
         "# collision shapes proposed from {} ({} shapes; each covers its URDF primitive: check and tighten,\n\
@@ -294,8 +297,19 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         let (a, b) = s.segment();
         let v = |p: nalgebra::Vector3<f64>| format!("({:.3}, {:.3}, {:.3})", p.x, p.y, p.z);
         match s.kind_name() {
-            "sphere" => println!("  {:<18} sphere  centre {} m  radius {:.3} m", s.link_name, v(a), s.radius),
-            _ => println!("  {:<18} capsule {} - {} m  radius {:.3} m", s.link_name, v(a), v(b), s.radius),
+            "sphere" => println!(
+                "  {:<18} sphere  centre {} m  radius {:.3} m",
+                s.link_name,
+                v(a),
+                s.radius
+            ),
+            _ => println!(
+                "  {:<18} capsule {} - {} m  radius {:.3} m",
+                s.link_name,
+                v(a),
+                v(b),
+                s.radius
+            ),
         }
     }
     if args.check.is_some() {
@@ -321,7 +335,9 @@ fn self_clearance(model: &RobotModel, x: &[f64], kin: &KinematicsData) -> (f64, 
     let mut rows = wbmpc_core::collision::CollisionRows::new(model.nx(), 0);
     let (d, pair) = rows.clearance(g, x, kin, &wbmpc_core::collision::Obstacles::default());
     let names = pair.map(|p| match p {
-        wbmpc_core::collision::PairRef::Robot { a, b } => format!("{} / {}", g.label(a), g.label(b)),
+        wbmpc_core::collision::PairRef::Robot { a, b } => {
+            format!("{} / {}", g.label(a), g.label(b))
+        }
         wbmpc_core::collision::PairRef::World { shape, .. } => g.label(shape),
     });
     (d, names)

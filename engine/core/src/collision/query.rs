@@ -3,8 +3,8 @@
 //! in wbmpc sees only `Proximity`.
 use super::geometry::{PlacedShape, Solid, SolidKind};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use parry3d_f64::query::contact;
-use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, Shape};
+use parry3d_f64::query::{closest_points, contact, ClosestPoints};
+use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, Segment, Shape};
 
 /// The nearest points of two shapes and the signed distance between them.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -83,8 +83,10 @@ pub fn shape_solid(s: &PlacedShape, solid: &Solid, max_distance: f64) -> Option<
             half_height,
         } => {
             // parry's cylinder runs along its local y; ours along z
-            let y_to_z = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
-            let pos2 = solid.world_from_solid * Isometry3::from_parts(Translation3::identity(), y_to_z);
+            let y_to_z =
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+            let pos2 =
+                solid.world_from_solid * Isometry3::from_parts(Translation3::identity(), y_to_z);
             proximity(
                 &pos1,
                 g1.shape(),
@@ -97,9 +99,48 @@ pub fn shape_solid(s: &PlacedShape, solid: &Solid, max_distance: f64) -> Option<
 }
 
 /// Signed distance between two robot shapes, if it is at most `max_distance` (the normal points from
-/// `a` toward `b`, `point_on_robot` is on `a`).
+/// `a` toward `b`, `point_on_robot` is on `a`). It comes from the closest points of the two segments
+/// (closed form, exact), less the radii; crossing segments get minus both radii.
 pub fn shape_shape(a: &PlacedShape, b: &PlacedShape, max_distance: f64) -> Option<Proximity> {
-    let (pos1, g1) = robot_parry(a);
-    let (pos2, g2) = robot_parry(b);
-    proximity(&pos1, g1.shape(), &pos2, g2.shape(), max_distance)
+    let id = Isometry3::identity();
+    let reach = max_distance + a.radius + b.radius;
+    match closest_points(
+        &id,
+        &Segment::new(a.a, a.b),
+        &id,
+        &Segment::new(b.a, b.b),
+        reach,
+    )
+    .ok()?
+    {
+        ClosestPoints::Disjoint => return None,
+        ClosestPoints::WithinMargin(pa, pb) => {
+            let d = pb - pa;
+            let len = d.norm();
+            if len > 1e-9 {
+                let normal = d / len;
+                return Some(Proximity {
+                    distance: len - a.radius - b.radius,
+                    point_on_robot: pa + normal * a.radius,
+                    point_on_other: pb - normal * b.radius,
+                    normal,
+                });
+            }
+        }
+        ClosestPoints::Intersecting => {}
+    }
+    // the segments cross (parry's contact query reports 0 there): separating them takes about both radii
+    // along their common normal; the witness points are the segments' middles
+    let (da, db) = (a.b - a.a, b.b - b.a);
+    let normal = da
+        .cross(&db)
+        .try_normalize(1e-12)
+        .or_else(|| da.cross(&Vector3::z()).try_normalize(1e-12))
+        .unwrap_or_else(Vector3::x);
+    Some(Proximity {
+        distance: -(a.radius + b.radius),
+        point_on_robot: nalgebra::center(&a.a, &a.b),
+        point_on_other: nalgebra::center(&b.a, &b.b),
+        normal,
+    })
 }

@@ -75,9 +75,8 @@ pub fn self_pairs(
                 continue;
             }
             let (ba, bb) = (body(tree, la), body(tree, lb));
-            let adjacent = ba == bb
-                || parent_body(tree, ba) == Some(bb)
-                || parent_body(tree, bb) == Some(ba);
+            let adjacent =
+                ba == bb || parent_body(tree, ba) == Some(bb) || parent_body(tree, bb) == Some(ba);
             let (na, nb) = (&shapes[i].link_name, &shapes[j].link_name);
             let is_allowed = allowed
                 .iter()

@@ -135,8 +135,9 @@ impl CollisionRows {
             }
         }
         if self.near.len() > self.max_rows {
-            self.near
-                .select_nth_unstable_by(self.max_rows, |a, b| a.1.distance.total_cmp(&b.1.distance));
+            self.near.select_nth_unstable_by(self.max_rows, |a, b| {
+                a.1.distance.total_cmp(&b.1.distance)
+            });
             self.near.truncate(self.max_rows);
         }
         self.near.sort_unstable_by_key(|(pair, _)| *pair);
@@ -151,7 +152,13 @@ impl CollisionRows {
                 PairRef::Robot { a, b } => (a, Some(b)),
             };
             let pa = base_from_world * p.point_on_robot;
-            model.point_jacobian_with_fk(x, geometry.shapes[a].link, &pa.coords, kin, &mut self.jac_a);
+            model.point_jacobian_with_fk(
+                x,
+                geometry.shapes[a].link,
+                &pa.coords,
+                kin,
+                &mut self.jac_a,
+            );
             for c in 0..row.gradient.len() {
                 row.gradient[c] = -(p.normal.x * self.jac_a[(0, c)]
                     + p.normal.y * self.jac_a[(1, c)]
@@ -159,7 +166,13 @@ impl CollisionRows {
             }
             if let Some(b) = other {
                 let pb = base_from_world * p.point_on_other;
-                model.point_jacobian_with_fk(x, geometry.shapes[b].link, &pb.coords, kin, &mut self.jac_b);
+                model.point_jacobian_with_fk(
+                    x,
+                    geometry.shapes[b].link,
+                    &pb.coords,
+                    kin,
+                    &mut self.jac_b,
+                );
                 for c in 0..row.gradient.len() {
                     row.gradient[c] += p.normal.x * self.jac_b[(0, c)]
                         + p.normal.y * self.jac_b[(1, c)]

@@ -2,8 +2,8 @@
 //! and base-heading terms linear ones, and the joint-limit and collision velocity dampers bounds and
 //! rows of the QP (the formulation is in the module doc of `ik_wbc`).
 use super::{IkWbcController, IkWbcSettings};
-use crate::ocp::residuals::{evaluate, KnotKinematics};
 use crate::collision::Obstacles;
+use crate::ocp::residuals::{evaluate, KnotKinematics};
 use crate::ocp::{HorizonParams, OcpError, TaskKind};
 use nalgebra::DVector;
 

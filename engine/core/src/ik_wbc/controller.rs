@@ -2,9 +2,9 @@
 //! hold-then-stop fault handling it shares with the MPC (`solver::FaultLadder`).
 use super::qp::Qp;
 use super::IkWbcSettings;
+use crate::collision::Obstacles;
 use crate::model::{KinematicsData, RobotModel};
 use crate::ocp::residuals::{reference_matches, ResidualBlock};
-use crate::collision::Obstacles;
 use crate::ocp::{HorizonParams, OcpError, TaskSpec};
 use crate::qp::QpStatus;
 use crate::solver::{ControlMode, FaultLadder, RtiTimings, TickReport};

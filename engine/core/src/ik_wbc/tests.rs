@@ -1,9 +1,9 @@
 //! Tests of the baseline: the assembled objective against finite differences of its definition, the
 //! dampers in closed loop, input validation and the fault ladder.
 use super::*;
+use crate::collision::{CollisionRows, Obstacles, Solid, SolidKind};
 use crate::model::{KinematicsData, Rk4Workspace, RobotModel};
 use crate::ocp::residuals::{evaluate, KnotKinematics, ResidualBlock};
-use crate::collision::{CollisionRows, Obstacles, Solid, SolidKind};
 use crate::ocp::{HorizonParams, TaskKind, TaskSpec};
 use crate::ocp::{OrientationError, TaskId, TaskReference};
 use crate::qp::QpStatus;
@@ -283,12 +283,19 @@ fn joint_dampers_keep_every_joint_inside_its_limits() {
         .collect();
     p.refs[0][0] = TaskReference::Posture(DVector::from_vec(target));
     let mut worst: f64 = f64::INFINITY;
-    let x = simulate(&mut c, &p, &Obstacles::default(), m.default_state(), 800, |x, r| {
-        assert_eq!(r.mode, ControlMode::Tracking, "{:?}", r);
-        for j in 0..q_lo.len() {
-            worst = worst.min(x[3 + j] - q_lo[j]).min(q_hi[j] - x[3 + j]);
-        }
-    });
+    let x = simulate(
+        &mut c,
+        &p,
+        &Obstacles::default(),
+        m.default_state(),
+        800,
+        |x, r| {
+            assert_eq!(r.mode, ControlMode::Tracking, "{:?}", r);
+            for j in 0..q_lo.len() {
+                worst = worst.min(x[3 + j] - q_lo[j]).min(q_hi[j] - x[3 + j]);
+            }
+        },
+    );
     assert!(
         worst >= 0.0,
         "a joint went {} rad past its margin-shrunk limit",
@@ -395,7 +402,10 @@ fn failed_qps_brake_then_latch_a_safe_stop() {
     p.weights.set(TaskId(0), 0, 10.0);
     p.refs[0][0] = TaskReference::Position2(Vector2::new(3.0, 0.0));
     let x = m.default_state();
-    assert_eq!(c.tick(&x, &p, &Obstacles::default()).mode, ControlMode::Tracking);
+    assert_eq!(
+        c.tick(&x, &p, &Obstacles::default()).mode,
+        ControlMode::Tracking
+    );
     let u_good = c.command().0.clone();
     assert!(u_good[0] > 1.0, "drives forward: {u_good}");
     // one interior-point iteration cannot solve the QP: every tick now fails

@@ -50,7 +50,12 @@ pub fn propose_collision_shapes(urdf_path: &Path) -> Result<Vec<ProposedShape>, 
                 urdf_rs::Geometry::Cylinder { radius, length }
                 | urdf_rs::Geometry::Capsule { radius, length } => {
                     let (a, b) = along(Vector3::z(), 0.5 * length);
-                    (a, b, *radius, format!("URDF cylinder r {radius} length {length}"))
+                    (
+                        a,
+                        b,
+                        *radius,
+                        format!("URDF cylinder r {radius} length {length}"),
+                    )
                 }
                 urdf_rs::Geometry::Box { size } => {
                     let s = size.0;
@@ -152,7 +157,11 @@ mod tests {
         assert!((p[0].a - Vector3::new(-0.3, 0.0, 0.3)).norm() < 1e-12);
         assert!((p[0].radius_m - (0.04f64 + 0.01).sqrt()).abs() < 1e-12);
         // the cylinder turned onto y (roll pi/2 takes z to -y)
-        assert!((p[1].a - Vector3::new(0.0, 0.1, -0.1)).norm() < 1e-9, "{}", p[1].a);
+        assert!(
+            (p[1].a - Vector3::new(0.0, 0.1, -0.1)).norm() < 1e-9,
+            "{}",
+            p[1].a
+        );
         assert_eq!(p[2].a, p[2].b);
         let toml = proposals_toml(&p);
         assert!(toml.contains("[[collision_spheres]]") && toml.contains("[[collision_capsules]]"));

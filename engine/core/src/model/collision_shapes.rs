@@ -5,7 +5,9 @@ use super::robot::{FrameId, RobotModel};
 use super::robot_file::RobotFile;
 use super::urdf::KinematicTree;
 use super::KinematicsData;
-use crate::collision::{self_pairs, CollisionRows, Obstacles, PairRef, RobotGeometry, RobotShape, RobotShapeKind};
+use crate::collision::{
+    self_pairs, CollisionRows, Obstacles, PairRef, RobotGeometry, RobotShape, RobotShapeKind,
+};
 use nalgebra::Vector3;
 use std::path::Path;
 
@@ -25,9 +27,9 @@ pub(super) fn from_file(
         return Err(CIRCLES_MIGRATION.to_string());
     }
     let link = |name: &str, what: &str| {
-        tree.link_index(name).map(FrameId).ok_or_else(|| {
-            format!("{what}: link '{name}' is not in {}", urdf_path.display())
-        })
+        tree.link_index(name)
+            .map(FrameId)
+            .ok_or_else(|| format!("{what}: link '{name}' is not in {}", urdf_path.display()))
     };
     let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite());
     let mut shapes = Vec::new();
@@ -62,7 +64,9 @@ pub(super) fn from_file(
     }
     let margin = file.collision.margin_m;
     if !(margin.is_finite() && margin >= 0.0) {
-        return Err(format!("collision.margin_m = {margin} must be finite and >= 0"));
+        return Err(format!(
+            "collision.margin_m = {margin} must be finite and >= 0"
+        ));
     }
     for (i, [a, b]) in file.collision.allowed_pairs.iter().enumerate() {
         let what = format!("collision.allowed_pairs #{}", i + 1);
@@ -94,15 +98,28 @@ impl RobotModel {
             },
             radius: 1.0,
         };
-        let moved_by_arm: Vec<bool> = self.link_arm_ancestors.iter().map(|a| !a.is_empty()).collect();
-        !self_pairs(&self.tree, &[probe(la), probe(lb)], &moved_by_arm, &self.collision().allowed_pairs)
-            .is_empty()
+        let moved_by_arm: Vec<bool> = self
+            .link_arm_ancestors
+            .iter()
+            .map(|a| !a.is_empty())
+            .collect();
+        !self_pairs(
+            &self.tree,
+            &[probe(la), probe(lb)],
+            &moved_by_arm,
+            &self.collision().allowed_pairs,
+        )
+        .is_empty()
     }
 
     /// This robot's collision geometry with other shapes (a benchmark's own): the self pairs are found
     /// again, with the robot file's margin and allowed pairs.
     pub fn collision_geometry_with(&self, shapes: Vec<RobotShape>) -> RobotGeometry {
-        let moved_by_arm: Vec<bool> = self.link_arm_ancestors.iter().map(|a| !a.is_empty()).collect();
+        let moved_by_arm: Vec<bool> = self
+            .link_arm_ancestors
+            .iter()
+            .map(|a| !a.is_empty())
+            .collect();
         let g = self.collision();
         RobotGeometry {
             self_pairs: self_pairs(&self.tree, &shapes, &moved_by_arm, &g.allowed_pairs),

@@ -4,9 +4,7 @@
 //! `KinematicsData` exists.
 use super::robot::{FrameId, RobotModel};
 use super::urdf::JointKind;
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3,
-};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
 /// Buffers for kinematics calls, owned by the caller (one per thread).
 #[derive(Clone, Debug)]

@@ -592,8 +592,9 @@ impl RobotModel {
                 })
                 .collect(),
         };
-        let collision = super::collision_shapes::from_file(&file, &tree, &link_arm_ancestors, urdf_path)
-            .map_err(err)?;
+        let collision =
+            super::collision_shapes::from_file(&file, &tree, &link_arm_ancestors, urdf_path)
+                .map_err(err)?;
         let gripper = match &file.gripper {
             Some(g) => Some(check_gripper(g, &file, &tree, urdf_path).map_err(err)?),
             None => None,

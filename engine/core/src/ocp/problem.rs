@@ -290,14 +290,19 @@ impl Ocp {
         }
         validate_tasks(&tasks, na, nb)?;
         let RobotBounds { q_lo, q_hi, u_max } = RobotBounds::of(&model);
-        if !(settings.collision_activation_m.is_finite() && settings.collision_activation_m >= 0.0) {
+        if !(settings.collision_activation_m.is_finite() && settings.collision_activation_m >= 0.0)
+        {
             return Err(OcpError::Settings(format!(
                 "collision_activation_m = {} must be finite and >= 0",
                 settings.collision_activation_m
             )));
         }
         let has_pairs = !settings.collision.shapes.is_empty();
-        let nc = if has_pairs { settings.collision_rows_per_knot } else { 0 };
+        let nc = if has_pairs {
+            settings.collision_rows_per_knot
+        } else {
+            0
+        };
         let mut ng = vec![nc; settings.n + 1];
         ng[0] = 0;
         let dims = OcpDims {

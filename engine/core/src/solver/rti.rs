@@ -119,7 +119,8 @@ impl RtiSolver {
     ) -> Result<(), OcpError> {
         let start = Instant::now();
         self.ocp.validate_params(params)?;
-        self.ocp.linearize(&self.traj, params, obstacles, &mut self.qp);
+        self.ocp
+            .linearize(&self.traj, params, obstacles, &mut self.qp);
         self.prepared = true;
         self.timings.prepare_s = start.elapsed().as_secs_f64();
         Ok(())

@@ -83,7 +83,10 @@ impl Door {
                 kind: SolidKind::Cuboid {
                     half_extents: Vector3::new(0.5 * extent, 0.5 * wt, 0.5 * wh),
                 },
-                world_from_solid: Isometry3::from_parts(Translation3::from(c.coords), frame.rotation),
+                world_from_solid: Isometry3::from_parts(
+                    Translation3::from(c.coords),
+                    frame.rotation,
+                ),
             });
         }
         out.push(Solid {
@@ -103,7 +106,8 @@ impl Door {
             self.handle_length_m,
             self.handle_standoff_m,
         );
-        let x_to_z = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -std::f64::consts::FRAC_PI_2);
+        let x_to_z =
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -std::f64::consts::FRAC_PI_2);
         out.push(Solid {
             kind: SolidKind::Cylinder {
                 radius: r,
@@ -116,7 +120,8 @@ impl Door {
                 kind: SolidKind::Cuboid {
                     half_extents: Vector3::new(r, r, 0.5 * so),
                 },
-                world_from_solid: handle * Isometry3::translation(sx * (0.5 * l - r), 0.0, 0.5 * so),
+                world_from_solid: handle
+                    * Isometry3::translation(sx * (0.5 * l - r), 0.0, 0.5 * so),
             });
         }
     }
