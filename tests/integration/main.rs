@@ -1,5 +1,6 @@
 //! Integration tests of wbmpc: one binary, one module per concern.
 mod behaviour_reload;
+mod collision;
 mod common;
 mod controller;
 mod door;

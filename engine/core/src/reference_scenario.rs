@@ -4,8 +4,10 @@
 //! the start orientation), Q = 10 I4, stage weight 1, terminal weight 10, manipulability weight 0.01,
 //! R = diag(1e-3, 1e-3, 1e-2 x 7), two circular obstacles the base must keep 0.55 m from.
 //! In 3-D: a sphere of radius 0.3 m on the base (at the height of the obstacles) against two low
-//! cylinders (0.35 m tall, below the arm), which is the peers' floor-plane constraint exactly, and the
-//! robot file's arm shapes with their self pairs (arm against the base sphere and against itself).
+//! cylinders (0.35 m tall), which is the peers' floor-plane constraint exactly, through the same
+//! collision rows as every robot. The robot file's arm shapes and self pairs are left out: with them
+//! phase B's arm, pressed against its joint limits, meets linearised self-collision rows it cannot
+//! satisfy (primal-infeasible QPs, then a safe stop; see docs/collision.md).
 use crate::collision::{Obstacles, RobotShape, RobotShapeKind, Solid, SolidKind};
 use crate::model::RobotModel;
 use crate::ocp::{
@@ -45,7 +47,7 @@ impl ReferenceScenario {
         settings.control_rate_cost = vec![0.0; model.nu()]; // the peers have no control-rate cost
         settings.lm_damping_max = settings.lm_damping; // the peers' regularisation is fixed
         let base = model.frame_id(model.base_link()).expect("base link");
-        let mut shapes = vec![RobotShape {
+        let shapes = vec![RobotShape {
             link: base,
             link_name: model.base_link().to_string(),
             kind: RobotShapeKind::Sphere {
@@ -53,14 +55,6 @@ impl ReferenceScenario {
             },
             radius: BASE_CIRCLE_RADIUS_M,
         }];
-        shapes.extend(
-            model
-                .collision()
-                .shapes
-                .iter()
-                .filter(|s| s.link != base)
-                .cloned(),
-        );
         settings.collision = model.collision_geometry_with(shapes);
         let tasks = vec![TaskSpec {
             name: "ee_pose".into(),

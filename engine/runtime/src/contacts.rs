@@ -2,7 +2,8 @@
 //! metrics.json). A contact the robot reports (its link against a world object, the floor or another of
 //! its links) is allowed when the running stage's `allow_contact` names the object, or, against the robot
 //! itself, when the robot file never checks that pair (links joined by one joint or fixed together,
-//! `collision.allowed_pairs`). An event is one (link, other) pair in contact over consecutive ticks.
+//! `collision.allowed_pairs`); and the gripper's links touch what they hold while a grasp is on. An event
+//! is one (link, other) pair in contact over consecutive ticks.
 use crate::door::ContactSpan;
 use crate::tick_record::TickRecord;
 use serde::Serialize;
@@ -17,9 +18,35 @@ pub struct ContactSummary {
     pub spans: Vec<ContactSpan>,
 }
 
+/// Which robot links may touch each other: the pairs self-collision does not check.
+#[derive(Clone, Debug)]
+pub struct SelfAllowed {
+    /// (link a, link b) names of the checked pairs, both orders
+    checked: Vec<(String, String)>,
+}
+
+impl SelfAllowed {
+    pub fn of(model: &RobotModel) -> Self {
+        let names: Vec<&str> = model.tree().links.iter().map(|l| l.name.as_str()).collect();
+        let mut checked = Vec::new();
+        for a in &names {
+            for b in &names {
+                if model.checks_self_pair(a, b) {
+                    checked.push((a.to_string(), b.to_string()));
+                }
+            }
+        }
+        SelfAllowed { checked }
+    }
+    pub fn allows(&self, a: &str, b: &str) -> bool {
+        !self.checked.iter().any(|(x, y)| x == a && y == b)
+    }
+}
+
 pub struct ContactTracker {
-    /// for every pair of robot links, by link names: may they touch (not a checked self pair)?
-    self_allowed: Box<dyn Fn(&str, &str) -> bool + Send>,
+    self_allowed: SelfAllowed,
+    /// the hand and what hangs from it: touching is the point of a grasp
+    gripper_links: Vec<String>,
     /// (link, other) pairs in unintended contact at the last tick
     touching: Vec<(String, String)>,
     now: Vec<(String, String)>,
@@ -28,20 +55,24 @@ pub struct ContactTracker {
 
 impl ContactTracker {
     pub fn new(model: &RobotModel) -> Self {
-        let model = model.clone();
         ContactTracker {
-            self_allowed: Box::new(move |a, b| !model.checks_self_pair(a, b)),
+            self_allowed: SelfAllowed::of(model),
+            gripper_links: crate::door::gripper_links(model),
             touching: Vec::new(),
             now: Vec::new(),
             summary: ContactSummary::default(),
         }
     }
 
-    /// Is the contact of `link` with `other` allowed while `allowed` (the stage's `allow_contact`) holds?
-    pub fn allowed(&self, link: &str, other: &str, allowed: &[String]) -> bool {
+    /// Is the contact of `link` with `other` allowed while `allowed` (the stage's `allow_contact`) holds
+    /// and the gripper holds something (`grasped`)?
+    pub fn allowed(&self, link: &str, other: &str, allowed: &[String], grasped: bool) -> bool {
         match other.strip_prefix("robot/") {
-            Some(own) => (self.self_allowed)(link, own),
-            None => allowed.iter().any(|a| a == other),
+            Some(own) => self.self_allowed.allows(link, own),
+            None => {
+                allowed.iter().any(|a| a == other)
+                    || (grasped && other != "floor" && self.gripper_links.iter().any(|g| g == link))
+            }
         }
     }
 
@@ -49,7 +80,7 @@ impl ContactTracker {
     pub fn observe(&mut self, r: &TickRecord) {
         self.now.clear();
         for c in &r.contacts {
-            if self.allowed(&c.robot_link, &c.other, &r.allowed_contacts) {
+            if self.allowed(&c.robot_link, &c.other, &r.allowed_contacts, r.grasped) {
                 continue;
             }
             let key = (c.robot_link.clone(), c.other.clone());
@@ -126,6 +157,10 @@ mod tests {
         // allowed by the stage, or a self contact of neighbours: none
         c.observe(&tick(0.04, &[("panda_hand", "door/leaf")], &["door/leaf"]));
         c.observe(&tick(0.05, &[("panda_link7", "robot/panda_hand")], &[]));
+        c.observe(&tick(0.055, &[("panda_link5", "robot/panda_link7")], &[]));
+        let mut held = tick(0.058, &[("panda_leftfinger", "door/handle")], &[]);
+        held.grasped = true;
+        c.observe(&held);
         // the forearm on the base: a checked self pair
         c.observe(&tick(0.06, &[("panda_link5", "robot/base_link")], &[]));
         let s = c.finish();

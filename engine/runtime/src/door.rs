@@ -76,6 +76,8 @@ pub struct DoorTracker {
     base_shapes: Vec<[f64; 5]>,
     unintended: Vec<ContactSpan>,
     intended: Vec<ContactSpan>,
+    /// self contacts the robot allows (pairs self-collision does not check), by link names
+    self_allowed: crate::contacts::SelfAllowed,
     timeline: Vec<DoorSample>,
     next_sample_s: f64,
     angle_max: f64,
@@ -176,6 +178,7 @@ impl DoorTracker {
             base_shapes,
             unintended: Vec::new(),
             intended: Vec::new(),
+            self_allowed: crate::contacts::SelfAllowed::of(model),
             timeline: Vec::new(),
             next_sample_s: 0.0,
             angle_max: f64::NEG_INFINITY,
@@ -188,6 +191,9 @@ impl DoorTracker {
     fn intended(&self, link: &str, other: &str, ignored: &[String]) -> bool {
         if other == "door/wall" || other == "door/frame" {
             return false;
+        }
+        if let Some(own) = other.strip_prefix("robot/") {
+            return self.self_allowed.allows(link, own);
         }
         let on_door = other == "door/leaf" || other == "door/handle";
         if self.gripper_links.iter().any(|g| g == link) {
