@@ -1,6 +1,7 @@
 //! Integration tests of wbmpc: one binary, one module per concern.
 mod behaviour_language;
 mod behaviour_reload;
+mod collision;
 mod common;
 mod controller;
 mod door;

@@ -193,6 +193,7 @@ pub fn run_to_end(
         .map_err(RunError::Start)?;
     let mut door = world.as_ref().and_then(|w| DoorTracker::new(&model, w));
     let mut log = RunLog::new(RunTally::new(&model), keep_records);
+    let mut contacts = crate::contacts::ContactTracker::new(&model);
     let mut diagnostics: Vec<String> = Vec::new();
     let mut success = false;
     let mut end_reason = "time_limit".to_string();
@@ -213,6 +214,7 @@ pub fn run_to_end(
         if let Some(d) = door.as_mut() {
             d.observe(&record);
         }
+        contacts.observe(&record);
         if let Some(ok) = finished {
             // the tick that saw the end is recorded; its command is not sent
             diagnostics.extend(record.diagnostics.iter().map(|d| d.to_string()));
@@ -291,6 +293,9 @@ pub fn run_to_end(
         wall_s,
         diagnostics,
     });
+    let contacts = contacts.finish();
+    metrics.unintended_contacts = contacts.events;
+    metrics.unintended_contact_spans = contacts.spans;
     metrics.plan_versions = session
         .plan_versions()
         .iter()
