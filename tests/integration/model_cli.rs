@@ -159,7 +159,7 @@ fn check_says_why_a_panda_behaviour_does_not_fit_the_xarm() {
 fn model_check_lists_what_is_missing_or_suspicious() {
     let mut text = String::new();
     let file = crate::common::edited_robot("xarm6-diffdrive", "model-check", |t| {
-        let cut = t.find("[[collision_circles]]").unwrap();
+        let cut = t.find("# Collision shapes").unwrap();
         text = t[..cut].replace("ready_pose = [0.0, -0.6, -0.8, 0.0, 1.4, 0.0]\n", "");
         text.clone()
     });
@@ -174,7 +174,7 @@ fn model_check_lists_what_is_missing_or_suspicious() {
         fields,
         [
             "ready_pose",
-            "collision_circles",
+            "collision_spheres",
             "sim.arm_kp",
             "sim.caster_links",
             "link 'link2' <inertia>",
@@ -256,4 +256,40 @@ b
             crate::common::output_text(&out)
         );
     }
+}
+
+/// A robot file of an earlier version (floor circles) is refused with what to write instead, and
+/// `--collision` still proposes shapes for it from its URDF.
+#[test]
+fn old_collision_circles_are_refused_with_what_to_write() {
+    let file = crate::common::edited_robot("panda-diffdrive", "old-circles", |t| {
+        format!("{t}\n[[collision_circles]]\nlink = \"base_link\"\noffset_m = [0.0, 0.0, 0.0]\nradius_m = 0.3\n")
+    });
+    let out = wbmpc()
+        .args(["model", "--robot"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("[[collision_spheres]]")
+            && err.contains("wbmpc model --robot FILE --collision"),
+        "{err}"
+    );
+    let out = wbmpc()
+        .args(["model", "--collision", "--robot"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("link = \"panda_link4\"") && text.contains("[[collision_capsules]]"),
+        "{text}"
+    );
 }

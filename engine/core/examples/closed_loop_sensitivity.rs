@@ -43,11 +43,11 @@ fn closed_loop(
         }
         sc.params_at(tick, &mut params);
         let status = if tick == 0 {
-            rti.converge(&x, &params, &sc.field, 50, 1e-4)
+            rti.converge(&x, &params, &sc.obstacles, 50, 1e-4)
                 .expect("params")
                 .1
         } else {
-            rti.prepare(&params, &sc.field).expect("params");
+            rti.prepare(&params, &sc.obstacles).expect("params");
             rti.feedback(&x).expect("state")
         };
         if !status.is_usable() {

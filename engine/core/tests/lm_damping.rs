@@ -37,7 +37,7 @@ fn linearised() -> (Ocp, wbmpc_core::ocp::HorizonParams, Trajectory, OcpQp) {
     }
     ocp.set_previous_control(Some(&random_vec(d.nu, 0.3, &mut rng)));
     let mut qp = OcpQp::zeros(d.clone());
-    ocp.linearize(&traj, &params, &sc.field, &mut qp);
+    ocp.linearize(&traj, &params, &sc.obstacles, &mut qp);
     (ocp, params, traj, qp)
 }
 

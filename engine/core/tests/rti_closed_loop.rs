@@ -67,7 +67,7 @@ fn qp_solutions_satisfy_their_constraints_in_closed_loop() {
             rti.shift(1.0);
         }
         sc.params_at(tick, &mut params);
-        rti.prepare(&params, &sc.field).unwrap();
+        rti.prepare(&params, &sc.obstacles).unwrap();
         let status = rti.feedback(&x).unwrap();
         assert!(status.is_usable(), "tick {tick}: {status:?}");
         let u = rti.trajectory().u[0].clone();
@@ -94,7 +94,7 @@ fn structural_zeros_hold_and_violations_are_refused() {
     let mut x = sc.x0.clone();
     x[2] = 0.7; // a heading with sin, cos != 0
     rti.reset(&x);
-    rti.prepare(&params, &sc.field).unwrap();
+    rti.prepare(&params, &sc.obstacles).unwrap();
     assert!(rti.feedback(&x).unwrap().is_usable());
     let qp = rti.qp().clone();
     assert_eq!(qp.structural_violation(), None);
