@@ -264,7 +264,10 @@ fn simulate(
 fn joint_dampers_keep_every_joint_inside_its_limits() {
     let m = panda();
     let tasks = vec![task("posture", TaskKind::Posture, 10.0, &m)];
-    let mut c = IkWbcController::new(m.clone(), tasks, IkWbcSettings::for_robot(&m)).unwrap();
+    // the joints alone: self-collision (which stops the folded arm short of some limits) off
+    let mut settings = IkWbcSettings::for_robot(&m);
+    settings.collision = Default::default();
+    let mut c = IkWbcController::new(m.clone(), tasks, settings).unwrap();
     let (q_lo, q_hi) = (c.q_bounds().0.to_vec(), c.q_bounds().1.to_vec());
     let mut p = params_for(&c, 21);
     p.weights.fill_row(TaskId(0), 50.0);
