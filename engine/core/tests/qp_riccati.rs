@@ -279,6 +279,8 @@ fn a_warm_start_that_crawls_is_abandoned_at_its_first_short_step() {
             warm_start: true,
             warm_start_max_iter: 6,
             warm_start_min_step: min_step,
+            // always try the warm start: this test is about abandoning it
+            warm_start_residual_ratio: f64::INFINITY,
             ..tight()
         })
         .unwrap()
@@ -408,10 +410,17 @@ fn reduced_accuracy_at_the_iteration_limit_is_close_to_the_solution() {
             .unwrap();
             let mut s = OcpQpSolution::zeros(&qp.dims);
             let st = r.solve(&qp, &mut s);
+            // an iterate accepted at the budget is a point near the central path at mean
+            // complementarity <= budget_tol (1e-3): off by about its square root
+            let bound = if st == QpStatus::BudgetLimited {
+                0.1
+            } else {
+                1e-2
+            };
             if st.is_usable() {
                 let d = max_primal_diff(&s, &exact);
                 assert!(
-                    d < 1e-2,
+                    d < bound,
                     "seed {seed}, max_iter {max_iter}: {st:?} but {d:e} from the solution"
                 );
             }

@@ -153,7 +153,8 @@ fn reference_loop(settings: wbmpc_core::qp::RiccatiSettings) -> (Vec<usize>, usi
     (its, held, err_a, err_b)
 }
 
-/// The target jump of phase B: with the RTI's budget every tick stays within 8 iterations, the ticks
+/// The target jump of phase B: with the RTI's budget every tick stays within 8 iterations (a tick
+/// after a held one within the recovery budget), the ticks
 /// after the jump resume their warm starts instead of restarting cold for 10 solves, and the
 /// closed loop ends where the unbudgeted solver ends (issue 16: a bounded worst-case tick).
 #[test]
@@ -176,7 +177,16 @@ fn a_reference_jump_stays_within_the_qp_budget() {
         its_free.iter().max().unwrap(),
         after_jump(&its_free),
     );
-    assert!(its.iter().all(|&i| i <= budgeted.max_iter), "{its:?}");
+    // within the budget, but for a tick right after a held one (the recovery budget)
+    assert!(
+        its.iter().all(|&i| i <= budgeted.recovery_max_iter),
+        "{its:?}"
+    );
+    let over = its.iter().filter(|&&i| i > budgeted.max_iter).count();
+    assert!(
+        over <= held,
+        "{over} ticks over the budget, {held} held: {its:?}"
+    );
     assert!(*its_free.iter().max().unwrap() > budgeted.max_iter);
     assert!(after_jump(&its) < after_jump(&its_free));
     assert!(held <= 3, "{held} ticks held the plan");

@@ -11,6 +11,10 @@ pub struct RiccatiSettings {
     /// the iteration budget of one solve, a warm-started attempt and its cold retry together
     /// (default 50; `rti()` 8)
     pub max_iter: usize,
+    /// the iteration budget of a solve that follows one that ran out of budget at an iterate not good
+    /// enough to apply (default 50): the controller holds its plan for that one tick and the next
+    /// solve may finish, instead of the held plan drifting into a safe stop (docs/qp_budget.md)
+    pub recovery_max_iter: usize,
     /// the wall-clock budget of one solve in seconds, both attempts together, `f64::INFINITY` for
     /// none (default infinity)
     pub time_limit_s: f64,
@@ -66,6 +70,7 @@ impl Default for RiccatiSettings {
     fn default() -> Self {
         RiccatiSettings {
             max_iter: 50,
+            recovery_max_iter: 50,
             time_limit_s: f64::INFINITY,
             budget_tol: 1e-3,
             tol: 1e-9,
@@ -107,6 +112,9 @@ impl RiccatiSettings {
         let bad = |name, value, why| Err(QpSettingsError { name, value, why });
         if self.max_iter == 0 {
             return bad("max_iter", 0.0, "must be at least 1");
+        }
+        if self.recovery_max_iter == 0 {
+            return bad("recovery_max_iter", 0.0, "must be at least 1");
         }
         if self.time_limit_s.is_nan() || self.time_limit_s <= 0.0 {
             return bad(
