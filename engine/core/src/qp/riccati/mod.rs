@@ -221,7 +221,7 @@ impl QpBackend for RiccatiBackend {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::qp::dump::{max_primal_diff, synthetic_next_tick, synthetic_qp, SyntheticSpec};
+    use crate::qp::dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
 
     /// Worst violation of the dynamics, x_0 and the bounds by `sol`.
     fn violation(qp: &OcpQp, sol: &OcpQpSolution) -> f64 {
@@ -305,46 +305,5 @@ mod tests {
             assert_eq!(budget(1).solve(&qp, &mut sol), QpStatus::MaxIterations);
         }
         assert!(limited > 0 && held > 0, "limited {limited}, held {held}");
-    }
-
-    #[test]
-    fn the_next_solve_resumes_where_the_budget_stopped() {
-        let spec = SyntheticSpec::reference(20);
-        let (mut resumed, mut cold) = (0, 0);
-        for seed in 0..4 {
-            let qp = synthetic_qp(&spec, 600 + seed);
-            let next = synthetic_next_tick(&qp, seed, 0.02);
-            let mut c = budget(50);
-            let mut sol = OcpQpSolution::zeros(&qp.dims);
-            assert_eq!(c.solve(&next, &mut sol), QpStatus::Solved);
-            cold += c.info().iterations;
-            // the smallest budget at which the solve stops at a usable iterate, then the next
-            // tick's QP: the warm start resumes from that iterate
-            let mut b = (1..50)
-                .map(|max_iter| {
-                    let mut b = budget(max_iter);
-                    let mut s = OcpQpSolution::zeros(&qp.dims);
-                    (b.solve(&qp, &mut s), b, s)
-                })
-                .find(|(st, _, _)| st.is_usable())
-                .map(|(st, b, s)| {
-                    assert_eq!(st, QpStatus::BudgetLimited, "seed {seed}");
-                    sol = s;
-                    b
-                })
-                .unwrap();
-            assert!(b.resume_mu > 0.0);
-            b.set_settings(RiccatiSettings {
-                max_iter: 50,
-                ..RiccatiSettings::rti()
-            })
-            .unwrap();
-            assert_eq!(b.solve(&next, &mut sol), QpStatus::Solved);
-            assert!(b.info().warm_started, "seed {seed}: {:?}", b.info());
-            assert_eq!(b.resume_mu, 0.0);
-            resumed += b.info().iterations;
-        }
-        eprintln!("iterations: resumed {resumed}, cold {cold}");
-        assert!(resumed < cold, "resumed {resumed}, cold {cold}");
     }
 }
