@@ -10,4 +10,5 @@ mod ik_wbc;
 mod model_cli;
 mod pybullet_run;
 mod record;
+mod ros2;
 mod session;

@@ -32,6 +32,12 @@ enum Command {
     Plot(commands::plot::PlotArgs),
     /// Print a recording's stage timeline, statuses and summary metrics (and re-render its figures)
     Replay(commands::replay::ReplayArgs),
+    /// Run a behaviour on a robot reached over ROS 2 topics (no ROS install; docs/ros2.md)
+    #[command(after_help = wbmpc::exit::HELP)]
+    Ros2(Box<commands::ros2::Ros2Args>),
+    /// Serve a simulator behind the ROS 2 topics of a ros2_control robot (for `wbmpc ros2`)
+    #[command(name = "ros2-robot")]
+    Ros2Robot(commands::ros2::Ros2RobotArgs),
 }
 
 /// `wbmpc doc | head`: a reader that closes stdout ends the output; it is not a crash. SIGPIPE stays
@@ -56,11 +62,14 @@ fn exit_quietly_when_stdout_closes() {
 fn main() -> ExitCode {
     exit_quietly_when_stdout_closes();
     let cli = Cli::parse();
-    // logs on stderr, level from RUST_LOG (default: warnings and errors, and script `print`)
+    // logs on stderr, level from RUST_LOG (default: warnings and errors, and script `print`; ros2-client
+    // warns that ROS_DISTRO is unset, which a node without a ROS install always is, and RustDDS logs
+    // errors while a participant is torn down normally: both quiet by default)
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,script=info")),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new("warn,script=info,ros2_client=error,rustdds=off")
+            }),
         )
         .with_writer(wbmpc::recording::LogWriter)
         .with_target(false)
@@ -74,6 +83,7 @@ fn main() -> ExitCode {
     };
     let result = match &cli.command {
         Command::Run(a) => commands::run::run(a),
+        Command::Ros2(a) => commands::ros2::run(a),
         other => run_other(other).map(ok),
     };
     match result {
@@ -97,5 +107,7 @@ fn run_other(command: &Command) -> anyhow::Result<bool> {
         Command::Qp(c) => commands::qp::run(c).map(|()| true),
         Command::Plot(a) => commands::plot::run(a).map(|()| true),
         Command::Replay(a) => commands::replay::run(a).map(|()| true),
+        Command::Ros2(a) => commands::ros2::run(a).map(|code| code == exit::SUCCESS),
+        Command::Ros2Robot(a) => commands::ros2::run_robot(a).map(|()| true),
     }
 }

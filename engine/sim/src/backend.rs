@@ -25,6 +25,10 @@ pub enum SimError {
     InvalidCommand(String),
     #[error("invalid measured state: {0}")]
     InvalidState(String),
+    /// a robot's watchdog stopped it (no fresh state in time, a non-finite state): it was sent zero
+    /// velocities and takes no more commands
+    #[error("watchdog: {0}")]
+    Watchdog(String),
 }
 
 /// A robot that takes one command per tick and returns the measured state.

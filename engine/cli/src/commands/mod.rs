@@ -5,4 +5,5 @@ pub mod model;
 pub mod plot;
 pub mod qp;
 pub mod replay;
+pub mod ros2;
 pub mod run;

@@ -318,7 +318,7 @@ pub fn check_numeric_flags(args: &RunArgs) -> Result<()> {
 
 /// The run folder: `--out`, or runs/<behaviour>-<unix time>; created and checked writable (a probe
 /// file written and removed) before the run starts, so a bad folder costs no run.
-fn prepare_out_dir(args: &RunArgs) -> Result<PathBuf> {
+pub fn prepare_out_dir(args: &RunArgs) -> Result<PathBuf> {
     let out_dir = match &args.out {
         Some(d) => d.clone(),
         None => {
@@ -389,16 +389,47 @@ pub fn run_until(
     check_numeric_flags(args)?;
     let model = Arc::new(load_robot(&args.robot)?);
     let world = resolve_world(&args.world)?;
-    let mut session = make_session(args, &model, &world)?;
+    let session = make_session(args, &model, &world)?;
     let out_dir = prepare_out_dir(args)?;
     let video = args
         .video
         .then(|| wbmpc_record::video::VideoSink::new(args.video_fps));
-    let mut sim = match &video {
+    let sim = match &video {
         Some(sink) => crate::recording::video_sim(args, &model, &world, sink)?,
         None => make_sim(args, &model, &world)?,
     };
-    let record_info = run_info(&session, &world, sim.name());
+    run_on(
+        args,
+        &model,
+        &world,
+        session,
+        &out_dir,
+        sim,
+        video,
+        stop,
+        lean,
+        &mut |_| {},
+    )
+}
+
+/// Run `session` on the robot `sim` into the run folder `out_dir` (recording, metrics.json) as `wbmpc run`
+/// does; for hosts that bring their own robot (`wbmpc ros2`). `video`: the sink `sim` feeds (--video);
+/// `tick_hook` sees every record first (the ROS 2 node's telemetry).
+#[allow(clippy::too_many_arguments)]
+pub fn run_on(
+    args: &RunArgs,
+    model: &Arc<RobotModel>,
+    world: &World,
+    mut session: Session,
+    out_dir: &Path,
+    mut sim: Box<dyn SimBackend + '_>,
+    video: Option<wbmpc_record::video::VideoSink>,
+    stop: Option<StopRequest>,
+    lean: bool,
+    tick_hook: &mut dyn FnMut(&TickRecord),
+) -> Result<(RunOutcome, PathBuf)> {
+    let out_dir = out_dir.to_path_buf();
+    let record_info = run_info(&session, world, sim.name());
     let mut recording = crate::recording::RunRecording::start(
         crate::recording::record_path(args, &out_dir).as_deref(),
         model.clone(),
@@ -414,6 +445,7 @@ pub fn run_until(
     // (a source without stages reports "": nothing to print for it)
     let (mut last_stage, mut next_progress_s) = (String::new(), PROGRESS_EVERY_S);
     let mut on_tick = |s: &TickRecord| {
+        tick_hook(s);
         let at_mark = s.t + 1e-9 >= next_progress_s;
         if s.stage != last_stage {
             eprintln!("[run] t = {:6.2} s: stage '{}'", s.t, s.stage);
@@ -504,7 +536,7 @@ pub fn run_until(
 /// SIGINT and SIGTERM set `StopRequest` (the loop brakes the robot and ends the run cleanly); a
 /// second one while the first is handled exits at once with 130 / 143 (the recorder's chunks on disk
 /// keep all but the last half second of the MCAP readable by a streaming reader).
-fn stop_on_signals() -> Result<StopRequest> {
+pub fn stop_on_signals() -> Result<StopRequest> {
     use signal_hook::consts::{SIGINT, SIGTERM};
     use std::sync::atomic::AtomicBool;
     let stop = StopRequest::new();
@@ -541,11 +573,9 @@ pub fn run_info(session: &Session, world: &World, sim: &str) -> wbmpc_record::Ru
     }
 }
 
-/// `wbmpc run`: its exit code (`crate::exit`): 0 success, 1 failed, 130 / 143 interrupted.
-pub fn run(args: &RunArgs) -> Result<u8> {
-    let stop = stop_on_signals()?;
-    let (outcome, out_dir) = run_until(args, Some(stop.clone()), true)?;
-    let m = &outcome.metrics;
+/// The lines `wbmpc run` prints at the end of a run: the outcome, errors and timings, the door's check,
+/// the first notes, the recordings and the run folder.
+pub fn print_outcome(m: &wbmpc_runtime::RunMetrics, out_dir: &Path) {
     println!(
         "{} on {} ({} sim, world '{}'): {} after {:.2} s sim time ({} ticks, {:.1}x real time, end: {})",
         m.behaviour,
@@ -593,6 +623,14 @@ pub fn run(args: &RunArgs) -> Result<u8> {
         }
     }
     println!("run folder: {}", out_dir.display());
+}
+
+/// `wbmpc run`: its exit code (`crate::exit`): 0 success, 1 failed, 130 / 143 interrupted.
+pub fn run(args: &RunArgs) -> Result<u8> {
+    let stop = stop_on_signals()?;
+    let (outcome, out_dir) = run_until(args, Some(stop.clone()), true)?;
+    print_outcome(&outcome.metrics, &out_dir);
+    let m = &outcome.metrics;
     Ok(match stop.requested() {
         Some(signal) if m.end_reason.starts_with("interrupted") => crate::exit::interrupted(signal),
         _ if m.success => crate::exit::SUCCESS,
