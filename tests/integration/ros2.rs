@@ -148,8 +148,10 @@ fn reach_through_ros2_ends_within_1mm_of_the_same_run_without_ros() {
 /// `edit` (tick, message -> false to stop publishing), and records every command it receives.
 struct FakeRobot {
     done: Arc<AtomicBool>,
-    /// (when, twist linear.x, angular.z, arm velocities)
-    commands: Arc<Mutex<Vec<(Instant, f64, f64, Vec<f64>)>>>,
+    /// (when, twist linear.x, angular.z)
+    twists: Arc<Mutex<Vec<(Instant, f64, f64)>>>,
+    /// (when, arm velocities)
+    arms: Arc<Mutex<Vec<(Instant, Vec<f64>)>>>,
     last_state: Arc<Mutex<Option<Instant>>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -160,9 +162,15 @@ impl FakeRobot {
         edit: impl FnMut(u64, &mut JointState) -> bool + Send + 'static,
     ) -> FakeRobot {
         let done = Arc::new(AtomicBool::new(false));
-        let commands = Arc::new(Mutex::new(Vec::new()));
+        let twists = Arc::new(Mutex::new(Vec::new()));
+        let arms = Arc::new(Mutex::new(Vec::new()));
         let last_state = Arc::new(Mutex::new(None));
-        let (d, c, l) = (done.clone(), commands.clone(), last_state.clone());
+        let (d, c, a, l) = (
+            done.clone(),
+            twists.clone(),
+            arms.clone(),
+            last_state.clone(),
+        );
         let mut edit = edit;
         let thread = std::thread::spawn(move || {
             let config = Ros2Config::default();
@@ -188,7 +196,6 @@ impl FakeRobot {
             let mut meas = wbmpc_core::Measurement::new(0.0, model.default_state());
             let epoch = wbmpc_ros2::msgs::Time::now().to_nanos();
             let mut publishing = true;
-            let mut arm_last = Vec::new();
             for k in 0u64.. {
                 if d.load(Ordering::SeqCst) {
                     break;
@@ -208,15 +215,14 @@ impl FakeRobot {
                 }
                 let until = Instant::now() + Duration::from_millis(10);
                 while Instant::now() < until {
-                    while let Ok(Some((a, _))) = arm.take() {
-                        arm_last = a.data;
+                    while let Ok(Some((m, _))) = arm.take() {
+                        a.lock().unwrap().push((Instant::now(), m.data));
                     }
                     while let Ok(Some((t, _))) = cmd.take() {
                         c.lock().unwrap().push((
                             Instant::now(),
                             t.twist.linear.x,
                             t.twist.angular.z,
-                            arm_last.clone(),
                         ));
                     }
                     std::thread::sleep(Duration::from_micros(500));
@@ -225,7 +231,8 @@ impl FakeRobot {
         });
         FakeRobot {
             done,
-            commands,
+            twists,
+            arms,
             last_state,
             thread: Some(thread),
         }
@@ -273,18 +280,19 @@ fn a_robot_whose_state_stops_is_sent_zero_velocities_within_the_watchdog_time() 
     assert!(text.contains("ros2 watchdog: no valid state"), "{text}");
     std::thread::sleep(Duration::from_millis(100));
     let last_state = robot.last_state.lock().unwrap().expect("states published");
-    let commands = robot.commands.lock().unwrap().clone();
-    let moving = commands
+    let arms = robot.arms.lock().unwrap().clone();
+    let moving = arms
         .iter()
-        .filter(|c| c.3.iter().any(|v| v.abs() > 1e-3))
+        .filter(|c| c.1.iter().any(|v| v.abs() > 1e-3))
         .count();
     assert!(
         moving > 10,
         "the arm moved before: {moving} of {} commands",
-        commands.len()
+        arms.len()
     );
-    let (at, v, w, arm) = commands.last().unwrap().clone();
+    let (_, v, w) = *robot.twists.lock().unwrap().last().unwrap();
     assert_eq!((v, w), (0.0, 0.0), "the last base command is zero");
+    let (at, arm) = arms.last().unwrap().clone();
     assert!(
         arm.iter().all(|q| *q == 0.0),
         "the last arm command is zero: {arm:?}"
@@ -340,8 +348,8 @@ fn wrong_joint_names_and_nan_are_refused_with_a_diagnostic() {
         "{reason}"
     );
     std::thread::sleep(Duration::from_millis(100));
-    let commands = robot.commands.lock().unwrap().clone();
-    let (_, v, w, arm) = commands.last().unwrap().clone();
+    let (_, v, w) = *robot.twists.lock().unwrap().last().unwrap();
     assert_eq!((v, w), (0.0, 0.0));
+    let (_, arm) = robot.arms.lock().unwrap().last().unwrap().clone();
     assert!(arm.iter().all(|q| *q == 0.0), "{arm:?}");
 }
