@@ -43,7 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if out.finished.is_some() {
             break;
         }
-        if (m.t * 100.0).round() as u64 % 100 == 0 {
+        if ((m.t * 100.0).round() as u64).is_multiple_of(100) {
             let r = out.record;
             println!(
                 "t = {:5.2} s  stage {:<5} plan {}  EE z {:.3} m (reference {:.3} m)",

@@ -144,14 +144,17 @@ fn reach_through_ros2_ends_within_1mm_of_the_same_run_without_ros() {
     assert!(served["on_time"].as_u64().unwrap() > 900, "{served}");
 }
 
+/// Messages a thread received, with when.
+type Received<T> = Arc<Mutex<Vec<(Instant, T)>>>;
+
 /// A robot played by the test: publishes the start state at 100 Hz (odom, then joint_states) through
 /// `edit` (tick, message -> false to stop publishing), and records every command it receives.
 struct FakeRobot {
     done: Arc<AtomicBool>,
-    /// (when, twist linear.x, angular.z)
-    twists: Arc<Mutex<Vec<(Instant, f64, f64)>>>,
+    /// (when, (twist linear.x, angular.z))
+    twists: Received<(f64, f64)>,
     /// (when, arm velocities)
-    arms: Arc<Mutex<Vec<(Instant, Vec<f64>)>>>,
+    arms: Received<Vec<f64>>,
     last_state: Arc<Mutex<Option<Instant>>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -219,11 +222,8 @@ impl FakeRobot {
                         a.lock().unwrap().push((Instant::now(), m.data));
                     }
                     while let Ok(Some((t, _))) = cmd.take() {
-                        c.lock().unwrap().push((
-                            Instant::now(),
-                            t.twist.linear.x,
-                            t.twist.angular.z,
-                        ));
+                        let twist = (t.twist.linear.x, t.twist.angular.z);
+                        c.lock().unwrap().push((Instant::now(), twist));
                     }
                     std::thread::sleep(Duration::from_micros(500));
                 }
@@ -290,7 +290,7 @@ fn a_robot_whose_state_stops_is_sent_zero_velocities_within_the_watchdog_time() 
         "the arm moved before: {moving} of {} commands",
         arms.len()
     );
-    let (_, v, w) = *robot.twists.lock().unwrap().last().unwrap();
+    let (_, (v, w)) = *robot.twists.lock().unwrap().last().unwrap();
     assert_eq!((v, w), (0.0, 0.0), "the last base command is zero");
     let (at, arm) = arms.last().unwrap().clone();
     assert!(
@@ -348,7 +348,7 @@ fn wrong_joint_names_and_nan_are_refused_with_a_diagnostic() {
         "{reason}"
     );
     std::thread::sleep(Duration::from_millis(100));
-    let (_, v, w) = *robot.twists.lock().unwrap().last().unwrap();
+    let (_, (v, w)) = *robot.twists.lock().unwrap().last().unwrap();
     assert_eq!((v, w), (0.0, 0.0));
     let (_, arm) = robot.arms.lock().unwrap().last().unwrap().clone();
     assert!(arm.iter().all(|q| *q == 0.0), "{arm:?}");

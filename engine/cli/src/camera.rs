@@ -57,7 +57,7 @@ impl SimBackend for CameraSim {
     fn step(&mut self, cmd: &Command, dt: f64) -> Result<Measurement, SimError> {
         let m = self.inner.step(cmd, dt)?;
         self.steps += 1;
-        if self.steps % self.every_steps == 0 {
+        if self.steps.is_multiple_of(self.every_steps) {
             self.capture(m.t);
         }
         Ok(m)

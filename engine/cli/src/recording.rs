@@ -148,7 +148,7 @@ impl RunRecording {
         if let Some(r) = self.recorder.as_mut() {
             r.record_with(|t| t.clone_from(s));
         }
-        if self.ticks % 10 == 0 && !self.progress.is_hidden() {
+        if self.ticks.is_multiple_of(10) && !self.progress.is_hidden() {
             let wall = self.wall.elapsed().as_secs_f64();
             self.progress.set_position((s.t * 100.0).round() as u64);
             self.progress.set_message(format!(

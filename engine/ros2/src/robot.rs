@@ -209,7 +209,7 @@ pub fn serve(
     let mut meas = backend.reset(&options.start)?;
     // stamps: the simulation time, from the wall-clock time the simulator started
     let epoch_ns = Time::now().to_nanos();
-    let started = Instant::now();
+    let mut next_deadline = Instant::now() + tick;
     let mut last_command: Option<Instant> = None;
     let refuse = |stats: &mut ServeStats, why: String| {
         tracing::warn!("ros2-robot: {why}");
@@ -218,7 +218,7 @@ pub fn serve(
             stats.refusals.push(why);
         }
     };
-    for k in 1u64.. {
+    loop {
         if options.stop.requested().is_some() {
             stats.end_reason = "interrupted".into();
             break;
@@ -233,7 +233,13 @@ pub fn serve(
         let published = Instant::now();
         stats.states += 1;
         let mut answered = false;
-        let deadline = (started + tick * k as u32).max(published);
+        // a tick that overran (a slow simulator step) starts the schedule again from now: the next
+        // command still gets its whole tick, as on a robot that drops a cycle instead of bursting
+        if next_deadline <= published {
+            next_deadline = published + tick;
+        }
+        let deadline = next_deadline;
+        next_deadline += tick;
         loop {
             // take everything that came
             match &topics.cmd_vel {

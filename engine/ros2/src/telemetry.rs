@@ -84,13 +84,13 @@ impl Telemetry {
     pub fn on_tick(&mut self, r: &TickRecord) {
         self.ticks += 1;
         let stage_changed = r.stage != self.last_stage;
-        if !(self.ticks % self.every == 0 || stage_changed || !r.diagnostics.is_empty()) {
+        if !(self.ticks.is_multiple_of(self.every) || stage_changed || !r.diagnostics.is_empty()) {
             return;
         }
         let stamp = Time::now();
         let header = Header::new(stamp, &self.frame);
         if let Some(p) = &self.stage {
-            if stage_changed || self.ticks % self.every == 0 {
+            if stage_changed || self.ticks.is_multiple_of(self.every) {
                 let _ = p.publish(StringMsg {
                     data: r.stage.clone(),
                 });

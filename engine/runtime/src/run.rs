@@ -528,7 +528,7 @@ fn dump_qp_of(
     let Some(status) = record.qp_status else {
         return;
     };
-    let periodic = every.is_some_and(|n| n > 0 && tick % n == 0);
+    let periodic = every.is_some_and(|n| n > 0 && tick.is_multiple_of(n));
     if status.is_usable() && !periodic {
         return;
     }

@@ -194,7 +194,7 @@ fn ms(s: &Summary) -> serde_json::Value {
 const MAX_TICKS: usize = 1_000_000;
 
 pub fn run(args: &BenchArgs) -> Result<()> {
-    if args.ticks < 2 || args.ticks % 2 != 0 {
+    if args.ticks < 2 || !args.ticks.is_multiple_of(2) {
         anyhow::bail!("--ticks must be even and >= 2 (got {})", args.ticks);
     }
     // the per-tick timings are allocated up front: a bound keeps a typo from taking the memory
