@@ -47,10 +47,15 @@ fn controls_of(base: &BaseKind, t: &Twist, u: &mut [f64]) {
     }
 }
 
-/// One command as messages, refilled in place every tick.
+/// One command as messages, refilled in place every tick, within the robot file's control limits.
 pub struct CommandMessages {
     base: BaseKind,
     nb: usize,
+    /// |u_i| <= u_max[i]: the base's (wheel_speed_max_radps, or speed and turn rate) and the arm joints'
+    /// URDF velocities times the robot file's velocity_scale
+    u_max: Vec<f64>,
+    /// the controls as sent (clamped)
+    u: Vec<f64>,
     /// arm command slot -> model arm joint
     order: Vec<usize>,
     /// finger positions when open / closed, one entry per gripper joint
@@ -67,9 +72,18 @@ impl CommandMessages {
         let (open, closed) = model.gripper().map_or((Vec::new(), Vec::new()), |g| {
             (vec![g.open; g.joints.len()], vec![g.closed; g.joints.len()])
         });
+        let mut u_max = model.base_control_max().to_vec();
+        u_max.extend(
+            model
+                .arm_joints()
+                .iter()
+                .map(|j| j.velocity * model.velocity_scale()),
+        );
         CommandMessages {
             base: model.base().clone(),
             nb: model.base().n_controls(),
+            u: vec![0.0; u_max.len()],
+            u_max,
             arm: Float64MultiArray {
                 layout: MultiArrayLayout {
                     dim: vec![MultiArrayDimension {
@@ -90,8 +104,16 @@ impl CommandMessages {
     }
 
     /// Fill the twist and the arm velocities from `cmd`, stamped `stamp` (the stamp of the state it answers).
+    /// A control beyond its limit is sent at the limit; a non-finite one as zero.
     pub fn update(&mut self, cmd: &Command, stamp: Time) {
-        let u = cmd.u.as_slice();
+        for ((sent, &c), &max) in self.u.iter_mut().zip(cmd.u.iter()).zip(&self.u_max) {
+            *sent = if c.is_finite() {
+                c.clamp(-max, max)
+            } else {
+                0.0
+            };
+        }
+        let u = self.u.as_slice();
         self.header.stamp = stamp;
         self.twist = twist_of(&self.base, &u[..self.nb]);
         for (slot, &j) in self.arm.data.iter_mut().zip(&self.order) {
@@ -259,6 +281,15 @@ mod tests {
             assert!((got.x_ref[4] - (x[4] + 0.01 * cmd.u[nb + 1])).abs() < 1e-15);
             // the gripper event is handed out once
             assert_eq!(back.command(&x, 0.01).gripper, GripperCommand::Hold);
+            // beyond the limits: sent at the limit, NaN as zero
+            let mut wild = cmd.clone();
+            wild.u[nb] = 1e3;
+            wild.u[nb + 1] = f64::NAN;
+            out.update(&wild, Time::from_nanos(8));
+            back.arm(&out.arm).unwrap();
+            let limited = back.command(&x, 0.01);
+            let vmax = model.arm_joints()[0].velocity * model.velocity_scale();
+            assert_eq!((limited.u[nb], limited.u[nb + 1]), (vmax, 0.0));
             let mut short = out.arm.clone();
             short.data.pop();
             assert!(back
