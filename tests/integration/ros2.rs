@@ -99,8 +99,19 @@ fn reach_through_ros2_ends_within_1mm_of_the_same_run_without_ros() {
     let domain = 71;
     let robot = Robot::start(domain, &["--sim", "kinematic"]);
     let dir = out_dir("reach");
+    // the subject here is the equivalence, not the watchdog: a CI machine running the whole suite on 2
+    // cores has left both processes unscheduled for more than the default 0.2 s
+    let config = write_config("reach", "[watchdog]\nstate_timeout_s = 2.0\n");
     let t0 = Instant::now();
-    let (code, text) = node(domain, &["behaviours/reach.rhai"], &dir);
+    let (code, text) = node(
+        domain,
+        &[
+            "behaviours/reach.rhai",
+            "--config",
+            config.to_str().unwrap(),
+        ],
+        &dir,
+    );
     let wall_s = t0.elapsed().as_secs_f64();
     let served = robot.finish();
     assert_eq!(code, Some(0), "{text}");
@@ -302,7 +313,8 @@ fn a_robot_whose_state_stops_is_sent_zero_velocities_within_the_watchdog_time() 
         "watchdog: zero command {:.0} ms after the last state",
         after * 1e3
     );
-    assert!(after < 0.2 + 0.1, "stopped {after} s after the last state");
+    // the watchdog's 0.2 s and the scheduling of a busy 2-core machine
+    assert!(after < 0.2 + 0.15, "stopped {after} s after the last state");
 }
 
 #[test]

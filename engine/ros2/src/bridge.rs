@@ -35,7 +35,6 @@ pub struct BridgeStats {
     pub refused: usize,
     /// the first refusals, each with the time since the node started, s
     pub refusals: Vec<String>,
-    pub commands: usize,
     /// taking a fresh state to publishing its command, ms: median, p99, max (`latency_ms` samples)
     pub state_to_command_ms: Option<wbmpc_runtime::metrics::Summary>,
     /// why the watchdog stopped the robot, if it did
@@ -378,7 +377,6 @@ impl SimBackend for RobotBridge {
         }
         let latency_ms = self.fresh_at.elapsed().as_secs_f64() * 1e3;
         self.with_stats(|s| {
-            s.commands += 1;
             s.states += 1;
             s.latency_ms.push(latency_ms);
         });
