@@ -13,19 +13,27 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use wbmpc_ros2::{domain_id_from_env, RobotBridge, Ros2Config, Ros2Error, Ros2Node, Telemetry};
 
+/// What the node and the simulated robot share: the robot, its world and the topics.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Ros2Setup {
+    /// robot name or file (its joints, limits and URDF; the robot's topics must match it)
+    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
+    pub robot: String,
+    /// world name or file (its frames and obstacles; the robot's start, robot_start)
+    #[arg(long, default_value = "empty")]
+    pub world: String,
+    /// ros2.toml: topics, QoS, joint mapping, watchdog, telemetry, the same for node and robot (default:
+    /// the defaults in docs/ros2.md)
+    #[arg(long, value_name = "ros2.toml")]
+    pub config: Option<PathBuf>,
+}
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct Ros2Args {
     /// behaviour: a .rhai file, or `reach` (the built-in reach of `wbmpc run`)
     pub behaviour: String,
-    /// robot name or file (its joints, limits and URDF; the robot's topics must match it)
-    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
-    pub robot: String,
-    /// world name or file (its frames and obstacles; where the behaviour expects the robot to start)
-    #[arg(long, default_value = "empty")]
-    pub world: String,
-    /// ros2.toml: topics, QoS, joint mapping, watchdog, telemetry (default: the defaults in docs/ros2.md)
-    #[arg(long, value_name = "ros2.toml")]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub setup: Ros2Setup,
     /// run folder (default runs/<behaviour>-<unix time>)
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -42,15 +50,8 @@ pub struct Ros2RobotArgs {
     /// the simulator behind the topics
     #[arg(long, value_enum, default_value_t = SimChoice::Kinematic)]
     pub sim: SimChoice,
-    /// robot name or file
-    #[arg(long, default_value = crate::commands::model::DEFAULT_ROBOT)]
-    pub robot: String,
-    /// world name or file (the robot starts at its robot_start)
-    #[arg(long, default_value = "empty")]
-    pub world: String,
-    /// ros2.toml (the same file as the node's)
-    #[arg(long, value_name = "ros2.toml")]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub setup: Ros2Setup,
     /// stop after this much simulated time, s (default: until SIGINT / SIGTERM)
     #[arg(long, allow_hyphen_values = true)]
     pub max_duration_s: Option<f64>,
@@ -86,8 +87,8 @@ fn environment(e: Ros2Error) -> anyhow::Error {
 pub fn run(a: &Ros2Args) -> Result<u8> {
     let args = RunArgs {
         behaviour: a.behaviour.clone(),
-        robot: a.robot.clone(),
-        world: a.world.clone(),
+        robot: a.setup.robot.clone(),
+        world: a.setup.world.clone(),
         out: a.out.clone(),
         max_duration_s: a.max_duration_s,
         no_record: a.no_record,
@@ -96,11 +97,12 @@ pub fn run(a: &Ros2Args) -> Result<u8> {
     check_numeric_flags(&args)?;
     let model = Arc::new(load_robot(&args.robot)?);
     let world = resolve_world(&args.world)?;
-    let config = load_config(a.config.as_ref())?;
+    let config = load_config(a.setup.config.as_ref())?;
     config.validate(&model).with_context(|| {
         format!(
             "--config {}",
-            a.config
+            a.setup
+                .config
                 .as_ref()
                 .map_or("(defaults)".into(), |p| p.display().to_string())
         )
@@ -172,14 +174,14 @@ pub fn run_robot(a: &Ros2RobotArgs) -> Result<()> {
     }
     let args = RunArgs {
         sim: a.sim,
-        robot: a.robot.clone(),
-        world: a.world.clone(),
+        robot: a.setup.robot.clone(),
+        world: a.setup.world.clone(),
         gui: a.gui,
         ..RunArgs::default()
     };
     let model = Arc::new(load_robot(&args.robot)?);
     let world = resolve_world(&args.world)?;
-    let config = load_config(a.config.as_ref())?;
+    let config = load_config(a.setup.config.as_ref())?;
     config.validate(&model)?;
     let mut start = model.default_state();
     let s = &world.robot_start;
