@@ -160,6 +160,9 @@ _TOP = {
     "boxes": (list, False, [], None),
     "cylinders": (list, False, [], None),
     "door": (dict, False, None, None),
+    # ranges for `wbmpc run --seed`: the engine draws them and hands the simulator a perturbed copy of the
+    # file without this table (engine/core/src/world/perturb.rs checks it); the physics ignores it
+    "perturb": (dict, False, None, None),
 }
 _FLOOR = {"friction": (NUM, True, None, "nonneg")}
 _START = {"xy_m": (list, True, None, "xy"), "yaw_rad": (NUM, False, 0.0, "finite")}

@@ -11,3 +11,4 @@ mod model_cli;
 mod pybullet_run;
 mod record;
 mod session;
+mod sweep;

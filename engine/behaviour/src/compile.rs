@@ -45,7 +45,12 @@ impl BehaviourEngine {
     pub fn compile_source(&self, path: &Path, text: &str) -> Result<Plan, ScriptError> {
         let session = Session::new(self.ctx.clone(), path, api::function_names());
         session.add_source(path, text);
-        let engine = self.make_engine(&session, path);
+        let mut engine = self.make_engine(&session, path);
+        let overrides = crate::constants::Overrides::install(
+            &mut engine,
+            &self.ctx.constants,
+            path.display().to_string(),
+        );
         session.arm_deadline();
         let mut ast = match engine.compile_into_self_contained(&Scope::new(), text) {
             Ok(ast) => ast,
@@ -57,13 +62,17 @@ impl BehaviourEngine {
         };
         ast.set_source(path.display().to_string());
         session.arm_deadline();
+        let mut top_level = Scope::new();
         let value: Dynamic = engine
-            .eval_ast_with_scope(&mut Scope::new(), &ast)
+            .eval_ast_with_scope(&mut top_level, &ast)
             .map_err(|e| {
                 session
                     .take_import_error()
                     .unwrap_or_else(|| session.convert(&e, path))
             })?;
+        overrides.check_unused(&top_level).map_err(|m| {
+            ScriptError::new(ScriptErrorKind::Validation, Origin::new(path, 0, 0), m)
+        })?;
         let def = value.clone().try_cast::<BehaviourDef>().ok_or_else(|| {
             ScriptError::new(
                 ScriptErrorKind::Validation,

@@ -146,6 +146,9 @@ pub struct ScriptContext {
     /// folders searched by `import "name"`, in order, after the behaviour's own folder
     pub search_path: Vec<PathBuf>,
     pub limits: ScriptLimits,
+    /// top-level constants of the behaviour file replaced by these values (name -> value text;
+    /// `wbmpc run --set NAME=VALUE`, `constants.rs`); kept for every recompile of a hot reload
+    pub constants: BTreeMap<String, String>,
 }
 
 impl ScriptContext {
@@ -155,7 +158,14 @@ impl ScriptContext {
             world,
             search_path,
             limits: ScriptLimits::default(),
+            constants: BTreeMap::new(),
         }
+    }
+
+    /// The same context with these constant overrides (name -> value text).
+    pub fn with_constants(mut self, constants: BTreeMap<String, String>) -> Self {
+        self.constants = constants;
+        self
     }
 
     /// The default search path: `WBMPC_BEHAVIOUR_PATH` (':'-separated), then the project `stdlib/`
@@ -179,6 +189,7 @@ impl std::fmt::Debug for ScriptContext {
             .field("robot", &self.robot.name)
             .field("search_path", &self.search_path)
             .field("limits", &self.limits)
+            .field("constants", &self.constants)
             .finish()
     }
 }

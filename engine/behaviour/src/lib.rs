@@ -5,6 +5,7 @@
 mod api;
 mod check;
 mod compile;
+mod constants;
 mod context;
 mod defs;
 mod error;

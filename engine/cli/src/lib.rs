@@ -7,3 +7,4 @@ pub mod exit;
 pub mod experiments;
 pub mod paths;
 pub mod recording;
+pub mod sweep;

@@ -26,6 +26,8 @@ enum Command {
     /// Work with dumped QPs (`wbmpc run --dump-qp DIR`)
     #[command(subcommand)]
     Qp(commands::qp::QpCommand),
+    /// Many seeded runs of a behaviour (a local pool, or jobs.txt for GNU parallel / Slurm / Ray) with a summary
+    Sweep(Box<wbmpc::sweep::SweepArgs>),
     /// Reproduce the paper's experiments (manipulability, transition, disturbance, door, all)
     Experiment(wbmpc::experiments::ExperimentArgs),
     /// Render a run's figures (EE/base tracking, W with stages, base speed, manipulability, solve times)
@@ -94,6 +96,7 @@ fn run_other(command: &Command) -> anyhow::Result<bool> {
         Command::Check(a) => commands::check::run(a).map(|()| true),
         Command::Doc => commands::check::doc().map(|()| true),
         Command::Experiment(a) => wbmpc::experiments::run(a),
+        Command::Sweep(a) => wbmpc::sweep::run(a),
         Command::Qp(c) => commands::qp::run(c).map(|()| true),
         Command::Plot(a) => commands::plot::run(a).map(|()| true),
         Command::Replay(a) => commands::replay::run(a).map(|()| true),

@@ -178,6 +178,13 @@ pub struct RunMetrics {
     /// what the run recorded: {"mcap": counts and path, "video": frames and path}
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<serde_json::Value>,
+    /// a seeded run (`--seed`): the seed, the offsets drawn from the world's `[perturb]` table and
+    /// the values the run used
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perturbation: Option<wbmpc_core::world::Perturbation>,
+    /// behaviour constants replaced for this run (`--set NAME=VALUE`), as given
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub constants: std::collections::BTreeMap<String, String>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -251,6 +258,8 @@ pub fn summarize_run(
         plan_versions: Vec::new(),
         diagnostics,
         recording: None,
+        perturbation: None,
+        constants: Default::default(),
         door: None,
     }
 }

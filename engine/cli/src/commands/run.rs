@@ -120,6 +120,36 @@ pub struct RunArgs {
     /// --video frames per second of simulated time (1-50)
     #[arg(long, default_value_t = 10.0, allow_hyphen_values = true)]
     pub video_fps: f64,
+    /// perturb the world by its `[perturb]` table with this seed: the same seed gives the same
+    /// world on any machine (the perturbed copy is the run folder's world.toml; the draws go to metrics.json)
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// replace a top-level constant of the behaviour file for this run, e.g. --set CENTRE_W=0.05
+    /// (repeatable; the value takes the constant's type)
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
+    pub set: Vec<(String, String)>,
+}
+
+/// `NAME=VALUE` of `--set`: NAME an identifier, VALUE not empty.
+pub fn parse_set(s: &str) -> Result<(String, String), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("'{s}' is not NAME=VALUE"))?;
+    let (name, value) = (name.trim(), value.trim());
+    let ident = name
+        .chars()
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if !ident {
+        return Err(format!(
+            "'{name}' is not a constant name (letters, digits, '_')"
+        ));
+    }
+    if value.is_empty() {
+        return Err(format!("--set {name}= needs a value"));
+    }
+    Ok((name.to_string(), value.to_string()))
 }
 
 /// The command line's defaults (`wbmpc run` with no options), for hosts that build the arguments in
@@ -155,7 +185,109 @@ impl Default for RunArgs {
             no_record: false,
             video: false,
             video_fps: 10.0,
+            seed: None,
+            set: Vec::new(),
         }
+    }
+}
+
+impl RunArgs {
+    /// The `wbmpc run` arguments that give these `RunArgs` back (every option that differs from its
+    /// default), for command lines that others run (`wbmpc sweep`'s jobs.txt); a test parses them back.
+    pub fn to_command_line(&self) -> Vec<String> {
+        let d = RunArgs::default();
+        let mut v = vec![self.behaviour.clone()];
+        let mut opt = |flag: &str, value: String| {
+            v.push(format!("--{flag}"));
+            v.push(value);
+        };
+        if self.sim != d.sim {
+            opt("sim", "pybullet".into());
+        }
+        if self.world != d.world {
+            opt("world", self.world.clone());
+        }
+        if self.robot != d.robot {
+            opt("robot", self.robot.clone());
+        }
+        if self.controller != d.controller {
+            opt("controller", self.controller.as_str().into());
+        }
+        if self.qp != d.qp {
+            opt("qp", self.qp.as_str().into());
+        }
+        if let Some(k) = self.ik_gain {
+            opt("ik-gain", k.to_string());
+        }
+        if let Some(o) = &self.out {
+            opt("out", o.display().to_string());
+        }
+        if self.target != d.target {
+            opt("target", self.target.clone());
+        }
+        if let Some(s) = &self.start {
+            opt("start", s.clone());
+        }
+        if self.manipulability_weight != d.manipulability_weight {
+            opt(
+                "manipulability-weight",
+                self.manipulability_weight.to_string(),
+            );
+        }
+        if self.reach_s != d.reach_s {
+            opt("reach-s", self.reach_s.to_string());
+        }
+        if self.reach_speed != d.reach_speed {
+            opt("reach-speed", self.reach_speed.to_string());
+        }
+        if self.max_duration_s != d.max_duration_s {
+            opt("max-duration-s", self.max_duration_s.to_string());
+        }
+        if self.horizon != d.horizon {
+            opt("horizon", self.horizon.to_string());
+        }
+        for p in &self.push {
+            let [fx, fy, fz] = p.force_n;
+            opt(
+                "push",
+                format!("{},{},{fx},{fy},{fz},{}", p.t_s, p.link, p.duration_s),
+            );
+        }
+        if let Some(q) = &self.dump_qp {
+            opt("dump-qp", q.display().to_string());
+        }
+        if let Some(n) = self.dump_qp_every {
+            opt("dump-qp-every", n.to_string());
+        }
+        for l in &self.lib_path {
+            opt("lib-path", l.display().to_string());
+        }
+        if let Some(r) = &self.record {
+            opt("record", r.display().to_string());
+        }
+        if self.video_fps != d.video_fps {
+            opt("video-fps", self.video_fps.to_string());
+        }
+        if let Some(s) = self.seed {
+            opt("seed", s.to_string());
+        }
+        for (name, value) in &self.set {
+            opt("set", format!("{name}={value}"));
+        }
+        for (on, flag) in [
+            (self.and_back, "--and-back"),
+            (self.realtime, "--realtime"),
+            (self.watch, "--watch"),
+            (self.swap_now, "--swap-now"),
+            (self.gui, "--gui"),
+            (self.no_record, "--no-record"),
+            (self.video, "--video"),
+        ] {
+            if on {
+                v.push(flag.into());
+            }
+        }
+        v
     }
 }
 
@@ -208,6 +340,9 @@ pub fn make_source(
     world: &World,
 ) -> Result<Box<dyn ParamSource>> {
     if args.behaviour == "reach" {
+        if !args.set.is_empty() {
+            bail!("--set replaces constants of a .rhai behaviour; the built-in reach has none (use its flags)");
+        }
         if !(args.manipulability_weight.is_finite() && args.manipulability_weight >= 0.0) {
             bail!(
                 "--manipulability-weight {} must be finite and >= 0",
@@ -238,7 +373,9 @@ pub fn make_source(
     if !path.exists() {
         bail!("behaviour file {} does not exist", path.display());
     }
-    let ctx = paths::project()?.script_context(model, world, &args.lib_path);
+    let ctx = paths::project()?
+        .script_context(model, world, &args.lib_path)
+        .with_constants(args.set.iter().cloned().collect());
     let engine = BehaviourEngine::new(ctx);
     let plan = engine
         .compile_file(path)
@@ -357,6 +494,25 @@ fn prepare_out_dir(args: &RunArgs) -> Result<PathBuf> {
     Ok(out_dir)
 }
 
+/// `world` perturbed by its `[perturb]` table with `seed`, written to `dir/world.toml`; a world
+/// without the table is an error (a seed that changes nothing is a mistake worth naming).
+fn perturb_world(
+    world: &World,
+    seed: u64,
+    dir: &Path,
+) -> Result<(World, Option<wbmpc_core::world::Perturbation>)> {
+    if world.perturb.is_empty() {
+        bail!(
+            "--seed {seed}: world '{}' ({}) has no [perturb] table, so a seed changes nothing (sim/worlds/door.toml has an example)",
+            world.name,
+            world.path.display()
+        );
+    }
+    let draw = world.perturb.draw_seed(seed);
+    let (perturbed, record) = world.perturbed(&draw, &dir.join("world.toml"))?;
+    Ok((perturbed, Some(record)))
+}
+
 /// Write `bytes` to `path` atomically: a temporary file beside it, then a rename, so a failed write
 /// leaves the previous file (or none), never a truncated one.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -388,9 +544,32 @@ pub fn run_until(
 ) -> Result<(RunOutcome, PathBuf)> {
     check_numeric_flags(args)?;
     let model = Arc::new(load_robot(&args.robot)?);
-    let world = resolve_world(&args.world)?;
+    let nominal = resolve_world(&args.world)?;
+    // a seeded run needs its folder first: the perturbed world is written there for the simulator
+    let early_dir = args.seed.map(|_| prepare_out_dir(args)).transpose()?;
+    let (world, perturbation) = match args.seed {
+        Some(seed) => perturb_world(
+            &nominal,
+            seed,
+            early_dir.as_deref().unwrap_or(Path::new(".")),
+        )?,
+        None => (nominal.clone(), None),
+    };
     let mut session = make_session(args, &model, &world)?;
-    let out_dir = prepare_out_dir(args)?;
+    if let (Some(start), Some(_)) = (&args.start, &perturbation) {
+        // --start is the nominal start: the drawn robot_start offsets apply around it
+        let v = parse_xyz(start).with_context(|| "--start must be x,y,theta".to_string())?;
+        let (d, n) = (&world.robot_start, &nominal.robot_start);
+        session.set_start_pose(
+            v[0] + d.xy_m.x - n.xy_m.x,
+            v[1] + d.xy_m.y - n.xy_m.y,
+            v[2] + d.yaw_rad - n.yaw_rad,
+        );
+    }
+    let out_dir = match early_dir {
+        Some(d) => d,
+        None => prepare_out_dir(args)?,
+    };
     let video = args
         .video
         .then(|| wbmpc_record::video::VideoSink::new(args.video_fps));
@@ -455,6 +634,8 @@ pub fn run_until(
             return Err(e.into());
         }
     };
+    outcome.metrics.perturbation = perturbation;
+    outcome.metrics.constants = args.set.iter().cloned().collect();
     // the metrics first, whatever happens to the recorders below
     let metrics_path = out_dir.join("metrics.json");
     write_atomically(
@@ -609,6 +790,57 @@ mod tests {
     struct Wrapper {
         #[command(flatten)]
         args: RunArgs,
+    }
+
+    #[test]
+    fn a_command_line_parses_back_to_its_run_args() {
+        let args = RunArgs {
+            behaviour: "/x/door.rhai".into(),
+            sim: SimChoice::Pybullet,
+            world: "door".into(),
+            robot: "panda-omni".into(),
+            controller: ControllerKind::IkWbc,
+            qp: QpSolver::Clarabel,
+            ik_gain: Some(1.5),
+            out: Some("/tmp/r 1".into()),
+            target: "1,2,3".into(),
+            start: Some("-0.1,0.2,0.3".into()),
+            and_back: true,
+            manipulability_weight: 0.1,
+            reach_s: 3.0,
+            reach_speed: 0.3,
+            max_duration_s: 12.5,
+            horizon: 30,
+            realtime: true,
+            push: vec!["5,base_link,0,60.5,-1,0.5".parse().unwrap()],
+            dump_qp: Some("/tmp/qp".into()),
+            dump_qp_every: Some(3),
+            watch: true,
+            swap_now: true,
+            lib_path: vec!["/lib".into()],
+            gui: true,
+            record: Some("/tmp/a.mcap".into()),
+            no_record: false,
+            video: true,
+            video_fps: 20.0,
+            seed: Some(7),
+            set: vec![("A".into(), "1".into()), ("B".into(), "x y".into())],
+        };
+        let mut argv = vec!["run".to_string()];
+        argv.extend(args.to_command_line());
+        assert_eq!(Wrapper::try_parse_from(&argv).unwrap().args, args);
+        let d = RunArgs::default();
+        assert_eq!(d.to_command_line(), ["reach"]);
+    }
+
+    #[test]
+    fn set_takes_a_name_and_a_value() {
+        assert_eq!(parse_set(" W = 0.5 "), Ok(("W".into(), "0.5".into())));
+        assert!(parse_set("W").unwrap_err().contains("NAME=VALUE"));
+        assert!(parse_set("1W=2")
+            .unwrap_err()
+            .contains("not a constant name"));
+        assert!(parse_set("W=").unwrap_err().contains("needs a value"));
     }
 
     #[test]

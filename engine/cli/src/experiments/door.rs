@@ -1,64 +1,72 @@
 //! Fig. 7-8 / Table II: open and traverse the self-closing door (behaviours/door.rhai) in pybullet,
-//! 5 runs with the robot's start pose (+-3 cm, +-3 deg), the door's placement (hinge +-2 cm, yaw +-2 deg)
-//! and its initial opening angle (0..5 deg ajar; the closer shuts it in the first seconds) perturbed, seeded,
-//! via a perturbed copy of the world file. Success is the door verdict (`metrics.door.success`), not just the
+//! 5 runs: run 0 on the shipped world, runs 1-4 on successive draws (one stream, seed 2024) of the
+//! world's `[perturb]` table (robot start +-3 cm, +-3 deg; hinge +-2 cm, yaw +-2 deg; 0..5 deg ajar, which
+//! the closer shuts in the first seconds), each a perturbed copy of the world file in `DIR/worlds/`. Success is the door verdict (`metrics.door.success`), not just the
 //! behaviour finishing. `door_runs.png`: the door angle of every run and the base paths over the collision field.
 use super::{run_one, sim_word, write_outputs};
 use crate::commands::run::{RunArgs, SimChoice};
 use crate::paths;
 use anyhow::{bail, Result};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use serde_json::json;
 use std::fmt::Write;
 use std::path::Path;
 
 pub const SEED: u64 = 2024;
-/// The door starts up to this far open (degrees), drawn uniformly from [0, MAX_AJAR_DEG).
-pub const MAX_AJAR_DEG: f64 = 5.0;
 
 pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     let file = paths::project_root()?.join("behaviours/door.rhai");
     if !file.exists() {
         bail!("behaviours/door.rhai does not exist yet");
     }
-    let n = if quick { 1 } else { 5 };
+    let n: usize = if quick { 1 } else { 5 };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(SEED);
     let mut runs = Vec::new();
     let mut successes = 0;
     let mut figure_runs = Vec::new();
     let mut report = String::from("# Door opening and traversing (paper Fig. 7-8, Table II)\n\n");
-    writeln!(report, "`behaviours/door.rhai` on the `door` world, `{}` simulator, {n} runs; robot start perturbed by up to +-3 cm and +-3 degrees, door hinge by up to +-2 cm and +-2 degrees, and the door's initial opening angle by 0 to {MAX_AJAR_DEG} degrees ajar (its closer shuts it within about 4 s, before the EE reaches the handle; the behaviour takes its keypoints on the closed door) (seed {SEED}; run 0 is unperturbed).\n", sim_word(sim))?;
+    let shipped =
+        wbmpc_core::world::World::load(paths::project_root()?.join("sim/worlds/door.toml"))?;
+    let ranges: Vec<String> = shipped
+        .perturb
+        .ranges()
+        .iter()
+        .map(|r| format!("{} [{}, {})", r.field, r.lo, r.hi))
+        .collect();
+    writeln!(report, "`behaviours/door.rhai` on the `door` world, `{}` simulator, {n} runs; runs 1-{} on successive draws (one ChaCha8 stream, seed {SEED}) of the world's `[perturb]` offsets (m, rad): {} (the closer shuts an ajar door within about 4 s, before the EE reaches the handle, and the behaviour takes its keypoints on the closed door); run 0 is unperturbed.\n", sim_word(sim), n.saturating_sub(1), ranges.join(", "))?;
     report.push_str("| run | perturbation: robot start (x, y, theta); door hinge; door start angle | door success | duration [s] | solve median / p95 [ms] | wheel at its limit [ticks] | stages (start s) |\n|---|---|---|---|---|---|---|\n");
+    std::fs::create_dir_all(dir.join("worlds"))?;
     for i in 0..n {
-        let (dx, dy, dth) = if i == 0 {
-            (0.0, 0.0, 0.0)
+        // run 0 on the shipped world, the others on the next draw of the world's [perturb] table
+        let (world, perturbation) = if i == 0 {
+            (shipped.path.clone(), None)
         } else {
-            (
-                rng.gen_range(-0.03..0.03),
-                rng.gen_range(-0.03..0.03),
-                rng.gen_range(-3f64..3.0).to_radians(),
-            )
+            let draw = shipped.perturb.draw(&mut rng);
+            let file = dir.join("worlds").join(format!("door_run{i}.toml"));
+            let (_, record) = shipped.perturbed(&draw, &file)?;
+            (file, Some(record))
         };
-        let (hx, hy, hyaw) = if i == 0 {
-            (0.0, 0.0, 0.0)
-        } else {
-            (
-                rng.gen_range(-0.02..0.02),
-                rng.gen_range(-0.02..0.02),
-                rng.gen_range(-2f64..2.0).to_radians(),
-            )
+        let offset = |field: &str| {
+            perturbation
+                .as_ref()
+                .and_then(|p| p.offsets.get(field).copied())
+                .unwrap_or(0.0)
         };
-        let ajar = if i == 0 {
-            0.0
-        } else {
-            rng.gen_range(0f64..MAX_AJAR_DEG).to_radians()
-        };
-        let world = perturbed_world(&dir.join("worlds"), i, hx, hy, hyaw, ajar)?;
+        let (dx, dy, dth) = (
+            offset("robot_start.xy_m[0]"),
+            offset("robot_start.xy_m[1]"),
+            offset("robot_start.yaw_rad"),
+        );
+        let (hx, hy, hyaw) = (
+            offset("door.hinge_xy_m[0]"),
+            offset("door.hinge_xy_m[1]"),
+            offset("door.closed_yaw_rad"),
+        );
+        let ajar = offset("door.initial_angle_rad");
         let args = RunArgs {
             behaviour: file.display().to_string(),
             sim,
             world: world.display().to_string(),
-            start: Some(format!("{dx:.4},{dy:.4},{dth:.4}")),
             ..RunArgs::default()
         };
         let out = run_one(dir, &format!("run{i}"), args)?;
@@ -83,7 +91,7 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
             stages.join(", ")
         )?;
         let mut mj = serde_json::to_value(m)?;
-        mj["perturbation"] = json!({"robot_start": [dx, dy, dth], "hinge_xy_m": [hx, hy], "hinge_yaw_rad": hyaw, "door_initial_angle_rad": ajar});
+        mj["perturbation"] = json!({"robot_start": [dx, dy, dth], "hinge_xy_m": [hx, hy], "hinge_yaw_rad": hyaw, "door_initial_angle_rad": ajar, "drawn": perturbation});
         mj["door_angle"] = json!(out
             .records
             .iter()
@@ -116,8 +124,6 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
         });
         runs.push(mj);
     }
-    let shipped =
-        wbmpc_core::world::World::load(paths::project_root()?.join("sim/worlds/door.toml"))?;
     match super::figures::door_runs(dir, &shipped, &figure_runs, &[45.0, 85.0]) {
         Ok(p) => writeln!(report, "\n![door runs]({}): the door angle of every run, and the base paths over the collision field of the unperturbed world (shaded within 0.5 m of the walls, the door frame and the closed leaf; the leaf also outlined at 45 and 85 degrees).", p.file_name().and_then(|n| n.to_str()).unwrap_or("door_runs.png"))?,
         Err(e) => eprintln!("[experiment] door: figure not written: {e:#}"),
@@ -130,39 +136,4 @@ pub fn run(dir: &Path, sim: SimChoice, quick: bool) -> Result<bool> {
     )?;
     print!("{report}");
     Ok(successes == n)
-}
-
-/// A copy of sim/worlds/door.toml with the hinge moved by (dx, dy) m, the door turned by dyaw rad and
-/// starting `ajar` rad open.
-fn perturbed_world(
-    dir: &Path,
-    i: usize,
-    dx: f64,
-    dy: f64,
-    dyaw: f64,
-    ajar: f64,
-) -> Result<std::path::PathBuf> {
-    let src = paths::project_root()?.join("sim/worlds/door.toml");
-    let mut doc: toml::Table = std::fs::read_to_string(&src)?.parse()?;
-    let door = doc
-        .get_mut("door")
-        .and_then(|d| d.as_table_mut())
-        .ok_or_else(|| anyhow::anyhow!("{}: no [door]", src.display()))?;
-    // the values to perturb from the validated world (integers, short arrays etc. are its errors)
-    let shipped = wbmpc_core::world::World::load(&src)?;
-    let d = shipped
-        .door
-        .as_ref()
-        .ok_or_else(|| anyhow::anyhow!("{}: no [door]", src.display()))?;
-    let (x, y) = (d.hinge_xy_m.x, d.hinge_xy_m.y);
-    door.insert(
-        "hinge_xy_m".into(),
-        toml::Value::Array(vec![(x + dx).into(), (y + dy).into()]),
-    );
-    door.insert("closed_yaw_rad".into(), (d.closed_yaw_rad + dyaw).into());
-    door.insert("initial_angle_rad".into(), ajar.into());
-    std::fs::create_dir_all(dir)?;
-    let out = dir.join(format!("door_run{i}.toml"));
-    std::fs::write(&out, toml::to_string(&doc)?)?;
-    Ok(out)
 }

@@ -4,17 +4,19 @@
 //! from, both as functions of the world's joint angles. The geometry formulas mirror world.py exactly.
 //!
 //! One file per concept: `World` and its objects here, the file schema and its validation in `schema`,
-//! the door in `door`, the joint angles in `joints`, the floor-plane shapes in `shape`, the error in
+//! the door in `door`, the `[perturb]` ranges and their draws in `perturb`, the joint angles in `joints`, the floor-plane shapes in `shape`, the error in
 //! `error`.
 mod door;
 mod error;
 mod joints;
+mod perturb;
 mod schema;
 mod shape;
 
 pub use door::{Door, Swing, DOOR_HINGE};
 pub use error::WorldError;
 pub use joints::WorldJoints;
+pub use perturb::{Draw, Field, Perturb, PerturbRange, Perturbation};
 pub use schema::WORLD_FORMAT;
 pub use shape::Shape2;
 
@@ -66,6 +68,8 @@ pub struct World {
     pub boxes: Vec<BoxObject>,
     pub cylinders: Vec<CylinderObject>,
     pub door: Option<Door>,
+    /// the `[perturb]` table: what `--seed` varies (empty when the file has none)
+    pub perturb: Perturb,
 }
 
 impl World {

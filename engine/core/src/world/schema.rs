@@ -5,7 +5,9 @@ use std::path::Path;
 use nalgebra::{Vector2, Vector3};
 use serde::Deserialize;
 
-use super::{BoxObject, CylinderObject, Door, Floor, RobotStart, Swing, World, WorldError};
+use super::{
+    BoxObject, CylinderObject, Door, Floor, Perturb, RobotStart, Swing, World, WorldError,
+};
 
 /// The world file format this code reads.
 pub const WORLD_FORMAT: u32 = 1;
@@ -24,6 +26,8 @@ pub(super) struct RawWorld {
     #[serde(default)]
     cylinders: Vec<RawCylinder>,
     door: Option<RawDoor>,
+    /// checked against the rest by `Perturb::parse`
+    perturb: Option<toml::Table>,
 }
 
 #[derive(Deserialize)]
@@ -227,7 +231,7 @@ impl RawWorld {
             Some(d) => Some(d.validate(&c)?),
             None => None,
         };
-        Ok(World {
+        let mut world = World {
             name: self.name,
             description: self.description,
             path: path.to_path_buf(),
@@ -236,7 +240,12 @@ impl RawWorld {
             boxes,
             cylinders,
             door,
-        })
+            perturb: Perturb::default(),
+        };
+        if let Some(table) = &self.perturb {
+            world.perturb = Perturb::parse(table, &world, path)?;
+        }
+        Ok(world)
     }
 }
 
