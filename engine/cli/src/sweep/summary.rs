@@ -184,6 +184,14 @@ pub fn row_of(run: &Planned) -> Row {
     }
 }
 
+/// The simulated durations of the runs that have one, s.
+fn durations(done: &[&Row]) -> Vec<f64> {
+    done.iter()
+        .map(|r| r.duration_s)
+        .filter(|d| d.is_finite())
+        .collect()
+}
+
 fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
         format!("\"{}\"", s.replace('"', "\"\""))
@@ -286,11 +294,7 @@ pub fn write(dir: &Path, title: &str, rows: &[Row], wall_s: Option<f64>) -> Resu
             "; wall time of this invocation {w:.0} s"
         ))
     )?;
-    let durations: Vec<f64> = done
-        .iter()
-        .map(|r| r.duration_s)
-        .filter(|d| d.is_finite())
-        .collect();
+    let durations = durations(&done);
     if !durations.is_empty() {
         let s = wbmpc_runtime::metrics::summarize(&durations);
         writeln!(
@@ -416,11 +420,7 @@ fn figures(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>> {
         plot_panels(&path, PlotFormat::Png, (800, 420), &[panel])?;
         written.push(path);
     }
-    let durations: Vec<f64> = done
-        .iter()
-        .map(|r| r.duration_s)
-        .filter(|d| d.is_finite())
-        .collect();
+    let durations = durations(&done);
     if !durations.is_empty() {
         let (lo, hi) = durations
             .iter()
