@@ -14,3 +14,4 @@ mod pybullet_run;
 mod record;
 mod ros2;
 mod session;
+mod sweep;

@@ -175,6 +175,13 @@ pub struct RunMetrics {
     /// what the run recorded: {"mcap": counts and path, "video": frames and path}
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<serde_json::Value>,
+    /// a seeded run (`--seed`): the seed, the offsets drawn from the world's `[perturb]` table and
+    /// the values the run used
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perturbation: Option<wbmpc_core::world::Perturbation>,
+    /// behaviour constants replaced for this run (`--set NAME=VALUE`), as given
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub constants: std::collections::BTreeMap<String, String>,
 }
 
 /// What a run was, for the head of its metrics: names, outcome, times.
@@ -432,6 +439,8 @@ impl RunTally {
             plan_versions: Vec::new(),
             diagnostics,
             recording: None,
+            perturbation: None,
+            constants: Default::default(),
             door: None,
         }
     }

@@ -125,6 +125,7 @@ pub fn run(a: &Ros2Args) -> Result<u8> {
         &args,
         &model,
         &world,
+        None,
         session,
         &out_dir,
         Box::new(bridge),
