@@ -49,11 +49,11 @@ fn main() {
         sc.params_at(tick, &mut params);
         log.lock().unwrap().clear();
         let status = if tick == 0 {
-            rti.converge(&x, &params, &sc.field, 50, 1e-4)
+            rti.converge(&x, &params, &sc.obstacles, 50, 1e-4)
                 .expect("params")
                 .1
         } else {
-            rti.prepare(&params, &sc.field).expect("params");
+            rti.prepare(&params, &sc.obstacles).expect("params");
             let s = rti.feedback(&x).expect("state");
             rti.adapt_damping(&params);
             s

@@ -129,7 +129,7 @@ fn reference_loop(settings: wbmpc_core::qp::RiccatiSettings) -> (Vec<usize>, usi
     let (mut its, mut held, mut err_a, mut err_b) = (Vec::new(), 0, f64::NAN, f64::NAN);
     for tick in 0..sc.ticks {
         sc.params_at(tick, &mut params);
-        let report = mpc.tick(&x, &params, &sc.field);
+        let report = mpc.tick(&x, &params, &sc.obstacles);
         assert!(
             matches!(report.mode, ControlMode::Tracking | ControlMode::Holding),
             "tick {tick}: {report:?}"

@@ -239,8 +239,14 @@ impl RunArgs {
         if self.qp != d.qp {
             opt("qp", self.qp.as_str().into());
         }
+        if let Some(n) = self.qp_max_iterations {
+            opt("qp-max-iterations", n.to_string());
+        }
         if let Some(k) = self.ik_gain {
             opt("ik-gain", k.to_string());
+        }
+        if let Some(port) = self.live {
+            opt("live", port.to_string());
         }
         if let Some(o) = &self.out {
             opt("out", o.display().to_string());
@@ -301,6 +307,7 @@ impl RunArgs {
             (self.and_back, "--and-back"),
             (self.realtime, "--realtime"),
             (self.watch, "--watch"),
+            (self.fast, "--fast"),
             (self.swap_now, "--swap-now"),
             (self.gui, "--gui"),
             (self.no_record, "--no-record"),
@@ -928,7 +935,9 @@ mod tests {
             robot: "panda-omni".into(),
             controller: ControllerKind::IkWbc,
             qp: QpSolver::Clarabel,
+            qp_max_iterations: Some(12),
             ik_gain: Some(1.5),
+            live: Some(0),
             out: Some("/tmp/r 1".into()),
             target: "1,2,3".into(),
             start: Some("-0.1,0.2,0.3".into()),
@@ -938,7 +947,8 @@ mod tests {
             reach_speed: 0.3,
             max_duration_s: 12.5,
             horizon: 30,
-            realtime: true,
+            realtime: false,
+            fast: true,
             push: vec!["5,base_link,0,60.5,-1,0.5".parse().unwrap()],
             dump_qp: Some("/tmp/qp".into()),
             dump_qp_every: Some(3),
