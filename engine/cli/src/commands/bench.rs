@@ -31,7 +31,7 @@ pub struct BenchArgs {
     /// QP solver: riccati (default), riccati-full or clarabel
     #[arg(long, default_value = "riccati", value_parser = parse_name::<QpSolver>)]
     pub qp: QpSolver,
-    /// QP iteration budget per tick (1-1000); default: the solver's own (8 for riccati)
+    /// QP iteration budget per tick (1-1000); default: the solver's own (50 for riccati: not binding; 8 bounds the p99 tick)
     #[arg(long, value_name = "N")]
     pub qp_max_iterations: Option<usize>,
     /// robot name or file

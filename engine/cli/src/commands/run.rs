@@ -51,7 +51,7 @@ pub struct RunArgs {
     /// QP solver of the MPC: riccati (default), riccati-full or clarabel
     #[arg(long, default_value = "riccati", value_parser = parse_name::<QpSolver>)]
     pub qp: QpSolver,
-    /// QP iteration budget per tick (1-1000); default: the solver's own (8 for riccati). A solve out
+    /// QP iteration budget per tick (1-1000); default: the solver's own (50 for riccati: not binding; 8 bounds the p99 tick, docs/qp_budget.md). A solve out
     /// of budget is applied when its iterate is good enough, else the plan is held
     #[arg(long, value_name = "N")]
     pub qp_max_iterations: Option<usize>,

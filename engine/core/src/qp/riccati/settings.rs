@@ -2,8 +2,12 @@
 //! per field and `validate`; and `RiccatiInfo`, what the last solve did.
 use crate::qp::QpSettingsError;
 
-/// The iteration budget of `RiccatiSettings::rti()`.
-pub const RTI_MAX_ITER: usize = 8;
+/// The iteration budget of `RiccatiSettings::rti()`: 50, not binding in the runs measured here. A
+/// tight budget (8 bounds the reference scenario's p99 tick at about 2x its median,
+/// docs/qp_budget.md) is opt-in (`SessionSettings::qp_max_iterations`, `--qp-max-iterations 8`):
+/// as a default it held the plan for 4-9 ticks at the start of a reach from the paper's start
+/// points and about 105 ticks per door run.
+pub const RTI_MAX_ITER: usize = 50;
 
 /// Settings of the Riccati interior point, with the default of each field.
 #[derive(Clone, Debug, PartialEq)]
