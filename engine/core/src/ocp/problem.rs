@@ -607,7 +607,7 @@ impl Ocp {
                     qp.x_lb[k][3 + j] = self.q_lo[j] - x[3 + j];
                     qp.x_ub[k][3 + j] = self.q_hi[j] - x[3 + j];
                 }
-                // collision: d + grad^T dx >= min(margin, d) for the closest pairs (evaluate_tasks left the
+                // collision: d + grad^T dx >= margin for the closest pairs (evaluate_tasks left the
                 // forward kinematics of x_k in self.kin); unused rows are free
                 let n_rows = self.collision_rows.max_rows();
                 if n_rows > 0 {
@@ -628,9 +628,7 @@ impl Ocp {
                                 for c in 0..nx {
                                     qp.c_mat[k][(r, c)] = row.gradient[c];
                                 }
-                                // a pair the linearisation point has inside its margin may not get
-                                // closer (a hard margin there can make the QP infeasible)
-                                qp.g_lb[k][r] = (margin - row.distance).min(0.0);
+                                qp.g_lb[k][r] = margin - row.distance;
                                 self.min_clearance = self.min_clearance.min(row.distance);
                             }
                             None => {
