@@ -668,7 +668,7 @@ pub fn run_on(
     let mut recording = crate::recording::RunRecording::start(
         crate::recording::record_path(args, &out_dir).as_deref(),
         model.clone(),
-        &world,
+        world,
         record_info,
         args.max_duration_s,
         wbmpc_record::RecorderOptions {
