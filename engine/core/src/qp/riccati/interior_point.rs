@@ -120,24 +120,7 @@ impl RiccatiBackend {
                 break;
             }
             let alpha_aff = step_length(ws, 1.0);
-            let mu_aff = if ws.m > 0 {
-                let mut sum = 0.0;
-                for kn in ws.knots.iter() {
-                    let nv = kn.v.len();
-                    let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
-                    let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
-                    let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
-                    let (dll, dlu) = (&kn.dlam_l.as_slice()[..nv], &kn.dlam_u.as_slice()[..nv]);
-                    let (dtl, dtu) = (&kn.dt_l.as_slice()[..nv], &kn.dt_u.as_slice()[..nv]);
-                    for i in 0..nv {
-                        sum += hl[i] * (tl[i] + alpha_aff * dtl[i]) * (ll[i] + alpha_aff * dll[i]);
-                        sum += hu[i] * (tu[i] + alpha_aff * dtu[i]) * (lu[i] + alpha_aff * dlu[i]);
-                    }
-                }
-                sum / ws.m as f64
-            } else {
-                0.0
-            };
+            let mu_aff = complementarity_after(ws, alpha_aff);
             let sigma = if mu > 0.0 {
                 (mu_aff / mu).clamp(0.0, 1.0).powi(3)
             } else {
@@ -149,30 +132,27 @@ impl RiccatiBackend {
                 kn.aff_dt_u.copy_from(&kn.dt_u);
                 kn.aff_dlam_l.copy_from(&kn.dlam_l);
                 kn.aff_dlam_u.copy_from(&kn.dlam_u);
-                let nv = kn.v.len();
-                let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
-                let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
-                let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
-                let (dll, dlu) = (
-                    &kn.aff_dlam_l.as_slice()[..nv],
-                    &kn.aff_dlam_u.as_slice()[..nv],
-                );
-                let (dtl, dtu) = (&kn.aff_dt_l.as_slice()[..nv], &kn.aff_dt_u.as_slice()[..nv]);
-                let (rl, ru) = (
-                    &mut kn.rc_l.as_mut_slice()[..nv],
-                    &mut kn.rc_u.as_mut_slice()[..nv],
-                );
-                let smu = sigma * mu;
-                for i in 0..nv {
-                    rl[i] = hl[i] * (ll[i] * tl[i] + dtl[i] * dll[i] - smu);
-                    ru[i] = hu[i] * (lu[i] * tu[i] + dtu[i] * dlu[i] - smu);
-                }
             }
+            corrector_rhs(ws, sigma * mu, true);
             // refinement matters only once the barrier terms are large (mu small)
             let refine = if mu < 1e-4 { s.refine_steps } else { 0 };
             solve_newton(ws, qp, refine);
-            let alpha =
+            let mut alpha =
                 (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary)).min(1.0);
+            // Mehrotra's second-order term can make a feasible iterate cycle: on a degenerate QP
+            // (two nearly active rows at neighbouring knots, seen on a closed-loop QP) the mean
+            // complementarity went up and down with period 4 for hundreds of iterations. A step
+            // that would raise it is replaced by the centring step without that term.
+            if alpha.is_finite()
+                && res_eq <= s.tol * eq_scale
+                && res_ineq <= s.tol * eq_scale
+                && complementarity_after(ws, alpha) > mu
+            {
+                corrector_rhs(ws, sigma * mu, false);
+                solve_newton(ws, qp, refine);
+                alpha = (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary))
+                    .min(1.0);
+            }
             if !alpha.is_finite() || !step_is_finite(ws) {
                 status = QpStatus::NumericalError;
                 break;
@@ -255,6 +235,53 @@ pub(super) fn cold_stationarity(ws: &mut Workspace, qp: &OcpQp) -> f64 {
         }
     }
     r
+}
+
+/// The mean complementarity lam^T t / m after a step of length `alpha` along the step in the
+/// workspace (0 with no inequalities).
+pub(super) fn complementarity_after(ws: &Workspace, alpha: f64) -> f64 {
+    if ws.m == 0 {
+        return 0.0;
+    }
+    let mut sum = 0.0;
+    for kn in ws.knots.iter() {
+        let nv = kn.v.len();
+        let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+        let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+        let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+        let (dll, dlu) = (&kn.dlam_l.as_slice()[..nv], &kn.dlam_u.as_slice()[..nv]);
+        let (dtl, dtu) = (&kn.dt_l.as_slice()[..nv], &kn.dt_u.as_slice()[..nv]);
+        for i in 0..nv {
+            sum += hl[i] * (tl[i] + alpha * dtl[i]) * (ll[i] + alpha * dll[i]);
+            sum += hu[i] * (tu[i] + alpha * dtu[i]) * (lu[i] + alpha * dlu[i]);
+        }
+    }
+    sum / ws.m as f64
+}
+
+/// The complementarity right-hand side of the corrector, rc = lam t - sigma_mu, plus Mehrotra's
+/// second-order term dt_aff dlam_aff (of the predictor step saved in `aff_*`) if `second_order`.
+pub(super) fn corrector_rhs(ws: &mut Workspace, sigma_mu: f64, second_order: bool) {
+    let so = if second_order { 1.0 } else { 0.0 };
+    for kn in ws.knots.iter_mut() {
+        let nv = kn.v.len();
+        let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
+        let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
+        let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+        let (dll, dlu) = (
+            &kn.aff_dlam_l.as_slice()[..nv],
+            &kn.aff_dlam_u.as_slice()[..nv],
+        );
+        let (dtl, dtu) = (&kn.aff_dt_l.as_slice()[..nv], &kn.aff_dt_u.as_slice()[..nv]);
+        let (rl, ru) = (
+            &mut kn.rc_l.as_mut_slice()[..nv],
+            &mut kn.rc_u.as_mut_slice()[..nv],
+        );
+        for i in 0..nv {
+            rl[i] = hl[i] * (ll[i] * tl[i] + so * dtl[i] * dll[i] - sigma_mu);
+            ru[i] = hu[i] * (lu[i] * tu[i] + so * dtu[i] * dlu[i] - sigma_mu);
+        }
+    }
 }
 
 /// Whether the Newton step in the workspace is finite everywhere.
