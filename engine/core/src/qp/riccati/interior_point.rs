@@ -51,6 +51,7 @@ impl RiccatiBackend {
         let eq_scale = 1.0 + qp.c.iter().map(amax).fold(amax(&qp.x0), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut stalls = 0;
+        let mut mu_raises = 0;
         for it in 0..max_iter {
             self.info.iterations = it + 1;
             let (res_stat, res_eq, res_ineq, mu) = residuals(ws, qp);
@@ -141,13 +142,18 @@ impl RiccatiBackend {
                 (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary)).min(1.0);
             // Mehrotra's second-order term can make a feasible iterate cycle: on a degenerate QP
             // (two nearly active rows at neighbouring knots, seen on a closed-loop QP) the mean
-            // complementarity went up and down with period 4 for hundreds of iterations. A step
-            // that would raise it is replaced by the centring step without that term.
+            // complementarity went up and down with period 4 for hundreds of iterations. From the
+            // second step of a solve that would raise it at a feasible iterate, such a step is
+            // replaced by the centring step without that term (the first is left alone: one raise
+            // is common and harmless, and changing it changes the closed loop's paths).
             if alpha.is_finite()
                 && res_eq <= s.tol * eq_scale
                 && res_ineq <= s.tol * eq_scale
                 && complementarity_after(ws, alpha) > mu
             {
+                mu_raises += 1;
+            }
+            if mu_raises >= 2 && alpha.is_finite() && complementarity_after(ws, alpha) > mu {
                 corrector_rhs(ws, sigma * mu, false);
                 solve_newton(ws, qp, refine);
                 alpha = (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary))
