@@ -21,8 +21,6 @@ fn ee_task() -> Vec<TaskSpec> {
 
 /// The paper's Fig. 4 start points, EE target at the origin (height 0.6 m), kinematic sim at 100 Hz.
 #[test]
-#[ignore = "regression after the 3-D collision merge: from start 4,0,0 the first 8 QPs are primal \
-            infeasible (self-collision rows against joint bounds; issue 16 note); run with --ignored"]
 fn converges_to_the_origin_from_the_papers_start_points() {
     for start in ["-2,0,0", "1,-2,0", "4,0,0"] {
         let dir = std::env::temp_dir().join(format!(

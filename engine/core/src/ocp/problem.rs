@@ -34,6 +34,13 @@ pub struct OcpSettings {
     pub collision_rows_per_knot: usize,
     /// pairs farther apart than this get no row, m; default 0.3
     pub collision_activation_m: f64,
+    /// cost of violating a collision row, per metre (an exact L1 penalty, `OcpQp::g_penalty`): the
+    /// rows are soft, so a linearisation point inside the margin that no step within the bounds can
+    /// leave at once (a plan that went through a pair without a row, a push into contact) still gives
+    /// a QP solution, which leaves the contact as fast as the bounds allow. Far above the rows'
+    /// multipliers (below 10 in the runs measured here), so a row that can hold does; 0 makes them
+    /// hard; default 1e4
+    pub collision_penalty: f64,
     /// diagonal of R_d in ||u_0 - u_prev||^2_Rd, the change of control from the last applied command
     /// (one entry per control); default 1e-2 for base controls, 1e-3 for joints (why: docs/tuning.md)
     pub control_rate_cost: Vec<f64>,
@@ -54,6 +61,7 @@ impl OcpSettings {
             collision: model.collision().clone(),
             collision_rows_per_knot: 8,
             collision_activation_m: 0.3,
+            collision_penalty: 1e4,
             control_rate_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-2 } else { 1e-3 })
                 .collect(),
@@ -295,6 +303,12 @@ impl Ocp {
             return Err(OcpError::Settings(format!(
                 "collision_activation_m = {} must be finite and >= 0",
                 settings.collision_activation_m
+            )));
+        }
+        if !(settings.collision_penalty.is_finite() && settings.collision_penalty >= 0.0) {
+            return Err(OcpError::Settings(format!(
+                "collision_penalty = {} must be finite and >= 0",
+                settings.collision_penalty
             )));
         }
         let has_pairs = !settings.collision.shapes.is_empty();
@@ -607,8 +621,8 @@ impl Ocp {
                     qp.x_lb[k][3 + j] = self.q_lo[j] - x[3 + j];
                     qp.x_ub[k][3 + j] = self.q_hi[j] - x[3 + j];
                 }
-                // collision: d + grad^T dx >= margin for the closest pairs (evaluate_tasks left the
-                // forward kinematics of x_k in self.kin); unused rows are free
+                // collision: d + grad^T dx >= margin for the closest pairs, soft (evaluate_tasks
+                // left the forward kinematics of x_k in self.kin); unused rows are free
                 let n_rows = self.collision_rows.max_rows();
                 if n_rows > 0 {
                     let rows = self.collision_rows.evaluate(
@@ -623,6 +637,7 @@ impl Ocp {
                     for r in 0..n_rows {
                         qp.d_mat[k].row_mut(r).fill(0.0);
                         qp.g_ub[k][r] = f64::INFINITY;
+                        qp.g_penalty[k][r] = self.settings.collision_penalty;
                         match rows.get(r) {
                             Some(row) => {
                                 for c in 0..nx {

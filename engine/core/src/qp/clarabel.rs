@@ -4,7 +4,9 @@
 //! Standard form: minimise 1/2 w^T P w + q^T w subject to A w + s = b, s in K, with the variables
 //! w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N] and the rows
 //! `[x_0 = x0 ; x_{k+1} - A_k x_k - B_k u_k = c_k (k < N)]` in the zero cone, then, per knot, one row in
-//! the nonnegative cone for every *finite* side of a bound (x_ub, x_lb, u_ub, u_lb, g_ub, g_lb).
+//! the nonnegative cone for every *finite* side of a bound (x_ub, x_lb, u_ub, u_lb, g_ub, g_lb). A
+//! soft side (a general row with `g_penalty` > 0) gets a slack variable s >= 0, appended after the
+//! OCP's variables, in its row (g_lb - s <= g, g <= g_ub + s), at the cost `g_penalty` s.
 //! Every block is stored dense (structural zeros kept, `input_sparse_dropzeros(false)`), so values can
 //! change freely between ticks. Which bound sides are finite decides the row pattern: it is recorded at
 //! the first solve and the solver is rebuilt only when it changes (in RTI the limits are the same each
@@ -156,9 +158,18 @@ enum Side {
 /// Where one entry of b comes from.
 #[derive(Clone, Copy, Debug)]
 enum BSrc {
+    /// s >= 0 of a soft side's slack
+    Zero,
     X0(usize),
-    Dyn { k: usize, i: usize },
-    Bound { side: Side, k: usize, i: usize },
+    Dyn {
+        k: usize,
+        i: usize,
+    },
+    Bound {
+        side: Side,
+        k: usize,
+        i: usize,
+    },
 }
 
 /// The standard-form problem for one pattern, with the recipe to refill its values.
@@ -168,6 +179,10 @@ struct StandardForm {
     sparsity: QpSparsity,
     /// finite-ness of every bound side, in row order (the pattern key)
     finite: Vec<bool>,
+    /// soft-ness of every finite side of a general row, in row order (the pattern key too)
+    soft: Vec<bool>,
+    /// the row (knot, index) whose penalty each slack variable carries, in variable order
+    slack_src: Vec<(usize, usize)>,
     p: CscMatrix<f64>,
     p_src: Vec<PSrc>,
     q: Vec<f64>,
@@ -210,6 +225,17 @@ fn for_each_side(qp: &OcpQp, mut f: impl FnMut(Side, usize, usize, f64)) {
             f(Side::GLb, k, i, qp.g_lb[k][i]);
         }
     }
+}
+
+/// The number of soft sides: finite sides of general rows with a penalty.
+fn soft_sides(qp: &OcpQp) -> usize {
+    let mut ns = 0;
+    for_each_side(qp, |side, k, i, v| {
+        if v.is_finite() && matches!(side, Side::GUb | Side::GLb) && qp.g_penalty[k][i] > 0.0 {
+            ns += 1;
+        }
+    });
+    ns
 }
 
 /// Build a CSC matrix from (row, col, source) triplets, returning the matrix (zeros) and the sources in
@@ -265,7 +291,9 @@ impl StandardForm {
                 }
             }
         }
-        let (p, p_src) = csc_from(nv, nv, pt);
+        // the slacks of soft sides (if any) come after the OCP's variables, with no quadratic cost
+        let ns = soft_sides(qp);
+        let (p, p_src) = csc_from(nv + ns, nv + ns, pt);
 
         // A and b
         let mut at = Vec::new();
@@ -295,11 +323,21 @@ impl StandardForm {
         }
         let n_eq = row;
         let mut finite = Vec::new();
+        let mut soft = Vec::new();
+        let mut slack_src = Vec::new();
         for_each_side(qp, |side, k, i, v| {
             let fin = v.is_finite();
             finite.push(fin);
             if !fin {
                 return;
+            }
+            if matches!(side, Side::GUb | Side::GLb) {
+                let is_soft = qp.g_penalty[k][i] > 0.0;
+                soft.push(is_soft);
+                if is_soft {
+                    at.push((row, nv + slack_src.len(), ASrc::Const(-1.0)));
+                    slack_src.push((k, i));
+                }
             }
             let sign = match side {
                 Side::XUb | Side::UUb | Side::GUb => 1.0,
@@ -324,8 +362,15 @@ impl StandardForm {
             b_src.push(BSrc::Bound { side, k, i });
             row += 1;
         });
+        // the slacks' own rows, s >= 0
+        let ns = slack_src.len();
+        for j in 0..ns {
+            at.push((row, nv + j, ASrc::Const(-1.0)));
+            b_src.push(BSrc::Zero);
+            row += 1;
+        }
         let m = row;
-        let (a, a_src) = csc_from(m, nv, at);
+        let (a, a_src) = csc_from(m, nv + ns, at);
         let mut cones = vec![SupportedConeT::ZeroConeT(n_eq)];
         if m > n_eq {
             cones.push(SupportedConeT::NonnegativeConeT(m - n_eq));
@@ -334,9 +379,11 @@ impl StandardForm {
             sparsity: qp.sparsity.clone(),
             dims: d,
             finite,
+            soft,
+            slack_src,
             p,
             p_src,
-            q: vec![0.0; nv],
+            q: vec![0.0; nv + ns],
             a,
             a_src,
             b: vec![0.0; m],
@@ -353,13 +400,18 @@ impl StandardForm {
         if qp.dims != self.dims || qp.sparsity != self.sparsity {
             return false;
         }
-        let mut idx = 0;
+        let (mut idx, mut soft_idx) = (0, 0);
         let mut same = true;
-        for_each_side(qp, |_, _, _, v| {
-            same &= self.finite[idx] == v.is_finite();
+        for_each_side(qp, |side, k, i, v| {
+            let fin = v.is_finite();
+            same &= self.finite[idx] == fin;
             idx += 1;
+            if fin && matches!(side, Side::GUb | Side::GLb) {
+                same &= self.soft.get(soft_idx) == Some(&(qp.g_penalty[k][i] > 0.0));
+                soft_idx += 1;
+            }
         });
-        same
+        same && soft_idx == self.soft.len()
     }
 
     /// Overwrite every value from `qp` (same pattern), allocation free.
@@ -380,6 +432,10 @@ impl StandardForm {
                 self.q[uo..uo + d.nu].copy_from_slice(qp.r_vec[k].as_slice());
             }
         }
+        let nv = n_var(d);
+        for (j, &(k, i)) in self.slack_src.iter().enumerate() {
+            self.q[nv + j] = qp.g_penalty[k][i];
+        }
         for (v, s) in self.a.nzval.iter_mut().zip(&self.a_src) {
             *v = match *s {
                 ASrc::Const(c) => c,
@@ -391,6 +447,7 @@ impl StandardForm {
         }
         for (v, s) in self.b.iter_mut().zip(&self.b_src) {
             *v = match *s {
+                BSrc::Zero => 0.0,
                 BSrc::X0(i) => qp.x0[i],
                 BSrc::Dyn { k, i } => qp.c[k][i],
                 BSrc::Bound { side, k, i } => match side {

@@ -126,6 +126,9 @@ struct JQp {
     d_mat: Vec<JMat>,
     g_lb: Vec<Vec<JNum>>,
     g_ub: Vec<Vec<JNum>>,
+    /// absent in dumps written before soft rows: every row hard
+    #[serde(default)]
+    g_penalty: Option<Vec<Vec<JNum>>>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -243,6 +246,7 @@ impl QpDump {
                 d_mat: mats_to_j(&q.d_mat),
                 g_lb: vecs_to_j(&q.g_lb),
                 g_ub: vecs_to_j(&q.g_ub),
+                g_penalty: Some(vecs_to_j(&q.g_penalty)),
             },
             solution: self.solution.as_ref().map(|s| JSolution {
                 x: vecs_to_j(&s.x),
@@ -277,7 +281,7 @@ impl QpDump {
             n: j.dims.n,
             nx: j.dims.nx,
             nu: j.dims.nu,
-            ng: j.dims.ng,
+            ng: j.dims.ng.clone(),
         };
         let x0 = from_j(&j.qp.x0, "x0")?;
         let qp = OcpQp {
@@ -299,6 +303,10 @@ impl QpDump {
             d_mat: mats_from_j(&j.qp.d_mat, "d_mat")?,
             g_lb: vecs_from_j(&j.qp.g_lb, "g_lb")?,
             g_ub: vecs_from_j(&j.qp.g_ub, "g_ub")?,
+            g_penalty: match &j.qp.g_penalty {
+                Some(p) => vecs_from_j(p, "g_penalty")?,
+                None => j.dims.ng.iter().map(|&g| DVector::zeros(g)).collect(),
+            },
             sparsity: Default::default(),
         };
         // shapes must match the dims; non-finite numbers are kept (a dump of a NaN tick must load)

@@ -10,6 +10,10 @@
 //!            x_lb_k <= x_k <= x_ub_k   (k >= 1),  u_lb_k <= u_k <= u_ub_k   (k < N)   (+-inf = no bound)
 //!            g_lb_k <= C_k x_k + D_k u_k <= g_ub_k                   (ng_k rows per knot; D_N unused)
 //! ```
+//! A general row with `g_penalty_k[i] = rho > 0` is *soft*: its bounds may be violated by slacks
+//! s_l, s_u >= 0 (g_lb - s_l <= g <= g_ub + s_u) at the cost rho (s_l + s_u) (an exact L1 penalty: a
+//! QP whose hard rows are feasible with multipliers below rho has the same solution), so no soft row
+//! can make the QP infeasible. Collision rows are soft (`OcpSettings::collision_penalty`).
 //! In RTI the variables are the steps (dx, du) around the linearisation point.
 use nalgebra::{DMatrix, DVector};
 
@@ -54,6 +58,9 @@ pub struct OcpQp {
     pub d_mat: Vec<DMatrix<f64>>,
     pub g_lb: Vec<DVector<f64>>,
     pub g_ub: Vec<DVector<f64>>,
+    /// exact-penalty weight rho of each general row per unit of violation, k = 0..=N: 0 = hard (the
+    /// default), > 0 = soft (see the module doc)
+    pub g_penalty: Vec<DVector<f64>>,
     /// entries that are zero by the problem's structure (the same at every tick), so that sparse
     /// backends leave them out; default: none (dense blocks)
     pub sparsity: QpSparsity,
@@ -178,6 +185,7 @@ impl OcpQp {
                 .iter()
                 .map(|&g| DVector::from_element(g, inf))
                 .collect(),
+            g_penalty: dims.ng.iter().map(|&g| DVector::zeros(g)).collect(),
             sparsity: QpSparsity::default(),
             dims,
         }
@@ -394,6 +402,7 @@ impl OcpQp {
         mats("d_mat", &self.d_mat, n + 1, |k| (d.ng[k], nu))?;
         vecs("g_lb", &self.g_lb, n + 1, |k| d.ng[k])?;
         vecs("g_ub", &self.g_ub, n + 1, |k| d.ng[k])?;
+        vecs("g_penalty", &self.g_penalty, n + 1, |k| d.ng[k])?;
 
         fn finite<'a>(
             field: &'static str,
@@ -495,10 +504,16 @@ impl OcpQp {
             self.g_ub.iter().map(|v| (v.as_slice(), v.nrows())),
             upper,
         )?;
+        finite(
+            "g_penalty",
+            self.g_penalty.iter().map(|v| (v.as_slice(), v.nrows())),
+            |x: f64| x.is_finite() && x >= 0.0,
+        )?;
         Ok(())
     }
 
-    /// Whether some lower bound exceeds its upper bound (the QP is then trivially infeasible).
+    /// Whether some lower bound of a hard row or bound exceeds its upper bound (the QP is then
+    /// trivially infeasible; a soft row's slacks can cover crossed bounds).
     pub fn has_crossed_bounds(&self) -> bool {
         let crossed = |lb: &[DVector<f64>], ub: &[DVector<f64>], skip: usize| {
             lb.iter()
@@ -506,9 +521,13 @@ impl OcpQp {
                 .skip(skip)
                 .any(|(l, u)| l.iter().zip(u.iter()).any(|(a, b)| a > b))
         };
-        crossed(&self.x_lb, &self.x_ub, 1)
-            || crossed(&self.u_lb, &self.u_ub, 0)
-            || crossed(&self.g_lb, &self.g_ub, 0)
+        let g_crossed = self
+            .g_lb
+            .iter()
+            .zip(&self.g_ub)
+            .zip(&self.g_penalty)
+            .any(|((l, u), p)| (0..l.len()).any(|i| l[i] > u[i] && p[i] == 0.0));
+        crossed(&self.x_lb, &self.x_ub, 1) || crossed(&self.u_lb, &self.u_ub, 0) || g_crossed
     }
 }
 

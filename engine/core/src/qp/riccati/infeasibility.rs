@@ -24,12 +24,24 @@ pub(super) fn primal_infeasible(ws: &mut Workspace, qp: &OcpQp) -> bool {
         let kn = &mut tail[0];
         let nu = kn.nu;
         for i in 0..kn.v.len() {
-            kn.tmp_v[i] = (kn.lam_u[i] - kn.lam_l[i]) * inv;
+            // soft sides can always be satisfied (their multipliers stay below the penalty): they
+            // take no part in a certificate
+            let lu = if kn.soft_u.rho[i] > 0.0 {
+                0.0
+            } else {
+                kn.lam_u[i]
+            };
+            let ll = if kn.soft_l.rho[i] > 0.0 {
+                0.0
+            } else {
+                kn.lam_l[i]
+            };
+            kn.tmp_v[i] = (lu - ll) * inv;
             if kn.has_u[i] > 0.0 {
-                delta -= kn.lam_u[i] * inv * kn.ub[i];
+                delta -= lu * inv * kn.ub[i];
             }
             if kn.has_l[i] > 0.0 {
-                delta += kn.lam_l[i] * inv * kn.lb[i];
+                delta += ll * inv * kn.lb[i];
             }
         }
         if k < n {

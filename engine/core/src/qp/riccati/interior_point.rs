@@ -4,7 +4,7 @@ use super::dense::{self, axpy, mtv_add, mv_add};
 use super::infeasibility::primal_infeasible;
 use super::recursion::{factorise, solve_lq};
 use super::workspace::{
-    amax, copy, eval_v, load_bounds, map_to_xu, stack_value_vector, Knot, Workspace,
+    amax, copy, eval_v, load_bounds, map_to_xu, stack_value_vector, Knot, SoftSide, Workspace,
 };
 use super::{RiccatiBackend, Start};
 use crate::qp::{OcpQp, OcpQpSolution, QpStatus};
@@ -97,22 +97,9 @@ impl RiccatiBackend {
                 status = QpStatus::MaxTime;
                 break;
             }
-            // predictor
+            // predictor: rc = lam t
             self.info.floored_pivots = factorise(ws, qp, s.reg_floor);
-            for kn in ws.knots.iter_mut() {
-                let nv = kn.v.len();
-                let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
-                let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
-                let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
-                let (rl, ru) = (
-                    &mut kn.rc_l.as_mut_slice()[..nv],
-                    &mut kn.rc_u.as_mut_slice()[..nv],
-                );
-                for i in 0..nv {
-                    rl[i] = hl[i] * ll[i] * tl[i];
-                    ru[i] = hu[i] * lu[i] * tu[i];
-                }
-            }
+            complementarity_rhs(ws, 0.0, false);
             solve_newton(ws, qp, 0);
             // a step that is not finite (barrier terms of ~1e20 at strongly active bounds can break the
             // recursion) is never taken: the last iterate is classified below
@@ -133,8 +120,14 @@ impl RiccatiBackend {
                 kn.aff_dt_u.copy_from(&kn.dt_u);
                 kn.aff_dlam_l.copy_from(&kn.dlam_l);
                 kn.aff_dlam_u.copy_from(&kn.dlam_u);
+                if kn.any_soft {
+                    for side in [&mut kn.soft_l, &mut kn.soft_u] {
+                        side.aff_ds.copy_from(&side.ds);
+                        side.aff_dlam.copy_from(&side.dlam);
+                    }
+                }
             }
-            corrector_rhs(ws, sigma * mu, true);
+            complementarity_rhs(ws, sigma * mu, true);
             // refinement matters only once the barrier terms are large (mu small)
             let refine = if mu < 1e-4 { s.refine_steps } else { 0 };
             solve_newton(ws, qp, refine);
@@ -154,7 +147,7 @@ impl RiccatiBackend {
                 mu_raises += 1;
             }
             if mu_raises >= 2 && alpha.is_finite() && complementarity_after(ws, alpha) > mu {
-                corrector_rhs(ws, sigma * mu, false);
+                complementarity_rhs(ws, sigma * mu, false);
                 solve_newton(ws, qp, refine);
                 alpha = (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary))
                     .min(1.0);
@@ -261,31 +254,60 @@ pub(super) fn complementarity_after(ws: &Workspace, alpha: f64) -> f64 {
             sum += hl[i] * (tl[i] + alpha * dtl[i]) * (ll[i] + alpha * dll[i]);
             sum += hu[i] * (tu[i] + alpha * dtu[i]) * (lu[i] + alpha * dlu[i]);
         }
+        if kn.any_soft {
+            for side in [&kn.soft_l, &kn.soft_u] {
+                for i in 0..nv {
+                    sum += (side.s[i] + alpha * side.ds[i]) * (side.lam[i] + alpha * side.dlam[i]);
+                }
+            }
+        }
     }
     sum / ws.m as f64
 }
 
-/// The complementarity right-hand side of the corrector, rc = lam t - sigma_mu, plus Mehrotra's
-/// second-order term dt_aff dlam_aff (of the predictor step saved in `aff_*`) if `second_order`.
-pub(super) fn corrector_rhs(ws: &mut Workspace, sigma_mu: f64, second_order: bool) {
-    let so = if second_order { 1.0 } else { 0.0 };
+/// The complementarity right-hand side rc = lam t - sigma_mu of every pair (lam_s s for the slacks
+/// of soft sides), plus Mehrotra's second-order term dt_aff dlam_aff (of the predictor step saved in
+/// `aff_*`) if `second_order`. The predictor's is `(0, false)`.
+pub(super) fn complementarity_rhs(ws: &mut Workspace, sigma_mu: f64, second_order: bool) {
     for kn in ws.knots.iter_mut() {
         let nv = kn.v.len();
         let (hl, hu) = (&kn.has_l.as_slice()[..nv], &kn.has_u.as_slice()[..nv]);
         let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
         let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
-        let (dll, dlu) = (
-            &kn.aff_dlam_l.as_slice()[..nv],
-            &kn.aff_dlam_u.as_slice()[..nv],
-        );
-        let (dtl, dtu) = (&kn.aff_dt_l.as_slice()[..nv], &kn.aff_dt_u.as_slice()[..nv]);
         let (rl, ru) = (
             &mut kn.rc_l.as_mut_slice()[..nv],
             &mut kn.rc_u.as_mut_slice()[..nv],
         );
         for i in 0..nv {
-            rl[i] = hl[i] * (ll[i] * tl[i] + so * dtl[i] * dll[i] - sigma_mu);
-            ru[i] = hu[i] * (lu[i] * tu[i] + so * dtu[i] * dlu[i] - sigma_mu);
+            rl[i] = hl[i] * (ll[i] * tl[i] - sigma_mu);
+            ru[i] = hu[i] * (lu[i] * tu[i] - sigma_mu);
+        }
+        if second_order {
+            let (dll, dlu) = (
+                &kn.aff_dlam_l.as_slice()[..nv],
+                &kn.aff_dlam_u.as_slice()[..nv],
+            );
+            let (dtl, dtu) = (&kn.aff_dt_l.as_slice()[..nv], &kn.aff_dt_u.as_slice()[..nv]);
+            for i in 0..nv {
+                rl[i] += hl[i] * dtl[i] * dll[i];
+                ru[i] += hu[i] * dtu[i] * dlu[i];
+            }
+        }
+        if kn.any_soft {
+            for side in [&mut kn.soft_l, &mut kn.soft_u] {
+                for i in 0..nv {
+                    side.rc[i] = if side.rho[i] > 0.0 {
+                        let so = if second_order {
+                            side.aff_ds[i] * side.aff_dlam[i]
+                        } else {
+                            0.0
+                        };
+                        side.lam[i] * side.s[i] + so - sigma_mu
+                    } else {
+                        0.0
+                    };
+                }
+            }
         }
     }
 }
@@ -311,7 +333,9 @@ pub(super) fn max_complementarity(ws: &Workspace) -> f64 {
         for i in 0..kn.v.len() {
             m = m
                 .max(kn.has_l[i] * kn.lam_l[i] * kn.t_l[i])
-                .max(kn.has_u[i] * kn.lam_u[i] * kn.t_u[i]);
+                .max(kn.has_u[i] * kn.lam_u[i] * kn.t_u[i])
+                .max(kn.soft_l.lam[i] * kn.soft_l.s[i])
+                .max(kn.soft_u.lam[i] * kn.soft_u.s[i]);
         }
     }
     m
@@ -334,7 +358,7 @@ pub(super) fn slacks_from_v(kn: &mut Knot, floor: f64) {
 }
 
 /// Cold start: u = 0 moved inside its bounds, x rolled out through the dynamics, slacks at least 1,
-/// multipliers 1.
+/// multipliers 1 (`soft_start` for soft sides).
 pub(super) fn cold_start(ws: &mut Workspace, qp: &OcpQp) {
     rollout(ws, qp);
     for kn in ws.knots.iter_mut() {
@@ -342,6 +366,30 @@ pub(super) fn cold_start(ws: &mut Workspace, qp: &OcpQp) {
         kn.lam_l.copy_from(&kn.has_l);
         kn.lam_u.copy_from(&kn.has_u);
         kn.pi.fill(0.0);
+        if kn.any_soft {
+            for (side, lam) in [
+                (&mut kn.soft_l, &mut kn.lam_l),
+                (&mut kn.soft_u, &mut kn.lam_u),
+            ] {
+                soft_start(side, lam, 0.5, 1.0);
+            }
+        }
+    }
+}
+
+/// The multipliers and slacks of the soft sides from the side multipliers `lam` (lowered to at most
+/// `share` of rho): the slack's multiplier takes the rest of rho (so the slacks' stationarity holds),
+/// and the slack is `mu` over it (a slack that is not needed starts near zero). Starting the slack at 1
+/// with multiplier 1 instead leaves a residual of rho that swamps the first steps (seen with rho = 1e4:
+/// steps of 1e-7, then divergence).
+fn soft_start(side: &mut SoftSide, lam: &mut DVector<f64>, share: f64, mu: f64) {
+    for i in 0..lam.len() {
+        let rho = side.rho[i];
+        if rho > 0.0 {
+            lam[i] = lam[i].min(share * rho);
+            side.lam[i] = rho - lam[i];
+            side.s[i] = mu / side.lam[i];
+        }
     }
 }
 
@@ -416,6 +464,14 @@ pub(super) fn warm_start(
             kn.lam_u[i] = kn.has_u[i] * lam.max(mu / kn.t_u[i]);
             kn.lam_l[i] = kn.has_l[i] * (-lam).max(mu / kn.t_l[i]);
         }
+        if kn.any_soft {
+            for (side, lam) in [
+                (&mut kn.soft_l, &mut kn.lam_l),
+                (&mut kn.soft_u, &mut kn.lam_u),
+            ] {
+                soft_start(side, lam, 0.99, mu);
+            }
+        }
     }
 }
 
@@ -425,6 +481,7 @@ pub(super) fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) 
     let (n, nx) = (ws.dims.n, ws.dims.nx);
     let mut r_ineq = 0.0f64;
     let mut r_eq = 0.0f64;
+    let mut r_soft = 0.0f64;
     let mut comp = 0.0;
     for k in 0..=n {
         let (head, tail) = ws.knots.split_at_mut(k + 1);
@@ -437,25 +494,39 @@ pub(super) fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) 
             let (lb, ub) = (&kn.lb.as_slice()[..nv], &kn.ub.as_slice()[..nv]);
             let (ll, lu) = (&kn.lam_l.as_slice()[..nv], &kn.lam_u.as_slice()[..nv]);
             let (tl, tu) = (&kn.t_l.as_slice()[..nv], &kn.t_u.as_slice()[..nv]);
+            let (sl, su) = (&kn.soft_l.s.as_slice()[..nv], &kn.soft_u.s.as_slice()[..nv]);
             let (rl, ru) = (
                 &mut kn.rp_l.as_mut_slice()[..nv],
                 &mut kn.rp_u.as_mut_slice()[..nv],
             );
             for i in 0..nv {
-                // sides that do not exist have infinite bounds: select, never multiply by 0
+                // sides that do not exist have infinite bounds: select, never multiply by 0; the
+                // slack of a hard side is 0
                 rl[i] = if hl[i] > 0.0 {
-                    -v[i] + tl[i] + lb[i]
+                    -v[i] + tl[i] + lb[i] - sl[i]
                 } else {
                     0.0
                 };
                 ru[i] = if hu[i] > 0.0 {
-                    v[i] + tu[i] - ub[i]
+                    v[i] + tu[i] - ub[i] - su[i]
                 } else {
                     0.0
                 };
                 comp += hl[i] * ll[i] * tl[i] + hu[i] * lu[i] * tu[i];
             }
             r_ineq = r_ineq.max(dense::amax(rl)).max(dense::amax(ru));
+        }
+        if kn.any_soft {
+            // stationarity in the slacks, rho - lam_side - lam_s, and their complementarity
+            for (side, lam) in [(&mut kn.soft_l, &kn.lam_l), (&mut kn.soft_u, &kn.lam_u)] {
+                for i in 0..lam.len() {
+                    if side.rho[i] > 0.0 {
+                        side.rs[i] = side.rho[i] - lam[i] - side.lam[i];
+                        r_soft = r_soft.max(side.rs[i].abs());
+                        comp += side.lam[i] * side.s[i];
+                    }
+                }
+            }
         }
         // cost gradient H w + h
         copy(&mut kn.grad_x, &qp.q_vec[k]);
@@ -532,7 +603,7 @@ pub(super) fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) 
         }
     }
     let mu = if ws.m > 0 { comp / ws.m as f64 } else { 0.0 };
-    (r_stat, r_eq, r_ineq, mu)
+    (r_stat.max(r_soft), r_eq, r_ineq, mu)
 }
 
 /// Newton step for the complementarity right-hand side in rc_l / rc_u, using the last factorisation,
@@ -551,8 +622,14 @@ pub(super) fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
             let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
             let gv = &mut kn.tmp_v.as_mut_slice()[..nv];
             for i in 0..nv {
-                let gu = hu[i] * (lu[i] + (lu[i] * rpu[i] - rcu[i]) * itu[i]);
-                let gl = hl[i] * (ll[i] + (ll[i] * rpl[i] - rcl[i]) * itl[i]);
+                // a soft side's slack eliminated: rp becomes rp - a (soft_shift)
+                let (al, au) = if kn.any_soft {
+                    (soft_shift(&kn.soft_l, i), soft_shift(&kn.soft_u, i))
+                } else {
+                    (0.0, 0.0)
+                };
+                let gu = hu[i] * (lu[i] + (lu[i] * (rpu[i] - au) - rcu[i]) * itu[i]);
+                let gl = hl[i] * (ll[i] + (ll[i] * (rpl[i] - al) - rcl[i]) * itl[i]);
                 gv[i] = gu - gl;
             }
         }
@@ -627,6 +704,34 @@ pub(super) fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
             dll[i] = hl[i] * (-rcl[i] - ll[i] * dtl[i]) * itl[i];
             dlu[i] = hu[i] * (-rcu[i] - lu[i] * dtu[i]) * itu[i];
         }
+        if kn.any_soft {
+            // soft sides: dlam from the shifted rp, then the slack's steps and the true dt
+            for (side, dt, dlam, lam, it, rc) in [
+                (&mut kn.soft_l, dtl, dll, ll, itl, rcl),
+                (&mut kn.soft_u, dtu, dlu, lu, itu, rcu),
+            ] {
+                for i in 0..nv {
+                    if side.rho[i] > 0.0 {
+                        let a = soft_shift(side, i);
+                        dlam[i] = (-rc[i] - lam[i] * (dt[i] + a)) * it[i];
+                        side.ds[i] = a + side.s[i] / side.lam[i] * dlam[i];
+                        dt[i] += side.ds[i];
+                        side.dlam[i] = side.rs[i] - dlam[i];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The shift `a` of a soft side's primal residual once its slack is eliminated from the Newton system:
+/// ds = a + s / lam_s dlam with a = (-rc_s - s rs) / lam_s (0 for a hard side).
+#[inline]
+fn soft_shift(side: &SoftSide, i: usize) -> f64 {
+    if side.rho[i] > 0.0 {
+        (-side.rc[i] - side.s[i] * side.rs[i]) / side.lam[i]
+    } else {
+        0.0
     }
 }
 
@@ -638,6 +743,12 @@ pub(super) fn step_length(ws: &Workspace, cap: f64) -> f64 {
         a = max_step(&kn.t_u, &kn.dt_u, a);
         a = max_step(&kn.lam_l, &kn.dlam_l, a);
         a = max_step(&kn.lam_u, &kn.dlam_u, a);
+        if kn.any_soft {
+            for side in [&kn.soft_l, &kn.soft_u] {
+                a = max_step(&side.s, &side.ds, a);
+                a = max_step(&side.lam, &side.dlam, a);
+            }
+        }
     }
     a
 }
@@ -658,6 +769,12 @@ pub(super) fn take_step(ws: &mut Workspace, alpha: f64) {
         kn.t_u.axpy(alpha, &kn.dt_u, 1.0);
         kn.lam_l.axpy(alpha, &kn.dlam_l, 1.0);
         kn.lam_u.axpy(alpha, &kn.dlam_u, 1.0);
+        if kn.any_soft {
+            for side in [&mut kn.soft_l, &mut kn.soft_u] {
+                side.s.axpy(alpha, &side.ds, 1.0);
+                side.lam.axpy(alpha, &side.dlam, 1.0);
+            }
+        }
     }
 }
 

@@ -24,6 +24,21 @@ pub(super) fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
             for i in 0..nv {
                 itl[i] = 1.0 / tl[i];
                 itu[i] = 1.0 / tu[i];
+            }
+            if kn.any_soft {
+                // a soft side's slack s (multiplier lam_s) eliminated: t becomes t + lam s / lam_s
+                for (side, t, lam, it) in [
+                    (&kn.soft_l, tl, ll, &mut *itl),
+                    (&kn.soft_u, tu, lu, &mut *itu),
+                ] {
+                    for i in 0..nv {
+                        if side.rho[i] > 0.0 {
+                            it[i] = 1.0 / (t[i] + lam[i] * side.s[i] / side.lam[i]);
+                        }
+                    }
+                }
+            }
+            for i in 0..nv {
                 d[i] = hl[i] * ll[i] * itl[i] + hu[i] * lu[i] * itu[i];
             }
         }

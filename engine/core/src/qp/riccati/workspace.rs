@@ -4,6 +4,42 @@ use super::dense::{self, add, mtv_add, mv_add};
 use crate::qp::{OcpDims, OcpQp};
 use nalgebra::{DMatrix, DVector};
 
+/// The soft parts of one side (lower or upper) of every entry of v: a soft side i (`rho[i] > 0`, only
+/// general rows) has a slack s >= 0 with g_lb - s <= g (or g <= g_ub + s) at the cost rho s, and the
+/// multiplier `lam` of s >= 0; stationarity in s reads rho - lam_side - lam = 0. Hard sides hold zeros.
+pub(super) struct SoftSide {
+    /// penalty per unit of violation (0: hard)
+    pub(super) rho: DVector<f64>,
+    pub(super) s: DVector<f64>,
+    pub(super) lam: DVector<f64>,
+    pub(super) ds: DVector<f64>,
+    pub(super) dlam: DVector<f64>,
+    /// the predictor's steps, kept for the corrector
+    pub(super) aff_ds: DVector<f64>,
+    pub(super) aff_dlam: DVector<f64>,
+    /// complementarity right-hand side of lam s
+    pub(super) rc: DVector<f64>,
+    /// stationarity residual rho - lam_side - lam
+    pub(super) rs: DVector<f64>,
+}
+
+impl SoftSide {
+    fn new(nv: usize) -> SoftSide {
+        let z = || DVector::zeros(nv);
+        SoftSide {
+            rho: z(),
+            s: z(),
+            lam: z(),
+            ds: z(),
+            dlam: z(),
+            aff_ds: z(),
+            aff_dlam: z(),
+            rc: z(),
+            rs: z(),
+        }
+    }
+}
+
 /// Per-knot buffers. The "value vector" of knot k is v = [x_k; u_k; C_k x_k + D_k u_k] (no u at k = N);
 /// every entry of v may have a lower and an upper side.
 pub(super) struct Knot {
@@ -14,6 +50,11 @@ pub(super) struct Knot {
     pub(super) ub: DVector<f64>,
     pub(super) has_l: DVector<f64>,
     pub(super) has_u: DVector<f64>,
+    /// slacks of the soft sides (general rows with a penalty)
+    pub(super) soft_l: SoftSide,
+    pub(super) soft_u: SoftSide,
+    /// whether any side of this knot is soft
+    pub(super) any_soft: bool,
     // iterate
     pub(super) x: DVector<f64>,
     pub(super) u: DVector<f64>,
@@ -101,6 +142,9 @@ impl Knot {
             ub: z(nv),
             has_l: z(nv),
             has_u: z(nv),
+            soft_l: SoftSide::new(nv),
+            soft_u: SoftSide::new(nv),
+            any_soft: false,
             x: z(nx),
             u: z(nu),
             pi: z(nxp),
@@ -311,10 +355,35 @@ pub(super) fn load_bounds(ws: &mut Workspace, qp: &OcpQp) {
             kn.lb[nx + nu + i] = qp.g_lb[k][i];
             kn.ub[nx + nu + i] = qp.g_ub[k][i];
         }
+        kn.soft_l.rho.fill(0.0);
+        kn.soft_u.rho.fill(0.0);
+        for i in 0..kn.ng {
+            let rho = qp.g_penalty[k][i];
+            if rho > 0.0 {
+                kn.soft_l.rho[nx + nu + i] = rho;
+                kn.soft_u.rho[nx + nu + i] = rho;
+            }
+        }
+        kn.any_soft = false;
         for i in 0..kn.v.len() {
             kn.has_l[i] = f64::from(u8::from(kn.lb[i].is_finite()));
             kn.has_u[i] = f64::from(u8::from(kn.ub[i].is_finite()));
-            m += (kn.has_l[i] + kn.has_u[i]) as usize;
+            // a side that does not exist has no slack either
+            kn.soft_l.rho[i] *= kn.has_l[i];
+            kn.soft_u.rho[i] *= kn.has_u[i];
+            for side in [&mut kn.soft_l, &mut kn.soft_u] {
+                if side.rho[i] == 0.0 {
+                    // hard: no slack (a solve before may have left one here)
+                    side.s[i] = 0.0;
+                    side.lam[i] = 0.0;
+                    side.ds[i] = 0.0;
+                    side.dlam[i] = 0.0;
+                }
+            }
+            let soft = usize::from(kn.soft_l.rho[i] > 0.0) + usize::from(kn.soft_u.rho[i] > 0.0);
+            kn.any_soft |= soft > 0;
+            // a soft side has two complementary pairs: lam t and lam_s s
+            m += (kn.has_l[i] + kn.has_u[i]) as usize + soft;
         }
     }
     ws.m = m;

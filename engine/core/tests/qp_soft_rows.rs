@@ -1,0 +1,165 @@
+//! Soft general rows (`OcpQp::g_penalty`, an exact L1 penalty on their violation): the Riccati
+//! interior point against Clarabel (which models each soft side with an explicit slack variable), on
+//! seeded random OCP QPs whose soft rows are satisfiable, and on ones whose rows could not all hold
+//! (the hard QP is primal infeasible, the soft one is solved, with the violation the penalty buys).
+use wbmpc_core::qp::dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
+use wbmpc_core::qp::{
+    ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend,
+    RiccatiSettings,
+};
+
+fn solve(qp: &OcpQp, b: &mut dyn QpBackend) -> (QpStatus, OcpQpSolution) {
+    let mut sol = OcpQpSolution::zeros(&qp.dims);
+    let st = b.solve(qp, &mut sol);
+    (st, sol)
+}
+
+fn clarabel() -> ClarabelBackend {
+    ClarabelBackend::new(ClarabelSettings {
+        tol_gap: 1e-11,
+        tol_feas: 1e-11,
+        ..Default::default()
+    })
+    .unwrap()
+}
+
+fn riccati() -> RiccatiBackend {
+    RiccatiBackend::new(RiccatiSettings {
+        tol: 1e-10,
+        tol_comp: 1e-13,
+        warm_start: false,
+        ..Default::default()
+    })
+    .unwrap()
+}
+
+/// The value of general row `r` at knot `k` of `sol`.
+fn row_value(qp: &OcpQp, sol: &OcpQpSolution, k: usize, r: usize) -> f64 {
+    let mut g = qp.c_mat[k].row(r).transpose().dot(&sol.x[k]);
+    if k < qp.dims.n {
+        g += qp.d_mat[k].row(r).transpose().dot(&sol.u[k]);
+    }
+    g
+}
+
+/// The sum of every general row's violation of its bounds at `sol`.
+fn total_violation(qp: &OcpQp, sol: &OcpQpSolution) -> f64 {
+    let mut v = 0.0;
+    for k in 0..=qp.dims.n {
+        for r in 0..qp.dims.ng[k] {
+            let g = row_value(qp, sol, k, r);
+            v += (qp.g_lb[k][r] - g).max(0.0) + (g - qp.g_ub[k][r]).max(0.0);
+        }
+    }
+    v
+}
+
+fn soften(qp: &mut OcpQp, rho: f64) {
+    for p in qp.g_penalty.iter_mut() {
+        p.fill(rho);
+    }
+}
+
+/// Satisfiable rows with a penalty above their multipliers: the soft QP has the hard QP's solution,
+/// in both backends.
+#[test]
+fn satisfiable_soft_rows_give_the_hard_solution() {
+    for seed in 0..6 {
+        let hard = synthetic_qp(&SyntheticSpec::reference(20), 900 + seed);
+        let (st, sol_hard) = solve(&hard, &mut clarabel());
+        assert_eq!(st, QpStatus::Solved, "seed {seed}");
+        let lam_max = sol_hard.lam_g.iter().map(|l| l.amax()).fold(0.0, f64::max);
+        let mut soft = hard.clone();
+        soften(&mut soft, 10.0 * lam_max + 1.0);
+        let (sc, sol_c) = solve(&soft, &mut clarabel());
+        let mut r = riccati();
+        let (sr, sol_r) = solve(&soft, &mut r);
+        assert_eq!(
+            (sc, sr),
+            (QpStatus::Solved, QpStatus::Solved),
+            "seed {seed}: {:?}",
+            r.info()
+        );
+        let dc = max_primal_diff(&sol_hard, &sol_c);
+        let dr = max_primal_diff(&sol_hard, &sol_r);
+        assert!(
+            dc < 1e-6 && dr < 1e-6,
+            "seed {seed}: clarabel {dc:e}, riccati {dr:e} from hard"
+        );
+        // the same backends on the hard QP again: nothing of the soft solve is left behind
+        let (sc, again_c) = solve(&hard, &mut clarabel());
+        let (sr, again_r) = solve(&hard, &mut r);
+        assert_eq!(
+            (sc, sr),
+            (QpStatus::Solved, QpStatus::Solved),
+            "seed {seed}"
+        );
+        assert!(max_primal_diff(&sol_hard, &again_r) < 1e-6, "seed {seed}");
+        assert!(max_primal_diff(&sol_hard, &again_c) < 1e-6, "seed {seed}");
+    }
+}
+
+/// Rows that cannot all hold: two rows at knot 1 asking for opposite sides of one value, and rows at
+/// every later knot pushed far past what the bounds allow. Hard, both backends find the QP
+/// infeasible; soft, both solve it to the same point, whose violation falls as the penalty rises.
+#[test]
+fn unsatisfiable_soft_rows_are_solved_alike_by_both_backends() {
+    for seed in 0..4 {
+        let mut qp = synthetic_qp(&SyntheticSpec::reference(20), 950 + seed);
+        for k in 1..=qp.dims.n {
+            // row 0 >= its upper bound + 0.5 (crossed); row 1 pushed 2 m out
+            qp.g_lb[k][0] = qp.g_ub[k][0] + 0.5;
+            qp.g_ub[k][0] = f64::INFINITY;
+            qp.g_lb[k][1] = qp.g_ub[k][1] + 2.0;
+            qp.g_ub[k][1] = f64::INFINITY;
+        }
+        let (sc, _) = solve(&qp, &mut clarabel());
+        let (sr, _) = solve(&qp, &mut riccati());
+        assert_eq!(
+            (sc.class(), sr.class()),
+            ("infeasible", "infeasible"),
+            "seed {seed}: hard {sc:?} / {sr:?}"
+        );
+        let mut last_violation = f64::INFINITY;
+        for rho in [1.0, 10.0, 100.0] {
+            soften(&mut qp, rho);
+            let (sc, sol_c) = solve(&qp, &mut clarabel());
+            let mut r = riccati();
+            let (sr, sol_r) = solve(&qp, &mut r);
+            assert!(
+                sc.is_usable() && sr.is_usable(),
+                "seed {seed}, rho {rho}: {sc:?} / {sr:?} {:?}",
+                r.info()
+            );
+            let (vc, vr) = (total_violation(&qp, &sol_c), total_violation(&qp, &sol_r));
+            let oc = qp.objective(&sol_c) + rho * vc;
+            let or = qp.objective(&sol_r) + rho * vr;
+            // the same optimum (the violation can be flat along some rows, so compare the objective)
+            assert!(
+                (oc - or).abs() <= 1e-7 * (1.0 + oc.abs()),
+                "seed {seed}, rho {rho}: objectives {oc} / {or}"
+            );
+            assert!(vr > 0.0, "the rows cannot all hold");
+            assert!(
+                vr <= last_violation + 1e-9,
+                "seed {seed}, rho {rho}: violation {vr} rose"
+            );
+            last_violation = vr;
+        }
+    }
+}
+
+/// A dump written before soft rows (no `g_penalty`) loads with every row hard.
+#[test]
+fn dumps_without_penalties_load_as_hard_rows() {
+    use wbmpc_core::qp::dump::QpDump;
+    let mut qp = synthetic_qp(&SyntheticSpec::reference(4), 7);
+    soften(&mut qp, 5.0);
+    let text = QpDump::new("soft", qp.clone()).to_json();
+    let back = QpDump::from_json(&text).unwrap();
+    assert_eq!(back.qp.g_penalty[2][1], 5.0);
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["qp"].as_object_mut().unwrap().remove("g_penalty");
+    let old = QpDump::from_json(&v.to_string()).unwrap();
+    assert!(old.qp.g_penalty.iter().all(|p| p.iter().all(|&x| x == 0.0)));
+}
