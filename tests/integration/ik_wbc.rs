@@ -103,8 +103,6 @@ fn ik_wbc_collision_dampers_keep_the_circles_off_the_obstacles() {
 }
 
 #[test]
-#[ignore = "regression after the 3-D collision merge: holding still at the start pose the IK-WBC commands \
-            the joint speed limit (issue 16 note); run with --ignored"]
 fn ik_wbc_refuses_bad_weights_and_states_naming_them() {
     let model = panda();
     let tasks = vec![

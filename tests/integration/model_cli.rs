@@ -293,3 +293,84 @@ fn old_collision_circles_are_refused_with_what_to_write() {
         "{text}"
     );
 }
+
+/// `wbmpc model --self-pairs N`: every checked link pair with its smallest sampled distance, and as
+/// TOML the robot file's allowed pairs plus those that never came within the margin. A pair that sits
+/// close at the ready pose cannot be reported farther than it is there, and a robot file with the
+/// proposed pairs allowed loads and checks none of them any more.
+#[test]
+fn self_pairs_lists_sampled_distances_and_the_pairs_never_in_collision() {
+    let out = wbmpc()
+        .args([
+            "model",
+            "--robot",
+            "panda-diffdrive",
+            "--self-pairs",
+            "3000",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // the ready pose: links 2 and 4 are 15 mm apart (`wbmpc model` prints the self clearance)
+    let row = text
+        .lines()
+        .find(|l| l.contains("panda_link2") && l.contains("panda_link4"))
+        .unwrap_or_else(|| panic!("no link2/link4 row: {text}"));
+    let d: f64 = row.split_whitespace().last().unwrap().parse().unwrap();
+    assert!(d <= 0.0154, "link2/link4 {d} m, 0.015 m at the ready pose");
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("allowed_pairs = "))
+        .unwrap_or_else(|| panic!("no allowed_pairs line: {text}"));
+    let v: toml::Value = toml::from_str(line).unwrap();
+    let pairs = v["allowed_pairs"].as_array().unwrap();
+    assert_eq!(
+        pairs[0].as_array().unwrap()[0].as_str(),
+        Some("panda_link5")
+    );
+    assert!(pairs.len() > 1, "{text}");
+    // the robot file with these pairs allowed: none of them is checked any more, link2/link4 still is
+    let dir = std::env::temp_dir().join(format!("wbmpc-self-pairs-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let robots = crate::common::root().join("sim/robots");
+    let shipped = std::fs::read_to_string(robots.join("panda-diffdrive.toml")).unwrap();
+    let mut file: toml::Table = toml::from_str(&shipped).unwrap();
+    let urdf = file["urdf"].as_str().unwrap().to_string();
+    file.insert(
+        "urdf".into(),
+        robots.join(urdf).to_str().unwrap().to_string().into(),
+    );
+    file["collision"]
+        .as_table_mut()
+        .unwrap()
+        .insert("allowed_pairs".into(), v["allowed_pairs"].clone());
+    let path = dir.join("panda-allowed.toml");
+    std::fs::write(&path, toml::to_string(&file).unwrap()).unwrap();
+    let out = wbmpc()
+        .args(["model", "--self-pairs", "3000", "--robot"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    let again = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{again}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for p in pairs {
+        let p = p.as_array().unwrap();
+        let (a, b) = (p[0].as_str().unwrap(), p[1].as_str().unwrap());
+        assert!(
+            !again
+                .lines()
+                .any(|l| l.starts_with("  ") && l.contains(a) && l.contains(b)),
+            "{a}/{b} is still checked: {again}"
+        );
+    }
+    assert!(again.contains("panda_link4"), "{again}");
+}

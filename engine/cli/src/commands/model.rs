@@ -27,6 +27,11 @@ pub struct ModelArgs {
     /// geometry; works on a robot file that does not load yet (only its `urdf` key is read)
     #[arg(long)]
     pub collision: bool,
+    /// sample this many arm postures within the joint limits and list every checked self pair with
+    /// the smallest distance its shapes came to; the pairs that never come within the margin are
+    /// printed as `collision.allowed_pairs` to paste (MoveIt's "never in collision" test)
+    #[arg(long, value_name = "SAMPLES", num_args = 0..=1, default_missing_value = "10000")]
+    pub self_pairs: Option<usize>,
 }
 
 /// `--collision`: the URDF named by the robot file, proposals as TOML on stdout.
@@ -57,6 +62,50 @@ fn propose(name_or_path: &str) -> Result<()> {
         shapes.len()
     );
     print!("{}", wbmpc_core::model::proposals_toml(&shapes));
+    Ok(())
+}
+
+/// `--self-pairs N`: the sampled distances of every checked self pair, and the pairs that never came
+/// within the margin as TOML.
+fn self_pairs(model: &RobotModel, samples: usize) -> Result<()> {
+    if !(1..=10_000_000).contains(&samples) {
+        bail!("--self-pairs {samples}: sample between 1 and 10000000 postures");
+    }
+    let g = model.collision();
+    if g.self_pairs.is_empty() {
+        println!(
+            "{}: no self pairs are checked (no collision shapes on links an arm joint moves)",
+            model.name()
+        );
+        return Ok(());
+    }
+    let pairs = model.sample_self_distances(samples, 0);
+    println!(
+        "{} checked link pairs over the ready pose and {samples} sampled postures (seed 0), margin {} m:",
+        pairs.len(),
+        g.margin_m
+    );
+    println!("  {:<24} {:<24} {:>16}", "link", "link", "min distance [m]");
+    for p in &pairs {
+        println!("  {:<24} {:<24} {:>16.3}", p.a, p.b, p.min_distance_m);
+    }
+    let never: Vec<String> = g
+        .allowed_pairs
+        .iter()
+        .map(|[a, b]| format!("[\"{a}\", \"{b}\"]"))
+        .chain(
+            pairs
+                .iter()
+                .filter(|p| p.min_distance_m > g.margin_m)
+                .map(|p| format!("[\"{}\", \"{}\"]", p.a, p.b)),
+        )
+        .collect();
+    println!(
+        "\n# the robot file's allowed pairs and the pairs that never came within the margin in {samples} postures\n\
+         # (a pair that can meet only in postures the samples missed would go unchecked: sample more for a\n\
+         # finer answer); in the robot file's [collision] table:\nallowed_pairs = [{}]",
+        never.join(", ")
+    );
     Ok(())
 }
 
@@ -119,6 +168,9 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         return propose(args.check.as_deref().unwrap_or(&args.robot));
     }
     let model = load_robot(args.check.as_deref().unwrap_or(&args.robot))?;
+    if let Some(samples) = args.self_pairs {
+        return self_pairs(&model, samples);
+    }
     let x = match &args.state {
         Some(s) => parse_state(&model, s)?,
         None => model.default_state().as_slice().to_vec(),

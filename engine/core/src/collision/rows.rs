@@ -183,6 +183,25 @@ impl CollisionRows {
         &self.rows[..self.n_rows]
     }
 
+    /// The signed distance of every self pair of `geometry` at `x` into `out` (in the order of
+    /// `geometry.self_pairs`; m). `kin` holds the forward kinematics of x's arm joints.
+    pub fn self_distances(
+        &mut self,
+        geometry: &RobotGeometry,
+        x: &[f64],
+        kin: &KinematicsData,
+        out: &mut [f64],
+    ) {
+        self.placed.clear();
+        for i in 0..geometry.shapes.len() {
+            self.placed.push(geometry.place(i, x, kin));
+        }
+        for (o, &(a, b)) in out.iter_mut().zip(&geometry.self_pairs) {
+            *o = shape_shape(&self.placed[a], &self.placed[b], 1e3)
+                .map_or(f64::INFINITY, |q| q.distance);
+        }
+    }
+
     /// The smallest signed distance over every robot-obstacle and self pair at `x`, and its pair (m;
     /// +inf without pairs). Exhaustive (no broad phase, no activation distance), for records and
     /// diagnostics. `kin` holds the forward kinematics of x's arm joints.

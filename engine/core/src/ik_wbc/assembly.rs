@@ -184,7 +184,16 @@ impl IkWbcController {
                 }
                 self.qp.a[(row, j)] = -v;
             }
-            let lo = -xi_c * (clearance - d_s) / (d_i - d_s);
+            // the damper stops an approach at d_s; a pair already closer than d_s (a self pair that
+            // sits close at rest: the Panda's links 2 and 4 at 15 mm in its ready pose) may stay but
+            // not come closer, and only a pair inside the margin is pushed apart
+            let lo = if clearance >= d_s {
+                -xi_c * (clearance - d_s) / (d_i - d_s)
+            } else if clearance >= 0.0 {
+                0.0
+            } else {
+                -xi_c * clearance / (d_i - d_s)
+            };
             self.qp.b[row] = -lo;
         }
     }

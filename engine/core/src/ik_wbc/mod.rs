@@ -10,8 +10,11 @@
 //!           +  sum_c (rho s_c^2 + sigma s_c)
 //! s.t.      -u_max <= u <= u_max
 //!           qdot_j >= -xi (q_j - q_lo_j - rho_s) / (rho_i - rho_s)     when q_j - q_lo_j < rho_i   (same at q_hi)
-//!           d_c_dot + s_c >= -xi_c (d_c - m - d_s) / (d_i - d_s)         when d_c - m < d_i,  s_c >= 0
+//!           d_c_dot + s_c >= -xi_c (d_c - m - d_s) / (d_i - d_s)         when d_s <= d_c - m < d_i,  s_c >= 0
+//!           d_c_dot + s_c >= 0                                         when 0 <= d_c - m < d_s
+//!           d_c_dot + s_c >= -xi_c (d_c - m) / (d_i - d_s)               when d_c - m < 0
 //! ```
+//! (a pair that starts closer than d_s may stay where it is; only one inside the margin is pushed out)
 //! with d_c the signed distance of a collision pair (robot shape against an obstacle or another robot
 //! shape, `collision::CollisionRows`, at most `collision_rows` of the closest), m the robot's margin, and
 //! d/dt(w_m / m) = -(w_m / m^2) grad m^T qdot: Haviland's manipulability gradient ascent, weighted

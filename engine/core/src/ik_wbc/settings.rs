@@ -40,7 +40,7 @@ pub struct IkWbcSettings {
     pub joint_damper_gain: f64,
     /// d_i: a collision damper is active when a pair's signed distance is below this, m; default 0.3
     pub collision_influence_m: f64,
-    /// d_s: clearance the collision damper keeps, m; default 0.03
+    /// d_s: clearance at which the collision damper stops an approach, m; default 0.03
     pub collision_stop_m: f64,
     /// xi_c: collision damper gain, 1/s; default 1.0
     pub collision_damper_gain: f64,

@@ -345,6 +345,62 @@ fn collision_dampers_keep_the_base_off_a_wall() {
     );
 }
 
+/// A pair closer than the stop distance d_s but outside the margin may stay (the base held 1 cm from
+/// a wall does not move), one inside the margin is pushed out (1 cm into the wall: out within 2 s).
+#[test]
+fn collision_dampers_hold_a_close_pair_and_push_out_only_inside_the_margin() {
+    let m = panda();
+    let tasks = vec![task("base", TaskKind::BasePosition, 10.0, &m)];
+    let settings = IkWbcSettings::for_robot(&m);
+    assert!(settings.collision_stop_m > 0.02);
+    let mut kin = KinematicsData::new(&m);
+    let mut rows = CollisionRows::new(m.nx(), 0);
+    let x0 = m.default_state();
+    m.forward_kinematics(&x0.as_slice()[3..], &mut kin);
+    let far = Obstacles::default();
+    let (self_clear, _) = rows.clearance(m.collision(), x0.as_slice(), &kin, &far);
+    // the base's front sphere reaches 0.5 m ahead of the base origin; a wall whose face is
+    // `gap` beyond it
+    let wall_at = |gap: f64| {
+        Obstacles::new(vec![Solid {
+            kind: SolidKind::Cuboid {
+                half_extents: nalgebra::Vector3::new(0.1, 2.0, 1.0),
+            },
+            world_from_solid: nalgebra::Isometry3::translation(0.5 + gap + 0.1, 0.0, 1.0),
+        }])
+    };
+    let clearance = |x: &DVector<f64>, obs: &Obstacles, kin: &mut KinematicsData| {
+        m.forward_kinematics(&x.as_slice()[3..], kin);
+        CollisionRows::new(m.nx(), 0)
+            .clearance(m.collision(), x.as_slice(), kin, obs)
+            .0
+    };
+    for (gap, held) in [(0.01, true), (-0.01, false)] {
+        let wall = wall_at(gap);
+        let d0 = clearance(&x0, &wall, &mut kin);
+        assert!(
+            (d0 - gap.min(self_clear)).abs() < 1e-6,
+            "gap {gap}: clearance {d0}"
+        );
+        let mut c = IkWbcController::new(m.clone(), tasks.clone(), settings.clone()).unwrap();
+        let mut p = params_for(&c, 21);
+        p.weights.fill_row(TaskId(0), 10.0);
+        p.refs[0][0] = TaskReference::Position2(Vector2::new(0.0, 0.0)); // where it stands
+        let x = simulate(&mut c, &p, &wall, x0.clone(), 200, |_, r| {
+            assert_eq!(r.mode, ControlMode::Tracking);
+        });
+        let d = clearance(&x, &wall, &mut kin);
+        if held {
+            assert!(
+                (d - d0).abs() < 1e-3,
+                "held 1 cm off the wall: moved to {d} m"
+            );
+        } else {
+            assert!(d >= -1e-3, "1 cm into the wall: still {d} m after 2 s");
+        }
+    }
+}
+
 #[test]
 fn bad_weights_are_refused_naming_task_and_knot() {
     let m = panda();

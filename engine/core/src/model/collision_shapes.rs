@@ -156,3 +156,71 @@ pub(super) fn check_ready_pose(model: &RobotModel) -> Result<(), String> {
     }
     Ok(())
 }
+
+/// A checked self pair of links and the smallest distance between their shapes over sampled arm
+/// postures (`RobotModel::sample_self_distances`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampledLinkPair {
+    pub a: String,
+    pub b: String,
+    /// m; negative: the shapes overlapped in some posture
+    pub min_distance_m: f64,
+}
+
+impl RobotModel {
+    /// The "never in collision" test of MoveIt's Setup Assistant on this robot's own shapes: `samples`
+    /// arm postures drawn uniformly within the joint limits (seeded, the same list for the same seed),
+    /// and for every link pair that self-collision checks the smallest distance its shapes came to,
+    /// closest first. A pair that never comes within the margin is a candidate for
+    /// `collision.allowed_pairs`: shapes that cover the links and never meet cannot make the links
+    /// meet, and a pair that sits close at rest (the Panda's links 2 and 4, 15 mm apart at the ready
+    /// pose) otherwise makes a controller push them apart while the robot should hold still.
+    pub fn sample_self_distances(&self, samples: usize, seed: u64) -> Vec<SampledLinkPair> {
+        use rand::{Rng, SeedableRng};
+        let g = self.collision();
+        let joints = self.arm_joints();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut kin = KinematicsData::new(self);
+        let mut x = self.default_state();
+        let mut rows = CollisionRows::new(self.nx(), 0);
+        let mut dist = vec![f64::INFINITY; g.self_pairs.len()];
+        let mut sample = |x: &nalgebra::DVector<f64>, dist: &mut [f64]| {
+            self.forward_kinematics(&x.as_slice()[3..], &mut kin);
+            rows.self_distances(g, x.as_slice(), &kin, dist);
+        };
+        // the ready pose first: the pair's distance at rest bounds its minimum
+        sample(&x, &mut dist);
+        let mut d = vec![0.0; g.self_pairs.len()];
+        for _ in 0..samples {
+            for (j, joint) in joints.iter().enumerate() {
+                x[3 + j] = if joint.lower.is_finite() && joint.upper.is_finite() {
+                    rng.gen_range(joint.lower..=joint.upper)
+                } else {
+                    rng.gen_range(-std::f64::consts::PI..=std::f64::consts::PI)
+                };
+            }
+            sample(&x, &mut d);
+            for (m, v) in dist.iter_mut().zip(&d) {
+                *m = m.min(*v);
+            }
+        }
+        // by link pair: the closest of its shapes' pairs
+        let mut out: Vec<SampledLinkPair> = Vec::new();
+        for (p, &(a, b)) in g.self_pairs.iter().enumerate() {
+            let (la, lb) = (&g.shapes[a].link_name, &g.shapes[b].link_name);
+            match out
+                .iter_mut()
+                .find(|s| (&s.a == la && &s.b == lb) || (&s.a == lb && &s.b == la))
+            {
+                Some(s) => s.min_distance_m = s.min_distance_m.min(dist[p]),
+                None => out.push(SampledLinkPair {
+                    a: la.clone(),
+                    b: lb.clone(),
+                    min_distance_m: dist[p],
+                }),
+            }
+        }
+        out.sort_by(|p, q| p.min_distance_m.total_cmp(&q.min_distance_m));
+        out
+    }
+}

@@ -10,7 +10,7 @@ mod robot_file;
 pub mod urdf;
 
 pub use collision_proposal::{proposals_toml, propose_collision_shapes, ProposedShape};
-pub use collision_shapes::CIRCLES_MIGRATION;
+pub use collision_shapes::{SampledLinkPair, CIRCLES_MIGRATION};
 pub use dynamics::Rk4Workspace;
 
 /// How far past a joint's limit a state may lie, rad: measured states the engine accepts from a
