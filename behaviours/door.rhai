@@ -37,24 +37,38 @@ const LEAF = door::when_closed(FRAME, frame("door/hinge"), frame("door/leaf"));
 const DOORWAY = frame("door/doorway");
 
 const DOOR = door_geometry();    // leaf width, handle placement, hinge side: every distance below is taken from it
-const OPEN = deg(50.0);        // the EE pulls the door this far open
-const REST = deg(45.0);        // where the leaf, let go, rests on the base
+const REST_MIN = deg(45.0);    // the leaf, let go, rests on the base at least this far open (REST below)
 const HELD = deg(85.0);        // the EE pushes it this far open from the other side
 const SHUT = deg(20.0);        // the EE lets go of the closing door here
-// Distances that belong to the robot (its base footprint: three 0.3 m circles along its x, its arm's reach),
+// Distances that belong to the robot (its base footprint: three 0.3 m spheres along its x, its arm's reach),
 // measured from the door part they refer to, so that the door's size and placement move them:
 const STAND_PAST = 0.325;      // the standing point, 6 deg short of OPEN: m past the latch edge (out of the leaf's sweep)
-const STAND_MIN_R = 1.30;      // ... and no nearer the hinge axis than this (the arm's reach: nearer, the wrist runs into
-                               // its joint limits along the arc and a 0.8 m door stalls at 28 deg)
+const STAND_REACH = 0.415;     // ... and m beyond the handle's arc about the hinge axis (the arm's reach along the arc)
 const BLOCK_PAST = 0.10;       // the blocking point: m past the latch edge of the leaf at REST
 const BLOCK_OFF = 0.29;        // ... and m off the hinge-axis plane on the side the leaf closes towards
+const BASE_BACK = 0.54;        // the blocking base backs towards the wall: its spheres reach 0.2 + 0.3 m behind its
+                               // centre, + 4 cm; the blocking point keeps this far from the wall's face
 const PUSH_IN = 0.225;         // where the EE first pushes the leaf: m in from the latch edge
 const NEAR = 0.35;             // where it holds the leaf last, m from the hinge axis (the base is then in the doorway)
 const HEIGHT = DOOR.handle_height_m;   // EE height on the leaf, m
 const CENTRE_W = 0.02;         // weight of arm::centre (EE tasks: 100)
 
 let s = DOOR.open_sign;
-let stand = door::polar(HINGE, HANDLE, s * (OPEN - deg(6.0)), max(DOOR.latch_edge_m + STAND_PAST, STAND_MIN_R));  // where the base stands to grasp and open
+// The leaf rests on the base at REST, the blocking point BLOCK_PAST past its latch edge and BLOCK_OFF off it; that
+// point is (latch edge + BLOCK_PAST) sin(REST) - BLOCK_OFF cos(REST) from the wall's face (the hinge-axis plane).
+// A narrow leaf at 45 deg brings it nearer the wall than the base's back reaches (0.80 m leaf: 0.44 m), so the base
+// stops short against the wall and the leaf let go shoves it along the wall and shuts; such a leaf rests further
+// open instead: the smallest angle at which the point keeps BASE_BACK from the wall.
+let block_along = DOOR.latch_edge_m + BLOCK_PAST;
+let block_r = (block_along * block_along + BLOCK_OFF * BLOCK_OFF).sqrt();
+let REST = max(REST_MIN, (BLOCK_OFF / block_along).atan() + (min(BASE_BACK / block_r, 1.0)).asin());
+let OPEN = REST + deg(5.0);    // the EE pulls the door this far open
+// Where the base stands to grasp and open: at a fixed distance from the handle's arc, so that the arm meets the
+// same arc whatever the leaf's width. A fixed 1.30 m from the hinge axis (the shipped door's) put the base 7 cm
+// further from a 0.90 m leaf's arc: along the arc panda_joint6 stayed on its limit and panda_joint5 wound to its
+// own (-2.95 rad), and the door stalled at 30 deg. (Setting the base heading there to the shipped door's, in the
+// door frame, did not help: the distance is what matters.)
+let stand = door::polar(HINGE, HANDLE, s * (OPEN - deg(6.0)), max(DOOR.latch_edge_m + STAND_PAST, DOOR.handle_along_m + STAND_REACH));
 let block = door::beside_leaf(HINGE, HANDLE, s * REST, DOOR.latch_edge_m + BLOCK_PAST, BLOCK_OFF); // the leaf, let go, rests on the base
 let far = DOOR.latch_edge_m - PUSH_IN;
 let at_rest = door::handle_at(HINGE, HANDLE, s * REST);

@@ -408,11 +408,11 @@ fn door_starting_ajar_still_works() {
 }
 
 /// Doors other than the shipped one (`wbmpc experiment door --variant NAME`, the door world edited through
-/// its geometry): a 0.8 m leaf and the whole scene turned by -135 degrees (the base heading crosses +-pi while
-/// it blocks and exits) are each traversed in pybullet, judged by the same door criteria.
+/// its geometry): a 0.8 m leaf (the leaf rests further open, so that the blocking base keeps off the wall), a
+/// 0.9 m leaf (the standing point and heading taken from the handle's arc) and the whole scene turned by -135
+/// degrees (the base heading crosses +-pi while it blocks and exits) are each traversed in pybullet, judged by
+/// the same door criteria.
 #[test]
-#[ignore = "regression after the 3-D collision merge: the 0.80 m leaf fails (it passed with the 2-D \
-            footprints; issue 18 note); run with --ignored"]
 fn door_variants_are_traversed_in_pybullet() {
     let dir = out_dir("variants");
     let out = wbmpc()
@@ -421,6 +421,8 @@ fn door_variants_are_traversed_in_pybullet() {
             "door",
             "--variant",
             "width-0.80",
+            "--variant",
+            "width-0.90",
             "--variant",
             "scene-minus-135",
             "--out",
@@ -435,8 +437,11 @@ fn door_variants_are_traversed_in_pybullet() {
     )
     .unwrap();
     let runs = m["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 2, "{text}");
-    for (run, name) in runs.iter().zip(["width-0.80", "scene-minus-135"]) {
+    assert_eq!(runs.len(), 3, "{text}");
+    for (run, name) in runs
+        .iter()
+        .zip(["width-0.80", "width-0.90", "scene-minus-135"])
+    {
         assert_eq!(run["variant"]["name"], name);
         assert_eq!(run["world"], format!("door-{name}"));
         assert_eq!(run["sim"], "pybullet");
