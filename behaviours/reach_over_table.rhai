@@ -10,6 +10,9 @@ let start = ee();
 let target = pose(vec3(NEAR_EDGE_X_M + 0.25, 0.0, TABLE_TOP_M + 0.2), start.rotation);
 
 let b = behaviour("reach_over_table");
-b.stage("reach", #{ duration: 5.0, tasks: [arm::reach(target, 4.0, 1.0)] });
+// the reach ends when the EE is within 1 cm of the target; not within 10 s, the run fails (a reach that
+// ends on time alone would report success wherever the EE is)
+b.stage("reach", #{ end_when: ee_error_below(0.01), timeout: 10.0, on_timeout: "abort",
+    tasks: [arm::reach(target, 4.0, 1.0)] });
 b.stage("hold", #{ duration: 4.0, tasks: [arm::hold_at(target, 1.0)] });
 b

@@ -2,7 +2,7 @@
 //! `ee_error_below` and the gripper conditions alone, with a carry that moves with the base; and the
 //! gripper conditions meaning the same in both simulators (the fingers take their time, `grasped()`
 //! is an object held, `released()` waits for the fingers to open).
-use crate::common::{root, run_metrics};
+use crate::common::{output_text, root, run_metrics, wbmpc};
 use std::path::PathBuf;
 
 fn temp(tag: &str) -> PathBuf {
@@ -194,4 +194,48 @@ b
         "grasped() held with nothing in the gripper\n{text}"
     );
     assert!(m["diagnostics"].to_string().contains("timed out"), "{text}");
+}
+
+/// A stage that times out with `on_timeout: "abort"` ends the run as a failure: exit code 1,
+/// `success: false`, `end_reason: "aborted"` and the timeout in the diagnostics (the shipped
+/// reach_over_table uses this, so that a reach that never gets there is not reported as success).
+#[test]
+fn an_aborting_timeout_fails_the_run_and_says_why() {
+    let dir = temp("abort");
+    let file = dir.join("unreachable.rhai");
+    std::fs::write(
+        &file,
+        r#"let far = pose(vec3(9.0, 0.0, 0.8), ee().rotation);
+let b = behaviour("unreachable");
+b.stage("reach", #{ tasks: [ee_pose(far)], end_when: ee_error_below(0.001), timeout: 0.5, on_timeout: "abort" });
+b.stage("never", #{ duration: 1.0, tasks: [ee_pose(hold())] });
+b
+"#,
+    )
+    .unwrap();
+    let out = wbmpc()
+        .args([
+            "run",
+            file.to_str().unwrap(),
+            "--sim",
+            "kinematic",
+            "--no-record",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let text = output_text(&out);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(m["success"], false, "{text}");
+    assert_eq!(m["end_reason"], "aborted", "{text}");
+    assert!(
+        m["diagnostics"]
+            .to_string()
+            .contains("stage 'reach' timed out"),
+        "{text}"
+    );
+    assert!(text.contains("end: aborted"), "{text}");
 }

@@ -127,8 +127,24 @@ fn update_path_equals_fresh_build() {
     assert_eq!(a1.nzval, a2.nzval);
     assert_eq!(q1, q2);
     assert_eq!(b1, b2);
+    // the same data; the solver updated in place keeps what it set up for qp_a (its equilibration),
+    // so the two differ by up to the solver's accuracy at its default tolerances (2e-5 measured)
     let diff = max_primal_diff(&sol, &sol_fresh);
-    assert!(diff < 1e-6, "updated and fresh solutions differ by {diff}");
+    assert!(diff < 1e-4, "updated and fresh solutions differ by {diff}");
+    let tight = || {
+        ClarabelBackend::new(ClarabelSettings {
+            tol_gap: 1e-11,
+            tol_feas: 1e-11,
+            ..Default::default()
+        })
+        .unwrap()
+    };
+    let (mut updated, mut fresh) = (tight(), tight());
+    assert_eq!(updated.solve(&qp_a, &mut sol), QpStatus::Solved);
+    assert_eq!(updated.solve(&qp_b, &mut sol), QpStatus::Solved);
+    assert_eq!(fresh.solve(&qp_b, &mut sol_fresh), QpStatus::Solved);
+    let diff = max_primal_diff(&sol, &sol_fresh);
+    assert!(diff < 1e-6, "at tight tolerances: {diff}");
 }
 
 #[test]

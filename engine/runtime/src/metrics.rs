@@ -132,7 +132,8 @@ pub struct RunMetrics {
     pub sim: String,
     pub world: String,
     pub success: bool,
-    /// why the run ended: "finished", "time_limit", "safe_stop", "sim_error: ..."
+    /// why the run ended: "finished", "aborted" (a stage timed out with on_timeout "abort"),
+    /// "time_limit", "safe_stop", "sim_error: ..."
     pub end_reason: String,
     pub duration_s: f64,
     pub ticks: usize,
@@ -192,7 +193,8 @@ pub struct RunFacts {
     pub sim: String,
     pub world: String,
     pub success: bool,
-    /// why the run ended: "finished", "time_limit", "safe_stop", "sim_error: ...", "interrupted: ..."
+    /// why the run ended: "finished", "aborted" (a stage timed out with on_timeout "abort"),
+    /// "time_limit", "safe_stop", "sim_error: ...", "interrupted: ..."
     pub end_reason: String,
     /// sim time at the end, s
     pub duration_s: f64,

@@ -221,7 +221,8 @@ pub fn run_to_end(
             on_tick(&record);
             log.push(record);
             success = ok;
-            end_reason = "finished".into();
+            // a stage's timeout with on_timeout "abort" ends the behaviour unsuccessfully
+            end_reason = if ok { "finished" } else { "aborted" }.into();
             break;
         }
         if let Some((dir, every)) = &dump_qp {

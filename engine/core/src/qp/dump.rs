@@ -443,7 +443,9 @@ impl SyntheticSpec {
     }
 }
 
-/// splitmix64: a tiny seeded generator, so the library needs no rand dependency.
+/// splitmix64: the seeded generator of the synthetic QPs. Kept although core depends on rand now: the
+/// tests' and benchmarks' QPs are the ones these draws make (a ChaCha8 stream gives other QPs, and two
+/// of them hit the Riccati interior point's known reduced-accuracy stop at tol 1e-10).
 struct Rng(u64);
 impl Rng {
     fn next_u64(&mut self) -> u64 {

@@ -215,19 +215,23 @@ impl World {
     /// joints): a box's or cylinder's name, `door/wall` (both wall pieces), `door/leaf`, `door/handle` (bar and
     /// standoff). Behaviours name these to switch obstacles off in a stage.
     pub fn shape_names(&self) -> Vec<String> {
+        // the order of Door::push_shapes
+        self.object_names(&[
+            "door/wall",
+            "door/wall",
+            "door/leaf",
+            "door/handle",
+            "door/handle",
+        ])
+    }
+
+    /// The boxes' and cylinders' names, then `door_parts` if the world has a door: the names of the
+    /// pieces of `shapes_2d` and `solids`, which cut the door into different pieces.
+    pub(crate) fn object_names(&self, door_parts: &[&str]) -> Vec<String> {
         let mut names: Vec<String> = self.boxes.iter().map(|b| b.name.clone()).collect();
         names.extend(self.cylinders.iter().map(|c| c.name.clone()));
         if self.door.is_some() {
-            // the order of Door::push_shapes
-            for n in [
-                "door/wall",
-                "door/wall",
-                "door/leaf",
-                "door/handle",
-                "door/handle",
-            ] {
-                names.push(n.to_string());
-            }
+            names.extend(door_parts.iter().map(|n| n.to_string()));
         }
         names
     }

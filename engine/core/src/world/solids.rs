@@ -51,22 +51,15 @@ impl World {
     /// takes): a box's or cylinder's name, `door/wall` (both pieces), `door/leaf`, `door/handle` (the
     /// bar and its standoffs).
     pub fn solid_names(&self) -> Vec<String> {
-        let mut names: Vec<String> = self.boxes.iter().map(|b| b.name.clone()).collect();
-        names.extend(self.cylinders.iter().map(|c| c.name.clone()));
-        if self.door.is_some() {
-            // the order of Door::push_solids
-            for n in [
-                "door/wall",
-                "door/wall",
-                "door/leaf",
-                "door/handle",
-                "door/handle",
-                "door/handle",
-            ] {
-                names.push(n.to_string());
-            }
-        }
-        names
+        // the order of Door::push_solids
+        self.object_names(&[
+            "door/wall",
+            "door/wall",
+            "door/leaf",
+            "door/handle",
+            "door/handle",
+            "door/handle",
+        ])
     }
 }
 
