@@ -22,6 +22,10 @@ use wbmpc_core::model::RobotModel;
 use wbmpc_core::{Command, GripperCommand, Measurement};
 use wbmpc_sim::{SimBackend, SimError};
 
+/// How often and how far apart the zero command of a stop is written (`RobotBridge::publish_zero`).
+const STOP_SENDS: usize = 4;
+const STOP_GAP: std::time::Duration = std::time::Duration::from_millis(15);
+
 /// Kept of the refused messages: the first ones of each run (then only counted).
 const REFUSALS_KEPT: usize = 20;
 
@@ -307,10 +311,31 @@ impl RobotBridge {
             .map_err(|e| format!("cannot publish the arm command: {e:?}"))
     }
 
-    /// Zero velocities to the base and the arm, and the reason into the stats and the log.
-    fn stop(&mut self, why: String) -> SimError {
+    /// Zero velocities to the base and the arm, sent `STOP_SENDS` times `STOP_GAP` apart: with the
+    /// command QoS (reliable, depth 1, a full history refuses the write) one write can fail while the
+    /// previous command is not yet acknowledged, and a node that exits right after its only write
+    /// cannot repeat a lost one (both seen on the loaded 2-core machine: the robot kept its last
+    /// command). Ok when at least one write went out.
+    fn publish_zero(&mut self) -> Result<(), String> {
         self.out.zero();
-        let sent = self.publish_command();
+        let mut result = Err("no write".to_string());
+        for i in 0..STOP_SENDS {
+            if i > 0 {
+                std::thread::sleep(STOP_GAP);
+            }
+            match self.publish_command() {
+                Ok(()) => result = Ok(()),
+                Err(e) if result.is_err() => result = Err(e),
+                Err(_) => {}
+            }
+        }
+        result
+    }
+
+    /// Zero velocities to the base and the arm (`publish_zero`), and the reason into the stats and
+    /// the log.
+    fn stop(&mut self, why: String) -> SimError {
+        let sent = self.publish_zero();
         self.stopped = true;
         let why = match sent {
             Ok(()) => format!("{why}: the robot was sent zero velocities"),
@@ -404,8 +429,7 @@ impl Drop for RobotBridge {
     /// would otherwise keep the last command).
     fn drop(&mut self) {
         if !self.stopped {
-            self.out.zero();
-            let _ = self.publish_command();
+            let _ = self.publish_zero();
         }
     }
 }
