@@ -121,9 +121,12 @@ impl RiccatiBackend {
                 kn.aff_dlam_l.copy_from(&kn.dlam_l);
                 kn.aff_dlam_u.copy_from(&kn.dlam_u);
                 if kn.any_soft {
+                    let rows = kn.soft_rows();
                     for side in [&mut kn.soft_l, &mut kn.soft_u] {
-                        side.aff_ds.copy_from(&side.ds);
-                        side.aff_dlam.copy_from(&side.dlam);
+                        for i in rows.clone() {
+                            side.aff_ds[i] = side.ds[i];
+                            side.aff_dlam[i] = side.dlam[i];
+                        }
                     }
                 }
             }
@@ -256,7 +259,7 @@ pub(super) fn complementarity_after(ws: &Workspace, alpha: f64) -> f64 {
         }
         if kn.any_soft {
             for side in [&kn.soft_l, &kn.soft_u] {
-                for i in 0..nv {
+                for i in kn.soft_rows() {
                     sum += (side.s[i] + alpha * side.ds[i]) * (side.lam[i] + alpha * side.dlam[i]);
                 }
             }
@@ -294,8 +297,9 @@ pub(super) fn complementarity_rhs(ws: &mut Workspace, sigma_mu: f64, second_orde
             }
         }
         if kn.any_soft {
+            let rows = kn.soft_rows();
             for side in [&mut kn.soft_l, &mut kn.soft_u] {
-                for i in 0..nv {
+                for i in rows.clone() {
                     side.rc[i] = if side.rho[i] > 0.0 {
                         let so = if second_order {
                             side.aff_ds[i] * side.aff_dlam[i]
@@ -518,8 +522,9 @@ pub(super) fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) 
         }
         if kn.any_soft {
             // stationarity in the slacks, rho - lam_side - lam_s, and their complementarity
+            let rows = kn.soft_rows();
             for (side, lam) in [(&mut kn.soft_l, &kn.lam_l), (&mut kn.soft_u, &kn.lam_u)] {
-                for i in 0..lam.len() {
+                for i in rows.clone() {
                     if side.rho[i] > 0.0 {
                         side.rs[i] = side.rho[i] - lam[i] - side.lam[i];
                         r_soft = r_soft.max(side.rs[i].abs());
@@ -622,15 +627,20 @@ pub(super) fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
             let (rcl, rcu) = (&kn.rc_l.as_slice()[..nv], &kn.rc_u.as_slice()[..nv]);
             let gv = &mut kn.tmp_v.as_mut_slice()[..nv];
             for i in 0..nv {
-                // a soft side's slack eliminated: rp becomes rp - a (soft_shift)
-                let (al, au) = if kn.any_soft {
-                    (soft_shift(&kn.soft_l, i), soft_shift(&kn.soft_u, i))
-                } else {
-                    (0.0, 0.0)
-                };
-                let gu = hu[i] * (lu[i] + (lu[i] * (rpu[i] - au) - rcu[i]) * itu[i]);
-                let gl = hl[i] * (ll[i] + (ll[i] * (rpl[i] - al) - rcl[i]) * itl[i]);
+                let gu = hu[i] * (lu[i] + (lu[i] * rpu[i] - rcu[i]) * itu[i]);
+                let gl = hl[i] * (ll[i] + (ll[i] * rpl[i] - rcl[i]) * itl[i]);
                 gv[i] = gu - gl;
+            }
+            if kn.any_soft {
+                // a soft side's slack eliminated: rp becomes rp - a (soft_shift)
+                for i in nv - kn.ng..nv {
+                    let (al, au) = (soft_shift(&kn.soft_l, i), soft_shift(&kn.soft_u, i));
+                    if al != 0.0 || au != 0.0 {
+                        let gu = hu[i] * (lu[i] + (lu[i] * (rpu[i] - au) - rcu[i]) * itu[i]);
+                        let gl = hl[i] * (ll[i] + (ll[i] * (rpl[i] - al) - rcl[i]) * itl[i]);
+                        gv[i] = gu - gl;
+                    }
+                }
             }
         }
         copy(&mut kn.g_x, &kn.grad_x);
@@ -710,7 +720,7 @@ pub(super) fn solve_newton(ws: &mut Workspace, qp: &OcpQp, refine: usize) {
                 (&mut kn.soft_l, dtl, dll, ll, itl, rcl),
                 (&mut kn.soft_u, dtu, dlu, lu, itu, rcu),
             ] {
-                for i in 0..nv {
+                for i in nv - kn.ng..nv {
                     if side.rho[i] > 0.0 {
                         let a = soft_shift(side, i);
                         dlam[i] = (-rc[i] - lam[i] * (dt[i] + a)) * it[i];
@@ -744,9 +754,18 @@ pub(super) fn step_length(ws: &Workspace, cap: f64) -> f64 {
         a = max_step(&kn.lam_l, &kn.dlam_l, a);
         a = max_step(&kn.lam_u, &kn.dlam_u, a);
         if kn.any_soft {
+            let rows = kn.soft_rows();
             for side in [&kn.soft_l, &kn.soft_u] {
-                a = max_step(&side.s, &side.ds, a);
-                a = max_step(&side.lam, &side.dlam, a);
+                a = max_step_in(
+                    &side.s.as_slice()[rows.clone()],
+                    &side.ds.as_slice()[rows.clone()],
+                    a,
+                );
+                a = max_step_in(
+                    &side.lam.as_slice()[rows.clone()],
+                    &side.dlam.as_slice()[rows.clone()],
+                    a,
+                );
             }
         }
     }
@@ -770,9 +789,12 @@ pub(super) fn take_step(ws: &mut Workspace, alpha: f64) {
         kn.lam_l.axpy(alpha, &kn.dlam_l, 1.0);
         kn.lam_u.axpy(alpha, &kn.dlam_u, 1.0);
         if kn.any_soft {
+            let rows = kn.soft_rows();
             for side in [&mut kn.soft_l, &mut kn.soft_u] {
-                side.s.axpy(alpha, &side.ds, 1.0);
-                side.lam.axpy(alpha, &side.dlam, 1.0);
+                for i in rows.clone() {
+                    side.s[i] += alpha * side.ds[i];
+                    side.lam[i] += alpha * side.dlam[i];
+                }
             }
         }
     }
@@ -781,8 +803,13 @@ pub(super) fn take_step(ws: &mut Workspace, alpha: f64) {
 /// Largest step in (0, alpha] keeping z + a dz >= 0 (steps of sides that do not exist are zero).
 /// The ratio is divided out only where the current step would cross zero, which is rare.
 pub(super) fn max_step(z: &DVector<f64>, dz: &DVector<f64>, alpha: f64) -> f64 {
+    max_step_in(z.as_slice(), dz.as_slice(), alpha)
+}
+
+/// `max_step` on slices.
+fn max_step_in(z: &[f64], dz: &[f64], alpha: f64) -> f64 {
     let mut a = alpha;
-    for (&zi, &di) in z.as_slice().iter().zip(dz.as_slice()) {
+    for (&zi, &di) in z.iter().zip(dz) {
         if zi + a * di < 0.0 {
             a = -zi / di;
         }

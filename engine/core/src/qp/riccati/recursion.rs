@@ -31,7 +31,7 @@ pub(super) fn factorise(ws: &mut Workspace, qp: &OcpQp, floor: f64) -> usize {
                     (&kn.soft_l, tl, ll, &mut *itl),
                     (&kn.soft_u, tu, lu, &mut *itu),
                 ] {
-                    for i in 0..nv {
+                    for i in nv - kn.ng..nv {
                         if side.rho[i] > 0.0 {
                             it[i] = 1.0 / (t[i] + lam[i] * side.s[i] / side.lam[i]);
                         }

@@ -130,6 +130,11 @@ pub(super) struct Knot {
 }
 
 impl Knot {
+    /// The entries of v that can be soft: the general rows (the last `ng`).
+    pub(super) fn soft_rows(&self) -> std::ops::Range<usize> {
+        self.v.len() - self.ng..self.v.len()
+    }
+
     fn new(nx: usize, nu: usize, ng: usize, has_next: bool) -> Knot {
         let nv = nx + nu + ng;
         let z = |n: usize| DVector::zeros(n);
