@@ -273,11 +273,27 @@ fn sigint_on_a_pybullet_run_brakes_writes_everything_and_reaps_the_simulator() {
 #[test]
 fn a_second_sigint_exits_at_once_and_the_mcap_keeps_all_but_its_last_second() {
     let dir = tmp("twice");
-    let mut run = start(&["reach", "--realtime", "--max-duration-s", "30"], &dir);
+    // a far target: the base is still driving when the first signal comes, so its paced safe stop
+    // takes longer than the 50 ms to the second signal (two signals sent back to back can reach the
+    // process as one, and a robot nearly at rest stops in one tick: both made this test flaky)
+    let mut run = start(
+        &[
+            "reach",
+            "--target",
+            "4,0,0.6",
+            "--reach-s",
+            "20",
+            "--realtime",
+            "--max-duration-s",
+            "30",
+        ],
+        &dir,
+    );
     let first = run.first_tick();
     std::thread::sleep(Duration::from_millis(3000));
     let sent = Instant::now();
     run.signal("INT");
+    std::thread::sleep(Duration::from_millis(50));
     run.signal("INT");
     let (exit, took) = run.exit(Duration::from_secs(10));
     assert_eq!(exit, Some(130), "{:#?}", run.seen);

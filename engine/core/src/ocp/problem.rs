@@ -34,12 +34,14 @@ pub struct OcpSettings {
     pub collision_rows_per_knot: usize,
     /// pairs farther apart than this get no row, m; default 0.3
     pub collision_activation_m: f64,
-    /// cost of violating a collision row, per metre (an exact L1 penalty, `OcpQp::g_penalty`): the
-    /// rows are soft, so a linearisation point inside the margin that no step within the bounds can
-    /// leave at once (a plan that went through a pair without a row, a push into contact) still gives
-    /// a QP solution, which leaves the contact as fast as the bounds allow. Far above the rows'
-    /// multipliers (below 10 in the runs measured here), so a row that can hold does; 0 makes them
-    /// hard; default 1e4
+    /// cost of violating a collision row, per metre (an L1 penalty, `OcpQp::g_penalty`), in the
+    /// re-solve of a QP that is primal infeasible with hard rows (`RtiSolver::feedback`): a
+    /// linearisation point that no step within the bounds can bring out of every margin at once (a
+    /// plan that went through a pair without a row, a push into contact) still gives a step, which
+    /// leaves the contact as fast as the penalty buys. Feasible QPs keep hard rows (soft at 1e4, the
+    /// door run violated rows on purpose in 280 ticks: their multipliers exceed 1e4 while the leaf
+    /// presses on the base); a larger penalty needs more interior-point iterations (a far reach's
+    /// first QP: 21 at 1e2, 39 at 1e3, over 50 at 1e4). 0: no re-solve; default 1e3
     pub collision_penalty: f64,
     /// diagonal of R_d in ||u_0 - u_prev||^2_Rd, the change of control from the last applied command
     /// (one entry per control); default 1e-2 for base controls, 1e-3 for joints (why: docs/tuning.md)
@@ -61,7 +63,7 @@ impl OcpSettings {
             collision: model.collision().clone(),
             collision_rows_per_knot: 8,
             collision_activation_m: 0.3,
-            collision_penalty: 1e4,
+            collision_penalty: 1e3,
             control_rate_cost: (0..model.nu())
                 .map(|i| if i < nb { 1e-2 } else { 1e-3 })
                 .collect(),
@@ -621,7 +623,7 @@ impl Ocp {
                     qp.x_lb[k][3 + j] = self.q_lo[j] - x[3 + j];
                     qp.x_ub[k][3 + j] = self.q_hi[j] - x[3 + j];
                 }
-                // collision: d + grad^T dx >= margin for the closest pairs, soft (evaluate_tasks
+                // collision: d + grad^T dx >= margin for the closest pairs, hard (evaluate_tasks
                 // left the forward kinematics of x_k in self.kin); unused rows are free
                 let n_rows = self.collision_rows.max_rows();
                 if n_rows > 0 {
@@ -637,7 +639,7 @@ impl Ocp {
                     for r in 0..n_rows {
                         qp.d_mat[k].row_mut(r).fill(0.0);
                         qp.g_ub[k][r] = f64::INFINITY;
-                        qp.g_penalty[k][r] = self.settings.collision_penalty;
+                        qp.g_penalty[k][r] = 0.0;
                         match rows.get(r) {
                             Some(row) => {
                                 for c in 0..nx {

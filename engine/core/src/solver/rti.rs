@@ -16,6 +16,9 @@ pub struct RtiTimings {
     /// `adapt_damping`: the cost of the new plan (0 with fixed damping)
     pub damping_s: f64,
     pub qp_iterations: usize,
+    /// the QP was primal infeasible with hard collision rows and was solved again with soft ones
+    /// (`qp_s` and `qp_iterations` count both solves)
+    pub softened: bool,
     /// the Levenberg-Marquardt term of the next linearisation
     pub lm_damping: f64,
 }
@@ -144,9 +147,18 @@ impl RtiSolver {
         // theta is unbounded: keep the step small when the measured heading wrapped around
         self.qp.x0[2] = crate::ocp::residuals::wrap_angle(self.qp.x0[2]);
         let start = Instant::now();
-        let status = self.backend.solve(&self.qp, &mut self.step);
+        let mut status = self.backend.solve(&self.qp, &mut self.step);
+        let mut iterations = self.step.iterations;
+        self.timings.softened = false;
+        if status == QpStatus::PrimalInfeasible && self.soften_collision_rows() {
+            // no step keeps every collision margin: the one that violates them least, at the cost
+            // of `OcpSettings::collision_penalty` per metre
+            status = self.backend.solve(&self.qp, &mut self.step);
+            iterations += self.step.iterations;
+            self.timings.softened = true;
+        }
         self.timings.qp_s = start.elapsed().as_secs_f64();
-        self.timings.qp_iterations = self.step.iterations;
+        self.timings.qp_iterations = iterations;
         if status.is_usable() && self.step_is_finite() {
             for (x, dx) in self.traj.x.iter_mut().zip(&self.step.x) {
                 *x += dx;
@@ -225,6 +237,25 @@ impl RtiSolver {
             }
         }
         Ok((max_iter, status))
+    }
+
+    /// Make every collision row of the QP soft (`OcpSettings::collision_penalty`; the OCP's general
+    /// rows are its collision rows); false when the penalty is 0 or no row is in use. The next
+    /// `prepare` makes them hard again.
+    fn soften_collision_rows(&mut self) -> bool {
+        let rho = self.ocp.settings().collision_penalty;
+        let mut any = false;
+        if rho > 0.0 {
+            for (p, lb) in self.qp.g_penalty.iter_mut().zip(&self.qp.g_lb) {
+                for (pi, l) in p.iter_mut().zip(lb.iter()) {
+                    if l.is_finite() {
+                        *pi = rho;
+                        any = true;
+                    }
+                }
+            }
+        }
+        any
     }
 
     fn step_is_finite(&self) -> bool {

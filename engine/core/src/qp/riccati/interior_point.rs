@@ -281,10 +281,8 @@ pub(super) fn complementarity_rhs(ws: &mut Workspace, sigma_mu: f64, second_orde
             &mut kn.rc_l.as_mut_slice()[..nv],
             &mut kn.rc_u.as_mut_slice()[..nv],
         );
-        for i in 0..nv {
-            rl[i] = hl[i] * (ll[i] * tl[i] - sigma_mu);
-            ru[i] = hu[i] * (lu[i] * tu[i] - sigma_mu);
-        }
+        // one expression per entry, in this order: the closed loops are sensitive to the rounding
+        // (the door run's wheel-at-limit ticks went 177 -> 259 when the term was added afterwards)
         if second_order {
             let (dll, dlu) = (
                 &kn.aff_dlam_l.as_slice()[..nv],
@@ -292,8 +290,13 @@ pub(super) fn complementarity_rhs(ws: &mut Workspace, sigma_mu: f64, second_orde
             );
             let (dtl, dtu) = (&kn.aff_dt_l.as_slice()[..nv], &kn.aff_dt_u.as_slice()[..nv]);
             for i in 0..nv {
-                rl[i] += hl[i] * dtl[i] * dll[i];
-                ru[i] += hu[i] * dtu[i] * dlu[i];
+                rl[i] = hl[i] * (ll[i] * tl[i] + dtl[i] * dll[i] - sigma_mu);
+                ru[i] = hu[i] * (lu[i] * tu[i] + dtu[i] * dlu[i] - sigma_mu);
+            }
+        } else {
+            for i in 0..nv {
+                rl[i] = hl[i] * (ll[i] * tl[i] - sigma_mu);
+                ru[i] = hu[i] * (lu[i] * tu[i] - sigma_mu);
             }
         }
         if kn.any_soft {
