@@ -19,7 +19,7 @@ pub struct OcpSettings {
     /// shooting interval, s; default 0.1
     pub dt: f64,
     /// Levenberg-Marquardt term added to the Gauss-Newton Hessian, and the floor of its adaptation;
-    /// default 1e-2 (why: docs/tuning.md)
+    /// default 2e-2 (why: docs/tuning.md)
     pub lm_damping: f64,
     /// ceiling of the adaptive Levenberg-Marquardt term (`Ocp::adapt_lm_damping`); default 1; equal to
     /// `lm_damping`: fixed damping (why: docs/tuning.md)
@@ -54,7 +54,7 @@ impl OcpSettings {
         OcpSettings {
             n: 20,
             dt: 0.1,
-            lm_damping: 1e-2,
+            lm_damping: 2e-2,
             lm_damping_max: 1.0,
             manipulability_eps: 1e-6,
             control_cost: (0..model.nu())
