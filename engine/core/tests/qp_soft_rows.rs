@@ -71,7 +71,9 @@ fn satisfiable_soft_rows_give_the_hard_solution() {
         let lam_max = sol_hard.lam_g.iter().map(|l| l.amax()).fold(0.0, f64::max);
         let mut soft = hard.clone();
         soften(&mut soft, 10.0 * lam_max + 1.0);
-        let (sc, sol_c) = solve(&soft, &mut clarabel());
+        // one Clarabel instance for the soft QP and the hard one after it (its pattern changes)
+        let mut cb = clarabel();
+        let (sc, sol_c) = solve(&soft, &mut cb);
         let mut r = riccati();
         let (sr, sol_r) = solve(&soft, &mut r);
         assert_eq!(
@@ -87,7 +89,7 @@ fn satisfiable_soft_rows_give_the_hard_solution() {
             "seed {seed}: clarabel {dc:e}, riccati {dr:e} from hard"
         );
         // the same backends on the hard QP again: nothing of the soft solve is left behind
-        let (sc, again_c) = solve(&hard, &mut clarabel());
+        let (sc, again_c) = solve(&hard, &mut cb);
         let (sr, again_r) = solve(&hard, &mut r);
         assert_eq!(
             (sc, sr),
@@ -96,23 +98,40 @@ fn satisfiable_soft_rows_give_the_hard_solution() {
         );
         assert!(max_primal_diff(&sol_hard, &again_r) < 1e-6, "seed {seed}");
         assert!(max_primal_diff(&sol_hard, &again_c) < 1e-6, "seed {seed}");
+        // and a warm start from the soft solution's multipliers
+        let mut w = RiccatiBackend::new(RiccatiSettings {
+            tol: 1e-10,
+            tol_comp: 1e-13,
+            warm_start_max_iter: 50,
+            ..Default::default()
+        })
+        .unwrap();
+        let mut buf = sol_r.clone();
+        assert!(w.solve(&soft, &mut buf).is_usable(), "seed {seed}");
+        assert!(w.solve(&hard, &mut buf).is_usable(), "seed {seed}");
+        assert!(
+            max_primal_diff(&sol_hard, &buf) < 1e-5,
+            "seed {seed}: warm after soft"
+        );
     }
 }
 
-/// Rows that cannot all hold: two rows at knot 1 asking for opposite sides of one value, and rows at
-/// every later knot pushed far past what the bounds allow. Hard, both backends find the QP
+/// Rows that cannot all hold: at every knot, row 0 asked to be 0.5 above its old upper bound and row 1
+/// 2 m above it (lower bounds only), and at knot 3 row 0 also given crossed bounds (both sides soft,
+/// both violated). Hard, both backends find the QP
 /// infeasible; soft, both solve it to the same point, whose violation falls as the penalty rises.
 #[test]
 fn unsatisfiable_soft_rows_are_solved_alike_by_both_backends() {
     for seed in 0..4 {
         let mut qp = synthetic_qp(&SyntheticSpec::reference(20), 950 + seed);
         for k in 1..=qp.dims.n {
-            // row 0 >= its upper bound + 0.5 (crossed); row 1 pushed 2 m out
+            // row 0 >= its upper bound + 0.5; row 1 pushed 2 m out
             qp.g_lb[k][0] = qp.g_ub[k][0] + 0.5;
             qp.g_ub[k][0] = f64::INFINITY;
             qp.g_lb[k][1] = qp.g_ub[k][1] + 2.0;
             qp.g_ub[k][1] = f64::INFINITY;
         }
+        qp.g_ub[3][0] = qp.g_lb[3][0] - 0.3;
         let (sc, _) = solve(&qp, &mut clarabel());
         let (sr, _) = solve(&qp, &mut riccati());
         assert_eq!(

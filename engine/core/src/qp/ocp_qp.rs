@@ -13,7 +13,9 @@
 //! A general row with `g_penalty_k[i] = rho > 0` is *soft*: its bounds may be violated by slacks
 //! s_l, s_u >= 0 (g_lb - s_l <= g <= g_ub + s_u) at the cost rho (s_l + s_u) (an exact L1 penalty: a
 //! QP whose hard rows are feasible with multipliers below rho has the same solution), so no soft row
-//! can make the QP infeasible. Collision rows are soft (`OcpSettings::collision_penalty`).
+//! can make the QP infeasible. The MPC's collision rows are hard, and soft only in the re-solve of a
+//! QP that is primal infeasible with them (`RtiSolver::feedback`, `OcpSettings::collision_penalty`).
+//! `OcpQp::objective` leaves the penalty out (the NLP cost has no such term either).
 //! In RTI the variables are the steps (dx, du) around the linearisation point.
 use nalgebra::{DMatrix, DVector};
 
