@@ -1,4 +1,5 @@
 //! ClarabelBackend: the update path equals a fresh build, analytic solutions, infeasibility, bad data.
+mod common;
 use nalgebra::{DMatrix, DVector};
 use wbmpc_core::qp::dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
 use wbmpc_core::qp::{
@@ -131,15 +132,7 @@ fn update_path_equals_fresh_build() {
     // so the two differ by up to the solver's accuracy at its default tolerances (2e-5 measured)
     let diff = max_primal_diff(&sol, &sol_fresh);
     assert!(diff < 1e-4, "updated and fresh solutions differ by {diff}");
-    let tight = || {
-        ClarabelBackend::new(ClarabelSettings {
-            tol_gap: 1e-11,
-            tol_feas: 1e-11,
-            ..Default::default()
-        })
-        .unwrap()
-    };
-    let (mut updated, mut fresh) = (tight(), tight());
+    let (mut updated, mut fresh) = (common::tight_clarabel(), common::tight_clarabel());
     assert_eq!(updated.solve(&qp_a, &mut sol), QpStatus::Solved);
     assert_eq!(updated.solve(&qp_b, &mut sol), QpStatus::Solved);
     assert_eq!(fresh.solve(&qp_b, &mut sol_fresh), QpStatus::Solved);

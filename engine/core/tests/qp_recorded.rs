@@ -3,6 +3,8 @@
 //! tests/data/qp_set (active collision rows, active joint limits, infeasible and ill-conditioned ones).
 //!
 //! Regenerate the set: `WBMPC_REGENERATE_QP_SET=1 cargo test -p wbmpc-core --test qp_recorded`
+mod common;
+use common::{tight_clarabel, tight_riccati};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use wbmpc_core::model::{Rk4Workspace, RobotModel};
@@ -93,70 +95,6 @@ fn closed_loop(backend: Box<dyn QpBackend>, ticks: usize) -> LoopResult {
     }
 }
 
-fn tight_clarabel() -> ClarabelBackend {
-    ClarabelBackend::new(ClarabelSettings {
-        tol_gap: 1e-11,
-        tol_feas: 1e-11,
-        ..Default::default()
-    })
-    .unwrap()
-}
-
-/// Tight enough that agreement to 1e-6 is a property of the solutions, not of the stopping rule.
-fn tight_riccati() -> RiccatiBackend {
-    RiccatiBackend::new(RiccatiSettings {
-        tol: 1e-10,
-        tol_comp: 1e-13,
-        warm_start: false,
-        ..Default::default()
-    })
-    .unwrap()
-}
-
-fn objective(qp: &OcpQp, s: &OcpQpSolution) -> f64 {
-    let mut f = 0.0;
-    for k in 0..=qp.dims.n {
-        let x = &s.x[k];
-        f += 0.5 * x.dot(&(&qp.q_mat[k] * x)) + qp.q_vec[k].dot(x);
-        if k < qp.dims.n {
-            let u = &s.u[k];
-            f += 0.5 * u.dot(&(&qp.r_mat[k] * u)) + u.dot(&(&qp.s_mat[k] * x)) + qp.r_vec[k].dot(u);
-        }
-    }
-    f
-}
-
-fn violation(qp: &OcpQp, s: &OcpQpSolution) -> f64 {
-    let mut v = 0.0f64;
-    let n = qp.dims.n;
-    v = v.max((&s.x[0] - &qp.x0).amax());
-    for k in 0..=n {
-        if k < n {
-            v = v.max((&qp.a[k] * &s.x[k] + &qp.b[k] * &s.u[k] + &qp.c[k] - &s.x[k + 1]).amax());
-            for i in 0..qp.dims.nu {
-                v = v
-                    .max(qp.u_lb[k][i] - s.u[k][i])
-                    .max(s.u[k][i] - qp.u_ub[k][i]);
-            }
-        }
-        if k >= 1 {
-            for i in 0..qp.dims.nx {
-                v = v
-                    .max(qp.x_lb[k][i] - s.x[k][i])
-                    .max(s.x[k][i] - qp.x_ub[k][i]);
-            }
-        }
-        let mut g = &qp.c_mat[k] * &s.x[k];
-        if k < n {
-            g += &qp.d_mat[k] * &s.u[k];
-        }
-        for i in 0..qp.dims.ng[k] {
-            v = v.max(qp.g_lb[k][i] - g[i]).max(g[i] - qp.g_ub[k][i]);
-        }
-    }
-    v
-}
-
 /// Both backends at tight tolerances on one QP: same status class; when solved, the same primal
 /// solution to 1e-6, or (on QPs that are flat in some direction, where no interior point pins the
 /// solution to 1e-6) the same objective to 1e-9 relative with both points feasible to 1e-8.
@@ -199,10 +137,10 @@ fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64, bool) {
     }
     let diff = max_primal_diff(&sc, &sr);
     if diff > 1e-6 {
-        let (fc, fr) = (objective(qp, &sc), objective(qp, &sr));
+        let (fc, fr) = (qp.objective(&sc), qp.objective(&sr));
         let rel = (fc - fr).abs() / (1.0 + fc.abs());
         assert!(
-            rel < 1e-9 && violation(qp, &sc) < 1e-8 && violation(qp, &sr) < 1e-8,
+            rel < 1e-9 && qp.violation(&sc) < 1e-8 && qp.violation(&sr) < 1e-8,
             "{what}: primal difference {diff:e}, objectives {fc:e} / {fr:e}"
         );
     }
@@ -419,7 +357,7 @@ fn recorded_qp_set_matches_clarabel() {
             let mut s = OcpQpSolution::zeros(&d.qp.dims);
             let _ = r.solve(&d.qp, &mut s);
             let diff = max_primal_diff(old, &s);
-            let (fo, fr) = (objective(&d.qp, old), objective(&d.qp, &s));
+            let (fo, fr) = (d.qp.objective(old), d.qp.objective(&s));
             assert!(
                 diff < 1e-6 || (fo - fr).abs() / (1.0 + fo.abs()) < 1e-9,
                 "{what}: {diff:e} from the recorded solution"

@@ -2,43 +2,18 @@
 //! warm-start behaviour. Both solvers run at tight tolerances here, so that "the same solution to
 //! 1e-6" measures agreement and not the stopping rule (at the default tolerances Clarabel itself moves
 //! by up to 4e-6 on these QPs).
+mod common;
+use common::{solve_cold, tight_clarabel, tight_riccati, tight_riccati_settings};
 use wbmpc_core::qp::dump::{max_primal_diff, synthetic_next_tick, synthetic_qp, SyntheticSpec};
 use wbmpc_core::qp::{
-    ClarabelBackend, ClarabelSettings, OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus,
-    RiccatiBackend, RiccatiSettings,
+    OcpDims, OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend, RiccatiSettings,
 };
-
-fn clarabel() -> ClarabelBackend {
-    ClarabelBackend::new(ClarabelSettings {
-        tol_gap: 1e-11,
-        tol_feas: 1e-11,
-        ..Default::default()
-    })
-    .unwrap()
-}
-fn tight() -> RiccatiSettings {
-    RiccatiSettings {
-        tol: 1e-10,
-        tol_comp: 1e-13,
-        warm_start: false,
-        ..Default::default()
-    }
-}
-fn riccati() -> RiccatiBackend {
-    RiccatiBackend::new(tight()).unwrap()
-}
-
-fn cold(qp: &OcpQp, b: &mut dyn QpBackend) -> (QpStatus, OcpQpSolution) {
-    let mut sol = OcpQpSolution::zeros(&qp.dims);
-    let st = b.solve(qp, &mut sol);
-    (st, sol)
-}
 
 /// Solve with both; same status class, and the same primal solution to 1e-6 when solved.
 fn compare(qp: &OcpQp, what: &str) -> (QpStatus, usize) {
-    let (sc, sol_c) = cold(qp, &mut clarabel());
-    let mut r = riccati();
-    let (sr, sol_r) = cold(qp, &mut r);
+    let (sc, sol_c) = solve_cold(qp, &mut tight_clarabel());
+    let mut r = tight_riccati();
+    let (sr, sol_r) = solve_cold(qp, &mut r);
     assert_eq!(
         sc.class(),
         sr.class(),
@@ -177,11 +152,11 @@ fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
     let (mut its_cold, mut its_warm) = (0, 0);
     for seed in 0..8 {
         let qp = synthetic_qp(&spec, 300 + seed);
-        let mut r = riccati();
-        let (st, prev) = cold(&qp, &mut r);
+        let mut r = tight_riccati();
+        let (st, prev) = solve_cold(&qp, &mut r);
         assert_eq!(st, QpStatus::Solved);
         let qp2 = synthetic_next_tick(&qp, seed, 0.02);
-        let (st_c, sol_c) = cold(&qp2, &mut r);
+        let (st_c, sol_c) = solve_cold(&qp2, &mut r);
         its_cold += r.info().iterations;
         // the previous solution of a slightly moved QP: primal and dual warm start; at these tight
         // tolerances the warm start needs more than the default 8 iterations of budget
@@ -189,7 +164,7 @@ fn warm_and_cold_start_give_the_same_solution_and_warm_is_faster() {
             warm_start: true,
             warm_start_primal: true,
             warm_start_max_iter: 15,
-            ..tight()
+            ..tight_riccati_settings()
         })
         .unwrap();
         let mut sol_w = prev.clone();
@@ -248,12 +223,12 @@ fn a_warm_start_from_a_different_problem_falls_back_safely() {
     let spec = SyntheticSpec::reference(12);
     let qp = synthetic_qp(&spec, 400);
     let other = synthetic_qp(&spec, 401);
-    let (_, sol_other) = cold(&other, &mut riccati());
-    let (_, sol_ref) = cold(&qp, &mut riccati());
+    let (_, sol_other) = solve_cold(&other, &mut tight_riccati());
+    let (_, sol_ref) = solve_cold(&qp, &mut tight_riccati());
     let mut w = RiccatiBackend::new(RiccatiSettings {
         warm_start: true,
         warm_start_primal: true,
-        ..tight()
+        ..tight_riccati_settings()
     })
     .unwrap();
     let mut sol = sol_other;
@@ -281,15 +256,15 @@ fn a_warm_start_that_crawls_is_abandoned_at_its_first_short_step() {
             warm_start_min_step: min_step,
             // always try the warm start: this test is about abandoning it
             warm_start_residual_ratio: f64::INFINITY,
-            ..tight()
+            ..tight_riccati_settings()
         })
         .unwrap()
     };
     let mut saved = 0;
     for seed in 0..12u64 {
         let qp = synthetic_qp(&spec, 600 + seed);
-        let (_, sol_other) = cold(&synthetic_qp(&spec, 700 + seed), &mut riccati());
-        let (st_ref, sol_ref) = cold(&qp, &mut riccati());
+        let (_, sol_other) = solve_cold(&synthetic_qp(&spec, 700 + seed), &mut tight_riccati());
+        let (st_ref, sol_ref) = solve_cold(&qp, &mut tight_riccati());
         let (mut patient, mut quick) = (warm(0.0), warm(0.3));
         let (mut s_patient, mut s_quick) = (sol_other.clone(), sol_other.clone());
         assert_eq!(patient.solve(&qp, &mut s_patient), st_ref);
@@ -328,7 +303,7 @@ fn iteration_limit_and_early_exit() {
     })
     .unwrap();
     assert_eq!(loose.solve(&qp, &mut sol), QpStatus::Solved);
-    let mut strict = riccati();
+    let mut strict = tight_riccati();
     let mut sol2 = OcpQpSolution::zeros(&qp.dims);
     assert_eq!(strict.solve(&qp, &mut sol2), QpStatus::Solved);
     assert!(loose.info().iterations < strict.info().iterations);
@@ -375,7 +350,7 @@ fn settings_and_shapes_are_validated() {
     });
     qp.b.pop();
     let mut sol = OcpQpSolution::zeros(&qp.dims);
-    let err = riccati().try_solve(&qp, &mut sol).unwrap_err();
+    let err = tight_riccati().try_solve(&qp, &mut sol).unwrap_err();
     assert_eq!(err.to_string(), "qp field 'b' has 1 knots, expected 2");
 }
 
@@ -400,7 +375,7 @@ fn solution_buffers_of_other_dims_are_resized() {
 fn reduced_accuracy_at_the_iteration_limit_is_close_to_the_solution() {
     for seed in 0..6 {
         let qp = synthetic_qp(&SyntheticSpec::reference(20), 800 + seed);
-        let (_, exact) = cold(&qp, &mut riccati());
+        let (_, exact) = solve_cold(&qp, &mut tight_riccati());
         for max_iter in 1..12 {
             let mut r = RiccatiBackend::new(RiccatiSettings {
                 max_iter,

@@ -2,36 +2,10 @@
 //! interior point against Clarabel (which models each soft side with an explicit slack variable), on
 //! seeded random OCP QPs whose soft rows are satisfiable, and on ones whose rows could not all hold
 //! (the hard QP is primal infeasible, the soft one is solved, with the violation the penalty buys).
+mod common;
+use common::{solve_cold, tight_clarabel, tight_riccati, tight_riccati_settings};
 use wbmpc_core::qp::dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
-use wbmpc_core::qp::{
-    ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend,
-    RiccatiSettings,
-};
-
-fn solve(qp: &OcpQp, b: &mut dyn QpBackend) -> (QpStatus, OcpQpSolution) {
-    let mut sol = OcpQpSolution::zeros(&qp.dims);
-    let st = b.solve(qp, &mut sol);
-    (st, sol)
-}
-
-fn clarabel() -> ClarabelBackend {
-    ClarabelBackend::new(ClarabelSettings {
-        tol_gap: 1e-11,
-        tol_feas: 1e-11,
-        ..Default::default()
-    })
-    .unwrap()
-}
-
-fn riccati() -> RiccatiBackend {
-    RiccatiBackend::new(RiccatiSettings {
-        tol: 1e-10,
-        tol_comp: 1e-13,
-        warm_start: false,
-        ..Default::default()
-    })
-    .unwrap()
-}
+use wbmpc_core::qp::{OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend, RiccatiSettings};
 
 /// The value of general row `r` at knot `k` of `sol`.
 fn row_value(qp: &OcpQp, sol: &OcpQpSolution, k: usize, r: usize) -> f64 {
@@ -66,16 +40,16 @@ fn soften(qp: &mut OcpQp, rho: f64) {
 fn satisfiable_soft_rows_give_the_hard_solution() {
     for seed in 0..6 {
         let hard = synthetic_qp(&SyntheticSpec::reference(20), 900 + seed);
-        let (st, sol_hard) = solve(&hard, &mut clarabel());
+        let (st, sol_hard) = solve_cold(&hard, &mut tight_clarabel());
         assert_eq!(st, QpStatus::Solved, "seed {seed}");
         let lam_max = sol_hard.lam_g.iter().map(|l| l.amax()).fold(0.0, f64::max);
         let mut soft = hard.clone();
         soften(&mut soft, 10.0 * lam_max + 1.0);
         // one Clarabel instance for the soft QP and the hard one after it (its pattern changes)
-        let mut cb = clarabel();
-        let (sc, sol_c) = solve(&soft, &mut cb);
-        let mut r = riccati();
-        let (sr, sol_r) = solve(&soft, &mut r);
+        let mut cb = tight_clarabel();
+        let (sc, sol_c) = solve_cold(&soft, &mut cb);
+        let mut r = tight_riccati();
+        let (sr, sol_r) = solve_cold(&soft, &mut r);
         assert_eq!(
             (sc, sr),
             (QpStatus::Solved, QpStatus::Solved),
@@ -89,8 +63,8 @@ fn satisfiable_soft_rows_give_the_hard_solution() {
             "seed {seed}: clarabel {dc:e}, riccati {dr:e} from hard"
         );
         // the same backends on the hard QP again: nothing of the soft solve is left behind
-        let (sc, again_c) = solve(&hard, &mut cb);
-        let (sr, again_r) = solve(&hard, &mut r);
+        let (sc, again_c) = solve_cold(&hard, &mut cb);
+        let (sr, again_r) = solve_cold(&hard, &mut r);
         assert_eq!(
             (sc, sr),
             (QpStatus::Solved, QpStatus::Solved),
@@ -100,10 +74,9 @@ fn satisfiable_soft_rows_give_the_hard_solution() {
         assert!(max_primal_diff(&sol_hard, &again_c) < 1e-6, "seed {seed}");
         // and a warm start from the soft solution's multipliers
         let mut w = RiccatiBackend::new(RiccatiSettings {
-            tol: 1e-10,
-            tol_comp: 1e-13,
+            warm_start: true,
             warm_start_max_iter: 50,
-            ..Default::default()
+            ..tight_riccati_settings()
         })
         .unwrap();
         let mut buf = sol_r.clone();
@@ -132,8 +105,8 @@ fn unsatisfiable_soft_rows_are_solved_alike_by_both_backends() {
             qp.g_ub[k][1] = f64::INFINITY;
         }
         qp.g_ub[3][0] = qp.g_lb[3][0] - 0.3;
-        let (sc, _) = solve(&qp, &mut clarabel());
-        let (sr, _) = solve(&qp, &mut riccati());
+        let (sc, _) = solve_cold(&qp, &mut tight_clarabel());
+        let (sr, _) = solve_cold(&qp, &mut tight_riccati());
         assert_eq!(
             (sc.class(), sr.class()),
             ("infeasible", "infeasible"),
@@ -142,9 +115,9 @@ fn unsatisfiable_soft_rows_are_solved_alike_by_both_backends() {
         let mut last_violation = f64::INFINITY;
         for rho in [1.0, 10.0, 100.0] {
             soften(&mut qp, rho);
-            let (sc, sol_c) = solve(&qp, &mut clarabel());
-            let mut r = riccati();
-            let (sr, sol_r) = solve(&qp, &mut r);
+            let (sc, sol_c) = solve_cold(&qp, &mut tight_clarabel());
+            let mut r = tight_riccati();
+            let (sr, sol_r) = solve_cold(&qp, &mut r);
             assert!(
                 sc.is_usable() && sr.is_usable(),
                 "seed {seed}, rho {rho}: {sc:?} / {sr:?} {:?}",

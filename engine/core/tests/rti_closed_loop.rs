@@ -17,28 +17,7 @@ impl QpBackend for Checked {
     }
     fn solve(&mut self, qp: &OcpQp, sol: &mut OcpQpSolution) -> QpStatus {
         let s = self.0.solve(qp, sol);
-        let d = &qp.dims;
-        let mut worst: f64 = (&sol.x[0] - &qp.x0).amax();
-        for k in 0..d.n {
-            let pred = &qp.a[k] * &sol.x[k] + &qp.b[k] * &sol.u[k] + &qp.c[k];
-            worst = worst.max((pred - &sol.x[k + 1]).amax());
-            for i in 0..d.nu {
-                worst = worst
-                    .max(qp.u_lb[k][i] - sol.u[k][i])
-                    .max(sol.u[k][i] - qp.u_ub[k][i]);
-            }
-        }
-        for k in 1..=d.n {
-            for i in 0..d.nx {
-                worst = worst
-                    .max(qp.x_lb[k][i] - sol.x[k][i])
-                    .max(sol.x[k][i] - qp.x_ub[k][i]);
-            }
-            let g = &qp.c_mat[k] * &sol.x[k];
-            for i in 0..d.ng[k] {
-                worst = worst.max(qp.g_lb[k][i] - g[i]).max(g[i] - qp.g_ub[k][i]);
-            }
-        }
+        let worst = qp.violation(sol);
         let mut w = self.1.lock().unwrap();
         *w = w.max(worst);
         s

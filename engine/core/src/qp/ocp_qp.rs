@@ -133,6 +133,36 @@ impl OcpQp {
         f
     }
 
+    /// The worst violation at `sol` of x_0 = x0, the dynamics and every bound and general row (soft
+    /// rows counted like hard ones), in the units of each; 0 for a feasible point.
+    pub fn violation(&self, sol: &OcpQpSolution) -> f64 {
+        let n = self.dims.n;
+        let mut v: f64 = (&sol.x[0] - &self.x0).amax();
+        for k in 0..=n {
+            let x = &sol.x[k];
+            if k < n {
+                let u = &sol.u[k];
+                v = v.max((&self.a[k] * x + &self.b[k] * u + &self.c[k] - &sol.x[k + 1]).amax());
+                for i in 0..self.dims.nu {
+                    v = v.max(self.u_lb[k][i] - u[i]).max(u[i] - self.u_ub[k][i]);
+                }
+            }
+            if k >= 1 {
+                for i in 0..self.dims.nx {
+                    v = v.max(self.x_lb[k][i] - x[i]).max(x[i] - self.x_ub[k][i]);
+                }
+            }
+            let mut g = &self.c_mat[k] * x;
+            if k < n {
+                g += &self.d_mat[k] * &sol.u[k];
+            }
+            for i in 0..self.dims.ng[k] {
+                v = v.max(self.g_lb[k][i] - g[i]).max(g[i] - self.g_ub[k][i]);
+            }
+        }
+        v
+    }
+
     /// The first entry that breaks `sparsity` (a structural zero holding a non-zero value), as
     /// (block, knot, row, col); allocation free.
     pub fn structural_violation(&self) -> Option<(Block, usize, usize, usize)> {

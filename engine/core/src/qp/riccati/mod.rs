@@ -223,33 +223,6 @@ mod tests {
     use super::*;
     use crate::qp::dump::{max_primal_diff, synthetic_qp, SyntheticSpec};
 
-    /// Worst violation of the dynamics, x_0 and the bounds by `sol`.
-    fn violation(qp: &OcpQp, sol: &OcpQpSolution) -> f64 {
-        let d = &qp.dims;
-        let mut worst: f64 = (&sol.x[0] - &qp.x0).amax();
-        for k in 0..d.n {
-            let next = &qp.a[k] * &sol.x[k] + &qp.b[k] * &sol.u[k] + &qp.c[k];
-            worst = worst.max((next - &sol.x[k + 1]).amax());
-            for i in 0..d.nu {
-                worst = worst
-                    .max(qp.u_lb[k][i] - sol.u[k][i])
-                    .max(sol.u[k][i] - qp.u_ub[k][i]);
-            }
-        }
-        for k in 1..=d.n {
-            for i in 0..d.nx {
-                worst = worst
-                    .max(qp.x_lb[k][i] - sol.x[k][i])
-                    .max(sol.x[k][i] - qp.x_ub[k][i]);
-            }
-            let g = &qp.c_mat[k] * &sol.x[k];
-            for i in 0..d.ng[k] {
-                worst = worst.max(qp.g_lb[k][i] - g[i]).max(g[i] - qp.g_ub[k][i]);
-            }
-        }
-        worst
-    }
-
     fn budget(max_iter: usize) -> RiccatiBackend {
         RiccatiBackend::new(RiccatiSettings {
             max_iter,
@@ -284,7 +257,7 @@ mod tests {
                                 .chain([&qp.x0])
                                 .map(|c| c.amax())
                                 .fold(0.0, f64::max);
-                        let v = violation(&qp, &sol);
+                        let v = qp.violation(&sol);
                         let tol = b.settings().reduced_tol * eq_scale;
                         assert!(v <= tol, "seed {seed}, budget {max_iter}: violation {v:e}");
                         let d = max_primal_diff(&sol, &full);
