@@ -1,8 +1,12 @@
 //! Per-tick QP iterations of the reference closed loop (RTI, Riccati at `rti()` settings, a failed
 //! solve bridged by the previous plan as the controller does): the ticks that take more than 5
-//! iterations or fail, what the warm start did there, the histogram of iterations and the final errors.
+//! iterations or fail, what the warm start did there, the tick times, the histogram of iterations and
+//! the final errors.
 //!
-//! Run: `cargo run --release -p wbmpc-core --example tick_iterations`
+//! Run: `cargo run --release -p wbmpc-core --example tick_iterations`. Environment: `BUDGET=N` (QP
+//! iterations per solve, default 50), `CORRECTORS=N` (centrality correctors per iteration, default 1),
+//! `PERTURB=SEED,SIZE` (each start state entry moved by up to SIZE, uniformly at random from SEED: the
+//! perturbed starts of docs/qp_budget.md).
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use wbmpc_core::model::{Rk4Workspace, RobotModel};
@@ -33,14 +37,34 @@ fn main() {
     let ocp = Ocp::new(model.clone(), sc.tasks.clone(), sc.settings.clone()).expect("ocp");
     let mut params = ocp.new_params();
     let log = Arc::new(Mutex::new(Vec::new()));
-    let rs = RiccatiSettings::rti();
+    let mut rs = RiccatiSettings::rti();
+    let env = |name: &str| std::env::var(name).ok();
+    if let Some(v) = env("BUDGET") {
+        rs.max_iter = v.parse().expect("BUDGET: a number of iterations");
+    }
+    if let Some(v) = env("CORRECTORS") {
+        rs.centrality_correctors = v.parse().expect("CORRECTORS: a number");
+    }
     let backend = Traced(RiccatiBackend::new(rs).expect("settings"), log.clone());
     let mut rti = RtiSolver::new(ocp, Box::new(backend));
     let mut ws = Rk4Workspace::new(&model);
     let mut x = sc.x0.clone();
+    if let Some(v) = env("PERTURB") {
+        let (seed, size) = v.split_once(',').expect("PERTURB=SEED,SIZE");
+        let mut state: u64 = seed.parse().expect("PERTURB: an integer seed");
+        let size: f64 = size.parse().expect("PERTURB: a size");
+        for xi in x.iter_mut() {
+            // a linear congruential generator (Knuth's MMIX constants): enough for a perturbation
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            *xi += size * ((state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0);
+        }
+    }
     rti.reset(&x);
     let (mut err_a, mut err_b) = (f64::NAN, f64::NAN);
     let mut total = 0;
+    let mut times_ms: Vec<f64> = Vec::new();
     let mut hist = std::collections::BTreeMap::new();
     for tick in 0..sc.ticks {
         if tick > 0 {
@@ -48,6 +72,7 @@ fn main() {
         }
         sc.params_at(tick, &mut params);
         log.lock().unwrap().clear();
+        let t_start = std::time::Instant::now();
         let status = if tick == 0 {
             rti.converge(&x, &params, &sc.obstacles, 50, 1e-4)
                 .expect("params")
@@ -70,6 +95,9 @@ fn main() {
             }
         }
         let _ = status;
+        if tick > 0 {
+            times_ms.push(t_start.elapsed().as_secs_f64() * 1e3);
+        }
         let u = rti.trajectory().u[0].clone();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
         let err = (model.world_from_ee(x.as_slice()).translation.vector
@@ -82,6 +110,15 @@ fn main() {
             err_b = err;
         }
     }
+    times_ms.sort_by(f64::total_cmp);
+    let q = |p: f64| times_ms[(p * (times_ms.len() - 1) as f64).round() as usize];
+    println!(
+        "tick (prepare + feedback) median {:.3} ms, p99 {:.3} ms, max {:.3} ms, p99 / median {:.2}",
+        q(0.5),
+        q(0.99),
+        q(1.0),
+        q(0.99) / q(0.5)
+    );
     println!("iterations total {total}, histogram {hist:?}");
     println!("final EE error A {err_a:.3e} m, B {err_b:.3e} m");
 }

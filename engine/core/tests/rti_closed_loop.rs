@@ -174,10 +174,14 @@ fn a_reference_jump_stays_within_the_qp_budget() {
     // resumed warm starts: the budget costs no more iterations after the jump than the free solver
     // (fewer at LM damping 1e-2: 178 against 236; equal at 2e-2: 168 and 168)
     assert!(after_jump(&its) <= after_jump(&its_free));
-    // 4 measured with the fix of the cycling corrector (interior_point.rs)
+    // 4 measured with the fix of the cycling corrector (interior_point.rs), 0 with one centrality
+    // corrector
     assert!(held <= 5, "{held} ticks held the plan");
-    // phase B is path-sensitive (a ~2 cm limit cycle against the joint limits on some paths, with
-    // any backend: qp_recorded.rs), so it is held to that band; phase A to the unbudgeted loop
+    // both phases end within 0.5 mm of the unbudgeted loop (issue 16's target). Phase B decides:
+    // without the centrality corrector the out-of-budget iterates after the jump tipped it into the
+    // 1.5 cm limit cycle against the joint limits (B 1.50e-2 m, 0 of 20 perturbed starts on the
+    // unbudgeted path; with it 20 of 20, docs/qp_budget.md)
     assert!((a - a_free).abs() < 5e-4, "phase A {a:e} / {a_free:e}");
-    assert!(a < 1e-3 && b < 3e-2, "final errors {a:e} / {b:e}");
+    assert!((b - b_free).abs() < 5e-4, "phase B {b:e} / {b_free:e}");
+    assert!(a < 1e-3 && b < 1e-3, "final errors {a:e} / {b:e}");
 }

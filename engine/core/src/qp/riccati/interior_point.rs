@@ -6,6 +6,7 @@ use super::recursion::{factorise, solve_lq};
 use super::workspace::{
     amax, copy, eval_v, load_bounds, map_to_xu, stack_value_vector, Knot, SoftSide, Workspace,
 };
+use super::RiccatiSettings;
 use super::{RiccatiBackend, Start};
 use crate::qp::{OcpQp, OcpQpSolution, QpStatus};
 use nalgebra::DVector;
@@ -154,6 +155,9 @@ impl RiccatiBackend {
                 solve_newton(ws, qp, refine);
                 alpha = (s.fraction_to_boundary * step_length(ws, 1.0 / s.fraction_to_boundary))
                     .min(1.0);
+            }
+            if s.centrality_correctors > 0 && alpha.is_finite() && alpha < GONDZIO_MAX_ALPHA {
+                alpha = centrality_correctors(ws, qp, alpha, sigma * mu, &s, refine);
             }
             if !alpha.is_finite() || !step_is_finite(ws) {
                 status = QpStatus::NumericalError;
@@ -317,6 +321,68 @@ pub(super) fn complementarity_rhs(ws: &mut Workspace, sigma_mu: f64, second_orde
             }
         }
     }
+}
+
+/// Centrality correctors are tried only while the step is shorter than this.
+const GONDZIO_MAX_ALPHA: f64 = 0.9;
+
+/// Gondzio's multiple centrality correctors (Gondzio 1996; Colombo and Gondzio 2008): while the step
+/// length `alpha` is short, aim the step at a trial length 0.1 further on, moving the complementarity
+/// products that the trial point would leave outside [0.1, 10] times the target `sigma_mu` back to
+/// that interval (a large product is lowered by at most 10 `sigma_mu`). A corrector is kept when it
+/// lengthens the step by at least 1 %, otherwise the previous step is restored and the search ends.
+/// Each corrector costs one more solve with this iteration's factorisation; the step is kept within
+/// the iteration, so the returned length is the one to take. Not tried with soft sides (their slack
+/// pairs are not corrected; the softened re-solve is rare). Returns the step length.
+pub(super) fn centrality_correctors(
+    ws: &mut Workspace,
+    qp: &OcpQp,
+    mut alpha: f64,
+    sigma_mu: f64,
+    s: &RiccatiSettings,
+    refine: usize,
+) -> f64 {
+    const DELTA: f64 = 0.1;
+    const BETA_MIN: f64 = 0.1;
+    const BETA_MAX: f64 = 10.0;
+    if sigma_mu <= 0.0 || ws.knots.iter().any(|k| k.any_soft) {
+        return alpha;
+    }
+    let ftb = s.fraction_to_boundary;
+    let (lo, hi) = (BETA_MIN * sigma_mu, BETA_MAX * sigma_mu);
+    for _ in 0..s.centrality_correctors {
+        if alpha >= GONDZIO_MAX_ALPHA {
+            break;
+        }
+        let a_trial = (alpha / ftb + DELTA).min(1.0);
+        for kn in ws.knots.iter_mut() {
+            kn.save_step();
+            let nv = kn.v.len();
+            for i in 0..nv {
+                if kn.has_l[i] > 0.0 {
+                    let v =
+                        (kn.t_l[i] + a_trial * kn.dt_l[i]) * (kn.lam_l[i] + a_trial * kn.dlam_l[i]);
+                    kn.rc_l[i] -= (v.clamp(lo, hi) - v).max(-hi);
+                }
+                if kn.has_u[i] > 0.0 {
+                    let v =
+                        (kn.t_u[i] + a_trial * kn.dt_u[i]) * (kn.lam_u[i] + a_trial * kn.dlam_u[i]);
+                    kn.rc_u[i] -= (v.clamp(lo, hi) - v).max(-hi);
+                }
+            }
+        }
+        solve_newton(ws, qp, refine);
+        let a_new = (ftb * step_length(ws, 1.0 / ftb)).min(1.0);
+        if a_new.is_finite() && step_is_finite(ws) && a_new >= 1.01 * alpha {
+            alpha = a_new;
+        } else {
+            for kn in ws.knots.iter_mut() {
+                kn.restore_step();
+            }
+            break;
+        }
+    }
+    alpha
 }
 
 /// Whether the Newton step in the workspace is finite everywhere.

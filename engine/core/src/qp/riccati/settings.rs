@@ -40,6 +40,11 @@ pub struct RiccatiSettings {
     pub reg_floor: f64,
     /// fraction of the step to the boundary (default 0.995)
     pub fraction_to_boundary: f64,
+    /// Gondzio centrality correctors per iteration, tried while the step is shorter than 0.9 (default
+    /// 1; 0 for plain Mehrotra). Each costs one more solve with the iteration's factorisation; on the
+    /// QPs after a reference jump they keep an out-of-budget iterate near the solution: with a budget
+    /// of 8 the reference loop's phase B stays on the path of the unbudgeted solver (docs/qp_budget.md)
+    pub centrality_correctors: usize,
     /// start from the primal and dual values found in the solution buffer (default true). If that
     /// solve fails the backend retries once from a cold start.
     pub warm_start: bool,
@@ -82,6 +87,7 @@ impl Default for RiccatiSettings {
             reduced_tol: 1e-5,
             reg_floor: 1e-10,
             fraction_to_boundary: 0.995,
+            centrality_correctors: 1,
             warm_start: true,
             warm_start_primal: false,
             warm_start_max_iter: 8,

@@ -121,6 +121,8 @@ pub(super) struct Knot {
     // complementarity right-hand side
     pub(super) rc_l: DVector<f64>,
     pub(super) rc_u: DVector<f64>,
+    /// the step and right-hand side a centrality corrector may have to restore
+    pub(super) saved: SavedStep,
     // scratch
     pub(super) tmp_x: DVector<f64>,
     pub(super) tmp_x2: DVector<f64>,
@@ -130,6 +132,34 @@ pub(super) struct Knot {
 }
 
 impl Knot {
+    /// Keep the Newton step and its complementarity right-hand side (`SavedStep`).
+    pub(super) fn save_step(&mut self) {
+        let sv = &mut self.saved;
+        sv.dx.copy_from(&self.dx);
+        sv.du.copy_from(&self.du);
+        sv.pi_new.copy_from(&self.pi_new);
+        sv.dt_l.copy_from(&self.dt_l);
+        sv.dt_u.copy_from(&self.dt_u);
+        sv.dlam_l.copy_from(&self.dlam_l);
+        sv.dlam_u.copy_from(&self.dlam_u);
+        sv.rc_l.copy_from(&self.rc_l);
+        sv.rc_u.copy_from(&self.rc_u);
+    }
+
+    /// Bring back the step kept by `save_step`.
+    pub(super) fn restore_step(&mut self) {
+        let sv = &self.saved;
+        self.dx.copy_from(&sv.dx);
+        self.du.copy_from(&sv.du);
+        self.pi_new.copy_from(&sv.pi_new);
+        self.dt_l.copy_from(&sv.dt_l);
+        self.dt_u.copy_from(&sv.dt_u);
+        self.dlam_l.copy_from(&sv.dlam_l);
+        self.dlam_u.copy_from(&sv.dlam_u);
+        self.rc_l.copy_from(&sv.rc_l);
+        self.rc_u.copy_from(&sv.rc_u);
+    }
+
     /// The entries of v that can be soft: the general rows (the last `ng`).
     pub(super) fn soft_rows(&self) -> std::ops::Range<usize> {
         self.v.len() - self.ng..self.v.len()
@@ -198,11 +228,43 @@ impl Knot {
             aff_dlam_u: z(nv),
             rc_l: z(nv),
             rc_u: z(nv),
+            saved: SavedStep::new(nx, nu, nv, nxp),
             tmp_x: z(nx),
             tmp_x2: z(nx),
             tmp_u: z(nu),
             tmp_v: z(nv),
             tmp_g: z(ng),
+        }
+    }
+}
+
+/// A Newton step of one knot (the parts a step is taken with: dv is not kept) and its complementarity
+/// right-hand side, kept while a centrality corrector is tried (`interior_point::centrality_correctors`).
+pub(super) struct SavedStep {
+    pub(super) dx: DVector<f64>,
+    pub(super) du: DVector<f64>,
+    pub(super) pi_new: DVector<f64>,
+    pub(super) dt_l: DVector<f64>,
+    pub(super) dt_u: DVector<f64>,
+    pub(super) dlam_l: DVector<f64>,
+    pub(super) dlam_u: DVector<f64>,
+    pub(super) rc_l: DVector<f64>,
+    pub(super) rc_u: DVector<f64>,
+}
+
+impl SavedStep {
+    fn new(nx: usize, nu: usize, nv: usize, nxp: usize) -> Self {
+        let z = |n: usize| DVector::zeros(n);
+        SavedStep {
+            dx: z(nx),
+            du: z(nu),
+            pi_new: z(nxp),
+            dt_l: z(nv),
+            dt_u: z(nv),
+            dlam_l: z(nv),
+            dlam_u: z(nv),
+            rc_l: z(nv),
+            rc_u: z(nv),
         }
     }
 }
