@@ -345,7 +345,8 @@ pub(super) fn centrality_correctors(
     const DELTA: f64 = 0.1;
     const BETA_MIN: f64 = 0.1;
     const BETA_MAX: f64 = 10.0;
-    if sigma_mu <= 0.0 || ws.knots.iter().any(|k| k.any_soft) {
+    // (a NaN target would make `clamp` panic: not finite, no corrector)
+    if !(sigma_mu > 0.0 && sigma_mu.is_finite()) || ws.knots.iter().any(|k| k.any_soft) {
         return alpha;
     }
     let ftb = s.fraction_to_boundary;
