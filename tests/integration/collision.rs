@@ -1,34 +1,13 @@
 //! 3-D collision closed loop: the arm reaches over a table in pybullet without touching it, and an arm
 //! commanded into its own base stops short of it (self-collision), with the metrics that judge both.
-use crate::common::wbmpc;
-use serde_json::Value;
-use std::path::{Path, PathBuf};
-
-fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("wbmpc-collision-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-/// `wbmpc run ARGS --out DIR`: metrics.json and the command's output.
-fn run(args: &[&str], dir: &Path) -> (Value, String) {
-    let out = wbmpc().args(args).arg("--out").arg(dir).output().unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let m = std::fs::read_to_string(dir.join("metrics.json"))
-        .unwrap_or_else(|e| panic!("no metrics.json ({e}): {text}"));
-    (serde_json::from_str(&m).unwrap(), text)
-}
+use crate::common::{fresh_dir, metrics_of};
 
 /// Regression (issue 16): with floor circles the arm could not enter the table's footprint and missed a
 /// target 0.2 m above the top by 7 cm.
 #[test]
 fn reach_over_a_table_in_pybullet_within_a_centimetre_without_touching_it() {
-    let dir = out_dir("table");
-    let (m, text) = run(
+    let dir = fresh_dir("collision", "table");
+    let (m, text) = metrics_of(
         &[
             "run",
             "behaviours/reach_over_table.rhai",
@@ -58,8 +37,8 @@ fn reach_over_a_table_in_pybullet_within_a_centimetre_without_touching_it() {
 /// past touching, and the EE kept far from the target inside the base.
 #[test]
 fn an_arm_commanded_into_its_own_base_stops_short() {
-    let dir = out_dir("self");
-    let (m, text) = run(
+    let dir = fresh_dir("collision", "self");
+    let (m, text) = metrics_of(
         &[
             "run",
             "behaviours/reach_into_base.rhai",

@@ -76,6 +76,23 @@ pub fn output_text(out: &std::process::Output) -> String {
     )
 }
 
+/// An empty temp folder `wbmpc-SUITE-NAME-PID` (what a previous run left there is removed).
+pub fn fresh_dir(suite: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wbmpc-{suite}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// `wbmpc ARGS --out DIR` whether it succeeds or not: its metrics.json (a missing one panics with the
+/// output) and its output, for assertion messages.
+pub fn metrics_of(args: &[&str], dir: &Path) -> (serde_json::Value, String) {
+    let out = wbmpc().args(args).arg("--out").arg(dir).output().unwrap();
+    let text = output_text(&out);
+    let m = std::fs::read_to_string(dir.join("metrics.json"))
+        .unwrap_or_else(|e| panic!("no metrics.json ({e}): {text}"));
+    (serde_json::from_str(&m).unwrap(), text)
+}
+
 /// `wbmpc run ARGS --out DIR`, asserted to succeed; its metrics.json and its output.
 pub fn run_metrics<S: AsRef<std::ffi::OsStr>>(
     args: impl IntoIterator<Item = S>,

@@ -1,28 +1,8 @@
 //! The headline: `behaviours/door.rhai` opens the self-closing door and drives through it in pybullet, judged by
 //! the door metrics of `metrics.json` (base fully through, door closed afterwards, no unintended contact, no joint
 //! limit violated, within 60 s); the metrics themselves fail a run that does not go through.
-use crate::common::{output_text, panda, root, wbmpc};
+use crate::common::{fresh_dir, metrics_of, output_text, panda, root, wbmpc};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-
-fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("wbmpc-door-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-/// Run `wbmpc run ARGS --out DIR` and return metrics.json with the command's output (for messages).
-fn run(args: &[&str], dir: &Path) -> (Value, String) {
-    let out = wbmpc().args(args).arg("--out").arg(dir).output().unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let m = std::fs::read_to_string(dir.join("metrics.json"))
-        .unwrap_or_else(|e| panic!("no metrics.json ({e}): {text}"));
-    (serde_json::from_str(&m).unwrap(), text)
-}
 
 /// Every door criterion, each with its own message.
 fn assert_door_success(m: &Value, text: &str) {
@@ -110,7 +90,7 @@ fn run_door_in_edited_world(
     let text = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
     let edited = edit(&text).replace("name = \"door\"", &format!("name = \"{name}\""));
     assert_ne!(edited, text);
-    let dir = out_dir(name);
+    let dir = fresh_dir("door", name);
     std::fs::create_dir_all(&dir).unwrap();
     let world = dir.join(format!("{name}.toml"));
     std::fs::write(&world, edited).unwrap();
@@ -123,15 +103,15 @@ fn run_door_in_edited_world(
         world.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    let (m, out) = run(&args, &dir);
+    let (m, out) = metrics_of(&args, &dir);
     assert_eq!(m["world"], name);
     (m, out)
 }
 
 #[test]
 fn door_opened_traversed_and_closed_in_pybullet() {
-    let dir = out_dir("pybullet");
-    let (m, text) = run(
+    let dir = fresh_dir("door", "pybullet");
+    let (m, text) = metrics_of(
         &[
             "run",
             "behaviours/door.rhai",
@@ -178,8 +158,8 @@ fn door_moved_in_the_world_file_still_works() {
 /// A run that never opens the door is not a door success, and says why.
 #[test]
 fn door_metrics_fail_a_run_that_stays_in_front() {
-    let dir = out_dir("reach");
-    let (m, text) = run(
+    let dir = fresh_dir("door", "reach");
+    let (m, text) = metrics_of(
         &[
             "run",
             "reach",
@@ -207,8 +187,8 @@ fn door_metrics_fail_a_run_that_stays_in_front() {
     assert_eq!(d["closed_after"], true, "never opened");
     assert_eq!(d["opened_then_closed"], false);
     // worlds without a door have no door key
-    let dir = out_dir("empty");
-    let (m, _) = run(
+    let dir = fresh_dir("door", "empty");
+    let (m, _) = metrics_of(
         &["run", "reach", "--world", "empty", "--reach-s", "1"],
         &dir,
     );
@@ -269,7 +249,7 @@ b
 "#;
     let model = panda();
     let shipped = std::fs::read_to_string(root().join("sim/worlds/door.toml")).unwrap();
-    let dir = out_dir("tools");
+    let dir = fresh_dir("door", "tools");
     std::fs::create_dir_all(&dir).unwrap();
     for opens in ["ccw", "cw"] {
         let text = shipped.replace("opens = \"ccw\"", &format!("opens = \"{opens}\""));
@@ -414,7 +394,7 @@ fn door_starting_ajar_still_works() {
 /// the same door criteria.
 #[test]
 fn door_variants_are_traversed_in_pybullet() {
-    let dir = out_dir("variants");
+    let dir = fresh_dir("door", "variants");
     let out = wbmpc()
         .args([
             "experiment",

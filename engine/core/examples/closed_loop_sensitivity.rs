@@ -3,12 +3,11 @@
 //! Runs the reference closed loop (RTI on the exact model, RK4 plant with 10 substeps, 200 ticks) with
 //! backends and settings whose QP solutions agree to ~1e-6, and prints the final EE position errors of
 //! phase A and B and the final base heading, for two Levenberg-Marquardt dampings of the Gauss-Newton
-//! Hessian. With the default 1e-2, phase A ends in the same place for all of them; phase B (a 1.3 m
-//! jump of the target across an obstacle) ends in different places, some of them a ~2 cm limit cycle
-//! of the SQP against the joint limits: which one is decided by solver differences of 1e-8, not by
-//! which solver is better. With 2e-2 every backend ends phase B in the same place, but the damping is
-//! not the default: it slows the RTI's response, and in the pybullet door run (`wbmpc experiment door`)
-//! 4 of 5 perturbed runs then fail (a wheel touches the leaf while blocking), against 5 of 5 at 1e-2.
+//! Hessian. At 1e-2 (the default until session 8) phase A ends in the same place for all of them; phase B
+//! (a 1.3 m jump of the target across an obstacle) ends in different places, some of them a ~2 cm limit
+//! cycle of the SQP against the joint limits: which one is decided by solver differences of 1e-8, not by
+//! which solver is better. At the default 2e-2 every backend ends phase B in the same place
+//! (docs/tuning.md).
 //!
 //! Run: `cargo run --release -p wbmpc-core --example closed_loop_sensitivity`
 use std::path::Path;
@@ -18,7 +17,7 @@ use wbmpc_core::ocp::Ocp;
 use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, QpBackend, RiccatiBackend, RiccatiSettings,
 };
-use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::reference_scenario::{PhaseErrors, ReferenceScenario};
 use wbmpc_core::solver::RtiSolver;
 
 /// Final EE errors of phase A and B [m] and the final heading [rad].
@@ -36,7 +35,7 @@ fn closed_loop(
     let mut ws = Rk4Workspace::new(model);
     let mut x = sc.x0.clone();
     rti.reset(&x);
-    let (mut err_a, mut err_b) = (f64::NAN, f64::NAN);
+    let mut errors = PhaseErrors::default();
     for tick in 0..sc.ticks {
         if tick > 0 {
             rti.shift(1.0);
@@ -55,17 +54,9 @@ fn closed_loop(
         }
         let u = rti.trajectory().u[0].clone();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
-        let err = (model.world_from_ee(x.as_slice()).translation.vector
-            - sc.target(tick).translation.vector)
-            .norm();
-        if tick + 1 == sc.ticks / 2 {
-            err_a = err;
-        }
-        if tick + 1 == sc.ticks {
-            err_b = err;
-        }
+        sc.record_phase_end(tick, x.as_slice(), &mut errors);
     }
-    (err_a, err_b, x[2])
+    (errors.a, errors.b, x[2])
 }
 
 fn main() {
@@ -118,7 +109,7 @@ fn main() {
     let default = ReferenceScenario::new(model.clone(), 20)
         .settings
         .lm_damping;
-    for lm in [default, 2e-2] {
+    for lm in [1e-2, default] {
         println!("reference closed loop, LM damping {lm:e}: final EE position error [m] and heading [rad]");
         for (name, backend) in runs() {
             let (a, b, theta) = closed_loop(&model, lm, backend);

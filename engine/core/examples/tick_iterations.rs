@@ -14,7 +14,7 @@ use wbmpc_core::ocp::Ocp;
 use wbmpc_core::qp::{
     OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend, RiccatiInfo, RiccatiSettings,
 };
-use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::reference_scenario::{PhaseErrors, ReferenceScenario};
 use wbmpc_core::solver::RtiSolver;
 
 /// The Riccati backend, keeping the info of every solve.
@@ -62,7 +62,7 @@ fn main() {
         }
     }
     rti.reset(&x);
-    let (mut err_a, mut err_b) = (f64::NAN, f64::NAN);
+    let mut errors = PhaseErrors::default();
     let mut total = 0;
     let mut times_ms: Vec<f64> = Vec::new();
     let mut hist = std::collections::BTreeMap::new();
@@ -100,15 +100,7 @@ fn main() {
         }
         let u = rti.trajectory().u[0].clone();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
-        let err = (model.world_from_ee(x.as_slice()).translation.vector
-            - sc.target(tick).translation.vector)
-            .norm();
-        if tick + 1 == sc.ticks / 2 {
-            err_a = err;
-        }
-        if tick + 1 == sc.ticks {
-            err_b = err;
-        }
+        sc.record_phase_end(tick, x.as_slice(), &mut errors);
     }
     times_ms.sort_by(f64::total_cmp);
     let q = |p: f64| times_ms[(p * (times_ms.len() - 1) as f64).round() as usize];
@@ -120,5 +112,5 @@ fn main() {
         q(0.99) / q(0.5)
     );
     println!("iterations total {total}, histogram {hist:?}");
-    println!("final EE error A {err_a:.3e} m, B {err_b:.3e} m");
+    println!("final EE error A {:.3e} m, B {:.3e} m", errors.a, errors.b);
 }

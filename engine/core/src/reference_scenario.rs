@@ -25,6 +25,23 @@ const BASE_CIRCLE_RADIUS_M: f64 = 0.3;
 /// height of the obstacles; the base sphere's centre is at half of it
 const OBSTACLE_HEIGHT_M: f64 = 0.35;
 
+/// The EE position errors at the ends of phase A and phase B [m] (NaN until the phase has ended):
+/// the scenario's final errors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseErrors {
+    pub a: f64,
+    pub b: f64,
+}
+
+impl Default for PhaseErrors {
+    fn default() -> Self {
+        PhaseErrors {
+            a: f64::NAN,
+            b: f64::NAN,
+        }
+    }
+}
+
 pub struct ReferenceScenario {
     pub model: Arc<RobotModel>,
     pub tasks: Vec<TaskSpec>,
@@ -106,6 +123,22 @@ impl ReferenceScenario {
             Translation3::new(p[0], p[1], p[2]),
             self.world_from_start_ee.rotation,
         )
+    }
+
+    /// The EE position error [m] of the state `x` against the target of `tick`.
+    pub fn ee_error(&self, x: &[f64], tick: usize) -> f64 {
+        (self.model.world_from_ee(x).translation.vector - self.target(tick).translation.vector)
+            .norm()
+    }
+
+    /// Keep the EE error of `x`, the state after `tick`, if that tick ends phase A or phase B.
+    pub fn record_phase_end(&self, tick: usize, x: &[f64], errors: &mut PhaseErrors) {
+        if tick + 1 == self.ticks / 2 {
+            errors.a = self.ee_error(x, tick);
+        }
+        if tick + 1 == self.ticks {
+            errors.b = self.ee_error(x, tick);
+        }
     }
 
     /// Fill this tick's horizon parameters (the same target over the whole horizon, as in the peer).

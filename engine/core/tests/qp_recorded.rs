@@ -14,7 +14,7 @@ use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus, RiccatiBackend,
     RiccatiSettings,
 };
-use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::reference_scenario::{PhaseErrors, ReferenceScenario};
 use wbmpc_core::solver::{ControllerSettings, MpcController, RtiSolver};
 
 /// Solves with `inner` and keeps every QP with its outcome.
@@ -50,7 +50,7 @@ struct LoopResult {
 }
 
 /// The reference scenario, closed loop on the exact model (RK4, 10 substeps), QPs by `backend`.
-fn closed_loop(backend: Box<dyn QpBackend>, ticks: usize) -> LoopResult {
+fn closed_loop(backend: Box<dyn QpBackend>) -> LoopResult {
     let model =
         Arc::new(RobotModel::resolve("panda-diffdrive", &root().join("sim/robots")).unwrap());
     let sc = ReferenceScenario::new(model.clone(), 20);
@@ -68,29 +68,21 @@ fn closed_loop(backend: Box<dyn QpBackend>, ticks: usize) -> LoopResult {
     let mut ctl = MpcController::new(rti, cs);
     let mut ws = Rk4Workspace::new(&model);
     let mut x = sc.x0.clone();
-    let (mut ea, mut eb) = (f64::NAN, f64::NAN);
+    let mut errors = PhaseErrors::default();
     let mut statuses = Vec::new();
-    for tick in 0..ticks {
+    for tick in 0..sc.ticks {
         sc.params_at(tick, &mut params);
         let report = ctl.tick(&x, &params, &sc.obstacles);
         statuses.push(report.qp_status);
         let (u, _) = ctl.command();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
-        let err = (model.world_from_ee(x.as_slice()).translation.vector
-            - sc.target(tick).translation.vector)
-            .norm();
-        if tick + 1 == ticks / 2 {
-            ea = err;
-        }
-        if tick + 1 == ticks {
-            eb = err;
-        }
+        sc.record_phase_end(tick, x.as_slice(), &mut errors);
     }
     let qps = std::mem::take(&mut *out.lock().unwrap());
     LoopResult {
         qps,
-        final_error_a: ea,
-        final_error_b: eb,
+        final_error_a: errors.a,
+        final_error_b: errors.b,
         statuses,
     }
 }
@@ -149,10 +141,9 @@ fn cross_check(qp: &OcpQp, what: &str) -> (QpStatus, f64, bool) {
 
 #[test]
 fn closed_loop_qps_match_clarabel() {
-    let r = closed_loop(
-        Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
-        200,
-    );
+    let r = closed_loop(Box::new(
+        ClarabelBackend::new(ClarabelSettings::default()).unwrap(),
+    ));
     assert!(r.qps.len() >= 200);
     let mut within = 0;
     let mut worst = 0.0f64;
@@ -188,29 +179,23 @@ fn closed_loop_qps_match_clarabel() {
 /// phase B is held only to that band.
 #[test]
 fn riccati_closed_loop_tracks_like_clarabel() {
-    let c = closed_loop(
-        Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
-        200,
-    );
-    let r = closed_loop(
-        Box::new(RiccatiBackend::new(RiccatiSettings::default()).unwrap()),
-        200,
-    );
-    let cold = closed_loop(
-        Box::new(
-            RiccatiBackend::new(RiccatiSettings {
-                warm_start: false,
-                ..Default::default()
-            })
-            .unwrap(),
-        ),
-        200,
-    );
+    let c = closed_loop(Box::new(
+        ClarabelBackend::new(ClarabelSettings::default()).unwrap(),
+    ));
+    let r = closed_loop(Box::new(
+        RiccatiBackend::new(RiccatiSettings::default()).unwrap(),
+    ));
+    let cold = closed_loop(Box::new(
+        RiccatiBackend::new(RiccatiSettings {
+            warm_start: false,
+            ..Default::default()
+        })
+        .unwrap(),
+    ));
     // the controller's tolerance (what `--qp riccati` runs)
-    let rti = closed_loop(
-        Box::new(RiccatiBackend::new(RiccatiSettings::rti()).unwrap()),
-        200,
-    );
+    let rti = closed_loop(Box::new(
+        RiccatiBackend::new(RiccatiSettings::rti()).unwrap(),
+    ));
     eprintln!(
         "final EE errors [m]: clarabel A {:.3e} B {:.3e}; riccati warm A {:.3e} B {:.3e}; riccati cold A {:.3e} B {:.3e}; riccati rti A {:.3e} B {:.3e}",
         c.final_error_a, c.final_error_b, r.final_error_a, r.final_error_b, cold.final_error_a, cold.final_error_b, rti.final_error_a, rti.final_error_b
@@ -236,14 +221,12 @@ fn set_dir() -> PathBuf {
 /// Riccati-driven loop (if one occurs), and two made from real ones: ill-conditioned (Hessian blocks
 /// scaled over 8 orders of magnitude) and infeasible (a joint limit no control can reach).
 fn build_set() -> Vec<QpDump> {
-    let c = closed_loop(
-        Box::new(ClarabelBackend::new(ClarabelSettings::default()).unwrap()),
-        200,
-    );
-    let r = closed_loop(
-        Box::new(RiccatiBackend::new(RiccatiSettings::default()).unwrap()),
-        200,
-    );
+    let c = closed_loop(Box::new(
+        ClarabelBackend::new(ClarabelSettings::default()).unwrap(),
+    ));
+    let r = closed_loop(Box::new(
+        RiccatiBackend::new(RiccatiSettings::default()).unwrap(),
+    ));
     let active =
         |d: &QpDump, f: fn(&OcpQpSolution) -> &Vec<nalgebra::DVector<f64>>, from: usize| {
             d.solution.as_ref().map_or(0, |s| {

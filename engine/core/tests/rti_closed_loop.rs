@@ -6,7 +6,7 @@ use wbmpc_core::ocp::Ocp;
 use wbmpc_core::qp::{
     ClarabelBackend, ClarabelSettings, OcpQp, OcpQpSolution, QpBackend, QpStatus,
 };
-use wbmpc_core::reference_scenario::ReferenceScenario;
+use wbmpc_core::reference_scenario::{PhaseErrors, ReferenceScenario};
 use wbmpc_core::solver::RtiSolver;
 
 /// Wraps a backend and checks every solution it returns against the QP's constraints.
@@ -105,7 +105,7 @@ fn reference_loop(settings: wbmpc_core::qp::RiccatiSettings) -> (Vec<usize>, usi
     let mut mpc = MpcController::new(rti, cs);
     let mut ws = Rk4Workspace::new(&model);
     let mut x = sc.x0.clone();
-    let (mut its, mut held, mut err_a, mut err_b) = (Vec::new(), 0, f64::NAN, f64::NAN);
+    let (mut its, mut held, mut errors) = (Vec::new(), 0, PhaseErrors::default());
     for tick in 0..sc.ticks {
         sc.params_at(tick, &mut params);
         let report = mpc.tick(&x, &params, &sc.obstacles);
@@ -119,17 +119,9 @@ fn reference_loop(settings: wbmpc_core::qp::RiccatiSettings) -> (Vec<usize>, usi
         held += (report.mode == ControlMode::Holding) as usize;
         let u = mpc.command().0.clone();
         x = model.integrate(x.as_slice(), u.as_slice(), sc.tick_s, 10, &mut ws);
-        let err = (model.world_from_ee(x.as_slice()).translation.vector
-            - sc.target(tick).translation.vector)
-            .norm();
-        if tick + 1 == sc.ticks / 2 {
-            err_a = err;
-        }
-        if tick + 1 == sc.ticks {
-            err_b = err;
-        }
+        sc.record_phase_end(tick, x.as_slice(), &mut errors);
     }
-    (its, held, err_a, err_b)
+    (its, held, errors.a, errors.b)
 }
 
 /// The target jump of phase B: with the opt-in budget (`--qp-max-iterations 8`) every tick stays

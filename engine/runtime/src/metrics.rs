@@ -133,7 +133,7 @@ pub struct RunMetrics {
     pub world: String,
     pub success: bool,
     /// why the run ended: "finished", "aborted" (a stage timed out with on_timeout "abort"),
-    /// "time_limit", "safe_stop", "sim_error: ..."
+    /// "time_limit", "safe_stop", "sim_error: ...", "interrupted: ..." (as `RunFacts::end_reason`)
     pub end_reason: String,
     pub duration_s: f64,
     pub ticks: usize,

@@ -245,21 +245,32 @@ mod tests {
         assert_eq!(*seen.last().unwrap(), GripperState::Closed);
     }
 
-    #[test]
-    fn the_fingers_take_their_travel_time_and_hold_an_object_at_the_ee() {
-        let model = panda();
-        let travel = model.gripper().unwrap().travel_time_s();
-        assert!((travel - 0.2).abs() < 1e-9, "0.04 m at 0.2 m/s: {travel}");
+    /// A kinematic sim at the default state with a cup `offset_m` beside the EE (along the EE's y axis),
+    /// `half_length_m` long each way, grasped within 3 cm; and that state.
+    fn sim_with_cup(
+        model: &Arc<RobotModel>,
+        offset_m: f64,
+        half_length_m: f64,
+    ) -> (KinematicSim, DVector<f64>) {
         let mut sim = KinematicSim::new(model.clone(), 2);
         let x0 = model.default_state();
         let ee = model.world_from_ee(x0.as_slice());
         sim.set_graspables(vec![Graspable {
             name: "cup".into(),
-            world_from_object: ee * Isometry3::translation(0.0, 0.01, 0.0),
-            half_length_m: 0.0,
+            world_from_object: ee * Isometry3::translation(0.0, offset_m, 0.0),
+            half_length_m,
             tolerance_m: 0.03,
         }]);
         sim.reset(&x0).unwrap();
+        (sim, x0)
+    }
+
+    #[test]
+    fn the_fingers_take_their_travel_time_and_hold_an_object_at_the_ee() {
+        let model = panda();
+        let travel = model.gripper().unwrap().travel_time_s();
+        assert!((travel - 0.2).abs() < 1e-9, "0.04 m at 0.2 m/s: {travel}");
+        let (mut sim, x0) = sim_with_cup(&model, 0.01, 0.0);
         let (seen, grasped) = run(&mut sim, &x0, GripperCommand::Close, 0.5);
         let closing = seen.iter().filter(|s| **s == GripperState::Closing).count();
         assert_eq!(closing, 19, "{seen:?}");
@@ -276,16 +287,7 @@ mod tests {
     #[test]
     fn an_object_out_of_reach_is_not_held() {
         let model = panda();
-        let mut sim = KinematicSim::new(model.clone(), 2);
-        let x0 = model.default_state();
-        let ee = model.world_from_ee(x0.as_slice());
-        sim.set_graspables(vec![Graspable {
-            name: "cup".into(),
-            world_from_object: ee * Isometry3::translation(0.0, 0.1, 0.0),
-            half_length_m: 0.05,
-            tolerance_m: 0.03,
-        }]);
-        sim.reset(&x0).unwrap();
+        let (mut sim, x0) = sim_with_cup(&model, 0.1, 0.05);
         assert!(!run(&mut sim, &x0, GripperCommand::Close, 0.5).1);
     }
 }

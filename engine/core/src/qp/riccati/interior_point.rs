@@ -214,6 +214,20 @@ impl RiccatiBackend {
     }
 }
 
+/// tmp_x, tmp_u = the cost gradient of knot `k` plus the bound multipliers in tmp_v (upper minus lower,
+/// per entry of v) mapped to x and u: the stationarity residual before the dynamics' multipliers.
+fn gradient_plus_bound_terms(kn: &mut Knot, qp: &OcpQp, k: usize) {
+    copy(&mut kn.tmp_x, &kn.grad_x);
+    copy(&mut kn.tmp_u, &kn.grad_u);
+    map_to_xu(
+        kn.tmp_v.as_slice(),
+        &qp.c_mat[k],
+        &qp.d_mat[k],
+        kn.tmp_x.as_mut_slice(),
+        kn.tmp_u.as_mut_slice(),
+    );
+}
+
 /// The stationarity residual of the cold start's multipliers (pi = 0, lam = 1 on every bound side) at
 /// the primal iterate whose cost gradient `residuals` left in the workspace.
 pub(super) fn cold_stationarity(ws: &mut Workspace, qp: &OcpQp) -> f64 {
@@ -224,15 +238,7 @@ pub(super) fn cold_stationarity(ws: &mut Workspace, qp: &OcpQp) -> f64 {
         for i in 0..nv {
             kn.tmp_v[i] = kn.has_u[i] - kn.has_l[i];
         }
-        copy(&mut kn.tmp_x, &kn.grad_x);
-        copy(&mut kn.tmp_u, &kn.grad_u);
-        map_to_xu(
-            kn.tmp_v.as_slice(),
-            &qp.c_mat[k],
-            &qp.d_mat[k],
-            kn.tmp_x.as_mut_slice(),
-            kn.tmp_u.as_mut_slice(),
-        );
+        gradient_plus_bound_terms(kn, qp, k);
         if k < n {
             r = r.max(amax(&kn.tmp_u));
         }
@@ -654,15 +660,7 @@ pub(super) fn residuals(ws: &mut Workspace, qp: &OcpQp) -> (f64, f64, f64, f64) 
                 d[i] = lu[i] - ll[i];
             }
         }
-        copy(&mut kn.tmp_x, &kn.grad_x);
-        copy(&mut kn.tmp_u, &kn.grad_u);
-        map_to_xu(
-            kn.tmp_v.as_slice(),
-            &qp.c_mat[k],
-            &qp.d_mat[k],
-            kn.tmp_x.as_mut_slice(),
-            kn.tmp_u.as_mut_slice(),
-        );
+        gradient_plus_bound_terms(kn, qp, k);
         if k < n {
             // tmp_u += B^T pi, tmp_x += A^T pi
             kn.ba.tr_mul_add(
