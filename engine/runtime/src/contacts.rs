@@ -1,8 +1,8 @@
 //! `ContactTracker`: the contact events of a run that no stage allows (`unintended_contacts` in
 //! metrics.json). A contact the robot reports (its link against a world object, the floor or another of
 //! its links) is allowed when the running stage's `allow_contact` names the object, or, against the robot
-//! itself, when the robot file never checks that pair (links joined by one joint or fixed together,
-//! `collision.allowed_pairs`); and the gripper's links touch what they hold while a grasp is on. An event
+//! itself, when the robot file never checks that pair (links without collision shapes, links joined by one
+//! joint or fixed together, `collision.allowed_pairs`); and the gripper's links touch what they hold while a grasp is on. An event
 //! is one (link, other) pair in contact over consecutive ticks.
 use crate::door::ContactSpan;
 use crate::tick_record::TickRecord;
@@ -158,6 +158,13 @@ mod tests {
         c.observe(&tick(0.04, &[("panda_hand", "door/leaf")], &["door/leaf"]));
         c.observe(&tick(0.05, &[("panda_link7", "robot/panda_hand")], &[]));
         c.observe(&tick(0.055, &[("panda_link5", "robot/panda_link7")], &[]));
+        // links without collision shapes (the fingers) are never checked: a gripper's own linkage
+        // (xArm: finger against inner knuckle) touches by design
+        c.observe(&tick(
+            0.056,
+            &[("panda_leftfinger", "robot/panda_link5")],
+            &[],
+        ));
         let mut held = tick(0.058, &[("panda_leftfinger", "door/handle")], &[]);
         held.grasped = true;
         c.observe(&held);

@@ -84,32 +84,16 @@ pub(super) fn from_file(
 }
 
 impl RobotModel {
-    /// Does self-collision keep links `a` and `b` apart (by name)? False for links joined by one joint or
-    /// fixed together, for links no arm joint moves, for `collision.allowed_pairs` and unknown names.
+    /// Does self-collision keep links `a` and `b` apart (by name)? True when a shape of one and a shape of
+    /// the other form a checked self pair of the robot file's geometry; so false for links without shapes,
+    /// links joined by one joint or fixed together, links no arm joint moves, `collision.allowed_pairs`
+    /// and unknown names.
     pub fn checks_self_pair(&self, a: &str, b: &str) -> bool {
-        let (Some(la), Some(lb)) = (self.tree.link_index(a), self.tree.link_index(b)) else {
-            return false;
-        };
-        let probe = |l: usize| RobotShape {
-            link: FrameId(l),
-            link_name: self.tree.links[l].name.clone(),
-            kind: RobotShapeKind::Sphere {
-                center: Vector3::zeros(),
-            },
-            radius: 1.0,
-        };
-        let moved_by_arm: Vec<bool> = self
-            .link_arm_ancestors
-            .iter()
-            .map(|a| !a.is_empty())
-            .collect();
-        !self_pairs(
-            &self.tree,
-            &[probe(la), probe(lb)],
-            &moved_by_arm,
-            &self.collision().allowed_pairs,
-        )
-        .is_empty()
+        let g = self.collision();
+        g.self_pairs.iter().any(|&(i, j)| {
+            let (x, y) = (&g.shapes[i].link_name, &g.shapes[j].link_name);
+            (x == a && y == b) || (x == b && y == a)
+        })
     }
 
     /// This robot's collision geometry with other shapes (a benchmark's own): the self pairs are found
