@@ -51,10 +51,10 @@ pub fn likely_causes(
             PairRef::Robot { a, b } => (g.label(a), format!("the robot's own {}", g.label(b))),
         };
         causes.push(if depth > 0.0 {
-            format!("collision shape {what} is {depth:.3} m inside {other} at the start")
+            format!("collision shape {what} is {depth:.3} m inside {other} at the measured state")
         } else {
             format!(
-                "collision shape {what} is {:.3} m from {other} at the start, within the margin {} m",
+                "collision shape {what} is {:.3} m from {other} at the measured state, within the margin {} m",
                 row.distance, g.margin_m
             )
         });
@@ -168,7 +168,7 @@ size_m = [0.6, 0.6, 0.5]
         );
         let all = causes.join("\n");
         assert!(
-            all.contains("base_link[0] is") && all.contains("inside 'crate' at the start"),
+            all.contains("base_link[0] is") && all.contains("inside 'crate' at the measured state"),
             "{all}"
         );
         assert!(all.contains("panda_joint4 is outside its limits"), "{all}");
@@ -205,6 +205,9 @@ size_m = [0.6, 0.6, 0.5]
         let notes = out.metrics.diagnostics.join("\n");
         assert!(out.metrics.solver_failures > 0, "{notes}");
         assert!(notes.contains("likely cause: collision shape"), "{notes}");
-        assert!(notes.contains("inside 'crate' at the start"), "{notes}");
+        assert!(
+            notes.contains("inside 'crate' at the measured state"),
+            "{notes}"
+        );
     }
 }
