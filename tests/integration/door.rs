@@ -195,33 +195,6 @@ fn door_metrics_fail_a_run_that_stays_in_front() {
     assert!(m.get("door").is_none());
 }
 
-#[test]
-fn gripper_and_base_links_of_the_panda() {
-    let model = panda();
-    let mut gripper = wbmpc_runtime::door::gripper_links(&model);
-    gripper.sort();
-    assert_eq!(
-        gripper,
-        [
-            "panda_grasptarget",
-            "panda_hand",
-            "panda_leftfinger",
-            "panda_rightfinger"
-        ]
-    );
-    let base = wbmpc_runtime::door::base_links(&model);
-    assert!(
-        base.iter().any(|l| l == "base_link") && base.iter().any(|l| l == "left_wheel_link"),
-        "{base:?}"
-    );
-    assert!(
-        !base
-            .iter()
-            .any(|l| l.starts_with("panda_link1") || l.contains("finger")),
-        "{base:?}"
-    );
-}
-
 /// The stdlib's door_tools keypoints agree with the world's door geometry (engine/core/src/world/door.rs), for a door
 /// opening counter-clockwise (the shipped world) and the same door hung to open clockwise.
 #[test]

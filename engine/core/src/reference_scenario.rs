@@ -73,6 +73,7 @@ impl ReferenceScenario {
             radius: BASE_CIRCLE_RADIUS_M,
         }];
         settings.collision = model.collision_geometry_with(shapes);
+        settings.collision.margin_m = 0.0; // the peers' distance constraint exactly, whatever the robot file's
         let tasks = vec![TaskSpec {
             name: "ee_pose".into(),
             kind: TaskKind::EePose {

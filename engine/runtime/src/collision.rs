@@ -1,6 +1,7 @@
 //! `CollisionWorld`: the obstacles the controller's collision constraints see this tick: the world's
-//! solids where its joints are now (the door leaf at its measured angle), less the obstacles the running
-//! stage lets the robot touch (`allow_contact`). The session applies both; a host never filters solids.
+//! solids where its joints are now (the door leaf at its measured angle), those the running stage lets the
+//! robot touch (`allow_contact`) marked touchable: the base and the gripper have no constraint against them,
+//! the arm's other links keep theirs. The session applies both; a host never filters solids.
 use nalgebra::DVector;
 use wbmpc_core::collision::{CollisionRows, Obstacles, PairRef, Solid};
 use wbmpc_core::model::{KinematicsData, RobotModel};
@@ -58,7 +59,8 @@ impl CollisionWorld {
         &self.names
     }
 
-    /// Place the world's moving solids at the measured joint angles and leave out `allowed`.
+    /// Place the world's moving solids at the measured joint angles; the base and gripper may touch the
+    /// objects `allowed` names (the other links are still kept away from them).
     /// No allocation once the buffers have grown.
     pub fn update(&mut self, world_joints: &[(String, f64)], allowed: &[String]) {
         let Some(world) = &self.world else {
@@ -70,12 +72,11 @@ impl CollisionWorld {
         self.active.clear();
         for (i, solid) in self.solids.iter().enumerate() {
             let name = &self.names[i];
-            if !allowed.contains(name) {
-                self.obstacles.push(solid.clone());
-                match self.active.get_mut(self.obstacles.len() - 1) {
-                    Some(slot) => slot.clone_from(name),
-                    None => self.active.push(name.clone()),
-                }
+            self.obstacles
+                .push_as(solid.clone(), allowed.contains(name));
+            match self.active.get_mut(self.obstacles.len() - 1) {
+                Some(slot) => slot.clone_from(name),
+                None => self.active.push(name.clone()),
             }
         }
         self.active.truncate(self.obstacles.len());
@@ -129,7 +130,7 @@ mod tests {
     }
 
     #[test]
-    fn allowed_obstacles_leave_the_constraints_and_come_back() {
+    fn allowed_obstacles_become_touchable_and_come_back() {
         let w = world(
             r#"
 format = 1
@@ -151,11 +152,12 @@ size_m = [1.0, 0.6, 0.8]
             ["crate".to_string(), "table".to_string()]
         );
         c.update(&[], &["crate".to_string()]);
-        assert_eq!(c.n_obstacles(), 1);
-        assert_eq!(c.obstacle_name(0), "table");
-        let (lo, _) = c.obstacles().aabb(0);
-        assert!((lo.x + 2.5).abs() < 1e-12, "only the table is left: {lo}");
+        // the crate stays (the arm keeps away from it), touchable by the base and the gripper
+        assert_eq!(c.n_obstacles(), 2);
+        assert_eq!(c.obstacle_name(0), "crate");
+        assert!(c.obstacles().touchable(0) && !c.obstacles().touchable(1));
         c.update(&[], &[]);
         assert_eq!(c.n_obstacles(), 2);
+        assert!(!c.obstacles().touchable(0));
     }
 }

@@ -1,6 +1,7 @@
 //! `ContactTracker`: the contact events of a run that no stage allows (`unintended_contacts` in
 //! metrics.json). A contact the robot reports (its link against a world object, the floor or another of
-//! its links) is allowed when the running stage's `allow_contact` names the object, or, against the robot
+//! its links) is allowed when the running stage's `allow_contact` names the object and the link is a base
+//! or gripper link (the links it lets touch, `wbmpc_core::model` link groups), or, against the robot
 //! itself, when the robot file never checks that pair (links without collision shapes, links joined by one
 //! joint or fixed together, `collision.allowed_pairs`); and the gripper's links touch what they hold while a grasp is on. An event
 //! is one (link, other) pair in contact over consecutive ticks.
@@ -47,6 +48,8 @@ pub struct ContactTracker {
     self_allowed: SelfAllowed,
     /// the hand and what hangs from it: touching is the point of a grasp
     gripper_links: Vec<String>,
+    /// the base and gripper links: the links a stage's `allow_contact` lets touch
+    touch_links: Vec<String>,
     /// (link, other) pairs in unintended contact at the last tick
     touching: Vec<(String, String)>,
     now: Vec<(String, String)>,
@@ -57,7 +60,12 @@ impl ContactTracker {
     pub fn new(model: &RobotModel) -> Self {
         ContactTracker {
             self_allowed: SelfAllowed::of(model),
-            gripper_links: crate::door::gripper_links(model),
+            gripper_links: model.gripper_links(),
+            touch_links: model
+                .base_links()
+                .into_iter()
+                .chain(model.gripper_links())
+                .collect(),
             touching: Vec::new(),
             now: Vec::new(),
             summary: ContactSummary::default(),
@@ -70,7 +78,7 @@ impl ContactTracker {
         match other.strip_prefix("robot/") {
             Some(own) => self.self_allowed.allows(link, own),
             None => {
-                allowed.iter().any(|a| a == other)
+                (allowed.iter().any(|a| a == other) && self.touch_links.iter().any(|l| l == link))
                     || (grasped && other != "floor" && self.gripper_links.iter().any(|g| g == link))
             }
         }
@@ -170,9 +178,11 @@ mod tests {
         c.observe(&held);
         // the forearm on the base: a checked self pair
         c.observe(&tick(0.06, &[("panda_link5", "robot/base_link")], &[]));
+        // an arm link on an object the stage allows: only the base and the gripper may touch it
+        c.observe(&tick(0.07, &[("panda_link4", "door/leaf")], &["door/leaf"]));
         let s = c.finish();
-        assert_eq!(s.events, 3, "{s:?}");
-        assert_eq!(s.spans.len(), 2);
+        assert_eq!(s.events, 4, "{s:?}");
+        assert_eq!(s.spans.len(), 3);
         assert_eq!(s.spans[0].ticks, 3);
     }
 }

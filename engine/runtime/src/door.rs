@@ -85,58 +85,6 @@ pub struct DoorTracker {
     last_x: [f64; 3],
 }
 
-/// The gripper's links: the hand (the link the finger joints hang from) and everything below it (fingers, the EE
-/// frame); without a gripper, the EE link alone.
-pub fn gripper_links(model: &RobotModel) -> Vec<String> {
-    let tree = model.tree();
-    let hand = model
-        .gripper()
-        .and_then(|g| g.joints.first())
-        .and_then(|j| tree.joint_index(j))
-        .map(|j| tree.joints[j].parent_link)
-        .or_else(|| tree.link_index(model.ee_link()));
-    let Some(top) = hand else {
-        return Vec::new();
-    };
-    let mut out = Vec::new();
-    for (i, link) in tree.links.iter().enumerate() {
-        let mut cur = i;
-        loop {
-            if cur == top {
-                out.push(link.name.clone());
-                break;
-            }
-            match tree.links[cur].parent_joint {
-                Some(j) => cur = tree.joints[j].parent_link,
-                None => break,
-            }
-        }
-    }
-    out
-}
-
-/// The base's links: every link that no arm joint moves (the base, its wheels and casters).
-pub fn base_links(model: &RobotModel) -> Vec<String> {
-    let tree = model.tree();
-    let arm: Vec<&str> = model.arm_joints().iter().map(|j| j.name.as_str()).collect();
-    let mut out = Vec::new();
-    for (i, link) in tree.links.iter().enumerate() {
-        let mut cur = i;
-        let mut moved_by_arm = false;
-        while let Some(j) = tree.links[cur].parent_joint {
-            if arm.contains(&tree.joints[j].name.as_str()) {
-                moved_by_arm = true;
-                break;
-            }
-            cur = tree.joints[j].parent_link;
-        }
-        if !moved_by_arm {
-            out.push(link.name.clone());
-        }
-    }
-    out
-}
-
 fn add(spans: &mut Vec<ContactSpan>, link: &str, other: &str, stage: &str, t: f64) {
     if let Some(s) = spans
         .iter_mut()
@@ -173,8 +121,8 @@ impl DoorTracker {
             .collect();
         Some(DoorTracker {
             door,
-            gripper_links: gripper_links(model),
-            base_links: base_links(model),
+            gripper_links: model.gripper_links(),
+            base_links: model.base_links(),
             base_shapes,
             unintended: Vec::new(),
             intended: Vec::new(),

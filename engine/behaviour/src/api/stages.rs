@@ -78,8 +78,9 @@ pub(crate) mod stages {
     }
     /// Append a stage. Keys: `start` (s, or `when(...)`), `duration`, `end_when` with `timeout`,
     /// `on_timeout` (`"next"` or `"abort"`), `tasks`, `on_start`, `on_end`, `manipulability`,
-    /// `allow_contact` (the obstacle names the collision constraints leave out: contact is the
-    /// point), `reject_disturbances` (true: the MPC estimates and compensates forces that hold the
+    /// `allow_contact` (obstacle names the robot's base and gripper may touch: contact is the point; their
+    /// collision constraints against these objects are left out, the arm's other links keep theirs),
+    /// `reject_disturbances` (true: the MPC estimates and compensates forces that hold the
     /// arm's joints back; not where the arm pushes against a constraint on purpose).
     /// ```rhai
     /// b.stage("hold", #{ duration: 7.0, tasks: [ee_pose(hold()).weight(100)] });

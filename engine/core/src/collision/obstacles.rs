@@ -1,5 +1,7 @@
 //! `Obstacles`: the world's solids the collision constraints keep the robot away from this tick, each with
-//! its world-axis-aligned bounding box for the broad phase. Refilled between ticks without reallocating.
+//! its world-axis-aligned bounding box for the broad phase, and whether the robot's base and gripper may
+//! touch it (a stage's `allow_contact`: only the arm's other links are kept away from such a solid).
+//! Refilled between ticks without reallocating.
 use super::geometry::Solid;
 use nalgebra::Point3;
 
@@ -7,6 +9,7 @@ use nalgebra::Point3;
 pub struct Obstacles {
     solids: Vec<Solid>,
     aabbs: Vec<(Point3<f64>, Point3<f64>)>,
+    touchable: Vec<bool>,
 }
 
 impl Obstacles {
@@ -20,10 +23,21 @@ impl Obstacles {
     pub fn clear(&mut self) {
         self.solids.clear();
         self.aabbs.clear();
+        self.touchable.clear();
     }
+    /// A solid every robot shape keeps away from.
     pub fn push(&mut self, solid: Solid) {
+        self.push_as(solid, false);
+    }
+    /// A solid the base and gripper may touch (`touchable`), or not.
+    pub fn push_as(&mut self, solid: Solid, touchable: bool) {
         self.aabbs.push(solid.aabb());
         self.solids.push(solid);
+        self.touchable.push(touchable);
+    }
+    /// Whether the shapes of the base and gripper (`RobotGeometry::may_touch_allowed`) may touch solid `i`.
+    pub fn touchable(&self, i: usize) -> bool {
+        self.touchable[i]
     }
     pub fn solids(&self) -> &[Solid] {
         &self.solids

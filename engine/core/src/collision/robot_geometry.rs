@@ -14,6 +14,9 @@ pub struct RobotGeometry {
     pub margin_m: f64,
     /// link pairs never checked against each other (robot file `collision.allowed_pairs`)
     pub allowed_pairs: Vec<[String; 2]>,
+    /// per shape: whether its link may touch the objects a stage allows (a base or gripper link,
+    /// `RobotModel::may_touch_allowed`); such pairs are left out against `Obstacles::touchable` solids
+    pub may_touch_allowed: Vec<bool>,
 }
 
 impl RobotGeometry {

@@ -90,6 +90,9 @@ impl CollisionRows {
         self.candidates.clear();
         for (shape, (c, r)) in self.bounds.iter().enumerate() {
             for solid in 0..obstacles.len() {
+                if leaves_out(geometry, obstacles, shape, solid) {
+                    continue;
+                }
                 let (lo, hi) = obstacles.aabb(solid);
                 if point_aabb_distance(c, lo, hi) - r <= activation_m {
                     self.candidates.push(PairRef::World { shape, solid });
@@ -220,6 +223,9 @@ impl CollisionRows {
         let far = 1e3;
         for (shape, p) in self.placed.iter().enumerate() {
             for (solid, s) in obstacles.solids().iter().enumerate() {
+                if leaves_out(geometry, obstacles, shape, solid) {
+                    continue;
+                }
                 if let Some(q) = shape_solid(p, s, far) {
                     if q.distance < best.0 {
                         best = (q.distance, Some(PairRef::World { shape, solid }));
@@ -236,4 +242,15 @@ impl CollisionRows {
         }
         best
     }
+}
+
+/// Whether the pair (robot shape, obstacle solid) has no constraint: a base or gripper shape against a
+/// solid the running stage lets them touch.
+fn leaves_out(geometry: &RobotGeometry, obstacles: &Obstacles, shape: usize, solid: usize) -> bool {
+    obstacles.touchable(solid)
+        && geometry
+            .may_touch_allowed
+            .get(shape)
+            .copied()
+            .unwrap_or(false)
 }

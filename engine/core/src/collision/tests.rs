@@ -372,3 +372,48 @@ fn self_pairs_skip_neighbours_and_allowed_pairs() {
     let fewer = self_pairs(model.tree(), &g.shapes, &moved, &allowed);
     assert_eq!(fewer.len() + 1, g.self_pairs.len());
 }
+
+/// A solid the stage lets the robot touch (`Obstacles::push_as(.., true)`, from `allow_contact`) has
+/// no rows and no clearance for the base's and the hand's shapes, and keeps both for the arm's links.
+#[test]
+fn a_touchable_solid_constrains_only_the_arm() {
+    let model = panda();
+    let g = model.collision();
+    let x = model.default_state();
+    let mut kin = KinematicsData::new(&model);
+    model.forward_kinematics(&x.as_slice()[3..], &mut kin);
+    // a slab through the whole robot: every shape is inside it
+    let slab = cuboid([0.0, 0.0, 0.5], [1.5, 1.5, 1.5], 0.0);
+    let mut rows = CollisionRows::new(model.nx(), 256);
+    let pairs_of = |obstacles: &Obstacles, rows: &mut CollisionRows| -> Vec<String> {
+        let mut v: Vec<String> = rows
+            .evaluate(&model, g, x.as_slice(), &kin, obstacles, 0.3)
+            .iter()
+            .filter_map(|r| match r.pair {
+                PairRef::World { shape, .. } => Some(g.shapes[shape].link_name.clone()),
+                PairRef::Robot { .. } => None,
+            })
+            .collect();
+        v.sort();
+        v.dedup();
+        v
+    };
+    let mut hard = Obstacles::default();
+    hard.push(slab.clone());
+    let all = pairs_of(&hard, &mut rows);
+    assert!(all.iter().any(|l| l == "base_link") && all.iter().any(|l| l == "panda_hand"));
+    let mut touchable = Obstacles::default();
+    touchable.push_as(slab, true);
+    let arm = pairs_of(&touchable, &mut rows);
+    assert!(!arm.is_empty(), "the arm's links keep their rows");
+    assert!(
+        arm.iter().all(|l| l != "base_link" && l != "panda_hand"),
+        "{arm:?}"
+    );
+    let (d, pair) = rows.clearance(g, x.as_slice(), &kin, &touchable);
+    assert!(d < 0.0, "an arm link is inside: {d}");
+    match pair {
+        Some(PairRef::World { shape, .. }) => assert!(!g.may_touch_allowed[shape]),
+        other => panic!("{other:?}"),
+    }
+}

@@ -80,6 +80,8 @@ pub(super) fn from_file(
         self_pairs,
         margin_m: margin,
         allowed_pairs: file.collision.allowed_pairs.clone(),
+        // needs the gripper: filled by `RobotModel::load` once the model stands
+        may_touch_allowed: Vec::new(),
     })
 }
 
@@ -107,6 +109,10 @@ impl RobotModel {
         let g = self.collision();
         RobotGeometry {
             self_pairs: self_pairs(&self.tree, &shapes, &moved_by_arm, &g.allowed_pairs),
+            may_touch_allowed: shapes
+                .iter()
+                .map(|s| self.may_touch_allowed(s.link.0))
+                .collect(),
             shapes,
             margin_m: g.margin_m,
             allowed_pairs: g.allowed_pairs.clone(),

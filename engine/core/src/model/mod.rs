@@ -5,6 +5,7 @@ mod dynamics;
 mod error;
 mod findings;
 mod kinematics;
+mod link_groups;
 mod robot;
 mod robot_file;
 pub mod urdf;

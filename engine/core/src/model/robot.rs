@@ -615,7 +615,7 @@ impl RobotModel {
         };
         check_sim(&file, &tree, &wheel_joints, urdf_path).map_err(err)?;
         let findings = super::findings::findings(&file, &tree, &arm, urdf_path);
-        let model = RobotModel {
+        let mut model = RobotModel {
             findings,
             name: file.name,
             toml_path: toml_path.to_path_buf(),
@@ -635,6 +635,9 @@ impl RobotModel {
             collision,
             gripper,
         };
+        model.collision.may_touch_allowed = (0..model.collision.shapes.len())
+            .map(|i| model.may_touch_allowed(model.collision.shapes[i].link.0))
+            .collect();
         super::collision_shapes::check_ready_pose(&model).map_err(err)?;
         Ok(model)
     }

@@ -601,3 +601,44 @@ fn rule_sim_gains_one_per_arm_joint() {
         "{e}"
     );
 }
+
+/// The link groups `allow_contact` lets touch: the gripper (hand and below) and the base (links no arm
+/// joint moves); which of the robot file's shapes they carry.
+#[test]
+fn gripper_and_base_links_of_the_panda() {
+    let model = panda();
+    let mut gripper = model.gripper_links();
+    gripper.sort();
+    assert_eq!(
+        gripper,
+        [
+            "panda_grasptarget",
+            "panda_hand",
+            "panda_leftfinger",
+            "panda_rightfinger"
+        ]
+    );
+    let base = model.base_links();
+    assert!(
+        base.iter().any(|l| l == "base_link") && base.iter().any(|l| l == "left_wheel_link"),
+        "{base:?}"
+    );
+    assert!(
+        !base
+            .iter()
+            .any(|l| l.starts_with("panda_link1") || l.contains("finger")),
+        "{base:?}"
+    );
+    let g = model.collision();
+    let touching: Vec<&str> = g
+        .shapes
+        .iter()
+        .zip(&g.may_touch_allowed)
+        .filter(|(_, &m)| m)
+        .map(|(s, _)| s.link_name.as_str())
+        .collect();
+    assert_eq!(
+        touching,
+        ["base_link", "base_link", "base_link", "panda_hand"]
+    );
+}
