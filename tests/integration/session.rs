@@ -21,23 +21,35 @@ fn behaviour(name: &str, text: &str) -> PathBuf {
     p
 }
 
-/// The base driven at the crate of the `obstacles` world (footprint 0.8 x 0.5 m at (2.0, 1.1)), with
-/// and without `allow_contact: ["crate"]`; returns the base's closest approach to the crate's centre.
-fn drive_into_the_crate(allow: bool) -> f64 {
+/// The base driven at the crate of the `obstacles` world (footprint 0.8 x 0.5 m at (2.0, 1.1), 0.6 m
+/// tall, or `height_m`), with and without `allow_contact: ["crate"]`; returns the base's closest
+/// approach to the crate's centre.
+fn drive_into_the_crate(allow: bool, height_m: f64) -> f64 {
     let p = project();
     let robot = p.robot("panda-diffdrive").unwrap();
-    let world = p.world("obstacles").unwrap();
+    let text = std::fs::read_to_string(root().join("sim/worlds/obstacles.toml")).unwrap();
+    let resized = "size_m = [0.8, 0.5, 0.6]";
+    assert!(
+        text.contains(resized),
+        "the crate of sim/worlds/obstacles.toml"
+    );
+    let world_file = std::env::temp_dir().join(format!(
+        "wbmpc-session-{}-crate-{height_m}.toml",
+        std::process::id()
+    ));
+    std::fs::write(
+        &world_file,
+        text.replace(resized, &format!("size_m = [0.8, 0.5, {height_m}]")),
+    )
+    .unwrap();
+    let world = p.world(world_file.to_str().unwrap()).unwrap();
     let allow_key = if allow {
         r#"allow_contact: ["crate"],"#
     } else {
         ""
     };
     let file = behaviour(
-        if allow {
-            "into_allowed"
-        } else {
-            "into_refused"
-        },
+        &format!("into-{allow}-{height_m}"),
         &format!(
             r#"// drive the base onto the crate's centre
 let b = behaviour("into_the_crate");
@@ -81,14 +93,22 @@ b"#
 
 #[test]
 fn the_session_applies_allow_contact_to_its_collision_constraints() {
-    let refused = drive_into_the_crate(false);
-    let allowed = drive_into_the_crate(true);
-    // the crate's half-width is 0.25 m and the base's circles have a radius: kept well outside
+    // a low crate (0.3 m, below the arm's shapes): only the base meets it
+    let refused = drive_into_the_crate(false, 0.3);
+    let allowed = drive_into_the_crate(true, 0.3);
+    // the crate's half-width is 0.25 m and the base's spheres have a radius: kept well outside
     assert!(
         refused > 0.4,
         "the crate is a constraint: closest {refused} m"
     );
     assert!(allowed < 0.05, "the crate is allowed: closest {allowed} m");
+    // a crate as tall as the arm's first links: allow_contact lets the base touch it, not the arm,
+    // which stops the base short (0.47 m measured)
+    let tall = drive_into_the_crate(true, 0.6);
+    assert!(
+        tall > 0.3,
+        "the arm keeps away from an allowed crate: closest {tall} m"
+    );
 }
 
 /// One run of reach.rhai on the kinematic simulator, with the preparation before each measurement

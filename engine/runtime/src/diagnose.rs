@@ -40,8 +40,8 @@ pub fn likely_causes(
     let g = model.collision();
     let mut rows = CollisionRows::new(model.nx(), 2 * (g.shapes.len() + g.self_pairs.len()).max(1));
     let obstacles = collision.obstacles();
-    let near = rows.evaluate(model, g, x.as_slice(), kin, obstacles, g.margin_m);
-    for row in near.iter().filter(|r| r.distance < g.margin_m) {
+    let near = rows.evaluate(model, g, x.as_slice(), kin, obstacles, g.max_margin());
+    for row in near.iter().filter(|r| r.distance < g.margin_for(r.pair)) {
         let depth = -row.distance;
         let (what, other) = match row.pair {
             PairRef::World { shape, solid } => (
@@ -55,7 +55,8 @@ pub fn likely_causes(
         } else {
             format!(
                 "collision shape {what} is {:.3} m from {other} at the measured state, within the margin {} m",
-                row.distance, g.margin_m
+                row.distance,
+                g.margin_for(row.pair)
             )
         });
     }

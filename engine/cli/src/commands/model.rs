@@ -81,9 +81,9 @@ fn self_pairs(model: &RobotModel, samples: usize) -> Result<()> {
     }
     let pairs = model.sample_self_distances(samples, 0);
     println!(
-        "{} checked link pairs over the ready pose and {samples} sampled postures (seed 0), margin {} m:",
+        "{} checked link pairs over the ready pose and {samples} sampled postures (seed 0), self margin {} m:",
         pairs.len(),
-        g.margin_m
+        g.self_margin_m
     );
     println!("  {:<24} {:<24} {:>16}", "link", "link", "min distance [m]");
     for p in &pairs {
@@ -96,7 +96,7 @@ fn self_pairs(model: &RobotModel, samples: usize) -> Result<()> {
         .chain(
             pairs
                 .iter()
-                .filter(|p| p.min_distance_m > g.margin_m)
+                .filter(|p| p.min_distance_m > g.self_margin_m)
                 .map(|p| format!("[\"{}\", \"{}\"]", p.a, p.b)),
         )
         .collect();
@@ -241,6 +241,7 @@ pub fn run(args: &ModelArgs) -> Result<()> {
         "frames": frames,
         "collision": {
             "margin_m": model.collision().margin_m,
+            "self_margin_m": model.collision().self_margin_m,
             "shapes": model.collision().shapes.iter().map(shape_json).collect::<Vec<_>>(),
             "self_pairs": model.collision().self_pairs.len(),
             "self_clearance_m": self_clearance.0,
@@ -335,10 +336,11 @@ pub fn run(args: &ModelArgs) -> Result<()> {
     }
     let g = model.collision();
     println!(
-        "\ncollision shapes: {} ({} self pairs checked, margin {} m; self clearance at this state {:.3} m{})",
+        "\ncollision shapes: {} ({} self pairs checked, margin {} m, self margin {} m; self clearance at this state {:.3} m{})",
         g.shapes.len(),
         g.self_pairs.len(),
         g.margin_m,
+        g.self_margin_m,
         self_clearance.0,
         self_clearance
             .1

@@ -1,6 +1,7 @@
 //! `RobotGeometry`: the robot's collision shapes (spheres and capsules per link, from the robot file),
 //! the pairs of them checked against each other (self-collision) and the margin every pair keeps.
 use super::geometry::{PlacedShape, RobotShape};
+use super::rows::PairRef;
 use crate::model::urdf::{JointKind, KinematicTree};
 use crate::model::{world_from_base, KinematicsData};
 use nalgebra::Point3;
@@ -10,8 +11,10 @@ pub struct RobotGeometry {
     pub shapes: Vec<RobotShape>,
     /// pairs (i, j), i < j, of shape indices kept apart (see `self_pairs`)
     pub self_pairs: Vec<(usize, usize)>,
-    /// the signed distance every robot-world and self pair keeps, m
+    /// the signed distance every robot-world pair keeps, m
     pub margin_m: f64,
+    /// the signed distance every self pair keeps, m
+    pub self_margin_m: f64,
     /// link pairs never checked against each other (robot file `collision.allowed_pairs`)
     pub allowed_pairs: Vec<[String; 2]>,
     /// per shape: whether its link may touch the objects a stage allows (a base or gripper link,
@@ -20,6 +23,19 @@ pub struct RobotGeometry {
 }
 
 impl RobotGeometry {
+    /// The signed distance pair `pair` keeps: `margin_m` against the world, `self_margin_m` for itself.
+    pub fn margin_for(&self, pair: PairRef) -> f64 {
+        match pair {
+            PairRef::World { .. } => self.margin_m,
+            PairRef::Robot { .. } => self.self_margin_m,
+        }
+    }
+
+    /// The larger of the two margins (activation distances are measured from it).
+    pub fn max_margin(&self) -> f64 {
+        self.margin_m.max(self.self_margin_m)
+    }
+
     /// Shape `i` placed in the world at state `x`; `kin` holds the forward kinematics of x's arm joints.
     pub fn place(&self, i: usize, x: &[f64], kin: &KinematicsData) -> PlacedShape {
         let s = &self.shapes[i];

@@ -162,7 +162,7 @@ impl IkWbcController {
             xs,
             &self.kin,
             obstacles,
-            d_i + s.collision.margin_m,
+            d_i + s.collision.max_margin(),
         );
         for c in 0..nc {
             let row = 2 * nu + c;
@@ -176,7 +176,7 @@ impl IkWbcController {
             let Some(r) = rows.get(c) else {
                 continue;
             };
-            let clearance = r.distance - s.collision.margin_m;
+            let clearance = r.distance - s.collision.margin_for(r.pair);
             for j in 0..nu {
                 let mut v = 0.0;
                 for k in 0..self.g_mat.nrows() {

@@ -335,8 +335,8 @@ fn collision_dampers_keep_the_base_off_a_wall() {
     simulate(&mut c, &p, &wall, m.default_state(), 1500, |x, r| {
         assert_eq!(r.mode, ControlMode::Tracking);
         m.forward_kinematics(&x.as_slice()[3..], &mut kin);
-        let (d, _) = rows.clearance(m.collision(), x.as_slice(), &kin, &wall);
-        min_clear = min_clear.min(d - m.collision().margin_m);
+        let (d, pair) = rows.clearance(m.collision(), x.as_slice(), &kin, &wall);
+        min_clear = min_clear.min(d - pair.map_or(0.0, |p| m.collision().margin_for(p)));
     });
     assert!(min_clear >= 0.0, "collision: clearance {min_clear} m");
     assert!(

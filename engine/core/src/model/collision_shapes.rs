@@ -63,10 +63,11 @@ pub(super) fn from_file(
         });
     }
     let margin = file.collision.margin_m;
-    if !(margin.is_finite() && margin >= 0.0) {
-        return Err(format!(
-            "collision.margin_m = {margin} must be finite and >= 0"
-        ));
+    let self_margin = file.collision.self_margin_m.unwrap_or(margin);
+    for (name, v) in [("margin_m", margin), ("self_margin_m", self_margin)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(format!("collision.{name} = {v} must be finite and >= 0"));
+        }
     }
     for (i, [a, b]) in file.collision.allowed_pairs.iter().enumerate() {
         let what = format!("collision.allowed_pairs #{}", i + 1);
@@ -79,6 +80,7 @@ pub(super) fn from_file(
         shapes,
         self_pairs,
         margin_m: margin,
+        self_margin_m: self_margin,
         allowed_pairs: file.collision.allowed_pairs.clone(),
         // needs the gripper: filled by `RobotModel::load` once the model stands
         may_touch_allowed: Vec::new(),
@@ -115,6 +117,7 @@ impl RobotModel {
                 .collect(),
             shapes,
             margin_m: g.margin_m,
+            self_margin_m: g.self_margin_m,
             allowed_pairs: g.allowed_pairs.clone(),
         }
     }
@@ -132,14 +135,14 @@ pub(super) fn check_ready_pose(model: &RobotModel) -> Result<(), String> {
     model.forward_kinematics(&x.as_slice()[3..], &mut kin);
     let mut rows = CollisionRows::new(model.nx(), 0);
     let (d, pair) = rows.clearance(g, x.as_slice(), &kin, &Obstacles::default());
-    if let (true, Some(PairRef::Robot { a, b })) = (d < g.margin_m, pair) {
+    if let (true, Some(PairRef::Robot { a, b })) = (d < g.self_margin_m, pair) {
         return Err(format!(
-            "collision shapes {} and {} are {:.3} m apart at the ready pose (margin {} m): shrink or move \
-             them, or add [\"{}\", \"{}\"] to collision.allowed_pairs",
+            "collision shapes {} and {} are {:.3} m apart at the ready pose (self margin {} m): shrink or \
+             move them, or add [\"{}\", \"{}\"] to collision.allowed_pairs",
             g.label(a),
             g.label(b),
             d,
-            g.margin_m,
+            g.self_margin_m,
             g.shapes[a].link_name,
             g.shapes[b].link_name
         ));

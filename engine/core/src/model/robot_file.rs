@@ -129,9 +129,13 @@ pub struct CollisionCapsuleSection {
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CollisionSection {
-    /// the signed distance every shape keeps from obstacles and from the robot's other shapes, m; default 0
+    /// the signed distance every shape keeps from obstacles (and, unless `self_margin_m` says otherwise, from
+    /// the robot's other shapes), m; default 0
     #[serde(default)]
     pub margin_m: f64,
+    /// the signed distance the self pairs keep, m; default `margin_m`
+    #[serde(default)]
+    pub self_margin_m: Option<f64>,
     /// link pairs never checked against each other (beyond the links joined by one joint, never checked)
     #[serde(default)]
     pub allowed_pairs: Vec<[String; 2]>,

@@ -635,7 +635,7 @@ impl Ocp {
                         obstacles,
                         self.settings.collision_activation_m,
                     );
-                    let margin = self.settings.collision.margin_m;
+                    let geometry = &self.settings.collision;
                     for r in 0..n_rows {
                         qp.d_mat[k].row_mut(r).fill(0.0);
                         qp.g_ub[k][r] = f64::INFINITY;
@@ -645,7 +645,7 @@ impl Ocp {
                                 for c in 0..nx {
                                     qp.c_mat[k][(r, c)] = row.gradient[c];
                                 }
-                                qp.g_lb[k][r] = margin - row.distance;
+                                qp.g_lb[k][r] = geometry.margin_for(row.pair) - row.distance;
                                 self.min_clearance = self.min_clearance.min(row.distance);
                             }
                             None => {
