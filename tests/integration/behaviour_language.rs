@@ -231,10 +231,15 @@ b
         serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(m["success"], false, "{text}");
     assert_eq!(m["end_reason"], "aborted", "{text}");
+    // ... with how far the EE is and what holds it (here nothing: 9 m is out of reach in 0.5 s)
+    let diagnostics = m["diagnostics"].to_string();
     assert!(
-        m["diagnostics"]
-            .to_string()
-            .contains("stage 'reach' timed out"),
+        diagnostics.contains("stage 'reach' timed out, the EE "),
+        "{text}"
+    );
+    assert!(diagnostics.contains("cm from its reference: "), "{text}");
+    assert!(
+        diagnostics.contains("no collision margin or joint limit"),
         "{text}"
     );
     assert!(text.contains("end: aborted"), "{text}");

@@ -1,6 +1,8 @@
-//! Why a solve failed: the likely cause, read from the problem at the measured state x0 when a QP
-//! fails: a constraint x0 already violates (a collision circle inside an obstacle, a joint outside
-//! its limits or its margin) or task weights far enough apart to make the QP ill-conditioned.
+//! Why the controller did not do what it was asked, read from the problem at the measured state:
+//! `likely_causes` when a QP fails (a constraint the state already violates: a collision shape inside
+//! an obstacle, a joint outside its limits or its margin; task weights far enough apart to make the
+//! QP ill-conditioned), `what_holds` when a stage times out (the collision margins and joint limits
+//! the robot rests against, else the tasks whose costs balance the stage's EE task).
 use crate::collision::CollisionWorld;
 use nalgebra::DVector;
 use wbmpc_core::collision::{CollisionRows, PairRef};
@@ -36,27 +38,21 @@ pub fn likely_causes(
         return causes;
     }
     // collision shapes already closer than the margin: the constraint d >= margin cannot hold at knot 0
-    model.forward_kinematics(&x.as_slice()[3..], kin);
-    let g = model.collision();
-    let mut rows = CollisionRows::new(model.nx(), 2 * (g.shapes.len() + g.self_pairs.len()).max(1));
-    let obstacles = collision.obstacles();
-    let near = rows.evaluate(model, g, x.as_slice(), kin, obstacles, g.max_margin());
-    for row in near.iter().filter(|r| r.distance < g.margin_for(r.pair)) {
-        let depth = -row.distance;
-        let (what, other) = match row.pair {
-            PairRef::World { shape, solid } => (
-                g.label(shape),
-                format!("'{}'", collision.obstacle_name(solid)),
-            ),
-            PairRef::Robot { a, b } => (g.label(a), format!("the robot's own {}", g.label(b))),
-        };
-        causes.push(if depth > 0.0 {
-            format!("collision shape {what} is {depth:.3} m inside {other} at the measured state")
+    for pair in near_pairs(model, collision, x, kin, 0.0) {
+        let NearPair {
+            what,
+            other,
+            distance,
+            margin,
+        } = pair;
+        causes.push(if distance < 0.0 {
+            format!(
+                "collision shape {what} is {:.3} m inside {other} at the measured state",
+                -distance
+            )
         } else {
             format!(
-                "collision shape {what} is {:.3} m from {other} at the measured state, within the margin {} m",
-                row.distance,
-                g.margin_for(row.pair)
+                "collision shape {what} is {distance:.3} m from {other} at the measured state, within the margin {margin} m"
             )
         });
     }
@@ -112,6 +108,129 @@ pub fn likely_causes(
         }
     }
     causes
+}
+
+/// A collision pair closer than its margin plus some slack, in words.
+struct NearPair {
+    /// the robot's shape, e.g. "panda_link6 capsule 1"
+    what: String,
+    /// the world solid ("'table'") or the robot's other shape
+    other: String,
+    /// signed distance, m
+    distance: f64,
+    /// the pair's margin, m
+    margin: f64,
+}
+
+/// The collision pairs at `x` closer than their margin plus `slack_m`, closest first.
+fn near_pairs(
+    model: &RobotModel,
+    collision: &CollisionWorld,
+    x: &DVector<f64>,
+    kin: &mut KinematicsData,
+    slack_m: f64,
+) -> Vec<NearPair> {
+    model.forward_kinematics(&x.as_slice()[3..], kin);
+    let g = model.collision();
+    let mut rows = CollisionRows::new(model.nx(), 2 * (g.shapes.len() + g.self_pairs.len()).max(1));
+    let obstacles = collision.obstacles();
+    let near = rows.evaluate(
+        model,
+        g,
+        x.as_slice(),
+        kin,
+        obstacles,
+        g.max_margin() + slack_m,
+    );
+    let mut pairs: Vec<NearPair> = near
+        .iter()
+        .filter(|r| r.distance < g.margin_for(r.pair) + slack_m)
+        .map(|row| {
+            let (what, other) = match row.pair {
+                PairRef::World { shape, solid } => (
+                    g.label(shape),
+                    format!("'{}'", collision.obstacle_name(solid)),
+                ),
+                PairRef::Robot { a, b } => (g.label(a), format!("the robot's own {}", g.label(b))),
+            };
+            NearPair {
+                what,
+                other,
+                distance: row.distance,
+                margin: g.margin_for(row.pair),
+            }
+        })
+        .collect();
+    pairs.sort_by(|a, b| (a.distance - a.margin).total_cmp(&(b.distance - b.margin)));
+    pairs
+}
+
+/// A constraint this close to its bound counts as one the robot rests against (m for collision
+/// margins, rad for joint limits).
+const AT_BOUND: f64 = 2e-3;
+
+/// What holds the robot at `x` (a stage timed out short of its target): the collision pairs at their
+/// margin and the arm joints at their limits (within `AT_BOUND`), or, when none is, the stage's tasks
+/// with their weights at the first knot, whose costs balance each other there. One sentence.
+pub fn what_holds(
+    model: &RobotModel,
+    collision: &CollisionWorld,
+    params: &HorizonParams,
+    task_names: &[String],
+    x: &DVector<f64>,
+    kin: &mut KinematicsData,
+) -> String {
+    if x.len() != model.nx() || x.iter().any(|v| !v.is_finite()) {
+        return "the measured state is not usable".to_string();
+    }
+    let mut held = Vec::new();
+    for p in near_pairs(model, collision, x, kin, AT_BOUND) {
+        held.push(format!(
+            "{} {:.1} mm from {} (margin {:.1} mm)",
+            p.what,
+            p.distance * 1e3,
+            p.other,
+            p.margin * 1e3
+        ));
+    }
+    let bounds = RobotBounds::of(model);
+    for (j, joint) in model.arm_joints().iter().enumerate() {
+        let q = x[3 + j];
+        if q <= bounds.q_lo[j] + AT_BOUND {
+            held.push(format!(
+                "{} at its lower limit ({q:.3} rad, limit {:.3} rad less the margin {} rad)",
+                joint.name,
+                joint.lower,
+                model.position_margin()
+            ));
+        } else if q >= bounds.q_hi[j] - AT_BOUND {
+            held.push(format!(
+                "{} at its upper limit ({q:.3} rad, limit {:.3} rad less the margin {} rad)",
+                joint.name,
+                joint.upper,
+                model.position_margin()
+            ));
+        }
+    }
+    if !held.is_empty() {
+        return format!("held by {}", held.join("; "));
+    }
+    let w = &params.weights;
+    let weighted: Vec<String> = (0..w.n_tasks())
+        .filter_map(|i| {
+            let v = *w.row(TaskId(i)).first()?;
+            (v > 0.0).then(|| format!("'{}' {v}", task_names.get(i).map_or("?", |s| s.as_str())))
+        })
+        .collect();
+    if weighted.is_empty() {
+        return "no collision margin or joint limit holds it, and no task has a weight at the first knot"
+            .to_string();
+    }
+    format!(
+        "no collision margin or joint limit holds it: the tasks' costs balance there (weights {}); a \
+         higher weight on the task that falls short moves it closer",
+        weighted.join(", ")
+    )
 }
 
 #[cfg(test)]
@@ -184,6 +303,86 @@ size_m = [0.6, 0.6, 0.5]
             &mut kin,
         );
         assert!(free.is_empty(), "{free:?}");
+    }
+
+    /// A stage that times out names what holds the robot: the base at its margin from a wall, a
+    /// joint at its limit; with neither, the tasks and weights that balance each other.
+    #[test]
+    fn what_holds_the_robot_names_the_margin_the_limit_or_the_weights() {
+        let model = panda();
+        let text = r#"
+format = 1
+name = "walled"
+[[boxes]]
+name = "wall"
+center_xy_m = [1.5, 0.0]
+size_m = [0.2, 3.0, 2.0]
+"#;
+        let world = World::from_toml_str(text, std::path::Path::new("walled.toml")).expect("world");
+        let s = session(&model, &world);
+        let mut collision = CollisionWorld::of_world(&world);
+        let mut kin = KinematicsData::new(&model);
+        // drive the base forward until its clearance is 1 mm over the margin (bisection on x)
+        let margin = model.collision().margin_m;
+        let (mut lo, mut hi) = (-1.0, 1.4);
+        let mut x = model.default_state();
+        for _ in 0..60 {
+            x[0] = 0.5 * (lo + hi);
+            if collision.clearance(&model, &x, &mut kin).0 > margin + 1e-3 {
+                lo = x[0];
+            } else {
+                hi = x[0];
+            }
+        }
+        let held = what_holds(&model, &collision, s.params(), s.task_names(), &x, &mut kin);
+        assert!(held.starts_with("held by "), "{held}");
+        assert!(held.contains("from 'wall' (margin 5.0 mm)"), "{held}");
+        assert!(!held.contains("limit"), "{held}");
+        // 5 cm further back the wall holds nothing; a joint at its limit margin does
+        x[0] -= 0.05;
+        let bounds = RobotBounds::of(&model);
+        x[3 + 3] = bounds.q_lo[3];
+        let held = what_holds(&model, &collision, s.params(), s.task_names(), &x, &mut kin);
+        assert!(!held.contains("'wall'"), "{held}");
+        assert!(held.contains("panda_joint4 at its lower limit"), "{held}");
+        // nothing binding: the weighted tasks are named (once a tick has set the weights)
+        let mut s = session(
+            &model,
+            &World::from_toml_str("format = 1\nname = \"e\"", std::path::Path::new("e.toml"))
+                .expect("world"),
+        );
+        let none = what_holds(
+            &model,
+            &CollisionWorld::empty(),
+            s.params(),
+            s.task_names(),
+            &model.default_state(),
+            &mut kin,
+        );
+        assert!(
+            none.ends_with("no task has a weight at the first knot"),
+            "{none}"
+        );
+        let mut sim = KinematicSim::new(model.clone(), 10);
+        let options = RunOptions {
+            max_duration_s: 0.05,
+            ..RunOptions::default()
+        };
+        run_to_end(&mut s, &mut sim, options, &mut |_| {}).expect("run");
+        let free = what_holds(
+            &model,
+            &CollisionWorld::empty(),
+            s.params(),
+            s.task_names(),
+            &model.default_state(),
+            &mut kin,
+        );
+        assert!(
+            free.starts_with("no collision margin or joint limit"),
+            "{free}"
+        );
+        let first = s.task_names().first().expect("a task");
+        assert!(free.contains(&format!("'{first}'")), "{free}");
     }
 
     /// Regression: a robot that started inside a box got "QP primalinfeasible" and no cause.

@@ -407,6 +407,28 @@ impl Session {
                     retarget = true;
                 }
                 SourceEvent::Diagnostic(d) => diagnostics.push(d),
+                SourceEvent::TimedOut { stage, t } => {
+                    let short = self
+                        .source
+                        .ee_reference()
+                        .map(|r| (r.translation.vector - world_from_ee.translation.vector).norm());
+                    let held = crate::diagnose::what_holds(
+                        &self.model,
+                        &self.collision,
+                        &self.params,
+                        &self.task_names,
+                        &self.measured.x,
+                        &mut self.kin,
+                    );
+                    let short = short.map_or(String::new(), |d| {
+                        format!(", the EE {:.1} cm from its reference", d * 1e2)
+                    });
+                    diagnostics.push(Diagnostic {
+                        t,
+                        level: Level::Warning,
+                        message: format!("stage '{stage}' timed out{short}: {held}"),
+                    });
+                }
             }
         }
         let prepared_now = self

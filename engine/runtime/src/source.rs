@@ -25,6 +25,12 @@ pub enum SourceEvent {
         success: bool,
     },
     Diagnostic(Diagnostic),
+    /// a stage's end condition did not hold within its timeout (the session says what held the
+    /// robot: `diagnose::what_holds`)
+    TimedOut {
+        stage: String,
+        t: f64,
+    },
     /// this plan version (content hash) is active from `t`
     PlanVersion {
         version: String,
@@ -208,13 +214,7 @@ impl ParamSource for PlanSource {
                 StageEvent::BehaviourFinished { ok, .. } => {
                     out.push(SourceEvent::Finished { success: ok })
                 }
-                StageEvent::TimedOut { stage, t } => {
-                    out.push(SourceEvent::Diagnostic(Diagnostic {
-                        t,
-                        level: Level::Warning,
-                        message: format!("stage '{stage}' timed out"),
-                    }))
-                }
+                StageEvent::TimedOut { stage, t } => out.push(SourceEvent::TimedOut { stage, t }),
                 StageEvent::ConditionError { stage, message } => {
                     out.push(SourceEvent::Diagnostic(Diagnostic {
                         t: obs.t,
