@@ -4,7 +4,7 @@ use super::dense::{self, axpy, mtv_add, mv_add};
 use super::infeasibility::primal_infeasible;
 use super::recursion::{factorise, solve_lq};
 use super::workspace::{
-    amax, copy, eval_v, load_bounds, map_to_xu, stack_value_vector, Knot, SoftSide, Workspace,
+    amax, copy, eval_v, map_to_xu, stack_value_vector, Knot, SoftSide, Workspace,
 };
 use super::RiccatiSettings;
 use super::{RiccatiBackend, Start};
@@ -14,7 +14,8 @@ use std::time::Instant;
 
 impl RiccatiBackend {
     /// One interior-point attempt from `start` of at most `max_iter` iterations, within the solve's
-    /// time budget counted from `t0`; the solution buffer is written only when usable.
+    /// time budget counted from `t0`, on the bounds `load_bounds` put into the workspace; the solution
+    /// buffer is written only when usable.
     pub(super) fn run(
         &mut self,
         qp: &OcpQp,
@@ -25,7 +26,6 @@ impl RiccatiBackend {
     ) -> QpStatus {
         let s = self.settings.clone();
         let ws = self.ws.as_mut().expect("workspace built");
-        load_bounds(ws, qp);
         match start {
             Start::Cold => cold_start(ws, qp),
             Start::Warm => warm_start(

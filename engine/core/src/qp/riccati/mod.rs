@@ -48,7 +48,7 @@ pub use settings::{RiccatiInfo, RiccatiSettings};
 use crate::qp::{OcpQp, OcpQpSolution, QpBackend, QpDataError, QpSettingsError, QpStatus};
 use nalgebra::DVector;
 use std::time::Instant;
-use workspace::Workspace;
+use workspace::{load_bounds, Workspace};
 
 /// The Riccati interior point behind `QpBackend`.
 pub struct RiccatiBackend {
@@ -129,6 +129,8 @@ impl RiccatiBackend {
         if self.ws.as_ref().is_none_or(|w| w.dims != qp.dims) {
             self.ws = Some(Workspace::new(&qp.dims));
         }
+        // once per solve: the warm attempt and its cold retry share the bounds
+        load_bounds(self.ws.as_mut().expect("workspace built"), qp);
         // a buffer of zeros (a first solve) holds no warm start
         let mut warm =
             self.settings.warm_start && warm_ok && solution_is_finite(sol) && has_duals(sol);

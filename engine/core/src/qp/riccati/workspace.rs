@@ -294,8 +294,9 @@ impl SparseCols {
         self.val.clear();
         self.ptr.push(0);
         for m in [b, a] {
-            for j in 0..m.ncols() {
-                for (r, &v) in m.column(j).iter().enumerate() {
+            // column-major storage: one contiguous run per column
+            for col in m.as_slice().chunks_exact(m.nrows().max(1)) {
+                for (r, &v) in col.iter().enumerate() {
                     if v != 0.0 {
                         self.row.push(r);
                         self.val.push(v);
@@ -400,7 +401,11 @@ pub(super) fn load_bounds(ws: &mut Workspace, qp: &OcpQp) {
             kn.ba.load(&qp.b[k], &qp.a[k]);
             kn.s_zero = qp.s_mat[k].iter().all(|&v| v == 0.0);
             let r = &qp.r_mat[k];
-            kn.r_diagonal = (0..kn.nu).all(|j| (0..kn.nu).all(|i| i == j || r[(i, j)] == 0.0));
+            kn.r_diagonal = r
+                .as_slice()
+                .iter()
+                .enumerate()
+                .all(|(e, &v)| v == 0.0 || e % (kn.nu + 1) == 0);
         }
         let nu = kn.nu;
         for i in 0..nx {
@@ -422,38 +427,49 @@ pub(super) fn load_bounds(ws: &mut Workspace, qp: &OcpQp) {
             kn.lb[nx + nu + i] = qp.g_lb[k][i];
             kn.ub[nx + nu + i] = qp.g_ub[k][i];
         }
-        kn.soft_l.rho.fill(0.0);
-        kn.soft_u.rho.fill(0.0);
-        for i in 0..kn.ng {
-            let rho = qp.g_penalty[k][i];
-            if rho > 0.0 {
-                kn.soft_l.rho[nx + nu + i] = rho;
-                kn.soft_u.rho[nx + nu + i] = rho;
-            }
-        }
-        kn.any_soft = false;
         for i in 0..kn.v.len() {
             kn.has_l[i] = f64::from(u8::from(kn.lb[i].is_finite()));
             kn.has_u[i] = f64::from(u8::from(kn.ub[i].is_finite()));
-            // a side that does not exist has no slack either
-            kn.soft_l.rho[i] *= kn.has_l[i];
-            kn.soft_u.rho[i] *= kn.has_u[i];
-            for side in [&mut kn.soft_l, &mut kn.soft_u] {
-                if side.rho[i] == 0.0 {
-                    // hard: no slack (a solve before may have left one here)
-                    side.s[i] = 0.0;
-                    side.lam[i] = 0.0;
-                    side.ds[i] = 0.0;
-                    side.dlam[i] = 0.0;
-                }
-            }
-            let soft = usize::from(kn.soft_l.rho[i] > 0.0) + usize::from(kn.soft_u.rho[i] > 0.0);
-            kn.any_soft |= soft > 0;
-            // a soft side has two complementary pairs: lam t and lam_s s
-            m += (kn.has_l[i] + kn.has_u[i]) as usize + soft;
+            m += (kn.has_l[i] + kn.has_u[i]) as usize;
+        }
+        // the soft sides: only where this QP or the one before had any (all-hard knots keep their
+        // slack entries at zero)
+        let penalised = qp.g_penalty[k].iter().any(|&rho| rho > 0.0);
+        if penalised || kn.any_soft {
+            m += load_soft_sides(kn, qp.g_penalty[k].as_slice(), nx + nu);
         }
     }
     ws.m = m;
+}
+
+/// The penalties of a knot's soft rows (`g_penalty`, rows from `g0` in the value vector) on the sides
+/// that exist, with the slacks of hard sides cleared (a solve before may have left one there); sets
+/// `any_soft` and returns the number of complementary pairs the slacks add (lam_s s per soft side).
+fn load_soft_sides(kn: &mut Knot, g_penalty: &[f64], g0: usize) -> usize {
+    kn.soft_l.rho.fill(0.0);
+    kn.soft_u.rho.fill(0.0);
+    for (i, &rho) in g_penalty.iter().enumerate() {
+        if rho > 0.0 {
+            // a side that does not exist has no slack either
+            kn.soft_l.rho[g0 + i] = rho * kn.has_l[g0 + i];
+            kn.soft_u.rho[g0 + i] = rho * kn.has_u[g0 + i];
+        }
+    }
+    let mut pairs = 0;
+    for i in 0..kn.v.len() {
+        for side in [&mut kn.soft_l, &mut kn.soft_u] {
+            if side.rho[i] == 0.0 {
+                side.s[i] = 0.0;
+                side.lam[i] = 0.0;
+                side.ds[i] = 0.0;
+                side.dlam[i] = 0.0;
+            } else {
+                pairs += 1;
+            }
+        }
+    }
+    kn.any_soft = pairs > 0;
+    pairs
 }
 
 /// out = [x; u; C x + D u], the value-vector layout.
