@@ -5,6 +5,7 @@
 //! desktop app and Rerun load from this machine; a mesh found nowhere keeps its reference and is
 //! listed in `unresolved`, so the recorder can say that the viewer will not find it.
 use std::path::{Path, PathBuf};
+use wbmpc_core::model::find_mesh;
 
 /// The URDF text to publish and what became of its meshes.
 #[derive(Clone, Debug, PartialEq)]
@@ -74,31 +75,6 @@ pub fn resolve_meshes(text: &str, roots: &[PathBuf]) -> RobotDescription {
         resolved,
         unresolved,
     }
-}
-
-/// The file a mesh reference names: `package://P/rest` as `P/rest` under a root (or `rest`, for roots
-/// that are the package itself), a relative path under a root, an absolute path or `file://` as is.
-fn find_mesh(reference: &str, roots: &[PathBuf]) -> Option<PathBuf> {
-    if let Some(p) = reference.strip_prefix("file://") {
-        return Path::new(p).is_file().then(|| PathBuf::from(p));
-    }
-    let rel = match reference.strip_prefix("package://") {
-        Some(r) => r,
-        None if Path::new(reference).is_absolute() => {
-            return Path::new(reference)
-                .is_file()
-                .then(|| PathBuf::from(reference))
-        }
-        None => reference,
-    };
-    let without_package = rel.split_once('/').map(|(_, r)| r);
-    roots
-        .iter()
-        .flat_map(|root| {
-            std::iter::once(root.join(rel)).chain(without_package.map(|r| root.join(r)))
-        })
-        .find(|p| p.is_file())
-        .and_then(|p| p.canonicalize().ok())
 }
 
 #[cfg(test)]

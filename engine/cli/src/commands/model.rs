@@ -54,9 +54,10 @@ fn propose(name_or_path: &str) -> Result<()> {
         .parent()
         .unwrap_or(std::path::Path::new("."))
         .join(urdf);
-    let shapes = wbmpc_core::model::propose_collision_shapes(&urdf_path)?;
+    let shapes =
+        wbmpc_core::model::propose_collision_shapes(&urdf_path, &crate::recording::mesh_search())?;
     println!(
-        "# collision shapes proposed from {} ({} shapes; each covers its URDF primitive: check and tighten,\n\
+        "# collision shapes proposed from {} ({} shapes; each covers its URDF geometry: check and tighten,\n\
          # then replace the robot file's collision shapes with them; `wbmpc model --check` tests the result)",
         urdf_path.display(),
         shapes.len()

@@ -6,13 +6,17 @@ mod error;
 mod findings;
 mod kinematics;
 mod link_groups;
+mod mesh;
 mod robot;
 mod robot_file;
 pub mod urdf;
 
-pub use collision_proposal::{proposals_toml, propose_collision_shapes, ProposedShape};
+pub use collision_proposal::{
+    covering_shape, proposals_toml, propose_collision_shapes, ProposedShape,
+};
 pub use collision_shapes::{SampledLinkPair, CIRCLES_MIGRATION};
 pub use dynamics::Rk4Workspace;
+pub use mesh::{find_mesh, mesh_vertices};
 
 /// How far past a joint's limit a state may lie, rad: measured states the engine accepts from a
 /// simulator (whose limits are soft), and the references it sends (the plan starts at the measured
