@@ -411,6 +411,31 @@ fn every_bad_value_exits_2_naming_its_flag() {
 }
 
 #[test]
+fn a_simulator_that_dies_mid_run_exits_3_with_metrics_written() {
+    let dir = tmp("pyb-dies");
+    let mut run = start(&["reach", "--sim", "pybullet"], &dir);
+    run.first_tick();
+    std::thread::sleep(Duration::from_millis(500));
+    let sims = run.children();
+    assert_eq!(sims.len(), 1, "one simulator child: {sims:?}");
+    let killed = std::process::Command::new("kill")
+        .args(["-KILL", &sims[0].to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(killed);
+    let (exit, _) = run.exit(Duration::from_secs(30));
+    assert_eq!(exit, Some(3), "the environment failed: {:#?}", run.seen);
+    let m = metrics(&dir);
+    assert!(
+        m["end_reason"].as_str().unwrap().starts_with("sim_error"),
+        "{}",
+        m["end_reason"]
+    );
+    assert_eq!(m["success"], false);
+}
+
+#[test]
 fn an_unwritable_run_folder_or_a_simulator_that_cannot_start_exits_3_before_the_run() {
     let dir = tmp("env");
     std::fs::create_dir_all(&dir).unwrap();

@@ -104,3 +104,15 @@ pub fn interrupted(signal: usize) -> u8 {
         n => u8::try_from(128 + n).unwrap_or(INTERRUPTED_SIGINT),
     }
 }
+
+/// The exit code of a closed-loop run (`wbmpc run`, `wbmpc ros2`) that ended with `metrics`, `signal`
+/// being the stop signal it received, if any: interrupted, success, the simulator or robot link
+/// failing under it (`end_reason` "sim_error: ..."; the environment, 3), else failed.
+pub fn of_run(metrics: &wbmpc_runtime::RunMetrics, signal: Option<usize>) -> u8 {
+    match signal {
+        Some(signal) if metrics.end_reason.starts_with("interrupted") => interrupted(signal),
+        _ if metrics.success => SUCCESS,
+        _ if metrics.end_reason.starts_with("sim_error") => ENVIRONMENT,
+        _ => JOB_FAILED,
+    }
+}

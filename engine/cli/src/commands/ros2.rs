@@ -153,12 +153,7 @@ pub fn run(a: &Ros2Args) -> Result<u8> {
     if let Some(w) = &stats.watchdog_stop {
         println!("  ros2 watchdog: {w}");
     }
-    let m = &outcome.metrics;
-    Ok(match stop.requested() {
-        Some(signal) if m.end_reason.starts_with("interrupted") => crate::exit::interrupted(signal),
-        _ if m.success => crate::exit::SUCCESS,
-        _ => crate::exit::JOB_FAILED,
-    })
+    Ok(crate::exit::of_run(&outcome.metrics, stop.requested()))
 }
 
 /// `wbmpc ros2-robot`: serves until SIGINT / SIGTERM or --max-duration-s, then prints its figures as

@@ -865,17 +865,13 @@ pub fn print_outcome(m: &wbmpc_runtime::RunMetrics, out_dir: &Path) {
     println!("run folder: {}", out_dir.display());
 }
 
-/// `wbmpc run`: its exit code (`crate::exit`): 0 success, 1 failed, 130 / 143 interrupted.
+/// `wbmpc run`: its exit code (`crate::exit::of_run`): 0 success, 1 failed, 3 the simulator failed,
+/// 130 / 143 interrupted.
 pub fn run(args: &RunArgs) -> Result<u8> {
     let stop = stop_on_signals()?;
     let (outcome, out_dir) = run_until(args, Some(stop.clone()), false)?;
     print_outcome(&outcome.metrics, &out_dir);
-    let m = &outcome.metrics;
-    Ok(match stop.requested() {
-        Some(signal) if m.end_reason.starts_with("interrupted") => crate::exit::interrupted(signal),
-        _ if m.success => crate::exit::SUCCESS,
-        _ => crate::exit::JOB_FAILED,
-    })
+    Ok(crate::exit::of_run(&outcome.metrics, stop.requested()))
 }
 
 /// The summary line's figures: only those the run has (no EE task: no EE error; a run without a
