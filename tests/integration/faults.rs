@@ -205,6 +205,8 @@ fn assert_interrupted_cleanly(dir: &Path, signal: &str) {
     assert_eq!(m["end_reason"], format!("interrupted: {signal}"));
     let notes = m["diagnostics"].to_string();
     assert!(notes.contains("safe stop: at rest"), "{notes}");
+    // the braking after the signal is the run's, not a failed solve
+    assert_eq!(m["solver_failures"], 0, "{m}");
     let mcap = read_mcap(&dir.join("run.mcap"), true);
     assert_eq!(mcap["footer"], true, "{mcap}");
     assert_eq!(mcap["joint_states"], m["ticks"], "{mcap} vs {m}");

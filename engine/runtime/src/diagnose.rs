@@ -4,7 +4,11 @@
 //! QP ill-conditioned), `what_holds` when a stage times out (the collision margins and joint limits
 //! the robot rests against, else the tasks whose costs balance the stage's EE task).
 use crate::collision::CollisionWorld;
-use nalgebra::DVector;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
+use nalgebra::{DMatrix, DVector, Vector3};
 use wbmpc_core::collision::{CollisionRows, PairRef};
 use wbmpc_core::model::{KinematicsData, RobotModel};
 use wbmpc_core::ocp::problem::RobotBounds;
@@ -44,6 +48,7 @@ pub fn likely_causes(
             other,
             distance,
             margin,
+            ..
         } = pair;
         causes.push(if distance < 0.0 {
             format!(
@@ -120,6 +125,8 @@ struct NearPair {
     distance: f64,
     /// the pair's margin, m
     margin: f64,
+    /// d distance / d x at the state (the constraint row's gradient)
+    gradient: DVector<f64>,
 }
 
 /// The collision pairs at `x` closer than their margin plus `slack_m`, closest first.
@@ -158,6 +165,7 @@ fn near_pairs(
                 other,
                 distance: row.distance,
                 margin: g.margin_for(row.pair),
+                gradient: row.gradient.clone(),
             }
         })
         .collect();
@@ -169,9 +177,14 @@ fn near_pairs(
 /// margins, rad for joint limits).
 const AT_BOUND: f64 = 2e-3;
 
-/// What holds the robot at `x` (a stage timed out short of its target): the collision pairs at their
-/// margin and the arm joints at their limits (within `AT_BOUND`), or, when none is, the stage's tasks
-/// with their weights at the first knot, whose costs balance each other there. One sentence.
+/// What holds the robot at `x` (a stage timed out short of its target), one sentence. The
+/// candidates are the collision pairs at their margin and the arm joints at their limits (within
+/// `AT_BOUND`). With the EE's target (world, m) it tests them: the body's best small move towards the
+/// target (`ee_progress`) with and without them. When they cost less than half of that progress,
+/// or there are none, the tasks' costs balance there, and their weights at the first knot are
+/// named; when no small move brings the EE closer at all, the posture is named (stretched out or
+/// folded); else the candidates that block the move, strongest first. Without a target, the
+/// candidates are named if there are any.
 pub fn what_holds(
     model: &RobotModel,
     collision: &CollisionWorld,
@@ -179,56 +192,198 @@ pub fn what_holds(
     task_names: &[String],
     x: &DVector<f64>,
     kin: &mut KinematicsData,
+    ee_target: Option<Vector3<f64>>,
 ) -> String {
     if x.len() != model.nx() || x.iter().any(|v| !v.is_finite()) {
         return "the measured state is not usable".to_string();
     }
-    let mut held = Vec::new();
+    // (what, a): the candidate keeps a^T dx >= 0 for a state step dx
+    let mut held: Vec<(String, DVector<f64>)> = Vec::new();
     for p in near_pairs(model, collision, x, kin, AT_BOUND) {
-        held.push(format!(
-            "{} {:.1} mm from {} (margin {:.1} mm)",
-            p.what,
-            p.distance * 1e3,
-            p.other,
-            p.margin * 1e3
+        held.push((
+            format!(
+                "{} {:.1} mm from {} (margin {:.1} mm)",
+                p.what,
+                p.distance * 1e3,
+                p.other,
+                p.margin * 1e3
+            ),
+            p.gradient,
         ));
     }
     let bounds = RobotBounds::of(model);
+    let unit = |i: usize, sign: f64| {
+        let mut a = DVector::zeros(model.nx());
+        a[i] = sign;
+        a
+    };
     for (j, joint) in model.arm_joints().iter().enumerate() {
         let q = x[3 + j];
+        let limit = |side: &str, at: f64| {
+            format!(
+                "{} at its {side} limit ({q:.3} rad, limit {at:.3} rad less the margin {} rad)",
+                joint.name,
+                model.position_margin()
+            )
+        };
         if q <= bounds.q_lo[j] + AT_BOUND {
-            held.push(format!(
-                "{} at its lower limit ({q:.3} rad, limit {:.3} rad less the margin {} rad)",
-                joint.name,
-                joint.lower,
-                model.position_margin()
-            ));
+            held.push((limit("lower", joint.lower), unit(3 + j, 1.0)));
         } else if q >= bounds.q_hi[j] - AT_BOUND {
-            held.push(format!(
-                "{} at its upper limit ({q:.3} rad, limit {:.3} rad less the margin {} rad)",
-                joint.name,
-                joint.upper,
-                model.position_margin()
-            ));
+            held.push((limit("upper", joint.upper), unit(3 + j, -1.0)));
         }
     }
-    if !held.is_empty() {
-        return format!("held by {}", held.join("; "));
+    let names = |items: &[&(String, DVector<f64>)]| {
+        items
+            .iter()
+            .map(|(w, _)| w.as_str())
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+    let all: Vec<&(String, DVector<f64>)> = held.iter().collect();
+    let rows: Vec<DVector<f64>> = held.iter().map(|(_, a)| a.clone()).collect();
+    match ee_target.and_then(|t| ee_progress(model, x, kin, t, &rows)) {
+        Some(p) if p.free_m < MIN_PROGRESS_M => {
+            let at = if held.is_empty() {
+                String::new()
+            } else {
+                format!(" (at their bounds: {})", names(&all))
+            };
+            format!(
+                "no small move of the body brings the EE closer: the arm is stretched out or folded \
+                 towards its reference{at}"
+            )
+        }
+        Some(p) if p.kept_m >= 0.5 * p.free_m => {
+            let also = if held.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " (at its bound: {}; but the rest of the body could still move the EE closer)",
+                    names(&all)
+                )
+            };
+            costs_balance(params, task_names, &also)
+        }
+        Some(p) => {
+            // the candidates that bind in the kept move, strongest first
+            let top = p.duals.iter().cloned().fold(0.0, f64::max);
+            let mut binding: Vec<(f64, &(String, DVector<f64>))> = p
+                .duals
+                .iter()
+                .zip(&held)
+                .filter(|(z, _)| **z > 1e-3 * top)
+                .map(|(z, h)| (*z, h))
+                .collect();
+            binding.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let binding: Vec<_> = binding.into_iter().map(|(_, h)| h).collect();
+            format!(
+                "held by {}",
+                names(if binding.is_empty() { &all } else { &binding })
+            )
+        }
+        None if !held.is_empty() => format!("held by {}", names(&all)),
+        None => costs_balance(params, task_names, ""),
     }
+}
+
+/// Below this the EE cannot get closer by a small move (2 % of the move), m.
+const MIN_PROGRESS_M: f64 = 1e-3;
+/// The small move of `ee_progress`: at most this much per state entry (m, rad).
+const SMALL_MOVE: f64 = 0.05;
+
+/// How much closer to `target` the EE gets, to first order, by the best state step dx of at most
+/// `SMALL_MOVE` per entry: freely (`free_m`) and keeping a^T dx >= 0 for each of `rows` (`kept_m`,
+/// with the rows' multipliers in `duals`). None when the small QP (Clarabel) does not solve.
+struct Progress {
+    free_m: f64,
+    kept_m: f64,
+    duals: Vec<f64>,
+}
+
+fn ee_progress(
+    model: &RobotModel,
+    x: &DVector<f64>,
+    kin: &mut KinematicsData,
+    target: Vector3<f64>,
+    rows: &[DVector<f64>],
+) -> Option<Progress> {
+    let nx = model.nx();
+    let mut jac = DMatrix::zeros(6, nx);
+    let pose = model.ee_jacobian(x.as_slice(), kin, &mut jac);
+    let e = target - pose.translation.vector;
+    let j = jac.rows(0, 3).into_owned();
+    let moved = |keep: &[DVector<f64>]| -> Option<(f64, Vec<f64>)> {
+        // min |J dx - e|^2 (+ a small ridge) s.t. -a^T dx <= 0 for the kept rows, |dx_i| <= SMALL_MOVE
+        let h = 2.0 * (j.transpose() * &j + DMatrix::identity(nx, nx) * 1e-9);
+        let q: Vec<f64> = (-2.0 * j.transpose() * e).iter().cloned().collect();
+        let p_rows: Vec<Vec<f64>> = (0..nx)
+            .map(|r| {
+                (0..nx)
+                    .map(|c| if c >= r { h[(r, c)] } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let mut a_rows: Vec<Vec<f64>> = keep
+            .iter()
+            .map(|a| a.iter().map(|v| -v).collect())
+            .collect();
+        let mut b = vec![0.0; keep.len()];
+        for i in 0..nx {
+            for sign in [1.0, -1.0] {
+                let mut r = vec![0.0; nx];
+                r[i] = sign;
+                a_rows.push(r);
+                b.push(SMALL_MOVE);
+            }
+        }
+        let p = CscMatrix::from(p_rows.iter().map(|r| r.iter()));
+        let a = CscMatrix::from(a_rows.iter().map(|r| r.iter()));
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .build()
+            .ok()?;
+        let cones = [NonnegativeConeT(b.len())];
+        let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).ok()?;
+        solver.solve();
+        if !matches!(
+            solver.solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ) {
+            return None;
+        }
+        let dx = DVector::from_column_slice(&solver.solution.x);
+        let closer = e.norm() - (&j * dx - e).norm();
+        Some((closer, solver.solution.z[..keep.len()].to_vec()))
+    };
+    let (free_m, _) = moved(&[])?;
+    let (kept_m, duals) = moved(rows)?;
+    Some(Progress {
+        free_m,
+        kept_m,
+        duals,
+    })
+}
+
+/// "no collision margin or joint limit holds it`also`: the tasks' costs balance there (weights ...)".
+fn costs_balance(params: &HorizonParams, task_names: &[String], also: &str) -> String {
     let w = &params.weights;
-    let weighted: Vec<String> = (0..w.n_tasks())
+    let mut weighted: Vec<String> = (0..w.n_tasks())
         .filter_map(|i| {
             let v = *w.row(TaskId(i)).first()?;
             (v > 0.0).then(|| format!("'{}' {v}", task_names.get(i).map_or("?", |s| s.as_str())))
         })
         .collect();
+    if let Some(m) = params.manipulability_weight.first().filter(|m| **m > 0.0) {
+        weighted.push(format!("manipulability {m}"));
+    }
     if weighted.is_empty() {
-        return "no collision margin or joint limit holds it, and no task has a weight at the first knot"
-            .to_string();
+        return format!(
+            "no collision margin or joint limit holds it{also}, and no task has a weight at the first knot"
+        );
     }
     format!(
-        "no collision margin or joint limit holds it: the tasks' costs balance there (weights {}); a \
-         higher weight on the task that falls short moves it closer",
+        "no collision margin or joint limit holds it{also}: the tasks' costs balance there (weights \
+         {}); the weight of the task that falls short against the others' decides how close it gets",
         weighted.join(", ")
     )
 }
@@ -334,7 +489,15 @@ size_m = [0.2, 3.0, 2.0]
                 hi = x[0];
             }
         }
-        let held = what_holds(&model, &collision, s.params(), s.task_names(), &x, &mut kin);
+        let held = what_holds(
+            &model,
+            &collision,
+            s.params(),
+            s.task_names(),
+            &x,
+            &mut kin,
+            None,
+        );
         assert!(held.starts_with("held by "), "{held}");
         assert!(held.contains("from 'wall' (margin 5.0 mm)"), "{held}");
         assert!(!held.contains("limit"), "{held}");
@@ -342,7 +505,15 @@ size_m = [0.2, 3.0, 2.0]
         x[0] -= 0.05;
         let bounds = RobotBounds::of(&model);
         x[3 + 3] = bounds.q_lo[3];
-        let held = what_holds(&model, &collision, s.params(), s.task_names(), &x, &mut kin);
+        let held = what_holds(
+            &model,
+            &collision,
+            s.params(),
+            s.task_names(),
+            &x,
+            &mut kin,
+            None,
+        );
         assert!(!held.contains("'wall'"), "{held}");
         assert!(held.contains("panda_joint4 at its lower limit"), "{held}");
         // nothing binding: the weighted tasks are named (once a tick has set the weights)
@@ -358,6 +529,7 @@ size_m = [0.2, 3.0, 2.0]
             s.task_names(),
             &model.default_state(),
             &mut kin,
+            None,
         );
         assert!(
             none.ends_with("no task has a weight at the first knot"),
@@ -376,6 +548,7 @@ size_m = [0.2, 3.0, 2.0]
             s.task_names(),
             &model.default_state(),
             &mut kin,
+            None,
         );
         assert!(
             free.starts_with("no collision margin or joint limit"),
@@ -383,6 +556,106 @@ size_m = [0.2, 3.0, 2.0]
         );
         let first = s.task_names().first().expect("a task");
         assert!(free.contains(&format!("'{first}'")), "{free}");
+    }
+
+    /// With the EE's target, what_holds tells a margin that blocks the way from one the rest of the
+    /// body can move around.
+    #[test]
+    fn what_holds_tests_the_candidates_against_the_way_to_the_target() {
+        let model = panda();
+        let text = r#"
+format = 1
+name = "walled"
+[[boxes]]
+name = "wall"
+center_xy_m = [1.5, 0.0]
+size_m = [0.2, 3.0, 2.0]
+"#;
+        let world = World::from_toml_str(text, std::path::Path::new("walled.toml")).expect("world");
+        let s = session(&model, &world);
+        let collision = CollisionWorld::of_world(&world);
+        let mut kin = KinematicsData::new(&model);
+        let bounds = RobotBounds::of(&model);
+        let ee = |x: &DVector<f64>, kin: &mut KinematicsData| {
+            let mut jac = DMatrix::zeros(6, model.nx());
+            model
+                .ee_jacobian(x.as_slice(), kin, &mut jac)
+                .translation
+                .vector
+        };
+        // the base moved up to the wall's margin (bisection on x), the arm as `arm`
+        let at_wall = |arm: &[f64], kin: &mut KinematicsData| {
+            let mut x = model.default_state();
+            for (j, q) in arm.iter().enumerate() {
+                x[3 + j] = q.clamp(bounds.q_lo[j], bounds.q_hi[j]);
+            }
+            let margin = model.collision().margin_m;
+            let mut probe = CollisionWorld::of_world(&world);
+            let (mut lo, mut hi) = (-1.0, 1.4);
+            for _ in 0..60 {
+                x[0] = 0.5 * (lo + hi);
+                if probe.clearance(&model, &x, kin).0 > margin + 1e-3 {
+                    lo = x[0];
+                } else {
+                    hi = x[0];
+                }
+            }
+            x
+        };
+        let held = |x: &DVector<f64>, target: Vector3<f64>, kin: &mut KinematicsData| {
+            what_holds(
+                &model,
+                &collision,
+                s.params(),
+                s.task_names(),
+                x,
+                kin,
+                Some(target),
+            )
+        };
+        // the ready pose at the wall, a target 10 cm to the side: the arm can move there, so the
+        // wall's margin is not what holds it
+        let ready: Vec<f64> = model.default_state().as_slice()[3..].to_vec();
+        let x = at_wall(&ready, &mut kin);
+        let side = ee(&x, &mut kin) + Vector3::new(0.0, 0.1, 0.0);
+        let m = held(&x, side, &mut kin);
+        assert!(
+            m.starts_with("no collision margin or joint limit holds it (at its bound: base_link"),
+            "{m}"
+        );
+        assert!(
+            m.contains("from 'wall'") && m.contains("could still move the EE closer"),
+            "{m}"
+        );
+        // without the target the margin is all it can name
+        let m = what_holds(
+            &model,
+            &collision,
+            s.params(),
+            s.task_names(),
+            &x,
+            &mut kin,
+            None,
+        );
+        assert!(m.starts_with("held by base_link"), "{m}");
+        // the arm stretched out forward (joint 2 at 90 degrees, the elbow straight), a target 30 cm
+        // further on through the wall: only the base could take the EE there, and the wall holds it
+        let mut forward = vec![0.0; ready.len()];
+        forward[1] = std::f64::consts::FRAC_PI_2;
+        forward[3] = 0.0;
+        forward[5] = std::f64::consts::FRAC_PI_2;
+        let x = at_wall(&forward, &mut kin);
+        let ahead = ee(&x, &mut kin) + Vector3::new(0.3, 0.0, 0.0);
+        let m = held(&x, ahead, &mut kin);
+        assert!(
+            m.starts_with("held by ") && m.contains("from 'wall'"),
+            "{m}"
+        );
+        // 1 m back from the wall, the same target 1.3 m ahead: the wall holds nothing
+        let mut back = x.clone();
+        back[0] -= 1.0;
+        let m = held(&back, ahead, &mut kin);
+        assert!(!m.contains("'wall'"), "{m}");
     }
 
     /// Regression: a robot that started inside a box got "QP primalinfeasible" and no cause.

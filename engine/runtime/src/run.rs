@@ -326,11 +326,41 @@ pub fn run_to_end(
             d.within_time
         ));
     }
+    // the same for contacts no stage allows, in a run without the door's own contact check
+    if metrics.door.is_none() && metrics.success && metrics.unintended_contacts > 0 {
+        metrics.success = false;
+        metrics
+            .diagnostics
+            .push(unintended_contacts_note(&metrics.unintended_contact_spans));
+    }
     Ok(RunOutcome {
         metrics,
         records,
         task_names: session.task_names().to_vec(),
     })
+}
+
+/// The diagnostic of a run that finished but touched what no stage allows: the first three contact
+/// spans, and how to allow a contact that is meant.
+fn unintended_contacts_note(spans: &[crate::door::ContactSpan]) -> String {
+    let mut parts: Vec<String> = spans
+        .iter()
+        .take(3)
+        .map(|s| {
+            format!(
+                "{} against {} in stage '{}' (t = {:.2}-{:.2} s, {} ticks)",
+                s.robot_link, s.other, s.stage, s.first_s, s.last_s, s.ticks
+            )
+        })
+        .collect();
+    if spans.len() > 3 {
+        parts.push(format!("{} more", spans.len() - 3));
+    }
+    format!(
+        "the behaviour finished but the robot touched what no stage allows: {} (a contact that is meant \
+         needs allow_contact in its stage)",
+        parts.join("; ")
+    )
 }
 
 /// Paces a run to wall-clock time (`RunOptions::realtime`), the safe stop's braking included.
@@ -685,6 +715,59 @@ mod tests {
             "every braking tick is handed to the host"
         );
         assert!(out.metrics.duration_s < 1.5, "{}", out.metrics.duration_s);
+    }
+
+    /// The kinematic robot, reporting its base against a box named 'crate' in steps 5-19.
+    struct Bumping {
+        inner: KinematicSim,
+        steps: usize,
+    }
+
+    impl SimBackend for Bumping {
+        fn name(&self) -> &'static str {
+            "bumping"
+        }
+        fn reset(&mut self, x0: &DVector<f64>) -> Result<Measurement, SimError> {
+            self.inner.reset(x0)
+        }
+        fn step(&mut self, cmd: &Command, dt: f64) -> Result<Measurement, SimError> {
+            self.steps += 1;
+            let mut m = self.inner.step(cmd, dt)?;
+            if (5..20).contains(&self.steps) {
+                m.contacts.push(wbmpc_core::measurement::Contact {
+                    robot_link: "base_link".into(),
+                    other: "crate/base".into(),
+                    normal_force_n: 12.0,
+                });
+            }
+            Ok(m)
+        }
+    }
+
+    #[test]
+    fn a_run_that_finishes_after_an_unintended_contact_fails_and_names_it() {
+        let model = panda();
+        let mut session = reach(&model);
+        let mut sim = Bumping {
+            inner: KinematicSim::new(model.clone(), 10),
+            steps: 0,
+        };
+        let out =
+            run_to_end(&mut session, &mut sim, RunOptions::default(), &mut |_| {}).expect("run");
+        assert_eq!(out.metrics.end_reason, "finished");
+        assert_eq!(out.metrics.unintended_contacts, 1);
+        assert!(!out.metrics.success);
+        let note = out.metrics.diagnostics.join("\n");
+        assert!(
+            note.contains("the robot touched what no stage allows: base_link against crate/base"),
+            "{note}"
+        );
+        // the same run without the contact succeeds
+        let mut session = reach(&model);
+        let mut sim = KinematicSim::new(model.clone(), 10);
+        let out =
+            run_to_end(&mut session, &mut sim, RunOptions::default(), &mut |_| {}).expect("run");
+        assert!(out.metrics.success, "{:?}", out.metrics.diagnostics);
     }
 
     #[test]

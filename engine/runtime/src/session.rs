@@ -419,10 +419,22 @@ impl Session {
                         &self.task_names,
                         &self.measured.x,
                         &mut self.kin,
+                        self.source.ee_reference().map(|r| r.translation.vector),
                     );
-                    let short = short.map_or(String::new(), |d| {
-                        format!(", the EE {:.1} cm from its reference", d * 1e2)
-                    });
+                    let base_short = base_reference(&self.params)
+                        .map(|[bx, by]| (bx - self.measured.x[0]).hypot(by - self.measured.x[1]));
+                    let short = match (short, base_short) {
+                        (Some(e), Some(b)) => format!(
+                            ", the EE {:.1} cm and the base {:.1} cm from their references",
+                            e * 1e2,
+                            b * 1e2
+                        ),
+                        (Some(e), None) => format!(", the EE {:.1} cm from its reference", e * 1e2),
+                        (None, Some(b)) => {
+                            format!(", the base {:.1} cm from its reference", b * 1e2)
+                        }
+                        (None, None) => String::new(),
+                    };
                     diagnostics.push(Diagnostic {
                         t,
                         level: Level::Warning,

@@ -843,8 +843,15 @@ pub fn print_outcome(m: &wbmpc_runtime::RunMetrics, out_dir: &Path) {
             d.within_time
         );
     }
-    for d in m.diagnostics.iter().take(5) {
+    const NOTES_SHOWN: usize = 5;
+    for d in m.diagnostics.iter().take(NOTES_SHOWN) {
         println!("  note: {d}");
+    }
+    if m.diagnostics.len() > NOTES_SHOWN {
+        println!(
+            "  ({} more notes in metrics.json's diagnostics)",
+            m.diagnostics.len() - NOTES_SHOWN
+        );
     }
     if let Some(r) = &m.recording {
         for (what, s) in r.as_object().into_iter().flatten() {
@@ -908,6 +915,15 @@ fn summary_figures(m: &wbmpc_runtime::RunMetrics) -> String {
         ));
     }
     parts.push(format!("solver failures {}", m.solver_failures));
+    if m.collision_clearance_min_m.is_finite() {
+        parts.push(format!(
+            "collision clearance min {:.4} m",
+            m.collision_clearance_min_m
+        ));
+    }
+    if m.unintended_contacts > 0 {
+        parts.push(format!("unintended contacts {}", m.unintended_contacts));
+    }
     parts.join(", ")
 }
 

@@ -50,10 +50,12 @@ pub fn mesh_vertices(path: &Path, scale: Vector3<f64>) -> Result<Vec<Point3<f64>
                 .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
                 .collect()
         }
-        other => return Err(format!(
+        other => {
+            return Err(format!(
             "meshes of type '.{other}' are not read (STL and OBJ are): convert it, or write the \
                  link's shapes by hand"
-        )),
+        ))
+        }
     };
     if raw.is_empty() {
         return Err("the mesh has no vertices".to_string());
