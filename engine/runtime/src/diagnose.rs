@@ -460,11 +460,8 @@ size_m = [0.6, 0.6, 0.5]
         assert!(free.is_empty(), "{free:?}");
     }
 
-    /// A stage that times out names what holds the robot: the base at its margin from a wall, a
-    /// joint at its limit; with neither, the tasks and weights that balance each other.
-    #[test]
-    fn what_holds_the_robot_names_the_margin_the_limit_or_the_weights() {
-        let model = panda();
+    /// A wall 0.2 m thick, 2 m tall, across the way 1.5 m ahead of the start.
+    fn walled() -> World {
         let text = r#"
 format = 1
 name = "walled"
@@ -473,22 +470,39 @@ name = "wall"
 center_xy_m = [1.5, 0.0]
 size_m = [0.2, 3.0, 2.0]
 "#;
-        let world = World::from_toml_str(text, std::path::Path::new("walled.toml")).expect("world");
-        let s = session(&model, &world);
-        let mut collision = CollisionWorld::of_world(&world);
-        let mut kin = KinematicsData::new(&model);
-        // drive the base forward until its clearance is 1 mm over the margin (bisection on x)
+        World::from_toml_str(text, std::path::Path::new("walled.toml")).expect("world")
+    }
+
+    /// Drive the base of `x` forward until its clearance is 1 mm over the margin (bisection on x).
+    fn to_margin(
+        model: &RobotModel,
+        collision: &mut CollisionWorld,
+        x: &mut DVector<f64>,
+        kin: &mut KinematicsData,
+    ) {
         let margin = model.collision().margin_m;
         let (mut lo, mut hi) = (-1.0, 1.4);
-        let mut x = model.default_state();
         for _ in 0..60 {
             x[0] = 0.5 * (lo + hi);
-            if collision.clearance(&model, &x, &mut kin).0 > margin + 1e-3 {
+            if collision.clearance(model, x, kin).0 > margin + 1e-3 {
                 lo = x[0];
             } else {
                 hi = x[0];
             }
         }
+    }
+
+    /// A stage that times out names what holds the robot: the base at its margin from a wall, a
+    /// joint at its limit; with neither, the tasks and weights that balance each other.
+    #[test]
+    fn what_holds_the_robot_names_the_margin_the_limit_or_the_weights() {
+        let model = panda();
+        let world = walled();
+        let s = session(&model, &world);
+        let mut collision = CollisionWorld::of_world(&world);
+        let mut kin = KinematicsData::new(&model);
+        let mut x = model.default_state();
+        to_margin(&model, &mut collision, &mut x, &mut kin);
         let held = what_holds(
             &model,
             &collision,
@@ -563,15 +577,7 @@ size_m = [0.2, 3.0, 2.0]
     #[test]
     fn what_holds_tests_the_candidates_against_the_way_to_the_target() {
         let model = panda();
-        let text = r#"
-format = 1
-name = "walled"
-[[boxes]]
-name = "wall"
-center_xy_m = [1.5, 0.0]
-size_m = [0.2, 3.0, 2.0]
-"#;
-        let world = World::from_toml_str(text, std::path::Path::new("walled.toml")).expect("world");
+        let world = walled();
         let s = session(&model, &world);
         let collision = CollisionWorld::of_world(&world);
         let mut kin = KinematicsData::new(&model);
@@ -589,17 +595,7 @@ size_m = [0.2, 3.0, 2.0]
             for (j, q) in arm.iter().enumerate() {
                 x[3 + j] = q.clamp(bounds.q_lo[j], bounds.q_hi[j]);
             }
-            let margin = model.collision().margin_m;
-            let mut probe = CollisionWorld::of_world(&world);
-            let (mut lo, mut hi) = (-1.0, 1.4);
-            for _ in 0..60 {
-                x[0] = 0.5 * (lo + hi);
-                if probe.clearance(&model, &x, kin).0 > margin + 1e-3 {
-                    lo = x[0];
-                } else {
-                    hi = x[0];
-                }
-            }
+            to_margin(&model, &mut CollisionWorld::of_world(&world), &mut x, kin);
             x
         };
         let held = |x: &DVector<f64>, target: Vector3<f64>, kin: &mut KinematicsData| {
