@@ -16,7 +16,9 @@ fn reach_via_approach(target, distance, seconds, weight) {
     ee_pose(hold().line_to(pre, seconds * 0.6).line_to(target, seconds * 0.4)).weight(weight)
 }
 
-/// Hold the EE pose measured when the stage starts.  e.g. `arm::hold_pose(100.0)`
+/// Hold the EE pose measured when the stage starts, in the world: a base that drives pulls against
+/// it (to carry the EE with the base, `ee_pose(hold().in_base())`; to keep the arm still, `posture_hold()`).
+/// e.g. `arm::hold_pose(100.0)`
 fn hold_pose(weight) {
     ee_pose(hold()).weight(weight)
 }
@@ -39,7 +41,8 @@ fn retract(weight) {
 }
 
 /// Keep the arm's joints near its ready posture, at a weight low enough to leave the EE task almost
-/// untouched (a posture task named `joint_centre`, Q = 10 I). With an EE task alone the 7-DoF arm
+/// untouched away from the edge of the arm's reach (a posture task named `joint_centre`, Q = 10 I;
+/// near full stretch it pulls the EE back by centimetres: lower it, or raise the EE task's weight). With an EE task alone the 7-DoF arm
 /// drifts along its self-motion toward joint limits; this resolves the redundancy towards the ready
 /// posture. A retracting stage does not need it (`arm::retract` pulls to the same posture, harder).
 /// e.g. `arm::centre(0.02)`

@@ -349,3 +349,36 @@ pick"#,
         "closest approach to A, B: {closest:?} m"
     );
 }
+
+/// The stdlib's way to a pose on a diff-drive base: `base::drive_to` in one stage, `base::turn_to` in
+/// the next, reaches a goal whose yaw is 90 degrees off the direction of travel (`drive_to_pose`,
+/// turning while it drives, does not: a new user's trial).
+#[test]
+fn a_diff_drive_base_drives_to_a_pose_then_turns_with_the_stdlib() {
+    let p = project();
+    let robot = p.robot("panda-diffdrive").unwrap();
+    let world = p.world("empty").unwrap();
+    let file = behaviour(
+        "drive-then-turn",
+        r#"import "base" as base;
+let b = behaviour("drive_then_turn");
+b.stage("drive", #{ end_when: base_error_below(0.02), timeout: 12.0, on_timeout: "abort",
+    tasks: [posture_hold().weight(1.0), base::drive_to(vec2(1.5, 0.0), 5.0, 50.0)] });
+b.stage("turn", #{ duration: 5.0, tasks: [posture_hold().weight(1.0)] + base::turn_to(deg(90), 3.0, 50.0) });
+b"#,
+    );
+    let plan = p.compile(&file, &robot, &world).unwrap();
+    let mut session =
+        Session::new(robot.clone(), &world, plan, SessionSettings::default()).unwrap();
+    let mut sim = KinematicSim::new(robot, 10);
+    let mut last = Vec::new();
+    let out = run_to_end(&mut session, &mut sim, RunOptions::default(), &mut |r| {
+        last = r.x.clone()
+    })
+    .unwrap();
+    assert!(out.metrics.success, "{:?}", out.metrics.diagnostics);
+    let (dx, dy) = (last[0] - 1.5, last[1]);
+    assert!(dx.hypot(dy) < 0.03, "base at ({}, {})", last[0], last[1]);
+    let yaw_err = (last[2] - std::f64::consts::FRAC_PI_2).abs();
+    assert!(yaw_err < 0.03, "heading {} rad", last[2]);
+}

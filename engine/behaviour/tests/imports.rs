@@ -184,10 +184,16 @@ fn an_error_raised_in_a_library_function_names_the_call_site() {
     let dir = temp_dir("libcall");
     let p = write(&dir, "main.rhai", "import \"arm\" as arm;\nlet b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 1, tasks: [arm::hold_pose(-1.0)] });\nb\n");
     let e = engine().compile_file(&p).unwrap_err();
+    // the line of hold_pose's body in the stdlib
+    let arm = std::fs::read_to_string(root().join("stdlib/arm.rhai")).unwrap();
+    let line = 2 + arm
+        .lines()
+        .position(|l| l.starts_with("fn hold_pose("))
+        .expect("hold_pose in stdlib/arm.rhai");
     assert_eq!(
         e.to_string(),
         format!(
-            "{}:21:21: weight of task 'ee_pose' is -1: it must be finite and >= 0 (in 'hold_pose' called at {}:3:43)",
+            "{}:{line}:21: weight of task 'ee_pose' is -1: it must be finite and >= 0 (in 'hold_pose' called at {}:3:43)",
             root().join("stdlib/arm.rhai").display(),
             p.display()
         )

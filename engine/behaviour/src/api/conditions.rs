@@ -38,7 +38,8 @@ pub(crate) mod conditions {
         })
     }
     /// The EE is within `m` (and `rad`) of the stage's moving EE reference now (how well it follows
-    /// its track, e.g. to abort a wipe that falls behind).
+    /// its track). Negated in `end_when`, it ends a wipe that falls behind early; the stage then ends
+    /// as any other (the run goes on to the next stage and can still succeed).
     /// ```rhai
     /// end_when: negate(tracking_error_below(0.05))
     /// ```

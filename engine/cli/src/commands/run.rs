@@ -20,7 +20,8 @@ const PROGRESS_EVERY_S: f64 = 10.0;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum SimChoice {
-    /// the engine's own kinematic model, integrated exactly (no physics, no Python)
+    /// the engine's own kinematic model, integrated exactly (no physics, no Python; world objects
+    /// such as a door stay where the world file puts them, and no contacts are reported)
     Kinematic,
     /// pybullet in a child process (1 kHz physics, joint controllers inside the sim)
     Pybullet,
@@ -59,7 +60,7 @@ pub struct RunArgs {
     /// baseline's own (IkWbcSettings::task_gain)
     #[arg(long, value_name = "PER_S", allow_hyphen_values = true)]
     pub ik_gain: Option<f64>,
-    /// run folder (default runs/<behaviour>-<unix time>)
+    /// run folder (default runs/<behaviour>-<unix time> under the project root)
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// built-in reach: EE position target x,y,z in m (world frame)
