@@ -56,6 +56,12 @@ fn an_arm_commanded_into_its_own_base_stops_short() {
         clearance > -0.005,
         "self-collision: two shapes {clearance} m into each other"
     );
+    // the closest pair is the robot's own, named with its margin
+    let pair = m["collision_clearance_min_pair"].as_str().unwrap();
+    assert!(
+        pair.contains(" and the robot's own ") && pair.contains(", margin "),
+        "{pair}"
+    );
     assert!(
         clearance < 0.05,
         "the arm never came near the base ({clearance} m)"

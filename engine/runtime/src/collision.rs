@@ -95,6 +95,18 @@ impl CollisionWorld {
             .unwrap_or_else(|| format!("obstacle {i}"))
     }
 
+    /// The two sides of `pair` in words: the robot's shape ("panda_link6[1]") and the obstacle in
+    /// quotes ("'table'") or the robot's other shape ("the robot's own panda_hand[0]").
+    pub fn pair_names(&self, model: &RobotModel, pair: PairRef) -> (String, String) {
+        let g = model.collision();
+        match pair {
+            PairRef::World { shape, solid } => {
+                (g.label(shape), format!("'{}'", self.obstacle_name(solid)))
+            }
+            PairRef::Robot { a, b } => (g.label(a), format!("the robot's own {}", g.label(b))),
+        }
+    }
+
     /// The number of obstacles the constraints see now.
     pub fn n_obstacles(&self) -> usize {
         self.obstacles.len()

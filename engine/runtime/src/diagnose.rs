@@ -9,7 +9,7 @@ use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
 };
 use nalgebra::{DMatrix, DVector, Vector3};
-use wbmpc_core::collision::{CollisionRows, PairRef};
+use wbmpc_core::collision::CollisionRows;
 use wbmpc_core::model::{KinematicsData, RobotModel};
 use wbmpc_core::ocp::problem::RobotBounds;
 use wbmpc_core::ocp::{HorizonParams, TaskId};
@@ -153,13 +153,7 @@ fn near_pairs(
         .iter()
         .filter(|r| r.distance < g.margin_for(r.pair) + slack_m)
         .map(|row| {
-            let (what, other) = match row.pair {
-                PairRef::World { shape, solid } => (
-                    g.label(shape),
-                    format!("'{}'", collision.obstacle_name(solid)),
-                ),
-                PairRef::Robot { a, b } => (g.label(a), format!("the robot's own {}", g.label(b))),
-            };
+            let (what, other) = collision.pair_names(model, row.pair);
             NearPair {
                 what,
                 other,

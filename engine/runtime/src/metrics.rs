@@ -157,6 +157,9 @@ pub struct RunMetrics {
     /// smallest signed distance between the robot's collision shapes and the obstacles the
     /// constraints saw, or between two of its self-checked shapes (3-D), m
     pub collision_clearance_min_m: f64,
+    /// the pair at `collision_clearance_min_m` (its first tick) and its margin, e.g.
+    /// "panda_link2[0] and the robot's own panda_link4[0], margin 0 m"
+    pub collision_clearance_min_pair: String,
     /// contact events (robot against the world or itself, reported by the simulator) that no stage
     /// allows (`contacts::ContactTracker`); 0 in a simulator without contacts
     pub unintended_contacts: usize,
@@ -264,6 +267,7 @@ pub struct RunTally {
     joint_limit_violation: f64,
     base_speed_max: f64,
     clearance_min: f64,
+    clearance_min_pair: String,
     chatter: usize,
     /// the commanded controls of the two ticks before the last one observed (for the chatter)
     previous_u: [Vec<f64>; 2],
@@ -294,6 +298,7 @@ impl RunTally {
             joint_limit_violation: 0.0,
             base_speed_max: 0.0,
             clearance_min: f64::INFINITY,
+            clearance_min_pair: String::new(),
             chatter: 0,
             previous_u: [Vec::new(), Vec::new()],
             base_limit: 0,
@@ -362,7 +367,10 @@ impl RunTally {
             }
         }
         self.base_speed_max = self.base_speed_max.max(r.base_speed_mps);
-        self.clearance_min = self.clearance_min.min(r.clearance_m);
+        if r.clearance_m < self.clearance_min {
+            self.clearance_min = r.clearance_m;
+            self.clearance_min_pair.clone_from(&r.clearance_pair);
+        }
         let [before, last] = &self.previous_u;
         if !before.is_empty() && is_chatter(before, last, &r.u, self.n_base_u) {
             self.chatter += 1;
@@ -432,6 +440,7 @@ impl RunTally {
             },
             base_speed_max_mps: self.base_speed_max,
             collision_clearance_min_m: self.clearance_min,
+            collision_clearance_min_pair: self.clearance_min_pair.clone(),
             // filled by `run_to_end` from its `ContactTracker`
             unintended_contacts: 0,
             unintended_contact_spans: Vec::new(),

@@ -538,7 +538,13 @@ impl Session {
             .model
             .manipulability(&m.x.as_slice()[3..], 0.0, &mut self.kin);
         r.base_speed_mps = base_speed;
-        r.clearance_m = self.collision.clearance(&self.model, &m.x, &mut self.kin).0;
+        let (clearance, pair) = self.collision.clearance(&self.model, &m.x, &mut self.kin);
+        r.clearance_m = clearance;
+        r.clearance_pair = pair.map_or_else(String::new, |pair| {
+            let (a, b) = self.collision.pair_names(&self.model, pair);
+            let margin = self.model.collision().margin_for(pair);
+            format!("{a} and {b}, margin {margin} m")
+        });
         r.prepare_ms = prepare_ms;
         r.feedback_ms = feedback_ms;
         r.solve_ms =

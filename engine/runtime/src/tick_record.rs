@@ -86,6 +86,9 @@ pub struct TickRecord {
     /// smallest distance between the robot's collision shapes and the world's obstacles, m (+inf
     /// without obstacles)
     pub clearance_m: f64,
+    /// the pair at `clearance_m` and its margin, e.g. "base_link[0] and 'table', margin 0.005 m"
+    /// (empty without one)
+    pub clearance_pair: String,
     /// preparation (sampling and linearising) of this tick, before the measurement, ms
     pub prepare_ms: f64,
     /// measurement to command: the QP at the measured state and the command, ms
@@ -134,6 +137,7 @@ impl Default for TickRecord {
             manipulability: f64::NAN,
             base_speed_mps: 0.0,
             clearance_m: f64::INFINITY,
+            clearance_pair: String::new(),
             prepare_ms: 0.0,
             feedback_ms: 0.0,
             solve_ms: 0.0,

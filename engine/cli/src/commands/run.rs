@@ -918,8 +918,8 @@ fn summary_figures(m: &wbmpc_runtime::RunMetrics) -> String {
     parts.push(format!("solver failures {}", m.solver_failures));
     if m.collision_clearance_min_m.is_finite() {
         parts.push(format!(
-            "collision clearance min {:.4} m",
-            m.collision_clearance_min_m
+            "collision clearance min {:.4} m ({})",
+            m.collision_clearance_min_m, m.collision_clearance_min_pair
         ));
     }
     if m.unintended_contacts > 0 {
