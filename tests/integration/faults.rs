@@ -312,6 +312,15 @@ fn a_second_sigint_exits_at_once_and_the_mcap_keeps_all_but_its_last_second() {
         "ticks to {last_t} s of {reached_s} s: {mcap}"
     );
     assert_eq!(mcap["footer"], false, "killed before the footer: {mcap}");
+    // wbmpc's own reader shows what was written, and says that the file ends early
+    let out = wbmpc()
+        .arg("replay")
+        .arg(dir.join("run.mcap"))
+        .output()
+        .unwrap();
+    let text = crate::common::output_text(&out);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("the recording ends early"), "{text}");
 }
 
 /// The disk fills up mid-run: files may not grow past 300 kB (`ulimit -f`, with SIGXFSZ ignored so

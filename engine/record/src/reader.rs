@@ -34,6 +34,9 @@ pub struct Recording {
     pub format: u64,
     /// the URDF, transforms, world and plans (format 2; empty before)
     pub scene: crate::scene_figure::RecordedScene,
+    /// why the file ends before its end (a run killed mid-write: the messages up to the last whole
+    /// chunk are read), None for a whole file
+    pub truncated: Option<String>,
 }
 
 fn num(v: &Value) -> f64 {
@@ -73,8 +76,21 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
     let mut ticks: BTreeMap<u64, TickRecord> = BTreeMap::new();
     let mut rec = Recording::default();
     let mut has_info = false;
+    let mut read = 0usize;
     for m in stream {
-        let m = m.map_err(|e| rerr(e.to_string()))?;
+        let m = match m {
+            Ok(m) => m,
+            // a file cut off mid-write (a run killed): keep what came before
+            Err(e) if read > 0 => {
+                rec.truncated = Some(format!(
+                    "the recording ends early ({e}) after {read} messages: a run killed while \
+                     writing it; what came before is read"
+                ));
+                break;
+            }
+            Err(e) => return Err(rerr(e.to_string())),
+        };
+        read += 1;
         let topic = m.channel.topic.as_str();
         let schema_name = m
             .channel
@@ -255,6 +271,12 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
                 }
             }
         }
+    }
+    if rec.truncated.is_none() && read > 0 && !buf.ends_with(mcap::MAGIC) {
+        rec.truncated = Some(format!(
+            "the recording ends early (no footer) after {read} messages: a run killed while \
+             writing it; what came before is read"
+        ));
     }
     if !has_info {
         return Err(rerr(

@@ -72,6 +72,9 @@ pub fn resolve_recording(input: &Path) -> Result<PathBuf> {
 pub fn run(args: &PlotArgs) -> Result<()> {
     let file = resolve_recording(&args.input)?;
     let rec = wbmpc_record::read_mcap(&file)?;
+    if let Some(why) = &rec.truncated {
+        eprintln!("warning: {}: {why}", file.display());
+    }
     let dir = match &args.out {
         Some(d) => d.clone(),
         None => file

@@ -36,6 +36,9 @@ fn fmt_num(v: &serde_json::Value, key: &str) -> String {
 pub fn run(args: &ReplayArgs) -> Result<()> {
     let file = resolve_recording(&args.file)?;
     let rec = wbmpc_record::read_mcap(&file)?;
+    if let Some(why) = &rec.truncated {
+        eprintln!("warning: {}: {why}", file.display());
+    }
     let d = &rec.data;
     let i = &d.info;
     let (t0, t1) = (d.ticks[0].t, d.ticks[d.ticks.len() - 1].t);
