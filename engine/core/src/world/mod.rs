@@ -394,6 +394,31 @@ mod tests {
         assert!(e.contains("finite"), "{e}");
     }
 
+    /// Units a new user got wrong, caught by name: a yaw in degrees, a size in centimetres.
+    #[test]
+    fn degrees_and_centimetres_are_refused_naming_the_unit() {
+        let table = |yaw: &str, size: &str| {
+            format!(
+                "format = 1\nname = \"t\"\n[[boxes]]\nname = \"table\"\ncenter_xy_m = [1.5, 0.0]\nsize_m = {size}\nyaw_rad = {yaw}\n"
+            )
+        };
+        let ok = World::from_toml_str(&table("1.5708", "[0.6, 1.0, 0.75]"), Path::new("t.toml"));
+        assert!(ok.is_ok(), "{ok:?}");
+        let e = err_of(&table("90", "[0.6, 1.0, 0.75]"));
+        assert!(
+            e.contains("boxes[0].yaw_rad") || e.contains("yaw_rad"),
+            "{e}"
+        );
+        assert!(e.contains("radians") && e.contains("1.5708 rad"), "{e}");
+        let e = err_of(&table("0", "[60, 100, 75]"));
+        assert!(e.contains("size_m[0]") && e.contains("in metres"), "{e}");
+        let e = err_of(&door_text().replace("initial_angle_rad = 0.0", "initial_angle_rad = 400"));
+        assert!(
+            e.contains("initial_angle_rad") && e.contains("radians"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn shape_names_match_the_shapes_index_by_index() {
         for name in ["door", "obstacles", "empty"] {

@@ -106,6 +106,9 @@ struct RawDoor {
     wall_color_rgba: [f64; 4],
 }
 
+/// The largest length or size a world file may give, m.
+const MAX_LENGTH_M: f64 = 50.0;
+
 /// Collects the first validation error with its field path.
 struct Check<'a> {
     path: &'a Path,
@@ -131,6 +134,34 @@ impl Check<'_> {
             Ok(v)
         } else {
             Err(self.err(field, format!("must be > 0, got {v}")))
+        }
+    }
+    /// A length or size, m: > 0 and at most `MAX_LENGTH_M` (a value in cm or mm is caught here).
+    fn length(&self, field: &str, v: f64) -> Result<f64, WorldError> {
+        let v = self.positive(field, v)?;
+        if v <= MAX_LENGTH_M {
+            Ok(v)
+        } else {
+            Err(self.err(
+                field,
+                format!("must be at most {MAX_LENGTH_M} m, got {v}: the world file is in metres"),
+            ))
+        }
+    }
+    /// An angle, rad: within one turn either way (a value in degrees is caught here).
+    fn angle(&self, field: &str, v: f64) -> Result<f64, WorldError> {
+        let v = self.finite(field, v)?;
+        if v.abs() <= std::f64::consts::TAU + 1e-9 {
+            Ok(v)
+        } else {
+            Err(self.err(
+                field,
+                format!(
+                    "must be an angle in radians within one turn (+-6.283), got {v}: if that is \
+                     degrees, it is {:.4} rad",
+                    v.to_radians()
+                ),
+            ))
         }
     }
     fn non_negative(&self, field: &str, v: f64) -> Result<f64, WorldError> {
@@ -193,7 +224,7 @@ impl RawWorld {
         let robot_start = match self.robot_start {
             Some(s) => RobotStart {
                 xy_m: c.xy("robot_start.xy_m", s.xy_m)?,
-                yaw_rad: c.finite("robot_start.yaw_rad", s.yaw_rad)?,
+                yaw_rad: c.angle("robot_start.yaw_rad", s.yaw_rad)?,
             },
             None => RobotStart {
                 xy_m: Vector2::zeros(),
@@ -206,12 +237,12 @@ impl RawWorld {
             let f = |k: &str| format!("boxes[{i}].{k}");
             let mut size = Vector3::zeros();
             for (j, s) in b.size_m.iter().enumerate() {
-                size[j] = c.positive(&format!("{}[{j}]", f("size_m")), *s)?;
+                size[j] = c.length(&format!("{}[{j}]", f("size_m")), *s)?;
             }
             boxes.push(BoxObject {
                 name: c.name(&f("name"), &b.name, &mut taken)?,
                 center_xy_m: c.xy(&f("center_xy_m"), b.center_xy_m)?,
-                yaw_rad: c.finite(&f("yaw_rad"), b.yaw_rad)?,
+                yaw_rad: c.angle(&f("yaw_rad"), b.yaw_rad)?,
                 size_m: size,
                 color_rgba: c.color(&f("color_rgba"), b.color_rgba)?,
             });
@@ -222,8 +253,8 @@ impl RawWorld {
             cylinders.push(CylinderObject {
                 name: c.name(&f("name"), &y.name, &mut taken)?,
                 center_xy_m: c.xy(&f("center_xy_m"), y.center_xy_m)?,
-                radius_m: c.positive(&f("radius_m"), y.radius_m)?,
-                height_m: c.positive(&f("height_m"), y.height_m)?,
+                radius_m: c.length(&f("radius_m"), y.radius_m)?,
+                height_m: c.length(&f("height_m"), y.height_m)?,
                 color_rgba: c.color(&f("color_rgba"), y.color_rgba)?,
             });
         }
@@ -263,19 +294,19 @@ impl RawDoor {
         };
         let d = Door {
             hinge_xy_m: c.xy("door.hinge_xy_m", self.hinge_xy_m)?,
-            closed_yaw_rad: c.finite("door.closed_yaw_rad", self.closed_yaw_rad)?,
+            closed_yaw_rad: c.angle("door.closed_yaw_rad", self.closed_yaw_rad)?,
             opens,
-            width_m: c.positive("door.width_m", self.width_m)?,
+            width_m: c.length("door.width_m", self.width_m)?,
             gap_m: c.non_negative("door.gap_m", self.gap_m)?,
-            thickness_m: c.positive("door.thickness_m", self.thickness_m)?,
-            height_m: c.positive("door.height_m", self.height_m)?,
+            thickness_m: c.length("door.thickness_m", self.thickness_m)?,
+            height_m: c.length("door.height_m", self.height_m)?,
             floor_clearance_m: c.non_negative("door.floor_clearance_m", self.floor_clearance_m)?,
             leaf_mass_kg: c.positive("door.leaf_mass_kg", self.leaf_mass_kg)?,
             angle_limits_rad: [
-                c.finite("door.angle_limits_rad[0]", self.angle_limits_rad[0])?,
-                c.finite("door.angle_limits_rad[1]", self.angle_limits_rad[1])?,
+                c.angle("door.angle_limits_rad[0]", self.angle_limits_rad[0])?,
+                c.angle("door.angle_limits_rad[1]", self.angle_limits_rad[1])?,
             ],
-            initial_angle_rad: c.finite("door.initial_angle_rad", self.initial_angle_rad)?,
+            initial_angle_rad: c.angle("door.initial_angle_rad", self.initial_angle_rad)?,
             closer_stiffness_nm_per_rad: c.non_negative(
                 "door.closer_stiffness_nm_per_rad",
                 self.closer_stiffness_nm_per_rad,
@@ -285,17 +316,17 @@ impl RawDoor {
                 self.closer_damping_nms_per_rad,
             )?,
             hinge_friction_nm: c.non_negative("door.hinge_friction_nm", self.hinge_friction_nm)?,
-            handle_height_m: c.positive("door.handle_height_m", self.handle_height_m)?,
-            handle_offset_m: c.positive("door.handle_offset_m", self.handle_offset_m)?,
-            handle_standoff_m: c.positive("door.handle_standoff_m", self.handle_standoff_m)?,
-            handle_radius_m: c.positive("door.handle_radius_m", self.handle_radius_m)?,
-            handle_length_m: c.positive("door.handle_length_m", self.handle_length_m)?,
-            grasp_tolerance_m: c.positive("door.grasp_tolerance_m", self.grasp_tolerance_m)?,
-            wall_thickness_m: c.positive("door.wall_thickness_m", self.wall_thickness_m)?,
-            wall_height_m: c.positive("door.wall_height_m", self.wall_height_m)?,
+            handle_height_m: c.length("door.handle_height_m", self.handle_height_m)?,
+            handle_offset_m: c.length("door.handle_offset_m", self.handle_offset_m)?,
+            handle_standoff_m: c.length("door.handle_standoff_m", self.handle_standoff_m)?,
+            handle_radius_m: c.length("door.handle_radius_m", self.handle_radius_m)?,
+            handle_length_m: c.length("door.handle_length_m", self.handle_length_m)?,
+            grasp_tolerance_m: c.length("door.grasp_tolerance_m", self.grasp_tolerance_m)?,
+            wall_thickness_m: c.length("door.wall_thickness_m", self.wall_thickness_m)?,
+            wall_height_m: c.length("door.wall_height_m", self.wall_height_m)?,
             wall_extent_m: [
-                c.positive("door.wall_extent_m[0]", self.wall_extent_m[0])?,
-                c.positive("door.wall_extent_m[1]", self.wall_extent_m[1])?,
+                c.length("door.wall_extent_m[0]", self.wall_extent_m[0])?,
+                c.length("door.wall_extent_m[1]", self.wall_extent_m[1])?,
             ],
             color_rgba: c.color("door.color_rgba", self.color_rgba)?,
             wall_color_rgba: c.color("door.wall_color_rgba", self.wall_color_rgba)?,
