@@ -476,9 +476,15 @@ pub(crate) fn build_plan(def: BehaviourDef, ctx: &ScriptContext) -> Result<Plan,
             });
         }
         check_reach(st, &stage_tasks, ctx)?;
+        let abort_when = st
+            .abort_when
+            .as_ref()
+            .map(|c| cond(c, st.key_origin("abort_when")))
+            .transpose()?;
         stages.push(Stage {
             name: st.name.clone(),
             end,
+            abort_when,
             tasks: stage_tasks,
             slot,
             on_start: st.on_start.clone(),

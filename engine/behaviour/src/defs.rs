@@ -137,6 +137,8 @@ pub struct StageDef {
     pub start: Option<StartDef>,
     pub duration: Option<f64>,
     pub until: Option<CondDef>,
+    /// ends the behaviour as failed once it holds
+    pub abort_when: Option<CondDef>,
     pub timeout: Option<f64>,
     pub on_timeout: OnTimeout,
     pub tasks: Vec<TaskDef>,

@@ -76,6 +76,8 @@ pub(crate) fn placeholder(kind: &TaskKind, n_arm: usize, n_base_u: usize) -> Tas
 pub struct Stage {
     pub name: String,
     pub end: EndRule,
+    /// once it holds, the behaviour finishes as failed (checked before `end`)
+    pub abort_when: Option<Condition>,
     pub tasks: Vec<StageTask>,
     /// per plan task: index into `tasks`, or None when the task is off in this stage
     pub(crate) slot: Vec<Option<usize>>,

@@ -56,6 +56,11 @@ pub enum StageEvent {
         stage: String,
         t: f64,
     },
+    /// a stage's `abort_when` held: the behaviour finishes as failed
+    Aborted {
+        stage: String,
+        t: f64,
+    },
     /// the last stage ended (`ok`) or a timeout aborted the behaviour (`!ok`); the runner keeps
     /// sampling the last stage so the robot holds
     BehaviourFinished {
@@ -368,6 +373,23 @@ impl PlanRunner {
             let stage = &self.active.plan.stages()[self.stage];
             let start = self.snaps[self.stage].t_start;
             let elapsed = obs.t - start;
+            // a dry run (a robot that follows its references exactly) never aborts
+            let abort = match &stage.abort_when {
+                Some(c) if !self.assume_conditions => {
+                    let at = (obs, stage, &self.snaps[..], elapsed);
+                    holds_or_report(c, at, &mut self.cond_error_reported, &mut events)
+                }
+                _ => false,
+            };
+            if abort {
+                events.push(StageEvent::Aborted {
+                    stage: stage.name.clone(),
+                    t: obs.t,
+                });
+                finish_failed(&stage.name, obs.t, &mut events);
+                self.phase = Phase::Finished { ok: false };
+                break;
+            }
             let next_start = match &stage.end {
                 EndRule::Never => None,
                 EndRule::After(d) => (obs.t > start + d).then_some(start + d),
@@ -387,19 +409,8 @@ impl PlanRunner {
                                 .iter()
                                 .all(|st| since(st.anchor) + 1e-9 >= st.reference.duration())
                     } else if elapsed >= *earliest {
-                        match eval(condition, obs, stage, &self.snaps, elapsed) {
-                            Ok(h) => h,
-                            Err(message) => {
-                                if !self.cond_error_reported {
-                                    self.cond_error_reported = true;
-                                    events.push(StageEvent::ConditionError {
-                                        stage: stage.name.clone(),
-                                        message,
-                                    });
-                                }
-                                false
-                            }
-                        }
+                        let at = (obs, stage, &self.snaps[..], elapsed);
+                        holds_or_report(condition, at, &mut self.cond_error_reported, &mut events)
                     } else {
                         false
                     };
@@ -411,14 +422,7 @@ impl PlanRunner {
                             t: obs.t,
                         });
                         if *on_timeout == OnTimeout::Abort {
-                            events.push(StageEvent::StageEnded {
-                                stage: stage.name.clone(),
-                                t: obs.t,
-                            });
-                            events.push(StageEvent::BehaviourFinished {
-                                t: obs.t,
-                                ok: false,
-                            });
+                            finish_failed(&stage.name, obs.t, &mut events);
                             self.phase = Phase::Finished { ok: false };
                             break;
                         }
@@ -877,4 +881,33 @@ fn world_joint(obs: &Observation, name: &str) -> Result<f64, String> {
         .find(|(n, _)| n == name)
         .map(|(_, v)| *v)
         .ok_or_else(|| format!("world joint '{name}' is not in the measured state"))
+}
+
+/// Whether `condition` holds at (observation, stage, stage snapshots, seconds into the stage); one
+/// that cannot be evaluated counts as false and is reported once per stage (`reported`).
+fn holds_or_report(
+    condition: &Condition,
+    (obs, stage, snaps, elapsed): (&Observation, &Stage, &[Snapshot], f64),
+    reported: &mut bool,
+    events: &mut Vec<StageEvent>,
+) -> bool {
+    eval(condition, obs, stage, snaps, elapsed).unwrap_or_else(|message| {
+        if !*reported {
+            *reported = true;
+            events.push(StageEvent::ConditionError {
+                stage: stage.name.clone(),
+                message,
+            });
+        }
+        false
+    })
+}
+
+/// The events of a behaviour that fails in `stage` at `t`: the stage ends, the behaviour finishes.
+fn finish_failed(stage: &str, t: f64, events: &mut Vec<StageEvent>) {
+    events.push(StageEvent::StageEnded {
+        stage: stage.to_string(),
+        t,
+    });
+    events.push(StageEvent::BehaviourFinished { t, ok: false });
 }

@@ -407,3 +407,41 @@ fn odd_measurements_never_panic() {
     let _ = runner.update(&obs.view());
     runner.sample(obs.t, 0.1, &obs.view(), &mut params).unwrap();
 }
+
+#[test]
+fn abort_when_ends_the_behaviour_as_failed_once_it_holds() {
+    let plan = Arc::new(compile_ok(
+        "abort_when.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"push\", #{ tasks: [ee_pose(hold())], duration: 5, abort_when: joint_above(\"door/hinge\", 0.3) });\nb.stage(\"next\", #{ tasks: [ee_pose(hold())] });\nb\n",
+    ));
+    let robot = robot();
+    let mut runner = PlanRunner::new(plan);
+    let mut obs = observation(0.0, &robot);
+    obs.world_joints = vec![("door/hinge".into(), 0.1)];
+    assert_eq!(runner.update(&obs.view()).len(), 1, "the stage starts");
+    obs.t = 1.0;
+    assert!(runner.update(&obs.view()).is_empty(), "0.1 rad: goes on");
+    obs.t = 1.5;
+    obs.world_joints = vec![("door/hinge".into(), 0.4)];
+    assert_eq!(
+        runner.update(&obs.view()),
+        vec![
+            StageEvent::Aborted {
+                stage: "push".into(),
+                t: 1.5
+            },
+            StageEvent::StageEnded {
+                stage: "push".into(),
+                t: 1.5
+            },
+            StageEvent::BehaviourFinished { t: 1.5, ok: false }
+        ]
+    );
+    assert_eq!(runner.finished(), Some(false));
+    // a misspelt value is refused at its key
+    let (_, e) = compile_err(
+        "bad.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"push\", #{ tasks: [ee_pose(hold())], duration: 5, abort_when: 3 });\nb\n",
+    );
+    assert!(e.contains("abort_when"), "{e}");
+}

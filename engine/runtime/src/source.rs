@@ -215,6 +215,11 @@ impl ParamSource for PlanSource {
                     out.push(SourceEvent::Finished { success: ok })
                 }
                 StageEvent::TimedOut { stage, t } => out.push(SourceEvent::TimedOut { stage, t }),
+                StageEvent::Aborted { stage, t } => out.push(SourceEvent::Diagnostic(Diagnostic {
+                    t,
+                    level: Level::Warning,
+                    message: format!("stage '{stage}' aborted the behaviour: its abort_when held"),
+                })),
                 StageEvent::ConditionError { stage, message } => {
                     out.push(SourceEvent::Diagnostic(Diagnostic {
                         t: obs.t,

@@ -38,10 +38,10 @@ pub(crate) mod conditions {
         })
     }
     /// The EE is within `m` (and `rad`) of the stage's moving EE reference now (how well it follows
-    /// its track). Negated in `end_when`, it ends a wipe that falls behind early; the stage then ends
-    /// as any other (the run goes on to the next stage and can still succeed).
+    /// its track). Negated in `abort_when`, it fails the behaviour when a wipe falls behind (in
+    /// `end_when` it would only end the stage early, and the run would go on).
     /// ```rhai
-    /// end_when: negate(tracking_error_below(0.05))
+    /// abort_when: negate(tracking_error_below(0.05))
     /// ```
     #[rhai_fn(name = "tracking_error_below", return_raw)]
     pub fn tracking_error_below(m: Dynamic) -> Res<Condition> {

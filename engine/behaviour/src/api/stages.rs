@@ -77,7 +77,8 @@ pub(crate) mod stages {
         })
     }
     /// Append a stage. Keys: `start` (s, or `when(...)`), `duration`, `end_when` with `timeout`,
-    /// `on_timeout` (`"next"` or `"abort"`), `tasks`, `on_start`, `on_end`, `manipulability`,
+    /// `on_timeout` (`"next"` or `"abort"`), `abort_when` (a condition that, once it holds, ends the
+    /// behaviour as failed: a grasp lost, a wipe fallen behind), `tasks`, `on_start`, `on_end`, `manipulability`,
     /// `allow_contact` (obstacle names the robot's base and gripper may touch: contact is the point; their
     /// collision constraints against these objects are left out, the arm's other links keep theirs),
     /// `reject_disturbances` (true: the MPC estimates and compensates forces that hold the
@@ -165,6 +166,7 @@ pub(crate) const STAGE_KEYS: &[&str] = &[
     "start",
     "duration",
     "end_when",
+    "abort_when",
     "timeout",
     "on_timeout",
     "tasks",
@@ -226,6 +228,9 @@ fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map
         .transpose()?;
     let until = get("end_when")
         .map(|d| cond_of(d, "end_when").map_err(|e| key_err("end_when", e)))
+        .transpose()?;
+    let abort_when = get("abort_when")
+        .map(|d| cond_of(d, "abort_when").map_err(|e| key_err("abort_when", e)))
         .transpose()?;
     let start = match get("start") {
         None => None,
@@ -362,6 +367,7 @@ fn parse_stage(session: &Session, ctx: &NativeCallContext, name: &str, map: &Map
         start,
         duration,
         until,
+        abort_when,
         timeout,
         on_timeout,
         tasks,
