@@ -153,7 +153,14 @@ pub fn run(a: &Ros2Args) -> Result<u8> {
     if let Some(w) = &stats.watchdog_stop {
         println!("  ros2 watchdog: {w}");
     }
-    Ok(crate::exit::of_run(&outcome.metrics, stop.requested()))
+    // a watchdog stop is the run failing (docs/ros2.md), not the environment: the node stopped the
+    // robot itself
+    Ok(
+        match crate::exit::of_run(&outcome.metrics, stop.requested()) {
+            crate::exit::ENVIRONMENT if stats.watchdog_stop.is_some() => crate::exit::JOB_FAILED,
+            code => code,
+        },
+    )
 }
 
 /// `wbmpc ros2-robot`: serves until SIGINT / SIGTERM or --max-duration-s, then prints its figures as
