@@ -320,7 +320,11 @@ fn a_second_sigint_exits_at_once_and_the_mcap_keeps_all_but_its_last_second() {
         .unwrap();
     let text = crate::common::output_text(&out);
     assert!(out.status.success(), "{text}");
-    assert!(text.contains("the recording ends early"), "{text}");
+    assert!(
+        text.contains("the recording is unreadable after")
+            || text.contains("the recording ends early (no footer)"),
+        "{text}"
+    );
 }
 
 /// The disk fills up mid-run: files may not grow past 300 kB (`ulimit -f`, with SIGXFSZ ignored so

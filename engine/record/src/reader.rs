@@ -83,8 +83,8 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordError> {
             // a file cut off mid-write (a run killed): keep what came before
             Err(e) if read > 0 => {
                 rec.truncated = Some(format!(
-                    "the recording ends early ({e}) after {read} messages: a run killed while \
-                     writing it; what came before is read"
+                    "the recording is unreadable after {read} messages ({e}): cut off (a run \
+                     killed while writing it) or damaged; what came before is read"
                 ));
                 break;
             }

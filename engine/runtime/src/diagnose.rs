@@ -10,7 +10,7 @@ use clarabel::solver::{
 };
 use nalgebra::{DMatrix, DVector, Vector3};
 use wbmpc_core::collision::CollisionRows;
-use wbmpc_core::model::{KinematicsData, RobotModel};
+use wbmpc_core::model::{BaseKind, KinematicsData, RobotModel};
 use wbmpc_core::ocp::problem::RobotBounds;
 use wbmpc_core::ocp::{HorizonParams, TaskId};
 
@@ -235,7 +235,11 @@ pub fn what_holds(
     };
     let all: Vec<&(String, DVector<f64>)> = held.iter().collect();
     let rows: Vec<DVector<f64>> = held.iter().map(|(_, a)| a.clone()).collect();
-    match ee_target.and_then(|t| ee_progress(model, x, kin, t, &rows)) {
+    // an EE already at its target says nothing about what holds the rest of the body
+    let progress = ee_target
+        .and_then(|t| ee_progress(model, x, kin, t, &rows))
+        .filter(|p| p.distance_m >= EE_AT_TARGET_M);
+    match progress {
         Some(p) if p.free_m < MIN_PROGRESS_M => {
             let at = if held.is_empty() {
                 String::new()
@@ -280,15 +284,20 @@ pub fn what_holds(
     }
 }
 
+/// Closer than this to its target, the EE is there (what holds the robot is not the EE's way), m.
+const EE_AT_TARGET_M: f64 = 5e-3;
 /// Below this the EE cannot get closer by a small move (2 % of the move), m.
 const MIN_PROGRESS_M: f64 = 1e-3;
 /// The small move of `ee_progress`: at most this much per state entry (m, rad).
 const SMALL_MOVE: f64 = 0.05;
 
 /// How much closer to `target` the EE gets, to first order, by the best state step dx of at most
-/// `SMALL_MOVE` per entry: freely (`free_m`) and keeping a^T dx >= 0 for each of `rows` (`kept_m`,
-/// with the rows' multipliers in `duals`). None when the small QP (Clarabel) does not solve.
+/// `SMALL_MOVE` per entry (a diff-drive base moving along its heading only): freely (`free_m`) and
+/// keeping a^T dx >= 0 for each of `rows` (`kept_m`, with the rows' multipliers in `duals`). None
+/// when the small QP (Clarabel) does not solve.
 struct Progress {
+    /// the EE's distance to the target, m
+    distance_m: f64,
     free_m: f64,
     kept_m: f64,
     duals: Vec<f64>,
@@ -322,6 +331,16 @@ fn ee_progress(
             .map(|a| a.iter().map(|v| -v).collect())
             .collect();
         let mut b = vec![0.0; keep.len()];
+        if matches!(model.base(), BaseKind::DiffDrive { .. }) {
+            // no sideways step: -sin(theta) dx + cos(theta) dy = 0, as two inequalities
+            let (s, c) = x[2].sin_cos();
+            for sign in [1.0, -1.0] {
+                let mut r = vec![0.0; nx];
+                (r[0], r[1]) = (-sign * s, sign * c);
+                a_rows.push(r);
+                b.push(0.0);
+            }
+        }
         for i in 0..nx {
             for sign in [1.0, -1.0] {
                 let mut r = vec![0.0; nx];
@@ -352,6 +371,7 @@ fn ee_progress(
     let (free_m, _) = moved(&[])?;
     let (kept_m, duals) = moved(rows)?;
     Some(Progress {
+        distance_m: e.norm(),
         free_m,
         kept_m,
         duals,
@@ -645,7 +665,16 @@ size_m = [0.2, 3.0, 2.0]
         let mut back = x.clone();
         back[0] -= 1.0;
         let m = held(&back, ahead, &mut kin);
-        assert!(!m.contains("'wall'"), "{m}");
+        assert!(
+            m.starts_with("no collision margin or joint limit holds it"),
+            "the base can drive on: {m}"
+        );
+        // an EE at its target: the candidates are named as they are
+        let m = held(&x, ee(&x, &mut kin), &mut kin);
+        assert!(
+            m.starts_with("held by ") && m.contains("from 'wall'"),
+            "{m}"
+        );
     }
 
     /// Regression: a robot that started inside a box got "QP primalinfeasible" and no cause.

@@ -147,9 +147,9 @@ pub struct RunMetrics {
     /// ticks whose QP ran out of its budget at an iterate not good enough (status `max_iterations` or
     /// `max_time`): the controller held its plan (these count in `solver_failures` too)
     pub qp_budget_held_ticks: usize,
-    /// ticks whose controller attempted a QP and did not track its answer (it held its plan, braked
-    /// or stood after a safe stop of its own); the run's safe stop after a signal or a simulator
-    /// fault is not counted
+    /// ticks whose controller did not track a fresh answer (a failed solve or linearisation, a
+    /// refused state: it held its plan, braked or stood after a safe stop of its own); the run's
+    /// safe stop after a signal or a simulator fault is not counted
     pub solver_failures: usize,
     pub ee_position_error_m: MaxFinal,
     pub manipulability: MinMeanFinal,
@@ -318,9 +318,8 @@ impl RunTally {
     /// Add one tick's record.
     pub fn observe(&mut self, r: &TickRecord) {
         self.ticks += 1;
-        // a tick of the run's own safe stop (a signal, a simulator fault) attempts no QP: not a
-        // solver failure
-        if r.mode != ControlMode::Tracking && r.qp_status.is_some() {
+        // the run's own safe stop (a signal, a simulator fault) is not a solver failure
+        if r.mode != ControlMode::Tracking && !r.run_stop {
             self.not_tracking += 1;
         }
         self.solve_ms.push(r.solve_ms);

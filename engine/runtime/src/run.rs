@@ -532,6 +532,7 @@ impl SafeStop {
                     ControlMode::Stopped
                 };
                 r.qp_status = None;
+                r.run_stop = true;
                 r.predicted_x.clear();
                 r.contacts.clone_from(&meas.contacts);
                 r.world_joints.clone_from(&meas.world_joints);

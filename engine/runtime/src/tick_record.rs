@@ -104,6 +104,8 @@ pub struct TickRecord {
     /// None when no QP was attempted (a safe stop, a refused state)
     pub qp_status: Option<QpStatus>,
     pub mode: ControlMode,
+    /// a tick of the run's own safe stop (after a signal or a simulator fault): no controller ran
+    pub run_stop: bool,
     pub stage: String,
     /// the active plan's content hash (empty for sources without plans)
     pub plan_version: String,
@@ -146,6 +148,7 @@ impl Default for TickRecord {
             lm_damping: 0.0,
             qp_status: None,
             mode: ControlMode::Tracking,
+            run_stop: false,
             stage: String::new(),
             plan_version: String::new(),
             world_joints: Vec::new(),

@@ -60,11 +60,15 @@ pub fn mesh_vertices(path: &Path, scale: Vector3<f64>) -> Result<Vec<Point3<f64>
     if raw.is_empty() {
         return Err("the mesh has no vertices".to_string());
     }
-    if raw.iter().flatten().any(|v| !v.is_finite()) {
-        return Err("the mesh has a vertex that is not a finite number".to_string());
-    }
-    Ok(raw
+    let scaled: Vec<Point3<f64>> = raw
         .into_iter()
         .map(|[x, y, z]| Point3::new(x * scale.x, y * scale.y, z * scale.z))
-        .collect())
+        .collect();
+    if scaled.iter().any(|p| p.iter().any(|v| !v.is_finite())) {
+        return Err(format!(
+            "a vertex is not a finite number (scale {} {} {})",
+            scale.x, scale.y, scale.z
+        ));
+    }
+    Ok(scaled)
 }

@@ -405,10 +405,7 @@ mod tests {
         let ok = World::from_toml_str(&table("1.5708", "[0.6, 1.0, 0.75]"), Path::new("t.toml"));
         assert!(ok.is_ok(), "{ok:?}");
         let e = err_of(&table("90", "[0.6, 1.0, 0.75]"));
-        assert!(
-            e.contains("boxes[0].yaw_rad") || e.contains("yaw_rad"),
-            "{e}"
-        );
+        assert!(e.contains("boxes[0].yaw_rad"), "{e}");
         assert!(e.contains("radians") && e.contains("1.5708 rad"), "{e}");
         let e = err_of(&table("0", "[60, 100, 75]"));
         assert!(e.contains("size_m[0]") && e.contains("in metres"), "{e}");

@@ -295,8 +295,9 @@ impl SparseCols {
         self.ptr.push(0);
         for m in [b, a] {
             // column-major storage: one contiguous run per column
-            for col in m.as_slice().chunks_exact(m.nrows().max(1)) {
-                for (r, &v) in col.iter().enumerate() {
+            let (rows, data) = (m.nrows(), m.as_slice());
+            for j in 0..m.ncols() {
+                for (r, &v) in data[j * rows..(j + 1) * rows].iter().enumerate() {
                     if v != 0.0 {
                         self.row.push(r);
                         self.val.push(v);
