@@ -221,3 +221,48 @@ fn seed_and_set_refuse_what_they_cannot_apply() {
     assert!(err.contains("REACH_X is a number"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Ctrl-C during a sweep: the runs that finished keep their summary, the command says what is left.
+#[test]
+fn an_interrupted_sweep_writes_the_summary_of_what_finished() {
+    use std::io::BufRead;
+    let (dir, world, behaviour) = setup("interrupted");
+    let out = dir.join("sweep");
+    let mut args = sweep_args(&behaviour, &world, &out);
+    let seeds = args.iter().position(|a| a == "--seeds").unwrap();
+    args[seeds + 1] = "12".into();
+    let jobs = args.iter().position(|a| a == "--jobs").unwrap();
+    args[jobs + 1] = "1".into();
+    let mut child = wbmpc()
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut seen = Vec::new();
+    for line in std::io::BufReader::new(stderr).lines() {
+        let line = line.unwrap();
+        let done = line.contains("[sweep]") && line.contains("1 of 12 done");
+        seen.push(line);
+        if done {
+            let ok = std::process::Command::new("kill")
+                .args(["-INT", &child.id().to_string()])
+                .status()
+                .unwrap()
+                .success();
+            assert!(ok);
+        }
+    }
+    let status = child.wait().unwrap();
+    let said = seen.join("\n");
+    assert_eq!(status.code(), Some(3), "{said}");
+    assert!(
+        said.contains("the sweep was interrupted: the summary holds the"),
+        "{said}"
+    );
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 13, "{csv}");
+    assert!(csv.contains("true"), "a finished run: {csv}");
+    assert!(csv.contains("not run"), "the runs left: {csv}");
+}

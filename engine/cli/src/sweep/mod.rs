@@ -207,11 +207,12 @@ pub fn run(args: &SweepArgs) -> Result<bool> {
         return Ok(true);
     }
     let started = Instant::now();
+    let mut interrupted = false;
     if !args.summarize_only {
         let workers = args
             .jobs
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        run_local(&runs, workers, Duration::from_secs_f64(timeout_s))?;
+        interrupted = run_local(&runs, workers, Duration::from_secs_f64(timeout_s))?;
     }
     let rows: Vec<summary::Row> = runs.iter().map(|r| summary::row_of(&r.row)).collect();
     let wall = (!args.summarize_only).then(|| started.elapsed().as_secs_f64());
@@ -222,11 +223,21 @@ pub fn run(args: &SweepArgs) -> Result<bool> {
         out.join("summary.md").display(),
         out.join("summary.csv").display()
     );
+    if interrupted {
+        // the summary of what finished is written first: an interrupted sweep keeps its results
+        bail!(crate::exit::EnvironmentError(format!(
+            "the sweep was interrupted: the summary holds the {} of {} runs that finished; start \
+             the same command again to run what is left",
+            rows.iter().filter(|r| r.success.is_some()).count(),
+            rows.len()
+        )));
+    }
     Ok(rows.iter().all(|r| r.success == Some(true)))
 }
 
-/// The local pool with a progress bar (a line per run when stderr is not a terminal).
-fn run_local(runs: &[PlannedRun], workers: usize, timeout: Duration) -> Result<()> {
+/// The local pool with a progress bar (a line per run when stderr is not a terminal); true when a
+/// signal interrupted it.
+fn run_local(runs: &[PlannedRun], workers: usize, timeout: Duration) -> Result<bool> {
     let jobs: Vec<Job> = runs.iter().map(|r| r.job.clone()).collect();
     let bar = indicatif::ProgressBar::new(jobs.len() as u64);
     bar.set_style(
@@ -292,12 +303,7 @@ fn run_local(runs: &[PlannedRun], workers: usize, timeout: Duration) -> Result<(
     };
     pool::run_pool(&jobs, workers, timeout, &stop, &on_done);
     bar.finish();
-    if stop.load(Ordering::SeqCst) {
-        bail!(crate::exit::EnvironmentError(
-            "the sweep was interrupted; start the same command again to run what is left".into()
-        ));
-    }
-    Ok(())
+    Ok(stop.load(Ordering::SeqCst))
 }
 
 #[cfg(test)]
