@@ -533,6 +533,13 @@ pub fn prepare_out_dir(args: &RunArgs) -> Result<PathBuf> {
             e,
         )
     })?;
+    if out_dir.join("metrics.json").is_file() {
+        tracing::warn!(
+            "the run folder {flag}{} already holds a run: its metrics.json and recording are \
+             replaced, files this run does not write stay",
+            out_dir.display()
+        );
+    }
     let probe = out_dir.join(".wbmpc-write-test");
     std::fs::write(&probe, b"probe")
         .and_then(|()| std::fs::remove_file(&probe))
