@@ -530,6 +530,15 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
         let at = t.origin.clone();
         for (time, pose) in track.keypoints() {
             let p = pose.translation.vector;
+            if p.z < -FLOOR_TOLERANCE_M {
+                return Err(validation(
+                    at.clone(),
+                    format!(
+                        "keypoint ({:.3}, {:.3}, {:.3}) at {} s in stage '{}' is below the floor (z = 0): the EE cannot go there",
+                        p.x, p.y, p.z, short(time), st.name
+                    ),
+                ));
+            }
             let dz = p.z - shoulder.z;
             if dz.abs() > robot.reach_m {
                 return Err(validation(
@@ -568,6 +577,9 @@ fn check_reach(st: &StageDef, tasks: &[StageTask], ctx: &ScriptContext) -> Resul
     }
     Ok(())
 }
+
+/// How far below the floor an EE keypoint may lie (rounding), m.
+const FLOOR_TOLERANCE_M: f64 = 1e-3;
 
 /// Base-relative EE keypoints are checked against the reach sphere itself: the base moves with them.
 fn check_reach_in_base(

@@ -226,6 +226,12 @@ fn keypoint_out_of_reach() {
         "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 3, tasks: [\n    ee_position(vec3(3.0, 0, 0.7)),\n    base_position(hold(vec2(0, 0)))] });\nb\n",
         ":3:5: keypoint (3.000, 0.000, 0.700) at 0 s in stage 'a' is out of reach: 3.000 m from the base reference (0.000, 0.000); the arm reaches 1.091 m there",
     );
+    // under the floor (a sign slip): not a place the EE can go
+    check(
+        "floor.rhai",
+        "let b = behaviour(\"x\");\nb.stage(\"a\", #{ duration: 3, tasks: [\n    ee_position(vec3(0.8, 0, -0.2))] });\nb\n",
+        ":3:5: keypoint (0.800, 0.000, -0.200) at 0 s in stage 'a' is below the floor (z = 0): the EE cannot go there",
+    );
 }
 
 #[test]
