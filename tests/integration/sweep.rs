@@ -219,6 +219,21 @@ fn seed_and_set_refuse_what_they_cannot_apply() {
     let (code, err) = run(&["--set", "REACH_X=far", "--world", world.to_str().unwrap()]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("REACH_X is a number"), "{err}");
+    // `wbmpc ros2` takes --set as `wbmpc run` does (checked before it looks for the robot)
+    let o = wbmpc()
+        .args([
+            "ros2",
+            behaviour.to_str().unwrap(),
+            "--set",
+            "REACH_Y=1",
+            "--out",
+        ])
+        .arg(dir.join("ros2"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("no top-level constant REACH_Y"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -43,6 +43,9 @@ pub struct Ros2Args {
     /// do not record run.mcap
     #[arg(long)]
     pub no_record: bool,
+    /// replace a top-level constant of the behaviour file, as `wbmpc run --set` (repeatable)
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = crate::commands::run::parse_set)]
+    pub set: Vec<(String, String)>,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -92,6 +95,7 @@ pub fn run(a: &Ros2Args) -> Result<u8> {
         out: a.out.clone(),
         max_duration_s: a.max_duration_s,
         no_record: a.no_record,
+        set: a.set.clone(),
         ..RunArgs::default()
     };
     check_numeric_flags(&args)?;

@@ -43,7 +43,7 @@ pub(crate) fn findings(
         out.push(finding(
             "sim.arm_kp",
             "not given: the simulator derives the arm gains from the link inertias at the ready pose \
-             (docs/robots.md; its hello message lists them as arm_gains)",
+             (docs/robots.md; the rule is default_arm_gains in sim/wbmpc_sim/physics.py)",
         ));
     }
     if file.sim.caster_links.is_none() {
