@@ -5,7 +5,7 @@
 //! desktop app and Rerun load from this machine; a mesh found nowhere keeps its reference and is
 //! listed in `unresolved`, so the recorder can say that the viewer will not find it.
 use std::path::{Path, PathBuf};
-use wbmpc_core::model::find_mesh;
+use wbmpc_core::model::{find_mesh, mesh_roots};
 
 /// The URDF text to publish and what became of its meshes.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,13 +23,7 @@ pub fn robot_description(
     search: &[PathBuf],
 ) -> std::io::Result<RobotDescription> {
     let text = std::fs::read_to_string(urdf_path)?;
-    let mut roots: Vec<PathBuf> = urdf_path
-        .parent()
-        .map(Path::to_path_buf)
-        .into_iter()
-        .collect();
-    roots.extend(search.iter().cloned());
-    Ok(resolve_meshes(&text, &roots))
+    Ok(resolve_meshes(&text, &mesh_roots(urdf_path, search)))
 }
 
 /// `text` with the `filename="..."` of every `<mesh>` element resolved against `roots`.

@@ -315,17 +315,19 @@ fn ee_progress(
     let pose = model.ee_jacobian(x.as_slice(), kin, &mut jac);
     let e = target - pose.translation.vector;
     let j = jac.rows(0, 3).into_owned();
+    // min |J dx - e|^2 (+ a small ridge) s.t. -a^T dx <= 0 for the kept rows, |dx_i| <= SMALL_MOVE:
+    // the objective (P upper triangular, q) is the same with and without the rows
+    let h = 2.0 * (j.transpose() * &j + DMatrix::identity(nx, nx) * 1e-9);
+    let q: Vec<f64> = (-2.0 * j.transpose() * e).iter().cloned().collect();
+    let p_rows: Vec<Vec<f64>> = (0..nx)
+        .map(|r| {
+            (0..nx)
+                .map(|c| if c >= r { h[(r, c)] } else { 0.0 })
+                .collect()
+        })
+        .collect();
+    let p = CscMatrix::from(p_rows.iter().map(|r| r.iter()));
     let moved = |keep: &[DVector<f64>]| -> Option<(f64, Vec<f64>)> {
-        // min |J dx - e|^2 (+ a small ridge) s.t. -a^T dx <= 0 for the kept rows, |dx_i| <= SMALL_MOVE
-        let h = 2.0 * (j.transpose() * &j + DMatrix::identity(nx, nx) * 1e-9);
-        let q: Vec<f64> = (-2.0 * j.transpose() * e).iter().cloned().collect();
-        let p_rows: Vec<Vec<f64>> = (0..nx)
-            .map(|r| {
-                (0..nx)
-                    .map(|c| if c >= r { h[(r, c)] } else { 0.0 })
-                    .collect()
-            })
-            .collect();
         let mut a_rows: Vec<Vec<f64>> = keep
             .iter()
             .map(|a| a.iter().map(|v| -v).collect())
@@ -349,7 +351,6 @@ fn ee_progress(
                 b.push(SMALL_MOVE);
             }
         }
-        let p = CscMatrix::from(p_rows.iter().map(|r| r.iter()));
         let a = CscMatrix::from(a_rows.iter().map(|r| r.iter()));
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
@@ -415,17 +416,17 @@ mod tests {
         Arc::new(RobotModel::resolve("panda-diffdrive", &robots).expect("robot"))
     }
 
+    /// A world of one box `name` on the floor at `center_xy_m`, of `size_m`.
+    fn one_box(name: &str, center_xy_m: [f64; 2], size_m: [f64; 3]) -> World {
+        let text = format!(
+            "format = 1\nname = \"one_box\"\n[[boxes]]\nname = \"{name}\"\ncenter_xy_m = {center_xy_m:?}\nsize_m = {size_m:?}\n"
+        );
+        World::from_toml_str(&text, std::path::Path::new("one_box.toml")).expect("world")
+    }
+
     /// A crate over the robot's start (the base at the origin).
     fn crate_at_start() -> World {
-        let text = r#"
-format = 1
-name = "boxed"
-[[boxes]]
-name = "crate"
-center_xy_m = [0.0, 0.0]
-size_m = [0.6, 0.6, 0.5]
-"#;
-        World::from_toml_str(text, std::path::Path::new("boxed.toml")).expect("world")
+        one_box("crate", [0.0, 0.0], [0.6, 0.6, 0.5])
     }
 
     fn session(model: &Arc<RobotModel>, world: &World) -> Session {
@@ -476,15 +477,7 @@ size_m = [0.6, 0.6, 0.5]
 
     /// A wall 0.2 m thick, 2 m tall, across the way 1.5 m ahead of the start.
     fn walled() -> World {
-        let text = r#"
-format = 1
-name = "walled"
-[[boxes]]
-name = "wall"
-center_xy_m = [1.5, 0.0]
-size_m = [0.2, 3.0, 2.0]
-"#;
-        World::from_toml_str(text, std::path::Path::new("walled.toml")).expect("world")
+        one_box("wall", [1.5, 0.0], [0.2, 3.0, 2.0])
     }
 
     /// Drive the base of `x` forward until its clearance is 1 mm over the margin (bisection on x).

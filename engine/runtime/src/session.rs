@@ -408,10 +408,8 @@ impl Session {
                 }
                 SourceEvent::Diagnostic(d) => diagnostics.push(d),
                 SourceEvent::TimedOut { stage, t } => {
-                    let short = self
-                        .source
-                        .ee_reference()
-                        .map(|r| (r.translation.vector - world_from_ee.translation.vector).norm());
+                    let ee_target = self.source.ee_reference().map(|r| r.translation.vector);
+                    let short = ee_target.map(|p| (p - world_from_ee.translation.vector).norm());
                     let held = crate::diagnose::what_holds(
                         &self.model,
                         &self.collision,
@@ -419,7 +417,7 @@ impl Session {
                         &self.task_names,
                         &self.measured.x,
                         &mut self.kin,
-                        self.source.ee_reference().map(|r| r.translation.vector),
+                        ee_target,
                     );
                     let base_short = base_reference(&self.params)
                         .map(|[bx, by]| (bx - self.measured.x[0]).hypot(by - self.measured.x[1]));

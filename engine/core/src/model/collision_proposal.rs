@@ -6,7 +6,7 @@
 //! mesh that cannot be found or read gets a capsule along the link's bone (link origin to child
 //! joint) with a guessed radius, marked to check.
 use super::error::ModelError;
-use super::mesh::{find_mesh, mesh_vertices};
+use super::mesh::{self, find_mesh, mesh_vertices};
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -35,12 +35,7 @@ pub fn propose_collision_shapes(
         .map_err(|e| ModelError::new(urdf_path, format!("cannot read file: {e}")))?;
     let robot = urdf_rs::read_from_string(&text)
         .map_err(|e| ModelError::new(urdf_path, format!("not a valid URDF: {e}")))?;
-    let mut roots: Vec<PathBuf> = urdf_path
-        .parent()
-        .map(Path::to_path_buf)
-        .into_iter()
-        .collect();
-    roots.extend(mesh_roots.iter().cloned());
+    let roots = mesh::mesh_roots(urdf_path, mesh_roots);
     let mut out = Vec::new();
     for link in &robot.links {
         for c in &link.collision {

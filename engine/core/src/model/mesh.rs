@@ -3,6 +3,16 @@
 use nalgebra::{Point3, Vector3};
 use std::path::{Path, PathBuf};
 
+/// Where a URDF's meshes are looked for: its own folder, then `search`.
+pub fn mesh_roots(urdf_path: &Path, search: &[PathBuf]) -> Vec<PathBuf> {
+    urdf_path
+        .parent()
+        .map(Path::to_path_buf)
+        .into_iter()
+        .chain(search.iter().cloned())
+        .collect()
+}
+
 /// The file a mesh reference names: `package://P/rest` as `P/rest` under a root (or `rest`, for roots
 /// that are the package itself), a relative path under a root, an absolute path or `file://` as is.
 pub fn find_mesh(reference: &str, roots: &[PathBuf]) -> Option<PathBuf> {

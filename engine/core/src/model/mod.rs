@@ -16,7 +16,7 @@ pub use collision_proposal::{
 };
 pub use collision_shapes::{SampledLinkPair, CIRCLES_MIGRATION};
 pub use dynamics::Rk4Workspace;
-pub use mesh::{find_mesh, mesh_vertices};
+pub use mesh::{find_mesh, mesh_roots, mesh_vertices};
 
 /// How far past a joint's limit a state may lie, rad: measured states the engine accepts from a
 /// simulator (whose limits are soft), and the references it sends (the plan starts at the measured
