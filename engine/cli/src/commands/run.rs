@@ -929,7 +929,8 @@ fn summary_figures(m: &wbmpc_runtime::RunMetrics) -> String {
             m.collision_clearance_min_m, m.collision_clearance_min_pair
         ));
     }
-    if m.unintended_contacts > 0 {
+    // a door run's contacts are judged by its door check (its own line)
+    if m.unintended_contacts > 0 && m.door.is_none() {
         parts.push(format!("unintended contacts {}", m.unintended_contacts));
     }
     parts.join(", ")
